@@ -1,0 +1,10 @@
+//! The user-facing commands' library: scenario files, the deterministic simulation and the
+//! run record (`summary.json`, `trajectory.csv`).
+//!
+//! Not for: control logic (in `supervisor`) or the plant model (in `plant-emulator`); this crate
+//! wires them together on a simulated clock. Main types: [`scenario::Scenario`],
+//! [`sim::run`], [`summary::Summary`].
+
+pub mod scenario;
+pub mod sim;
+pub mod summary;

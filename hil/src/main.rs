@@ -1,0 +1,186 @@
+//! `hil`: design the bank, compute dwell schedules, run scenarios.
+//!
+//! Exit codes: 0 success; 1 the command ran and found a failure (e.g. `design --check`
+//! differs); 2 bad input (arguments, configuration files).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use hil::scenario::Scenario;
+use hil::sim;
+use hil::summary;
+use plant_emulator::PlantConfig;
+use serde::Deserialize;
+use supervisor::design::{self, DesignSettings};
+use supervisor::{dwell, Algorithm};
+
+#[derive(Parser)]
+#[command(name = "hil", version, about = "Supervisory fault-tolerant control: design, dwell, simulation")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Design the controller bank from a plant file and write bank.toml.
+    Design {
+        #[arg(long, default_value = "config/plant.toml")]
+        plant: PathBuf,
+        #[arg(long, default_value = "config/design.toml")]
+        settings: PathBuf,
+        #[arg(long, default_value = "config/bank.toml")]
+        out: PathBuf,
+        /// Compare with the existing file instead of writing it (exit 1 if they differ).
+        #[arg(long)]
+        check: bool,
+    },
+    /// Dwell schedule of (14)/(17) for candidates tried in a given order.
+    Dwell {
+        /// M: controllers in the bank.
+        #[arg(long, allow_negative_numbers = true)]
+        controllers: i64,
+        #[arg(long)]
+        beta: f64,
+        #[arg(long, default_value_t = 1.0)]
+        chi: f64,
+        /// Growth rates m of the candidates in the order tried, comma separated.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        rates: Vec<f64>,
+        /// Detection time t_fd [s].
+        #[arg(long, default_value_t = 0.0)]
+        start: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a scenario on a simulated clock; writes summary.json and trajectory.csv.
+    Sim {
+        scenario: PathBuf,
+        /// Override the scenario's algorithm.
+        #[arg(long, value_parser = ["1", "2"])]
+        algorithm: Option<String>,
+        /// Output directory (default runs/<scenario>-alg<N>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Design { plant, settings, out, check } => cmd_design(&plant, &settings, &out, check),
+        Command::Dwell { controllers, beta, chi, rates, start, json } => cmd_dwell(controllers, beta, chi, &rates, start, json),
+        Command::Sim { scenario, algorithm, out } => cmd_sim(&scenario, algorithm.as_deref(), out),
+    };
+    match result {
+        Ok(code) => code,
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SettingsFile {
+    design: DesignSettings,
+}
+
+fn cmd_design(plant_path: &Path, settings_path: &Path, out: &Path, check: bool) -> Result<ExitCode, String> {
+    let plant = PlantConfig::load(plant_path).map_err(|e| e.to_string())?;
+    let (file, src) = runtime::config::load::<SettingsFile>(settings_path).map_err(|e| e.to_string())?;
+    if let Err((key, msg)) = file.design.validate() {
+        return Err(src.error(&format!("design.{key}"), msg).to_string());
+    }
+    let bank = design::design(&plant, &plant_path.display().to_string(), &file.design).map_err(|e| format!("{}: {e}", settings_path.display()))?;
+    let text = bank.to_toml();
+    println!("{:<4} {:<20} {:>9} {:>9} {:>9} {:>11}", "ctrl", "mode", "decay l", "growth m", "prune n", "gamma");
+    for c in &bank.controllers {
+        let k = &c.certificate;
+        println!("{:<4} {:<20} {:>9.4} {:>9.4} {:>9.4} {:>11.3e}", c.name, c.mode, k.decay, k.growth, k.prune, k.gamma);
+    }
+    let max_growth = bank.controllers.iter().map(|c| c.certificate.growth).fold(0.0, f64::max);
+    if let Some((tau, s)) = dwell::shortest_dwell(bank.len(), bank.beta, bank.chi, max_growth) {
+        println!("beta = {}, chi = {}; shortest dwell {:.6} s (step s = {s}): loop rate >= {:.0} Hz", bank.beta, bank.chi, tau, (1.0 / tau).ceil());
+    }
+    if check {
+        let existing = std::fs::read_to_string(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        if existing == text {
+            println!("{} is up to date", out.display());
+            return Ok(ExitCode::SUCCESS);
+        }
+        eprintln!("{} differs from a fresh design; run `hil design` to regenerate it", out.display());
+        return Ok(ExitCode::from(1));
+    }
+    std::fs::write(out, &text).map_err(|e| format!("{}: {e}", out.display()))?;
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_dwell(m: i64, beta: f64, chi: f64, rates: &[f64], start: f64, json: bool) -> Result<ExitCode, String> {
+    if m <= 0 {
+        return Err(format!("--controllers must be a positive number of controllers, got {m}"));
+    }
+    if !start.is_finite() {
+        return Err(format!("--start must be a finite time, got {start}"));
+    }
+    let plan = dwell::plan(m as usize, beta, chi, rates, start).map_err(|e| e.to_string())?;
+    if json {
+        let steps: Vec<serde_json::Value> = plan
+            .steps
+            .iter()
+            .map(|s| serde_json::json!({"step": s.step, "rate": s.rate, "budget": s.budget, "dwell_s": s.dwell, "start_s": s.start}))
+            .collect();
+        let v = serde_json::json!({"controllers": m, "beta": beta, "chi": chi, "steps": steps, "final_start_s": plan.final_start});
+        println!("{}", serde_json::to_string_pretty(&v).expect("plain JSON"));
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("M = {m}, beta = {beta}, chi = {chi}, detection at t = {start} s");
+    println!("{:>4} {:>10} {:>12} {:>10} {:>12}", "s", "rate m", "bound B_s", "dwell [s]", "applied at");
+    for s in &plan.steps {
+        let b = s.budget.map_or("unbounded".to_string(), |b| format!("{b:.4}"));
+        let d = s.dwell.map_or("none".to_string(), |d| format!("{d:.4}"));
+        println!("{:>4} {:>10.4} {:>12} {:>10} {:>12.4}", s.step, s.rate, b, d, s.start);
+    }
+    if plan.steps.last().is_some_and(|s| s.dwell.is_some()) {
+        println!("next candidate applied for t >= {:.4} s", plan.final_start);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result<ExitCode, String> {
+    let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    let algorithm = algorithm.map(|a| if a == "2" { Algorithm::Two } else { Algorithm::One });
+    let mut rows = Vec::with_capacity(scenario.ticks() as usize);
+    let summary = sim::run(&scenario, algorithm, &mut rows);
+    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-alg{}", scenario.name, summary.algorithm)));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary.write(&dir.join("summary.json")).map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary::write_csv(&dir.join("trajectory.csv"), &rows, scenario.bank.len()).map_err(|e| format!("{}: {e}", dir.display()))?;
+    print_summary(&summary);
+    println!("wrote {}/summary.json and trajectory.csv ({} rows)", dir.display(), rows.len());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(s: &summary::Summary) {
+    println!("scenario {} | algorithm {} | policy {} | {} Hz, {} ticks", s.scenario, s.algorithm, s.policy, s.rate_hz, s.ticks);
+    match &s.fault {
+        Some(f) => println!("fault: mode {} ({}) {:?} at {} s", f.mode, f.name, f.value, f.onset_s),
+        None => println!("fault: none"),
+    }
+    match s.detection_time_s {
+        Some(t) => println!("detected at {t:.4} s ({} detection(s))", s.detections),
+        None => println!("no detection"),
+    }
+    for w in &s.switches {
+        let d = w.dwell_s.map_or("-".to_string(), |d| format!("{d:.4} s"));
+        println!("  {:>8.4} s  {:<4} {:<15} dwell {d}", w.time_s, w.controller, w.why);
+    }
+    let settle = s.settle_time_s.map_or("never".to_string(), |t| format!("{t:.3} s"));
+    println!(
+        "final {} (matches fault: {}), max|x| after onset {:.4?}, settled {settle}",
+        s.final_controller, s.final_controller_matches_fault, s.max_abs_state
+    );
+}

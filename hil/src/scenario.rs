@@ -1,0 +1,286 @@
+//! Scenario files (`config/scenarios/*.toml`): which plant and bank, the fault, the initial
+//! state, the loop rate and the supervisor settings. Interface boundary: the schema is the
+//! configuration users write.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector4;
+use plant_emulator::config::PlantConfig;
+use plant_emulator::disturbance::DisturbanceSpec;
+use plant_emulator::fault::{FaultSchedule, FaultSpec};
+use runtime::config::{self, ConfigError, Source};
+use serde::Deserialize;
+use supervisor::{Algorithm, Bank, Policy, Reference, SupervisorConfig, MAX_CONTROLLERS};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: String,
+    #[serde(default)]
+    description: String,
+    plant: String,
+    bank: String,
+    rate_hz: f64,
+    duration_s: f64,
+    x0: [f64; 4],
+    #[serde(default = "default_settle_band")]
+    settle_band: f64,
+    fault: Option<FaultSpec>,
+    disturbance: Option<DisturbanceSpec>,
+    #[serde(default)]
+    supervisor: RawSupervisor,
+    #[serde(default)]
+    detector: RawDetector,
+}
+
+fn default_settle_band() -> f64 {
+    0.01
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSupervisor {
+    #[serde(default = "default_algorithm")]
+    algorithm: u8,
+    #[serde(default = "default_policy")]
+    policy: String,
+    #[serde(default)]
+    seed: u64,
+    priors: Option<Vec<f64>>,
+    #[serde(default = "default_weight")]
+    cost_input_weight: f64,
+    initial: Option<String>,
+    #[serde(default)]
+    keep_current: bool,
+}
+
+impl Default for RawSupervisor {
+    fn default() -> Self {
+        RawSupervisor {
+            algorithm: default_algorithm(),
+            policy: default_policy(),
+            seed: 0,
+            priors: None,
+            cost_input_weight: default_weight(),
+            initial: None,
+            keep_current: false,
+        }
+    }
+}
+
+fn default_algorithm() -> u8 {
+    1
+}
+fn default_policy() -> String {
+    "pessimistic".into()
+}
+fn default_weight() -> f64 {
+    0.1
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDetector {
+    #[serde(default = "default_reference")]
+    reference: String,
+    window_s: Option<f64>,
+}
+
+impl Default for RawDetector {
+    fn default() -> Self {
+        RawDetector { reference: default_reference(), window_s: None }
+    }
+}
+
+fn default_reference() -> String {
+    "activation".into()
+}
+
+/// A loaded, validated scenario with its plant and bank.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub path: PathBuf,
+    pub plant_path: PathBuf,
+    pub bank_path: PathBuf,
+    pub plant: PlantConfig,
+    pub bank: Bank,
+    pub rate_hz: f64,
+    pub duration_s: f64,
+    pub x0: Vector4<f64>,
+    pub settle_band: f64,
+    pub fault: Option<FaultSchedule>,
+    pub disturbance: DisturbanceSpec,
+    pub supervisor: SupervisorConfig,
+    /// The policy as written (`pessimistic`, ...), for reports.
+    pub policy_name: String,
+    /// The reference policy as written, for reports.
+    pub reference_name: String,
+}
+
+impl Scenario {
+    /// Loads a scenario and the plant and bank files it names (relative to the scenario file).
+    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
+        let (raw, src) = config::load::<RawScenario>(path)?;
+        Self::from_raw(raw, &src)
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<Scenario, ConfigError> {
+        let (raw, src) = config::parse::<RawScenario>(path, text)?;
+        Self::from_raw(raw, &src)
+    }
+
+    fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario, ConfigError> {
+        let plant_path = src.resolve(&raw.plant);
+        let bank_path = src.resolve(&raw.bank);
+        let plant = PlantConfig::load(&plant_path)?;
+        let bank = Bank::load(&bank_path)?;
+        if bank.len() != plant.modes.len() {
+            return Err(src.error(
+                "bank",
+                format!(
+                    "the bank has {} controllers but the plant file {} has {} modes; regenerate it with `hil design`",
+                    bank.len(),
+                    plant_path.display(),
+                    plant.modes.len()
+                ),
+            ));
+        }
+        if !(raw.rate_hz.is_finite() && (100.0..=20_000.0).contains(&raw.rate_hz)) {
+            return Err(src.error("rate_hz", format!("must be within 100..=20000 Hz, got {}", raw.rate_hz)));
+        }
+        if !(raw.duration_s.is_finite() && raw.duration_s > 0.0) {
+            return Err(src.error("duration_s", format!("must be a positive time, got {}", raw.duration_s)));
+        }
+        if raw.x0.iter().any(|v| !v.is_finite()) {
+            return Err(src.error("x0", "every component must be finite"));
+        }
+        if !(raw.settle_band.is_finite() && raw.settle_band > 0.0) {
+            return Err(src.error("settle_band", format!("must be positive, got {}", raw.settle_band)));
+        }
+        let fault = match &raw.fault {
+            Some(spec) => Some(spec.resolve(&plant).map_err(|msg| src.error(fault_key(&msg), msg))?),
+            None => None,
+        };
+        let disturbance = raw.disturbance.clone().unwrap_or_else(|| plant.disturbance.clone());
+        if let Err((key, msg)) = disturbance.validate() {
+            return Err(src.error(&format!("disturbance.{key}"), msg));
+        }
+        let sup = &raw.supervisor;
+        let algorithm = match sup.algorithm {
+            1 => Algorithm::One,
+            2 => Algorithm::Two,
+            other => return Err(src.error("supervisor.algorithm", format!("must be 1 or 2, got {other}"))),
+        };
+        let policy = parse_policy(&sup.policy, sup.seed, sup.priors.as_deref(), bank.len())
+            .map_err(|(key, msg)| src.error(&format!("supervisor.{key}"), msg))?;
+        let initial = match &sup.initial {
+            None => bank.healthy,
+            Some(name) => bank.controllers.iter().position(|c| &c.name == name).ok_or_else(|| {
+                src.error("supervisor.initial", format!("no controller named `{name}` in the bank"))
+            })?,
+        };
+        if !(sup.cost_input_weight.is_finite() && sup.cost_input_weight >= 0.0) {
+            return Err(src.error("supervisor.cost_input_weight", "must be >= 0"));
+        }
+        let reference = match (raw.detector.reference.as_str(), raw.detector.window_s) {
+            ("activation", None) => Reference::Activation,
+            ("activation", Some(_)) => {
+                return Err(src.error("detector.window_s", "only meaningful with reference = \"sliding\""))
+            }
+            ("sliding", Some(w)) => {
+                let ticks = (w * raw.rate_hz).round();
+                if !(w.is_finite() && ticks >= 1.0) {
+                    return Err(src.error("detector.window_s", format!("must cover at least one tick, got {w} s")));
+                }
+                Reference::Sliding { window_ticks: ticks as usize }
+            }
+            ("sliding", None) => return Err(src.error("detector.window_s", "required with reference = \"sliding\"")),
+            (other, _) => {
+                return Err(src.error(
+                    "detector.reference",
+                    format!("unknown reference `{other}`; expected \"activation\" or \"sliding\""),
+                ))
+            }
+        };
+        let supervisor = SupervisorConfig {
+            algorithm,
+            policy,
+            rate_hz: raw.rate_hz,
+            reference,
+            cost_input_weight: sup.cost_input_weight,
+            initial,
+            keep_current: sup.keep_current,
+        };
+        // The dwell check (a dwell shorter than one tick) runs here, before anything starts.
+        supervisor::Supervisor::new(&bank, supervisor).map_err(|e| src.error("rate_hz", e.to_string()))?;
+        Ok(Scenario {
+            name: raw.name,
+            description: raw.description,
+            path: src.path.clone(),
+            plant_path,
+            bank_path,
+            plant,
+            bank,
+            rate_hz: raw.rate_hz,
+            duration_s: raw.duration_s,
+            x0: Vector4::from(raw.x0),
+            settle_band: raw.settle_band,
+            fault,
+            disturbance,
+            supervisor,
+            policy_name: sup.policy.clone(),
+            reference_name: raw.detector.reference.clone(),
+        })
+    }
+
+    /// Number of ticks the scenario runs.
+    pub fn ticks(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+}
+
+/// The key a fault resolution message is about (its first word, e.g. `b = 9: ...`).
+fn fault_key(msg: &str) -> &'static str {
+    for key in ["mode", "onset_s", "b_scale", "k_scale", "c_scale", "b", "k", "c"] {
+        if msg.starts_with(key) && msg[key.len()..].starts_with([' ', ':', '=']) {
+            return match key {
+                "mode" => "fault.mode",
+                "onset_s" => "fault.onset_s",
+                "b_scale" => "fault.b_scale",
+                "k_scale" => "fault.k_scale",
+                "c_scale" => "fault.c_scale",
+                "b" => "fault.b",
+                "k" => "fault.k",
+                _ => "fault.c",
+            };
+        }
+    }
+    "fault"
+}
+
+/// Parses a policy name; errors carry the key (`policy`, `priors`).
+pub fn parse_policy(name: &str, seed: u64, priors: Option<&[f64]>, m: usize) -> Result<Policy, (&'static str, String)> {
+    match name {
+        "pessimistic" => Ok(Policy::Pessimistic),
+        "optimistic" => Ok(Policy::Optimistic),
+        "random" => Ok(Policy::Random { seed }),
+        "probability" => {
+            let p = priors.ok_or(("priors", "the probability policy needs `priors`, one per controller".to_string()))?;
+            if p.len() != m {
+                return Err(("priors", format!("needs {m} entries (one per controller), found {}", p.len())));
+            }
+            if p.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err(("priors", "every prior must be a finite number >= 0".into()));
+            }
+            let mut priors = [0.0; MAX_CONTROLLERS];
+            priors[..m].copy_from_slice(p);
+            Ok(Policy::Probability { priors })
+        }
+        other => Err((
+            "policy",
+            format!("unknown policy `{other}`; expected pessimistic, optimistic, probability or random"),
+        )),
+    }
+}

@@ -1,0 +1,185 @@
+//! The deterministic simulation: plant, bank and supervisor stepped on a simulated clock in
+//! one thread, no sleeping. The same tick contract as the real-time runtime: at tick k the
+//! plant's sample `x_k` goes to the bank (every candidate torque) and the supervisor, whose
+//! decision selects the torque applied over `[t_k, t_k+1)`.
+
+use nalgebra::{RowVector4, Vector4};
+use plant_emulator::{Disturbance, Plant};
+use supervisor::{Algorithm, Event, Supervisor, Why, MAX_CONTROLLERS};
+
+use crate::scenario::Scenario;
+use crate::summary::{FaultSummary, Summary, SwitchRecord};
+
+/// One row of `trajectory.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub tick: u64,
+    pub time_s: f64,
+    pub x: [f64; 4],
+    /// Active controller, 0-based.
+    pub active: usize,
+    /// `V_i(x)` of every controller (first `m` entries).
+    pub v: [f64; MAX_CONTROLLERS],
+    pub threshold: f64,
+    pub torque: f64,
+}
+
+/// Where a simulation's per-tick output goes.
+pub trait Recorder {
+    fn row(&mut self, row: &Row);
+}
+
+/// Records nothing (benchmarks, campaigns).
+pub struct Discard;
+
+impl Recorder for Discard {
+    fn row(&mut self, _: &Row) {}
+}
+
+impl Recorder for Vec<Row> {
+    fn row(&mut self, row: &Row) {
+        self.push(*row);
+    }
+}
+
+/// Runs `scenario` (optionally with another algorithm) and returns its summary.
+pub fn run(scenario: &Scenario, algorithm: Option<Algorithm>, recorder: &mut dyn Recorder) -> Summary {
+    let mut cfg = scenario.supervisor;
+    if let Some(a) = algorithm {
+        cfg.algorithm = a;
+    }
+    let bank = &scenario.bank;
+    let m = bank.len();
+    let mut sup = Supervisor::new(bank, cfg).expect("validated when the scenario was loaded");
+    let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
+    let mut plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
+    let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
+    let dt = sup.dt();
+    let ticks = scenario.ticks();
+    let onset_tick = scenario.fault.map(|f| (f.onset_s * scenario.rate_hz).ceil() as u64).unwrap_or(0);
+
+    let mut candidates = [0.0; MAX_CONTROLLERS];
+    let mut tracker = Tracker::new(scenario, dt);
+    for k in 0..ticks {
+        let x = plant.state();
+        supervisor::algorithm::candidate_torques(&gains, &x, &mut candidates[..m]);
+        let decision = sup.step(&x, &candidates[..m]);
+        let active = decision.active;
+        for e in decision.events {
+            tracker.event(k, e);
+        }
+        let torque = candidates[active];
+        let mut v = [0.0; MAX_CONTROLLERS];
+        v[..m].copy_from_slice(sup.lyapunov_values());
+        let row = Row { tick: k, time_s: k as f64 * dt, x: x.into(), active, v, threshold: sup.threshold(), torque };
+        tracker.sample(k >= onset_tick, &x, active, k);
+        recorder.row(&row);
+        plant.step(torque, dt);
+    }
+    tracker.finish(scenario, cfg.algorithm, sup.active(), ticks)
+}
+
+/// Running statistics for the summary.
+struct Tracker {
+    dt: f64,
+    band: f64,
+    names: Vec<String>,
+    detection_tick: Option<u64>,
+    detections: u32,
+    switches: Vec<SwitchRecord>,
+    max_abs: [f64; 4],
+    /// First tick of the current run of samples inside the settle band.
+    settled_since: Option<u64>,
+    last_switch_tick: u64,
+}
+
+impl Tracker {
+    fn new(scenario: &Scenario, dt: f64) -> Tracker {
+        Tracker {
+            dt,
+            band: scenario.settle_band,
+            names: scenario.bank.controllers.iter().map(|c| c.name.clone()).collect(),
+            detection_tick: None,
+            detections: 0,
+            switches: Vec::new(),
+            max_abs: [0.0; 4],
+            settled_since: None,
+            last_switch_tick: 0,
+        }
+    }
+
+    fn event(&mut self, k: u64, e: &Event) {
+        let t = k as f64 * self.dt;
+        let record = |controller: usize, why: Why, dwell: Option<u64>| SwitchRecord {
+            time_s: t,
+            tick: k,
+            controller: self.names[controller].clone(),
+            dwell_s: dwell.map(|n| n as f64 * self.dt),
+            dwell_ticks: dwell,
+            why: why.as_str().to_string(),
+        };
+        match *e {
+            Event::Detected { .. } => {
+                self.detections += 1;
+                self.detection_tick.get_or_insert(k);
+            }
+            Event::Switched { to, why, dwell_ticks, .. } => {
+                self.switches.push(record(to, why, dwell_ticks));
+                self.last_switch_tick = k;
+            }
+            Event::Pruned { controller, .. } => self.switches.push(record(controller, Why::Pruned, None)),
+            Event::Accepted { controller, held_ticks, .. } => {
+                self.switches.push(record(controller, Why::Accepted, Some(held_ticks)))
+            }
+            Event::Rejected { .. } => {}
+        }
+    }
+
+    fn sample(&mut self, after_onset: bool, x: &Vector4<f64>, _active: usize, k: u64) {
+        if after_onset {
+            for (m, v) in self.max_abs.iter_mut().zip(x.iter()) {
+                *m = m.max(v.abs());
+            }
+        }
+        if x.amax() <= self.band {
+            self.settled_since.get_or_insert(k);
+        } else {
+            self.settled_since = None;
+        }
+    }
+
+    fn finish(self, scenario: &Scenario, algorithm: Algorithm, final_active: usize, ticks: u64) -> Summary {
+        let fault = scenario.fault.map(|f| {
+            let mode = &scenario.plant.modes[f.mode];
+            let n = &scenario.plant.nominal;
+            let mut value = serde_json::Map::new();
+            for (name, faulty, nominal) in [("b", f.params.b, n.b), ("k", f.params.k, n.k), ("c", f.params.c, n.c)] {
+                if faulty != nominal {
+                    value.insert(name.into(), faulty.into());
+                }
+            }
+            FaultSummary { mode: f.mode + 1, name: mode.name.clone(), value, onset_s: f.onset_s }
+        });
+        let expected = scenario.fault.map(|f| f.mode).unwrap_or(scenario.bank.healthy);
+        Summary {
+            scenario: scenario.name.clone(),
+            algorithm: match algorithm {
+                Algorithm::One => 1,
+                Algorithm::Two => 2,
+            },
+            policy: scenario.policy_name.clone(),
+            detector_reference: scenario.reference_name.clone(),
+            rate_hz: scenario.rate_hz,
+            duration_s: ticks as f64 * self.dt,
+            ticks,
+            fault,
+            detection_time_s: self.detection_tick.map(|k| k as f64 * self.dt),
+            detections: self.detections,
+            switches: self.switches,
+            final_controller: self.names[final_active].clone(),
+            final_controller_matches_fault: final_active == expected,
+            max_abs_state: self.max_abs,
+            settle_time_s: self.settled_since.map(|k| k as f64 * self.dt),
+        }
+    }
+}

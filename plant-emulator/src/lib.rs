@@ -1,0 +1,39 @@
+//! The one-link flexible-joint manipulator of Yang, Jiang and Staroswiecki (Automatica 2009,
+//! section 5), emulated for the hardware-in-the-loop runtime.
+//!
+//! **For:** the plant model ([`model`]: equations, the sector-linear form used by design),
+//! its configuration ([`PlantConfig`], [`ModeSpec`]: nominal parameters, the certified
+//! disturbance bound `dbar` and the fault modes 1..5 of the paper), fault injection
+//! ([`FaultSpec`] → [`FaultSchedule`]), the injected disturbance ([`Disturbance`]) and the
+//! stepping plant ([`Plant`], [`rk4_step`]).
+//!
+//! **Not for:** controllers, certificates or the supervisor; no IPC, clock or I/O beyond reading
+//! its config. [`Plant::truth`] is telemetry: the supervisor side must never read it.
+//! [`Plant::step`] does not allocate.
+//!
+//! ```
+//! use nalgebra::Vector4;
+//! use plant_emulator::{Disturbance, FaultSpec, Plant, PlantConfig};
+//! let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/plant.toml");
+//! let cfg = PlantConfig::load(path.as_ref()).unwrap();
+//! let paper = FaultSpec { mode: 1, onset_s: 1.5, b: Some(11.69), ..Default::default() };
+//! let fault = paper.resolve(&cfg).unwrap();
+//! let d = Disturbance::new(&cfg.disturbance, &cfg.nominal);
+//! let mut plant = Plant::new(&cfg, Vector4::new(1.0, 0.4, 0.5, 0.1), Some(fault), d);
+//! for _ in 0..2000 {
+//!     plant.step(0.0, 1e-3);
+//! }
+//! assert_eq!(plant.truth().mode, Some(0));
+//! ```
+
+pub mod config;
+pub mod disturbance;
+pub mod fault;
+pub mod model;
+pub mod plant;
+
+pub use config::{ModeSpec, PlantConfig};
+pub use disturbance::{Disturbance, DisturbanceSpec};
+pub use fault::{FaultSchedule, FaultSpec};
+pub use model::{Params, SpringSign, SIN_SECTOR_MIN};
+pub use plant::{rk4_step, GroundTruth, Plant};

@@ -1,0 +1,23 @@
+//! What every HIL process shares and nothing control-specific.
+//!
+//! **For:** loading configuration files with errors that name the file, line and key
+//! ([`config::load`], [`config::Source`], [`config::ConfigError`]). Later: sample types, ports,
+//! the cyclic clock and telemetry.
+//!
+//! **Not for:** anything about the plant, the controllers or the supervisor; this crate knows
+//! no paper symbol. Crates define their own `#[serde(deny_unknown_fields)]` schemas and use
+//! [`config::Source::error`] to report semantic errors at the offending key.
+//!
+//! ```
+//! # use std::path::Path;
+//! #[derive(serde::Deserialize)]
+//! #[serde(deny_unknown_fields)]
+//! struct Rate { hz: f64 }
+//! let (rate, src): (Rate, _) = runtime::config::parse(Path::new("rate.toml"), "hz = -1.0").unwrap();
+//! if rate.hz <= 0.0 {
+//!     let err = src.error("hz", "must be positive");
+//!     assert_eq!(err.to_string(), "rate.toml:1: key `hz`: must be positive");
+//! }
+//! ```
+
+pub mod config;

@@ -1,0 +1,256 @@
+//! The controller bank: one state-feedback law `u_i = -K_i x` per mode, its Lyapunov
+//! matrix `H_i` and certificate. Interface boundary: `config/bank.toml` is read and written here.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use nalgebra::{Cholesky, Matrix4, RowVector4, Vector4};
+use runtime::config::{self, ConfigError, Source};
+use serde::{Deserialize, Serialize};
+
+use crate::certificate::Certificate;
+use crate::design::DesignSettings;
+use crate::dwell;
+
+/// Most controllers a bank may hold (the candidate set M* is a 32-bit mask; 16 keeps the
+/// per-tick arrays small).
+pub const MAX_CONTROLLERS: usize = 16;
+
+/// One pre-computed controller `u_i` and its certificate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    /// The paper's name, `u1`, `u2`, ...
+    pub name: String,
+    /// The fault mode it is designed for (a mode name of the plant file).
+    pub mode: String,
+    /// `K_i`: `u_i(x) = -K_i x`.
+    pub gain: RowVector4<f64>,
+    /// `H_i` of `V_i(x) = x' H_i x`, symmetric positive definite.
+    pub h: Matrix4<f64>,
+    pub certificate: Certificate,
+    /// Worst-case rate of `V_i` under `u_i` in each mode j (row i of the design's rate table).
+    pub rates: Vec<f64>,
+    /// Rate of `V_i` in mode i under each controller j (for `n_i`; entry i is the matched rate).
+    pub prune_rates: Vec<f64>,
+}
+
+impl Controller {
+    /// `u_i(x) = -K_i x`.
+    #[inline]
+    pub fn torque(&self, x: &Vector4<f64>) -> f64 {
+        -(self.gain * x)[0]
+    }
+
+    /// `V_i(x) = x' H_i x`.
+    #[inline]
+    pub fn lyapunov(&self, x: &Vector4<f64>) -> f64 {
+        x.dot(&(self.h * x))
+    }
+}
+
+/// The bank with the parameters the switching algorithms need.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bank {
+    pub controllers: Vec<Controller>,
+    /// Index (0-based) of the controller of the healthy mode (the paper's u_M).
+    pub healthy: usize,
+    /// chi of Assumption 2 (12); 1 for exponential bounds.
+    pub chi: f64,
+    /// beta of Theorem 1, admissible for this M and chi.
+    pub beta: f64,
+    /// The disturbance bound the certificates were computed for.
+    pub dbar: f64,
+    /// What produced this bank.
+    pub design: DesignSettings,
+    /// The plant file the bank was designed from, as given to `hil design`.
+    pub plant: String,
+}
+
+/// File schema of `bank.toml` (row-major matrices).
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BankFile {
+    bank: BankHeader,
+    design: DesignSettings,
+    controller: Vec<ControllerFile>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BankHeader {
+    plant: String,
+    healthy: String,
+    chi: f64,
+    beta: f64,
+    dbar: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControllerFile {
+    name: String,
+    mode: String,
+    k: [f64; 4],
+    h: [[f64; 4]; 4],
+    decay: f64,
+    growth: f64,
+    prune: f64,
+    gamma: f64,
+    gamma_growth: f64,
+    gamma_prune: f64,
+    rates: Vec<f64>,
+    prune_rates: Vec<f64>,
+}
+
+impl Bank {
+    pub fn len(&self) -> usize {
+        self.controllers.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.controllers.is_empty()
+    }
+
+    /// Reads and validates a bank file; errors name the file, line and key.
+    pub fn load(path: &Path) -> Result<Bank, ConfigError> {
+        let (file, src) = config::load::<BankFile>(path)?;
+        Self::from_file(file, &src)
+    }
+
+    /// Parses a bank from text (tests, embedded banks).
+    pub fn parse(path: &Path, text: &str) -> Result<Bank, ConfigError> {
+        let (file, src) = config::parse::<BankFile>(path, text)?;
+        Self::from_file(file, &src)
+    }
+
+    fn from_file(file: BankFile, src: &Source) -> Result<Bank, ConfigError> {
+        let m = file.controller.len();
+        if !(3..=MAX_CONTROLLERS).contains(&m) {
+            return Err(src.error(
+                "controller",
+                format!("a bank needs between 3 and {MAX_CONTROLLERS} controllers, found {m}"),
+            ));
+        }
+        let mut controllers = Vec::with_capacity(m);
+        for (i, c) in file.controller.into_iter().enumerate() {
+            let key = |k: &str| format!("controller[{i}].{k}");
+            let h = Matrix4::from_fn(|r, col| c.h[r][col]);
+            if h.iter().any(|v| !v.is_finite()) || c.k.iter().any(|v| !v.is_finite()) {
+                return Err(src.error(&key("h"), "K and H must be finite"));
+            }
+            let asym = (h - h.transpose()).abs().max();
+            if asym > 1e-9 * h.abs().max() {
+                return Err(src.error(&key("h"), format!("H must be symmetric (largest |H - H'| entry {asym:e})")));
+            }
+            if Cholesky::new(h).is_none() {
+                return Err(src.error(&key("h"), "H must be positive definite (Cholesky failed)"));
+            }
+            for (name, v, positive) in [
+                ("decay", c.decay, true),
+                ("growth", c.growth, true),
+                ("prune", c.prune, true),
+                ("gamma", c.gamma, false),
+                ("gamma_growth", c.gamma_growth, false),
+                ("gamma_prune", c.gamma_prune, false),
+            ] {
+                let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
+                if !ok {
+                    let want = if positive { "a positive" } else { "a non-negative" };
+                    return Err(src.error(&key(name), format!("must be {want} finite number, got {v}")));
+                }
+            }
+            for (name, v) in [("rates", &c.rates), ("prune_rates", &c.prune_rates)] {
+                if v.len() != m {
+                    return Err(src.error(&key(name), format!("needs one entry per controller ({m}), found {}", v.len())));
+                }
+            }
+            controllers.push(Controller {
+                name: c.name,
+                mode: c.mode,
+                gain: RowVector4::from_row_slice(&c.k),
+                h,
+                certificate: Certificate {
+                    decay: c.decay,
+                    growth: c.growth,
+                    prune: c.prune,
+                    gamma: c.gamma,
+                    gamma_growth: c.gamma_growth,
+                    gamma_prune: c.gamma_prune,
+                },
+                rates: c.rates,
+                prune_rates: c.prune_rates,
+            });
+        }
+        let healthy = controllers
+            .iter()
+            .position(|c| c.mode == file.bank.healthy)
+            .ok_or_else(|| src.error("bank.healthy", format!("no controller is designed for mode `{}`", file.bank.healthy)))?;
+        if let Err(e) = dwell::check_parameters(m, file.bank.beta, file.bank.chi) {
+            let key = if matches!(e, dwell::DwellError::ChiBelowOne(_)) { "bank.chi" } else { "bank.beta" };
+            return Err(src.error(key, e.to_string()));
+        }
+        if !(file.bank.dbar >= 0.0 && file.bank.dbar.is_finite()) {
+            return Err(src.error("bank.dbar", format!("must be a non-negative finite number, got {}", file.bank.dbar)));
+        }
+        Ok(Bank {
+            controllers,
+            healthy,
+            chi: file.bank.chi,
+            beta: file.bank.beta,
+            dbar: file.bank.dbar,
+            design: file.design,
+            plant: file.bank.plant,
+        })
+    }
+
+    /// The human-readable TOML form (row-major matrices, one controller per table). Floats
+    /// are written in their shortest round-trip form, so a re-read bank is bit-identical.
+    pub fn to_toml(&self) -> String {
+        let mut out = String::new();
+        let w = &mut out;
+        let _ = writeln!(w, "# Controller bank generated by `hil design`; regenerate instead of editing.");
+        let _ = writeln!(w, "# u_i(x) = -k x;  V_i(x) = x' h x;  rates in 1/s.");
+        let _ = writeln!(w, "# Certificates (see supervisor/src/certificate.rs):");
+        let _ = writeln!(w, "#   own mode (4):     V(t) <= exp(-decay t) V(0) + gamma");
+        let _ = writeln!(w, "#   other modes (5):  V(t) <= exp(growth t) V(0) + gamma_growth (exp(growth t) - 1)");
+        let _ = writeln!(w, "#   Assumption 3:     V(t) <= exp(prune t) V(0) + gamma_prune (exp(prune t) - 1)");
+        let _ = writeln!(w, "# rates[j]: worst-case rate of V_i under u_i in mode j; prune_rates[j]: of V_i in mode i under u_j.");
+        let _ = writeln!(w);
+        let _ = writeln!(w, "[bank]");
+        let _ = writeln!(w, "plant = {:?}", self.plant);
+        let _ = writeln!(w, "healthy = {:?}", self.controllers[self.healthy].mode);
+        let _ = writeln!(w, "chi = {:?}", self.chi);
+        let _ = writeln!(w, "beta = {:?}", self.beta);
+        let _ = writeln!(w, "dbar = {:?}", self.dbar);
+        let _ = writeln!(w);
+        let _ = writeln!(w, "[design]");
+        let _ = w.write_str(&self.design.to_toml_body());
+        for c in &self.controllers {
+            let cert = &c.certificate;
+            let _ = writeln!(w);
+            let _ = writeln!(w, "[[controller]]");
+            let _ = writeln!(w, "name = {:?}", c.name);
+            let _ = writeln!(w, "mode = {:?}", c.mode);
+            let _ = writeln!(w, "k = {}", fmt_row(c.gain.iter()));
+            let _ = writeln!(w, "h = [");
+            for r in 0..4 {
+                let _ = writeln!(w, "  {},", fmt_row(c.h.row(r).iter()));
+            }
+            let _ = writeln!(w, "]");
+            let _ = writeln!(w, "decay = {:?}", cert.decay);
+            let _ = writeln!(w, "growth = {:?}", cert.growth);
+            let _ = writeln!(w, "prune = {:?}", cert.prune);
+            let _ = writeln!(w, "gamma = {:?}", cert.gamma);
+            let _ = writeln!(w, "gamma_growth = {:?}", cert.gamma_growth);
+            let _ = writeln!(w, "gamma_prune = {:?}", cert.gamma_prune);
+            let _ = writeln!(w, "rates = {}", fmt_row(c.rates.iter()));
+            let _ = writeln!(w, "prune_rates = {}", fmt_row(c.prune_rates.iter()));
+        }
+        out
+    }
+}
+
+fn fmt_row<'a>(values: impl Iterator<Item = &'a f64>) -> String {
+    let items: Vec<String> = values.map(|v| format!("{v:?}")).collect();
+    format!("[{}]", items.join(", "))
+}

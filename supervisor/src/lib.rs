@@ -1,0 +1,45 @@
+//! Supervisory fault-tolerant control after Yang, Jiang and Staroswiecki, "Supervisory fault
+//! tolerant control for a class of uncertain nonlinear systems", Automatica 45 (2009) 2319-2324.
+//!
+//! What this crate is for: the bank of pre-computed controllers with certified Lyapunov bounds
+//! ([`bank`], [`certificate`]), their design from a plant file ([`design`]), the detector of law
+//! (6) ([`detector`]), the dwell conditions (14)/(17) ([`dwell`]) and the switching logic of
+//! Algorithms 1 and 2 as an allocation-free state machine ([`algorithm`]).
+//! What it is not for: simulation loops, IPC, clocks or files other than `bank.toml`; the same
+//! [`algorithm::Supervisor`] runs in the deterministic simulator and in the real-time process.
+//!
+//! | paper | here |
+//! |---|---|
+//! | u_i(x), controller i | [`bank::Controller::torque`] (`u = -K_i x`) |
+//! | V_i(x) = x'H_i x | [`bank::Controller::lyapunov`] |
+//! | phi1_i, l_i, (4) | [`certificate::Certificate::matched_bound`], `decay` |
+//! | phi2_i, m_i, (5) | [`certificate::Certificate::growth_bound`], `growth` |
+//! | xi_i, n_i, Assumption 3 | [`certificate::Certificate::prune_bound`], `prune` |
+//! | gamma(dbar) | `gamma`, `gamma_growth`, `gamma_prune` |
+//! | chi (12), beta (Theorem 1) | [`bank::Bank::chi`], [`bank::Bank::beta`] |
+//! | right side of (14)/(17) | [`dwell::budget`] |
+//! | law (6) | [`detector::Detector`] |
+//! | M*, sigma(t), s | `Supervisor::mstar`, [`algorithm::Supervisor::active`], `Supervisor::s` |
+//! | J_i (Remark 4), (13), (15) | [`policy::Policy`] |
+//!
+//! ```
+//! use supervisor::dwell;
+//! // The paper's Algorithm 1 example: dwells of u2, u3, u4 after detection at 2.343 s.
+//! let plan = dwell::plan(5, 6.5, 1.0, &[6.2893, 18.8439, 1.4031], 2.343).unwrap();
+//! assert!((plan.final_start - 2.7445).abs() < 5e-5);
+//! ```
+
+pub mod algorithm;
+pub mod bank;
+pub mod certificate;
+pub mod design;
+pub mod detector;
+pub mod dwell;
+pub mod linalg;
+pub mod policy;
+
+pub use algorithm::{Algorithm, Decision, Event, Supervisor, SupervisorConfig, Why};
+pub use bank::{Bank, Controller, MAX_CONTROLLERS};
+pub use certificate::Certificate;
+pub use detector::Reference;
+pub use policy::Policy;
