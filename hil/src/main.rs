@@ -16,7 +16,11 @@ use supervisor::design::{self, DesignSettings};
 use supervisor::{dwell, Algorithm};
 
 #[derive(Parser)]
-#[command(name = "hil", version, about = "Supervisory fault-tolerant control: design, dwell, simulation")]
+#[command(
+    name = "hil",
+    version,
+    about = "Supervisory fault-tolerant control: design, dwell, simulation"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -69,9 +73,25 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Design { plant, settings, out, check } => cmd_design(&plant, &settings, &out, check),
-        Command::Dwell { controllers, beta, chi, rates, start, json } => cmd_dwell(controllers, beta, chi, &rates, start, json),
-        Command::Sim { scenario, algorithm, out } => cmd_sim(&scenario, algorithm.as_deref(), out),
+        Command::Design {
+            plant,
+            settings,
+            out,
+            check,
+        } => cmd_design(&plant, &settings, &out, check),
+        Command::Dwell {
+            controllers,
+            beta,
+            chi,
+            rates,
+            start,
+            json,
+        } => cmd_dwell(controllers, beta, chi, &rates, start, json),
+        Command::Sim {
+            scenario,
+            algorithm,
+            out,
+        } => cmd_sim(&scenario, algorithm.as_deref(), out),
     };
     match result {
         Ok(code) => code,
@@ -88,30 +108,57 @@ struct SettingsFile {
     design: DesignSettings,
 }
 
-fn cmd_design(plant_path: &Path, settings_path: &Path, out: &Path, check: bool) -> Result<ExitCode, String> {
+fn cmd_design(
+    plant_path: &Path,
+    settings_path: &Path,
+    out: &Path,
+    check: bool,
+) -> Result<ExitCode, String> {
     let plant = PlantConfig::load(plant_path).map_err(|e| e.to_string())?;
-    let (file, src) = runtime::config::load::<SettingsFile>(settings_path).map_err(|e| e.to_string())?;
+    let (file, src) =
+        runtime::config::load::<SettingsFile>(settings_path).map_err(|e| e.to_string())?;
     if let Err((key, msg)) = file.design.validate() {
         return Err(src.error(&format!("design.{key}"), msg).to_string());
     }
-    let bank = design::design(&plant, &plant_path.display().to_string(), &file.design).map_err(|e| format!("{}: {e}", settings_path.display()))?;
+    let bank = design::design(&plant, &plant_path.display().to_string(), &file.design)
+        .map_err(|e| format!("{}: {e}", settings_path.display()))?;
     let text = bank.to_toml();
-    println!("{:<4} {:<20} {:>9} {:>9} {:>9} {:>11}", "ctrl", "mode", "decay l", "growth m", "prune n", "gamma");
+    println!(
+        "{:<4} {:<20} {:>9} {:>9} {:>9} {:>11}",
+        "ctrl", "mode", "decay l", "growth m", "prune n", "gamma"
+    );
     for c in &bank.controllers {
         let k = &c.certificate;
-        println!("{:<4} {:<20} {:>9.4} {:>9.4} {:>9.4} {:>11.3e}", c.name, c.mode, k.decay, k.growth, k.prune, k.gamma);
+        println!(
+            "{:<4} {:<20} {:>9.4} {:>9.4} {:>9.4} {:>11.3e}",
+            c.name, c.mode, k.decay, k.growth, k.prune, k.gamma
+        );
     }
-    let max_growth = bank.controllers.iter().map(|c| c.certificate.growth).fold(0.0, f64::max);
+    let max_growth = bank
+        .controllers
+        .iter()
+        .map(|c| c.certificate.growth)
+        .fold(0.0, f64::max);
     if let Some((tau, s)) = dwell::shortest_dwell(bank.len(), bank.beta, bank.chi, max_growth) {
-        println!("beta = {}, chi = {}; shortest dwell {:.6} s (step s = {s}): loop rate >= {:.0} Hz", bank.beta, bank.chi, tau, (1.0 / tau).ceil());
+        println!(
+            "beta = {}, chi = {}; shortest dwell {:.6} s (step s = {s}): loop rate >= {:.0} Hz",
+            bank.beta,
+            bank.chi,
+            tau,
+            (1.0 / tau).ceil()
+        );
     }
     if check {
-        let existing = std::fs::read_to_string(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        let existing =
+            std::fs::read_to_string(out).map_err(|e| format!("{}: {e}", out.display()))?;
         if existing == text {
             println!("{} is up to date", out.display());
             return Ok(ExitCode::SUCCESS);
         }
-        eprintln!("{} differs from a fresh design; run `hil design` to regenerate it", out.display());
+        eprintln!(
+            "{} differs from a fresh design; run `hil design` to regenerate it",
+            out.display()
+        );
         return Ok(ExitCode::from(1));
     }
     std::fs::write(out, &text).map_err(|e| format!("{}: {e}", out.display()))?;
@@ -119,9 +166,18 @@ fn cmd_design(plant_path: &Path, settings_path: &Path, out: &Path, check: bool) 
     Ok(ExitCode::SUCCESS)
 }
 
-fn cmd_dwell(m: i64, beta: f64, chi: f64, rates: &[f64], start: f64, json: bool) -> Result<ExitCode, String> {
+fn cmd_dwell(
+    m: i64,
+    beta: f64,
+    chi: f64,
+    rates: &[f64],
+    start: f64,
+    json: bool,
+) -> Result<ExitCode, String> {
     if m <= 0 {
-        return Err(format!("--controllers must be a positive number of controllers, got {m}"));
+        return Err(format!(
+            "--controllers must be a positive number of controllers, got {m}"
+        ));
     }
     if !start.is_finite() {
         return Err(format!("--start must be a finite time, got {start}"));
@@ -138,11 +194,19 @@ fn cmd_dwell(m: i64, beta: f64, chi: f64, rates: &[f64], start: f64, json: bool)
         return Ok(ExitCode::SUCCESS);
     }
     println!("M = {m}, beta = {beta}, chi = {chi}, detection at t = {start} s");
-    println!("{:>4} {:>10} {:>12} {:>10} {:>12}", "s", "rate m", "bound B_s", "dwell [s]", "applied at");
+    println!(
+        "{:>4} {:>10} {:>12} {:>10} {:>12}",
+        "s", "rate m", "bound B_s", "dwell [s]", "applied at"
+    );
     for s in &plan.steps {
-        let b = s.budget.map_or("unbounded".to_string(), |b| format!("{b:.4}"));
+        let b = s
+            .budget
+            .map_or("unbounded".to_string(), |b| format!("{b:.4}"));
         let d = s.dwell.map_or("none".to_string(), |d| format!("{d:.4}"));
-        println!("{:>4} {:>10.4} {:>12} {:>10} {:>12.4}", s.step, s.rate, b, d, s.start);
+        println!(
+            "{:>4} {:>10.4} {:>12} {:>10} {:>12.4}",
+            s.step, s.rate, b, d, s.start
+        );
     }
     if plan.steps.last().is_some_and(|s| s.dwell.is_some()) {
         println!("next candidate applied for t >= {:.4} s", plan.final_start);
@@ -152,22 +216,43 @@ fn cmd_dwell(m: i64, beta: f64, chi: f64, rates: &[f64], start: f64, json: bool)
 
 fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result<ExitCode, String> {
     let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
-    let algorithm = algorithm.map(|a| if a == "2" { Algorithm::Two } else { Algorithm::One });
+    let algorithm = algorithm.map(|a| {
+        if a == "2" {
+            Algorithm::Two
+        } else {
+            Algorithm::One
+        }
+    });
     let mut rows = Vec::with_capacity(scenario.ticks() as usize);
     let summary = sim::run(&scenario, algorithm, &mut rows);
-    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-alg{}", scenario.name, summary.algorithm)));
+    let dir = out.unwrap_or_else(|| {
+        PathBuf::from(format!("runs/{}-alg{}", scenario.name, summary.algorithm))
+    });
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    summary.write(&dir.join("summary.json")).map_err(|e| format!("{}: {e}", dir.display()))?;
-    summary::write_csv(&dir.join("trajectory.csv"), &rows, scenario.bank.len()).map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary
+        .write(&dir.join("summary.json"))
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary::write_csv(&dir.join("trajectory.csv"), &rows, scenario.bank.len())
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
     print_summary(&summary);
-    println!("wrote {}/summary.json and trajectory.csv ({} rows)", dir.display(), rows.len());
+    println!(
+        "wrote {}/summary.json and trajectory.csv ({} rows)",
+        dir.display(),
+        rows.len()
+    );
     Ok(ExitCode::SUCCESS)
 }
 
 fn print_summary(s: &summary::Summary) {
-    println!("scenario {} | algorithm {} | policy {} | {} Hz, {} ticks", s.scenario, s.algorithm, s.policy, s.rate_hz, s.ticks);
+    println!(
+        "scenario {} | algorithm {} | policy {} | {} Hz, {} ticks",
+        s.scenario, s.algorithm, s.policy, s.rate_hz, s.ticks
+    );
     match &s.fault {
-        Some(f) => println!("fault: mode {} ({}) {:?} at {} s", f.mode, f.name, f.value, f.onset_s),
+        Some(f) => println!(
+            "fault: mode {} ({}) {:?} at {} s",
+            f.mode, f.name, f.value, f.onset_s
+        ),
         None => println!("fault: none"),
     }
     match s.detection_time_s {
@@ -176,9 +261,14 @@ fn print_summary(s: &summary::Summary) {
     }
     for w in &s.switches {
         let d = w.dwell_s.map_or("-".to_string(), |d| format!("{d:.4} s"));
-        println!("  {:>8.4} s  {:<4} {:<15} dwell {d}", w.time_s, w.controller, w.why);
+        println!(
+            "  {:>8.4} s  {:<4} {:<15} dwell {d}",
+            w.time_s, w.controller, w.why
+        );
     }
-    let settle = s.settle_time_s.map_or("never".to_string(), |t| format!("{t:.3} s"));
+    let settle = s
+        .settle_time_s
+        .map_or("never".to_string(), |t| format!("{t:.3} s"));
     println!(
         "final {} (matches fault: {}), max|x| after onset {:.4?}, settled {settle}",
         s.final_controller, s.final_controller_matches_fault, s.max_abs_state

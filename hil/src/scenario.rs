@@ -88,7 +88,10 @@ struct RawDetector {
 
 impl Default for RawDetector {
     fn default() -> Self {
-        RawDetector { reference: default_reference(), window_s: None }
+        RawDetector {
+            reference: default_reference(),
+            window_s: None,
+        }
     }
 }
 
@@ -148,22 +151,34 @@ impl Scenario {
             ));
         }
         if !(raw.rate_hz.is_finite() && (100.0..=20_000.0).contains(&raw.rate_hz)) {
-            return Err(src.error("rate_hz", format!("must be within 100..=20000 Hz, got {}", raw.rate_hz)));
+            return Err(src.error(
+                "rate_hz",
+                format!("must be within 100..=20000 Hz, got {}", raw.rate_hz),
+            ));
         }
         if !(raw.duration_s.is_finite() && raw.duration_s > 0.0) {
-            return Err(src.error("duration_s", format!("must be a positive time, got {}", raw.duration_s)));
+            return Err(src.error(
+                "duration_s",
+                format!("must be a positive time, got {}", raw.duration_s),
+            ));
         }
         if raw.x0.iter().any(|v| !v.is_finite()) {
             return Err(src.error("x0", "every component must be finite"));
         }
         if !(raw.settle_band.is_finite() && raw.settle_band > 0.0) {
-            return Err(src.error("settle_band", format!("must be positive, got {}", raw.settle_band)));
+            return Err(src.error(
+                "settle_band",
+                format!("must be positive, got {}", raw.settle_band),
+            ));
         }
         let fault = match &raw.fault {
-            Some(spec) => Some(spec.resolve(&plant).map_err(|msg| src.error(fault_key(&msg), msg))?),
+            Some(spec) => Some(
+                spec.resolve(&plant)
+                    .map_err(|msg| src.error(fault_key(&msg), msg))?,
+            ),
             None => None,
         };
-        let disturbance = raw.disturbance.clone().unwrap_or_else(|| plant.disturbance.clone());
+        let disturbance = raw.disturbance.unwrap_or(plant.disturbance);
         if let Err((key, msg)) = disturbance.validate() {
             return Err(src.error(&format!("disturbance.{key}"), msg));
         }
@@ -171,15 +186,27 @@ impl Scenario {
         let algorithm = match sup.algorithm {
             1 => Algorithm::One,
             2 => Algorithm::Two,
-            other => return Err(src.error("supervisor.algorithm", format!("must be 1 or 2, got {other}"))),
+            other => {
+                return Err(src.error(
+                    "supervisor.algorithm",
+                    format!("must be 1 or 2, got {other}"),
+                ))
+            }
         };
         let policy = parse_policy(&sup.policy, sup.seed, sup.priors.as_deref(), bank.len())
             .map_err(|(key, msg)| src.error(&format!("supervisor.{key}"), msg))?;
         let initial = match &sup.initial {
             None => bank.healthy,
-            Some(name) => bank.controllers.iter().position(|c| &c.name == name).ok_or_else(|| {
-                src.error("supervisor.initial", format!("no controller named `{name}` in the bank"))
-            })?,
+            Some(name) => bank
+                .controllers
+                .iter()
+                .position(|c| &c.name == name)
+                .ok_or_else(|| {
+                    src.error(
+                        "supervisor.initial",
+                        format!("no controller named `{name}` in the bank"),
+                    )
+                })?,
         };
         if !(sup.cost_input_weight.is_finite() && sup.cost_input_weight >= 0.0) {
             return Err(src.error("supervisor.cost_input_weight", "must be >= 0"));
@@ -187,16 +214,26 @@ impl Scenario {
         let reference = match (raw.detector.reference.as_str(), raw.detector.window_s) {
             ("activation", None) => Reference::Activation,
             ("activation", Some(_)) => {
-                return Err(src.error("detector.window_s", "only meaningful with reference = \"sliding\""))
+                return Err(src.error(
+                    "detector.window_s",
+                    "only meaningful with reference = \"sliding\"",
+                ))
             }
             ("sliding", Some(w)) => {
                 let ticks = (w * raw.rate_hz).round();
                 if !(w.is_finite() && ticks >= 1.0) {
-                    return Err(src.error("detector.window_s", format!("must cover at least one tick, got {w} s")));
+                    return Err(src.error(
+                        "detector.window_s",
+                        format!("must cover at least one tick, got {w} s"),
+                    ));
                 }
-                Reference::Sliding { window_ticks: ticks as usize }
+                Reference::Sliding {
+                    window_ticks: ticks as usize,
+                }
             }
-            ("sliding", None) => return Err(src.error("detector.window_s", "required with reference = \"sliding\"")),
+            ("sliding", None) => {
+                return Err(src.error("detector.window_s", "required with reference = \"sliding\""))
+            }
             (other, _) => {
                 return Err(src.error(
                     "detector.reference",
@@ -214,7 +251,8 @@ impl Scenario {
             keep_current: sup.keep_current,
         };
         // The dwell check (a dwell shorter than one tick) runs here, before anything starts.
-        supervisor::Supervisor::new(&bank, supervisor).map_err(|e| src.error("rate_hz", e.to_string()))?;
+        supervisor::Supervisor::new(&bank, supervisor)
+            .map_err(|e| src.error("rate_hz", e.to_string()))?;
         Ok(Scenario {
             name: raw.name,
             description: raw.description,
@@ -243,7 +281,9 @@ impl Scenario {
 
 /// The key a fault resolution message is about (its first word, e.g. `b = 9: ...`).
 fn fault_key(msg: &str) -> &'static str {
-    for key in ["mode", "onset_s", "b_scale", "k_scale", "c_scale", "b", "k", "c"] {
+    for key in [
+        "mode", "onset_s", "b_scale", "k_scale", "c_scale", "b", "k", "c",
+    ] {
         if msg.starts_with(key) && msg[key.len()..].starts_with([' ', ':', '=']) {
             return match key {
                 "mode" => "fault.mode",
@@ -261,15 +301,26 @@ fn fault_key(msg: &str) -> &'static str {
 }
 
 /// Parses a policy name; errors carry the key (`policy`, `priors`).
-pub fn parse_policy(name: &str, seed: u64, priors: Option<&[f64]>, m: usize) -> Result<Policy, (&'static str, String)> {
+pub fn parse_policy(
+    name: &str,
+    seed: u64,
+    priors: Option<&[f64]>,
+    m: usize,
+) -> Result<Policy, (&'static str, String)> {
     match name {
         "pessimistic" => Ok(Policy::Pessimistic),
         "optimistic" => Ok(Policy::Optimistic),
         "random" => Ok(Policy::Random { seed }),
         "probability" => {
-            let p = priors.ok_or(("priors", "the probability policy needs `priors`, one per controller".to_string()))?;
+            let p = priors.ok_or((
+                "priors",
+                "the probability policy needs `priors`, one per controller".to_string(),
+            ))?;
             if p.len() != m {
-                return Err(("priors", format!("needs {m} entries (one per controller), found {}", p.len())));
+                return Err((
+                    "priors",
+                    format!("needs {m} entries (one per controller), found {}", p.len()),
+                ));
             }
             if p.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
                 return Err(("priors", "every prior must be a finite number >= 0".into()));
@@ -280,7 +331,9 @@ pub fn parse_policy(name: &str, seed: u64, priors: Option<&[f64]>, m: usize) -> 
         }
         other => Err((
             "policy",
-            format!("unknown policy `{other}`; expected pessimistic, optimistic, probability or random"),
+            format!(
+                "unknown policy `{other}`; expected pessimistic, optimistic, probability or random"
+            ),
         )),
     }
 }

@@ -43,7 +43,11 @@ impl Recorder for Vec<Row> {
 }
 
 /// Runs `scenario` (optionally with another algorithm) and returns its summary.
-pub fn run(scenario: &Scenario, algorithm: Option<Algorithm>, recorder: &mut dyn Recorder) -> Summary {
+pub fn run(
+    scenario: &Scenario,
+    algorithm: Option<Algorithm>,
+    recorder: &mut dyn Recorder,
+) -> Summary {
     let mut cfg = scenario.supervisor;
     if let Some(a) = algorithm {
         cfg.algorithm = a;
@@ -56,14 +60,17 @@ pub fn run(scenario: &Scenario, algorithm: Option<Algorithm>, recorder: &mut dyn
     let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
     let dt = sup.dt();
     let ticks = scenario.ticks();
-    let onset_tick = scenario.fault.map(|f| (f.onset_s * scenario.rate_hz).ceil() as u64).unwrap_or(0);
+    let onset_tick = scenario
+        .fault
+        .map(|f| (f.onset_s * scenario.rate_hz).ceil() as u64)
+        .unwrap_or(0);
 
     let mut candidates = [0.0; MAX_CONTROLLERS];
     let mut tracker = Tracker::new(scenario, dt);
     for k in 0..ticks {
         let x = plant.state();
         supervisor::algorithm::candidate_torques(&gains, &x, &mut candidates[..m]);
-        let decision = sup.step(&x, &candidates[..m]);
+        let decision = sup.tick(&x, &candidates[..m]);
         let active = decision.active;
         for e in decision.events {
             tracker.event(k, e);
@@ -71,7 +78,15 @@ pub fn run(scenario: &Scenario, algorithm: Option<Algorithm>, recorder: &mut dyn
         let torque = candidates[active];
         let mut v = [0.0; MAX_CONTROLLERS];
         v[..m].copy_from_slice(sup.lyapunov_values());
-        let row = Row { tick: k, time_s: k as f64 * dt, x: x.into(), active, v, threshold: sup.threshold(), torque };
+        let row = Row {
+            tick: k,
+            time_s: k as f64 * dt,
+            x: x.into(),
+            active,
+            v,
+            threshold: sup.threshold(),
+            torque,
+        };
         tracker.sample(k >= onset_tick, &x, active, k);
         recorder.row(&row);
         plant.step(torque, dt);
@@ -98,7 +113,12 @@ impl Tracker {
         Tracker {
             dt,
             band: scenario.settle_band,
-            names: scenario.bank.controllers.iter().map(|c| c.name.clone()).collect(),
+            names: scenario
+                .bank
+                .controllers
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
             detection_tick: None,
             detections: 0,
             switches: Vec::new(),
@@ -123,14 +143,25 @@ impl Tracker {
                 self.detections += 1;
                 self.detection_tick.get_or_insert(k);
             }
-            Event::Switched { to, why, dwell_ticks, .. } => {
+            Event::Switched {
+                to,
+                why,
+                dwell_ticks,
+                ..
+            } => {
                 self.switches.push(record(to, why, dwell_ticks));
                 self.last_switch_tick = k;
             }
-            Event::Pruned { controller, .. } => self.switches.push(record(controller, Why::Pruned, None)),
-            Event::Accepted { controller, held_ticks, .. } => {
-                self.switches.push(record(controller, Why::Accepted, Some(held_ticks)))
+            Event::Pruned { controller, .. } => {
+                self.switches.push(record(controller, Why::Pruned, None))
             }
+            Event::Accepted {
+                controller,
+                held_ticks,
+                ..
+            } => self
+                .switches
+                .push(record(controller, Why::Accepted, Some(held_ticks))),
             Event::Rejected { .. } => {}
         }
     }
@@ -148,19 +179,37 @@ impl Tracker {
         }
     }
 
-    fn finish(self, scenario: &Scenario, algorithm: Algorithm, final_active: usize, ticks: u64) -> Summary {
+    fn finish(
+        self,
+        scenario: &Scenario,
+        algorithm: Algorithm,
+        final_active: usize,
+        ticks: u64,
+    ) -> Summary {
         let fault = scenario.fault.map(|f| {
             let mode = &scenario.plant.modes[f.mode];
             let n = &scenario.plant.nominal;
             let mut value = serde_json::Map::new();
-            for (name, faulty, nominal) in [("b", f.params.b, n.b), ("k", f.params.k, n.k), ("c", f.params.c, n.c)] {
+            for (name, faulty, nominal) in [
+                ("b", f.params.b, n.b),
+                ("k", f.params.k, n.k),
+                ("c", f.params.c, n.c),
+            ] {
                 if faulty != nominal {
                     value.insert(name.into(), faulty.into());
                 }
             }
-            FaultSummary { mode: f.mode + 1, name: mode.name.clone(), value, onset_s: f.onset_s }
+            FaultSummary {
+                mode: f.mode + 1,
+                name: mode.name.clone(),
+                value,
+                onset_s: f.onset_s,
+            }
         });
-        let expected = scenario.fault.map(|f| f.mode).unwrap_or(scenario.bank.healthy);
+        let expected = scenario
+            .fault
+            .map(|f| f.mode)
+            .unwrap_or(scenario.bank.healthy);
         Summary {
             scenario: scenario.name.clone(),
             algorithm: match algorithm {

@@ -76,7 +76,16 @@ pub fn csv_header(m: usize) -> String {
 /// One CSV line (floats in shortest round-trip form; the active controller 1-based).
 pub fn csv_line(row: &Row, m: usize, out: &mut String) {
     out.clear();
-    let _ = write!(out, "{},{},{},{},{},{}", row.time_s, row.x[0], row.x[1], row.x[2], row.x[3], row.active + 1);
+    let _ = write!(
+        out,
+        "{},{},{},{},{},{}",
+        row.time_s,
+        row.x[0],
+        row.x[1],
+        row.x[2],
+        row.x[3],
+        row.active + 1
+    );
     for v in &row.v[..m] {
         let _ = write!(out, ",{v}");
     }

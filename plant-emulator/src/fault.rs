@@ -74,15 +74,21 @@ impl FaultSpec {
             |name: &str, abs: Option<f64>, scale: Option<f64>, nominal: f64, iv: [f64; 2]| {
                 let v = match (abs, scale) {
                     (Some(_), Some(_)) => {
-                        return Err(format!("give either `{name}` or `{name}_scale`, not both"));
+                        return Err(format!(
+                            "{name}_scale: give either `{name}` or `{name}_scale`, not both"
+                        ));
                     }
                     (Some(v), None) => v,
                     (None, Some(s)) => s * nominal,
                     (None, None) => 0.5 * (iv[0] + iv[1]),
                 };
                 if !v.is_finite() || !interval_contains(iv, v) {
+                    let given = match scale {
+                        Some(s) => format!("{name}_scale = {s} gives {name} = {v}, which"),
+                        None => format!("{name} = {v}"),
+                    };
                     return Err(format!(
-                        "{name} = {v} is outside mode {} (`{}`): {name} in [{}, {}]",
+                        "{given} is outside mode {} (`{}`): {name} in [{}, {}]",
                         self.mode, spec.name, iv[0], iv[1]
                     ));
                 }

@@ -73,15 +73,37 @@ impl Why {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
     /// Law (6) fired for the active controller.
-    Detected { controller: usize, v: f64, threshold: f64 },
+    Detected {
+        controller: usize,
+        v: f64,
+        threshold: f64,
+    },
     /// A candidate was applied (`dwell_ticks: None` = no dwell limit).
-    Switched { to: usize, why: Why, step: usize, dwell_ticks: Option<u64> },
+    Switched {
+        to: usize,
+        why: Why,
+        step: usize,
+        dwell_ticks: Option<u64>,
+    },
     /// The dwell of `controller` ended with V above its own bound (4): it is removed from M*.
-    Rejected { controller: usize, v: f64, bound: f64 },
+    Rejected {
+        controller: usize,
+        v: f64,
+        bound: f64,
+    },
     /// Algorithm 2: `controller` removed from M* by (16) without being applied.
-    Pruned { controller: usize, v: f64, bound: f64 },
+    Pruned {
+        controller: usize,
+        v: f64,
+        bound: f64,
+    },
     /// The dwell of `controller` ended with V within its bound: it is kept for good.
-    Accepted { controller: usize, v: f64, bound: f64, held_ticks: u64 },
+    Accepted {
+        controller: usize,
+        v: f64,
+        bound: f64,
+        held_ticks: u64,
+    },
 }
 
 /// Most events one tick can produce: a rejection, up to M - 2 prunings and a switch.
@@ -91,9 +113,18 @@ pub const MAX_EVENTS: usize = MAX_CONTROLLERS + 2;
 #[derive(Debug, Clone, PartialEq)]
 pub enum SupervisorError {
     /// The shortest dwell the bank can require is shorter than one tick.
-    DwellBelowTick { dwell_s: f64, step: usize, controller: String, rate_hz: f64, min_rate_hz: f64 },
+    DwellBelowTick {
+        dwell_s: f64,
+        step: usize,
+        controller: String,
+        rate_hz: f64,
+        min_rate_hz: f64,
+    },
     BadRate(f64),
-    InitialOutOfRange { initial: usize, controllers: usize },
+    InitialOutOfRange {
+        initial: usize,
+        controllers: usize,
+    },
     Parameters(dwell::DwellError),
     BadWeight(f64),
 }
@@ -177,7 +208,10 @@ impl Supervisor {
             return Err(SupervisorError::BadRate(cfg.rate_hz));
         }
         if cfg.initial >= m {
-            return Err(SupervisorError::InitialOutOfRange { initial: cfg.initial, controllers: m });
+            return Err(SupervisorError::InitialOutOfRange {
+                initial: cfg.initial,
+                controllers: m,
+            });
         }
         if !(cfg.cost_input_weight >= 0.0 && cfg.cost_input_weight.is_finite()) {
             return Err(SupervisorError::BadWeight(cfg.cost_input_weight));
@@ -188,7 +222,10 @@ impl Supervisor {
             .iter()
             .enumerate()
             .map(|(i, c)| (i, c.certificate.growth))
-            .fold((0, f64::NEG_INFINITY), |acc, (i, g)| if g > acc.1 { (i, g) } else { acc });
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |acc, (i, g)| if g > acc.1 { (i, g) } else { acc },
+            );
         if let Some((tau, step)) = dwell::shortest_dwell(m, bank.beta, bank.chi, max_growth) {
             if (tau / dt).floor() < 1.0 {
                 return Err(SupervisorError::DwellBelowTick {
@@ -201,7 +238,14 @@ impl Supervisor {
             }
         }
         let mut h = [Matrix4::zeros(); MAX_CONTROLLERS];
-        let zero = Certificate { decay: 1.0, growth: 1.0, prune: 1.0, gamma: 0.0, gamma_growth: 0.0, gamma_prune: 0.0 };
+        let zero = Certificate {
+            decay: 1.0,
+            growth: 1.0,
+            prune: 1.0,
+            gamma: 0.0,
+            gamma_growth: 0.0,
+            gamma_prune: 0.0,
+        };
         let mut certs = [zero; MAX_CONTROLLERS];
         for (i, c) in bank.controllers.iter().enumerate() {
             h[i] = c.h;
@@ -231,7 +275,11 @@ impl Supervisor {
             sum: 0.0,
             activated_at: 0,
             rng,
-            events: [Event::Detected { controller: 0, v: 0.0, threshold: 0.0 }; MAX_EVENTS],
+            events: [Event::Detected {
+                controller: 0,
+                v: 0.0,
+                threshold: 0.0,
+            }; MAX_EVENTS],
             n_events: 0,
         })
     }
@@ -264,39 +312,79 @@ impl Supervisor {
         matches!(self.phase, Phase::Dwell { .. })
     }
 
-    /// One tick: `x` is the state sample, `candidates[i] = u_i(x)` for every controller.
-    pub fn step(&mut self, x: &Vector4<f64>, candidates: &[f64]) -> Decision<'_> {
+    /// One tick: `x` is the state sample `x_k`; returns the controller for `[t_k, t_k+1)`.
+    ///
+    /// The cost `J_i(t_k)` used by the policies covers the samples before this one (see
+    /// [`Supervisor::add_cost_sample`]), so a decision at `t_k` needs only `x_k`.
+    pub fn step(&mut self, x: &Vector4<f64>) -> Decision<'_> {
         let mut v = [0.0; MAX_CONTROLLERS];
         for (vi, h) in v.iter_mut().zip(&self.h).take(self.m) {
             *vi = x.dot(&(h * x));
         }
-        self.step_values(&v[..self.m], x.norm_squared(), candidates)
+        self.step_values(&v[..self.m])
     }
 
-    /// One tick from precomputed `V_i(x_k)` (`values`) and `|x_k|^2`: the core of
-    /// [`Supervisor::step`], public so the algorithms can be driven by scripted V sequences.
-    pub fn step_values(&mut self, values: &[f64], x_norm2: f64, candidates: &[f64]) -> Decision<'_> {
+    /// Adds sample k's contribution `dt (|x_k|^2 + w u_i(x_k)^2)` to every `J_i` (Remark 4),
+    /// once the candidate torques `u_i(x_k)` are known: `J_i(t_k+1) = int_0^{t_k+1}` on the
+    /// tick grid (rectangle rule with the sample held over its tick).
+    pub fn add_cost_sample(&mut self, x_norm2: f64, candidates: &[f64]) {
         debug_assert_eq!(candidates.len(), self.m);
+        for (j, u) in self.cost.iter_mut().zip(candidates) {
+            *j += self.dt * (x_norm2 + self.cfg.cost_input_weight * u * u);
+        }
+    }
+
+    /// [`Supervisor::step`] then [`Supervisor::add_cost_sample`] for the same sample: one whole
+    /// tick when the candidate torques `u_i(x_k)` are at hand (the simulator, benchmarks).
+    pub fn tick(&mut self, x: &Vector4<f64>, candidates: &[f64]) -> Decision<'_> {
+        self.step(x);
+        self.add_cost_sample(x.norm_squared(), candidates);
+        self.decision()
+    }
+
+    /// [`Supervisor::tick`] from precomputed `V_i(x_k)` and `|x_k|^2`.
+    pub fn tick_values(
+        &mut self,
+        values: &[f64],
+        x_norm2: f64,
+        candidates: &[f64],
+    ) -> Decision<'_> {
+        self.step_values(values);
+        self.add_cost_sample(x_norm2, candidates);
+        self.decision()
+    }
+
+    /// One tick from precomputed `V_i(x_k)`: the core of [`Supervisor::step`], public so the
+    /// algorithms can be driven by scripted V sequences.
+    pub fn step_values(&mut self, values: &[f64]) -> Decision<'_> {
         debug_assert_eq!(values.len(), self.m);
         let k = self.tick;
         self.tick += 1;
         self.n_events = 0;
         self.v[..self.m].copy_from_slice(&values[..self.m]);
-        for (i, u) in candidates.iter().enumerate().take(self.m) {
-            self.cost[i] += self.dt * (x_norm2 + self.cfg.cost_input_weight * u * u);
-        }
         if k == 0 {
             self.v_start = self.v;
             self.activated_at = 0;
             self.detector.restart(self.v[self.active]);
             return self.decision();
         }
-        let alarm = self.detector.check(self.v[self.active], &self.certs[self.active]);
+        let alarm = self
+            .detector
+            .check(self.v[self.active], &self.certs[self.active]);
         match self.phase {
             Phase::Monitoring => {
                 if let Some(a) = alarm {
-                    self.push(Event::Detected { controller: self.active, v: a.v, threshold: a.threshold });
-                    self.mstar = self.all() & !if self.cfg.keep_current { 0 } else { 1 << self.active };
+                    self.push(Event::Detected {
+                        controller: self.active,
+                        v: a.v,
+                        threshold: a.threshold,
+                    });
+                    self.mstar = self.all()
+                        & !if self.cfg.keep_current {
+                            0
+                        } else {
+                            1 << self.active
+                        };
                     self.s = 0;
                     self.sum = 0.0;
                     self.next_candidate(k, Why::Detected, 0.0);
@@ -312,7 +400,10 @@ impl Supervisor {
     }
 
     fn decision(&self) -> Decision<'_> {
-        Decision { active: self.active, events: &self.events[..self.n_events] }
+        Decision {
+            active: self.active,
+            events: &self.events[..self.n_events],
+        }
     }
 
     fn all(&self) -> u32 {
@@ -333,11 +424,20 @@ impl Supervisor {
         let bound = self.certs[sigma].matched_bound(self.v_start[sigma], held);
         let v = self.v[sigma];
         if v <= bound {
-            self.push(Event::Accepted { controller: sigma, v, bound, held_ticks: ticks });
+            self.push(Event::Accepted {
+                controller: sigma,
+                v,
+                bound,
+                held_ticks: ticks,
+            });
             self.phase = Phase::Monitoring;
             return;
         }
-        self.push(Event::Rejected { controller: sigma, v, bound });
+        self.push(Event::Rejected {
+            controller: sigma,
+            v,
+            bound,
+        });
         self.mstar &= !(1 << sigma);
         // S_s = g_s (1 + S_{s-1}) with the realized gain of the dwell just ended.
         self.sum = self.certs[sigma].growth_gain(held) * (1.0 + self.sum);
@@ -348,7 +448,8 @@ impl Supervisor {
     /// Step 3: choose i* by the policy (13)/(15); Algorithm 2 prunes by (16) first.
     fn next_candidate(&mut self, k: u64, why: Why, since_last: f64) {
         loop {
-            let Some(i) = policy::choose(&self.cfg.policy, self.mstar, &self.cost, &mut self.rng) else {
+            let Some(i) = policy::choose(&self.cfg.policy, self.mstar, &self.cost, &mut self.rng)
+            else {
                 // M* empty (only possible with keep_current off and M* exhausted by pruning
                 // guards below): keep the current controller.
                 self.phase = Phase::Monitoring;
@@ -358,7 +459,11 @@ impl Supervisor {
             if self.cfg.algorithm == Algorithm::Two && why == Why::DwellExpired && !last {
                 let bound = self.certs[i].prune_bound(self.v_start[i], since_last);
                 if self.v[i] > bound {
-                    self.push(Event::Pruned { controller: i, v: self.v[i], bound });
+                    self.push(Event::Pruned {
+                        controller: i,
+                        v: self.v[i],
+                        bound,
+                    });
                     self.mstar &= !(1 << i);
                     continue;
                 }
@@ -373,15 +478,31 @@ impl Supervisor {
         self.activated_at = k;
         self.v_start = self.v;
         self.detector.restart(self.v[i]);
-        let budget = if why == Why::LastCandidate { None } else { dwell::budget(self.m, self.beta, self.chi, self.s) };
+        let budget = if why == Why::LastCandidate {
+            None
+        } else {
+            dwell::budget(self.m, self.beta, self.chi, self.s)
+        };
         let dwell_ticks = budget.map(|b| {
             let tau = dwell::longest_dwell(b, self.sum, self.certs[i].growth);
             let ticks = (tau / self.dt).floor();
-            debug_assert!(ticks >= 1.0, "construction guarantees a dwell of at least one tick");
+            debug_assert!(
+                ticks >= 1.0,
+                "construction guarantees a dwell of at least one tick"
+            );
             (ticks as u64).max(1)
         });
-        let why = if dwell_ticks.is_none() { Why::LastCandidate } else { why };
-        self.push(Event::Switched { to: i, why, step: self.s, dwell_ticks });
+        let why = if dwell_ticks.is_none() {
+            Why::LastCandidate
+        } else {
+            why
+        };
+        self.push(Event::Switched {
+            to: i,
+            why,
+            step: self.s,
+            dwell_ticks,
+        });
         self.phase = match dwell_ticks {
             Some(ticks) => Phase::Dwell { ticks },
             None => Phase::Monitoring,

@@ -68,7 +68,14 @@ mod tests {
     use super::*;
 
     fn cert() -> Certificate {
-        Certificate { decay: 2.0, growth: 3.0, prune: 1.0, gamma: 0.1, gamma_growth: 0.2, gamma_prune: 0.3 }
+        Certificate {
+            decay: 2.0,
+            growth: 3.0,
+            prune: 1.0,
+            gamma: 0.1,
+            gamma_growth: 0.2,
+            gamma_prune: 0.3,
+        }
     }
 
     #[test]

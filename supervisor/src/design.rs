@@ -60,7 +60,14 @@ impl DesignSettings {
     /// Checks the settings; the error names the key.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.method != Self::METHOD {
-            return Err(("method", format!("unknown design method `{}`; expected `{}`", self.method, Self::METHOD)));
+            return Err((
+                "method",
+                format!(
+                    "unknown design method `{}`; expected `{}`",
+                    self.method,
+                    Self::METHOD
+                ),
+            ));
         }
         if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
             return Err(("alpha", format!("must be >= 0, got {}", self.alpha)));
@@ -72,10 +79,16 @@ impl DesignSettings {
             return Err(("r", format!("must be > 0, got {}", self.r)));
         }
         if !(self.disturbance_split > 0.0 && self.disturbance_split < 1.0) {
-            return Err(("disturbance_split", format!("must be in (0, 1), got {}", self.disturbance_split)));
+            return Err((
+                "disturbance_split",
+                format!("must be in (0, 1), got {}", self.disturbance_split),
+            ));
         }
         if !(self.growth_floor > 0.0 && self.growth_floor.is_finite()) {
-            return Err(("growth_floor", format!("must be > 0, got {}", self.growth_floor)));
+            return Err((
+                "growth_floor",
+                format!("must be > 0, got {}", self.growth_floor),
+            ));
         }
         Ok(())
     }
@@ -84,12 +97,21 @@ impl DesignSettings {
 /// Why a design failed.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DesignError {
-    Settings { key: &'static str, message: String },
+    Settings {
+        key: &'static str,
+        message: String,
+    },
     TooManyModes(usize),
     /// The Riccati equation of a mode has no stabilizing solution.
-    Riccati { mode: String },
+    Riccati {
+        mode: String,
+    },
     /// A controller's V does not decay over its own mode's box (rate >= 0).
-    NotCertified { controller: String, mode: String, rate: f64 },
+    NotCertified {
+        controller: String,
+        mode: String,
+        rate: f64,
+    },
     Beta(dwell::DwellError),
 }
 
@@ -113,7 +135,12 @@ impl std::error::Error for DesignError {}
 
 /// Worst-case rate of `V = x'Hx` along `x' = (A(p, s) - B(p) K) x` over the vertices `ps` and
 /// the sector ends.
-fn worst_rate(plant: &PlantConfig, ps: &[Params], gain: &nalgebra::RowVector4<f64>, h: &Matrix4<f64>) -> f64 {
+fn worst_rate(
+    plant: &PlantConfig,
+    ps: &[Params],
+    gain: &nalgebra::RowVector4<f64>,
+    h: &Matrix4<f64>,
+) -> f64 {
     let mut worst = f64::NEG_INFINITY;
     for p in ps {
         for s in [plant.sector_min, 1.0] {
@@ -126,8 +153,14 @@ fn worst_rate(plant: &PlantConfig, ps: &[Params], gain: &nalgebra::RowVector4<f6
 
 /// Designs the bank for every mode of the plant file. Deterministic: the same inputs give
 /// the same bank, bit for bit, on the same platform.
-pub fn design(plant: &PlantConfig, plant_label: &str, settings: &DesignSettings) -> Result<Bank, DesignError> {
-    settings.validate().map_err(|(key, message)| DesignError::Settings { key, message })?;
+pub fn design(
+    plant: &PlantConfig,
+    plant_label: &str,
+    settings: &DesignSettings,
+) -> Result<Bank, DesignError> {
+    settings
+        .validate()
+        .map_err(|(key, message)| DesignError::Settings { key, message })?;
     let m = plant.modes.len();
     if m > MAX_CONTROLLERS {
         return Err(DesignError::TooManyModes(m));
@@ -135,22 +168,37 @@ pub fn design(plant: &PlantConfig, plant_label: &str, settings: &DesignSettings)
     dwell::check_parameters(m, settings.beta, 1.0).map_err(DesignError::Beta)?;
     let q = Matrix4::from_diagonal(&Vector4::from(settings.q));
     let shift = Matrix4::identity() * settings.alpha;
-    let vertices: Vec<Vec<Params>> = plant.modes.iter().map(|mode| mode.vertices(&plant.nominal)).collect();
+    let vertices: Vec<Vec<Params>> = plant
+        .modes
+        .iter()
+        .map(|mode| mode.vertices(&plant.nominal))
+        .collect();
 
     let mut laws = Vec::with_capacity(m);
     for mode in &plant.modes {
         let (a, b) = model::linear(&mode.center(&plant.nominal), plant.spring_sign, 1.0);
-        let p = linalg::care(&(a + shift), &b, &q, settings.r).ok_or_else(|| DesignError::Riccati { mode: mode.name.clone() })?;
+        let p =
+            linalg::care(&(a + shift), &b, &q, settings.r).ok_or_else(|| DesignError::Riccati {
+                mode: mode.name.clone(),
+            })?;
         let gain = b.transpose() * p / settings.r;
         laws.push((gain, p));
     }
 
     // rates[i][j]: V_i under u_i in mode j.  cross[i][j]: V_i in mode i under u_j.
     let rates: Vec<Vec<f64>> = (0..m)
-        .map(|i| (0..m).map(|j| worst_rate(plant, &vertices[j], &laws[i].0, &laws[i].1)).collect())
+        .map(|i| {
+            (0..m)
+                .map(|j| worst_rate(plant, &vertices[j], &laws[i].0, &laws[i].1))
+                .collect()
+        })
         .collect();
     let cross: Vec<Vec<f64>> = (0..m)
-        .map(|i| (0..m).map(|j| worst_rate(plant, &vertices[i], &laws[j].0, &laws[i].1)).collect())
+        .map(|i| {
+            (0..m)
+                .map(|j| worst_rate(plant, &vertices[i], &laws[j].0, &laws[i].1))
+                .collect()
+        })
         .collect();
 
     let dbar2 = plant.dbar * plant.dbar;
@@ -159,13 +207,23 @@ pub fn design(plant: &PlantConfig, plant_label: &str, settings: &DesignSettings)
         let name = format!("u{}", i + 1);
         let own = rates[i][i];
         if own >= 0.0 {
-            return Err(DesignError::NotCertified { controller: name, mode: plant.modes[i].name.clone(), rate: own });
+            return Err(DesignError::NotCertified {
+                controller: name,
+                mode: plant.modes[i].name.clone(),
+                rate: own,
+            });
         }
         let (gain, h) = laws[i];
         let eps = settings.disturbance_split * -own;
         let decay = -own - eps;
         let h44 = h[(3, 3)];
-        let others = |row: &[f64]| row.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, r)| *r).fold(f64::NEG_INFINITY, f64::max);
+        let others = |row: &[f64]| {
+            row.iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, r)| *r)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
         let growth = (others(&rates[i]) + eps).max(settings.growth_floor);
         let prune = (others(&cross[i]) + eps).max(settings.growth_floor);
         let certificate = Certificate {

@@ -48,7 +48,14 @@ impl Detector {
             Reference::Activation => 1,
             Reference::Sliding { window_ticks } => window_ticks.max(1) + 1,
         };
-        Detector { reference, dt, v_activation: 0.0, age: 0, ring: vec![0.0; len].into_boxed_slice(), threshold: f64::INFINITY }
+        Detector {
+            reference,
+            dt,
+            v_activation: 0.0,
+            age: 0,
+            ring: vec![0.0; len].into_boxed_slice(),
+            threshold: f64::INFINITY,
+        }
     }
 
     /// Restarts the reference at a switch: `v` is the new controller's V at its activation tick.
@@ -82,7 +89,10 @@ impl Detector {
             }
         };
         self.threshold = cert.matched_bound(v_ref, lag as f64 * self.dt);
-        (v > self.threshold).then_some(Alarm { v, threshold: self.threshold })
+        (v > self.threshold).then_some(Alarm {
+            v,
+            threshold: self.threshold,
+        })
     }
 }
 
@@ -91,12 +101,22 @@ mod tests {
     use super::*;
 
     fn cert() -> Certificate {
-        Certificate { decay: 1.0, growth: 1.0, prune: 1.0, gamma: 0.01, gamma_growth: 0.0, gamma_prune: 0.0 }
+        Certificate {
+            decay: 1.0,
+            growth: 1.0,
+            prune: 1.0,
+            gamma: 0.01,
+            gamma_growth: 0.0,
+            gamma_prune: 0.0,
+        }
     }
 
     #[test]
     fn decay_faster_than_certified_never_alarms() {
-        for reference in [Reference::Activation, Reference::Sliding { window_ticks: 50 }] {
+        for reference in [
+            Reference::Activation,
+            Reference::Sliding { window_ticks: 50 },
+        ] {
             let mut d = Detector::new(reference, 1e-3);
             d.restart(1.0);
             for k in 1..5000 {
@@ -119,10 +139,17 @@ mod tests {
     fn sliding_reference_catches_a_slowed_decay_that_activation_misses_for_long() {
         // V decays at 3/s for 1 s, then at 0.5/s (slower than the certified 1/s). The bound from
         // activation stays above V until t ~ 5 s; the sliding bound follows V and fires at once.
-        let cert = Certificate { gamma: 1e-4, ..cert() };
+        let cert = Certificate {
+            gamma: 1e-4,
+            ..cert()
+        };
         let v_of = |k: usize| {
             let t = k as f64 * 1e-3;
-            if t < 1.0 { (-3.0 * t).exp() } else { (-3.0f64).exp() * (-0.5 * (t - 1.0)).exp() }
+            if t < 1.0 {
+                (-3.0 * t).exp()
+            } else {
+                (-3.0f64).exp() * (-0.5 * (t - 1.0)).exp()
+            }
         };
         let run = |reference| {
             let mut d = Detector::new(reference, 1e-3);

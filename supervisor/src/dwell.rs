@@ -72,11 +72,11 @@ pub fn check_parameters(m: usize, beta: f64, chi: f64) -> Result<(), DwellError>
     if m < 3 {
         return Err(DwellError::TooFewControllers(m));
     }
-    if !(chi >= 1.0) {
+    if chi.is_nan() || chi < 1.0 {
         return Err(DwellError::ChiBelowOne(chi));
     }
     let bound = beta_lower_bound(m, chi);
-    if !(beta > bound) || !beta.is_finite() {
+    if !beta.is_finite() || beta <= bound {
         return Err(DwellError::BetaInadmissible { beta, bound });
     }
     Ok(())
@@ -146,9 +146,16 @@ pub fn plan(m: usize, beta: f64, chi: f64, rates: &[f64], start: f64) -> Result<
         return Err(DwellError::NoCandidates);
     }
     if rates.len() > m - 1 {
-        return Err(DwellError::TooManyCandidates { given: rates.len(), max: m - 1 });
+        return Err(DwellError::TooManyCandidates {
+            given: rates.len(),
+            max: m - 1,
+        });
     }
-    if let Some((index, &rate)) = rates.iter().enumerate().find(|(_, r)| !(r.is_finite() && **r > 0.0)) {
+    if let Some((index, &rate)) = rates
+        .iter()
+        .enumerate()
+        .find(|(_, r)| !(r.is_finite() && **r > 0.0))
+    {
         return Err(DwellError::BadRate { index, rate });
     }
     let mut steps = Vec::with_capacity(rates.len());
@@ -157,7 +164,13 @@ pub fn plan(m: usize, beta: f64, chi: f64, rates: &[f64], start: f64) -> Result<
     for (s, &rate) in rates.iter().enumerate() {
         let b = budget(m, beta, chi, s);
         let dwell = b.map(|b| longest_dwell(b, sum, rate));
-        steps.push(PlanStep { step: s, rate, budget: b, dwell, start: t });
+        steps.push(PlanStep {
+            step: s,
+            rate,
+            budget: b,
+            dwell,
+            start: t,
+        });
         match dwell {
             Some(tau) => {
                 sum = (rate * tau).exp() * (1.0 + sum);
@@ -166,7 +179,10 @@ pub fn plan(m: usize, beta: f64, chi: f64, rates: &[f64], start: f64) -> Result<
             None => break,
         }
     }
-    Ok(Plan { steps, final_start: t })
+    Ok(Plan {
+        steps,
+        final_start: t,
+    })
 }
 
 #[cfg(test)]
@@ -217,12 +233,33 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_rejected_with_their_values() {
-        assert_eq!(plan(2, 6.5, 1.0, &[1.0], 0.0), Err(DwellError::TooFewControllers(2)));
-        assert_eq!(plan(5, 6.0, 1.0, &[1.0], 0.0), Err(DwellError::BetaInadmissible { beta: 6.0, bound: 6.0 }));
+        assert_eq!(
+            plan(2, 6.5, 1.0, &[1.0], 0.0),
+            Err(DwellError::TooFewControllers(2))
+        );
+        assert_eq!(
+            plan(5, 6.0, 1.0, &[1.0], 0.0),
+            Err(DwellError::BetaInadmissible {
+                beta: 6.0,
+                bound: 6.0
+            })
+        );
         assert_eq!(plan(5, 6.5, 1.0, &[], 0.0), Err(DwellError::NoCandidates));
-        assert_eq!(plan(5, 6.5, 1.0, &[1.0, -2.0], 0.0), Err(DwellError::BadRate { index: 1, rate: -2.0 }));
-        assert_eq!(plan(5, 6.5, 0.5, &[1.0], 0.0), Err(DwellError::ChiBelowOne(0.5)));
-        assert!(matches!(plan(5, 6.5, 1.0, &[1.0; 5], 0.0), Err(DwellError::TooManyCandidates { .. })));
+        assert_eq!(
+            plan(5, 6.5, 1.0, &[1.0, -2.0], 0.0),
+            Err(DwellError::BadRate {
+                index: 1,
+                rate: -2.0
+            })
+        );
+        assert_eq!(
+            plan(5, 6.5, 0.5, &[1.0], 0.0),
+            Err(DwellError::ChiBelowOne(0.5))
+        );
+        assert!(matches!(
+            plan(5, 6.5, 1.0, &[1.0; 5], 0.0),
+            Err(DwellError::TooManyCandidates { .. })
+        ));
     }
 
     #[test]

@@ -34,7 +34,11 @@ pub fn care(a: &M4, b: &Vector4<f64>, q: &M4, r: f64) -> Option<M4> {
     for _ in 0..100 {
         let inv = z.try_inverse()?;
         let det = z.determinant().abs();
-        let c = if det.is_finite() && det > 0.0 { det.powf(-1.0 / 8.0) } else { 1.0 };
+        let c = if det.is_finite() && det > 0.0 {
+            det.powf(-1.0 / 8.0)
+        } else {
+            1.0
+        };
         let next = (z * c + inv / c) * 0.5;
         let done = (next - z).norm() <= 1e-13 * next.norm();
         z = next;
@@ -99,14 +103,14 @@ mod tests {
 
     fn a_test() -> M4 {
         M4::new(
-            0.0, 1.0, 0.0, 0.0, -48.6, -1.25, 48.6, 0.0, 0.0, 0.0, 0.0, 1.0, 1.95, 0.0, -2.28,
-            0.0,
+            0.0, 1.0, 0.0, 0.0, -48.6, -1.25, 48.6, 0.0, 0.0, 0.0, 0.0, 1.0, 1.95, 0.0, -2.28, 0.0,
         )
     }
 
     #[test]
     fn lyapunov_satisfies_its_equation() {
-        let a = a_test() - Vector4::new(0.0, 21.6, 0.0, 0.0) * nalgebra::RowVector4::new(1.0, 0.5, 1.0, 0.5);
+        let a = a_test()
+            - Vector4::new(0.0, 21.6, 0.0, 0.0) * nalgebra::RowVector4::new(1.0, 0.5, 1.0, 0.5);
         let q = M4::identity();
         let x = lyapunov(&a, &q).unwrap();
         let res = a.transpose() * x + x * a + q;
@@ -120,7 +124,12 @@ mod tests {
         let b = Vector4::new(1.0, 0.0, 0.0, 0.0);
         let p = care(&a, &b, &M4::identity(), 2.0).unwrap();
         let expected = 2.0 * (1.0 + (1.0f64 + 0.5).sqrt());
-        assert!((p[(0, 0)] - expected).abs() < 1e-9, "{} vs {}", p[(0, 0)], expected);
+        assert!(
+            (p[(0, 0)] - expected).abs() < 1e-9,
+            "{} vs {}",
+            p[(0, 0)],
+            expected
+        );
         assert!((p[(1, 1)] - 0.5).abs() < 1e-9);
     }
 

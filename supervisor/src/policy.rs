@@ -12,7 +12,9 @@ pub enum Policy {
     /// `argmin J_i`.
     Optimistic,
     /// Most likely fault mode first, from prior probabilities (indexed by controller).
-    Probability { priors: [f64; crate::bank::MAX_CONTROLLERS] },
+    Probability {
+        priors: [f64; crate::bank::MAX_CONTROLLERS],
+    },
     /// Uniform over M*, from a seeded generator (splitmix64): reproducible.
     Random { seed: u64 },
 }
@@ -63,7 +65,10 @@ mod tests {
         let cost = [5.0, 9.0, 1.0, 7.0];
         let mut rng = 0;
         let mstar = 0b1101; // {0, 2, 3}
-        assert_eq!(choose(&Policy::Pessimistic, mstar, &cost, &mut rng), Some(3));
+        assert_eq!(
+            choose(&Policy::Pessimistic, mstar, &cost, &mut rng),
+            Some(3)
+        );
         assert_eq!(choose(&Policy::Optimistic, mstar, &cost, &mut rng), Some(2));
         assert_eq!(choose(&Policy::Pessimistic, 0, &cost, &mut rng), None);
     }
@@ -72,8 +77,14 @@ mod tests {
     fn ties_go_to_the_lowest_index() {
         let cost = [1.0; 4];
         let mut rng = 0;
-        assert_eq!(choose(&Policy::Pessimistic, 0b1110, &cost, &mut rng), Some(1));
-        assert_eq!(choose(&Policy::Optimistic, 0b1100, &cost, &mut rng), Some(2));
+        assert_eq!(
+            choose(&Policy::Pessimistic, 0b1110, &cost, &mut rng),
+            Some(1)
+        );
+        assert_eq!(
+            choose(&Policy::Optimistic, 0b1100, &cost, &mut rng),
+            Some(2)
+        );
     }
 
     #[test]
@@ -90,7 +101,11 @@ mod tests {
     fn random_policy_is_reproducible_and_stays_in_mstar() {
         let draw = |seed: u64| {
             let mut rng = seed;
-            (0..64).map(|_| choose(&Policy::Random { seed }, 0b1011_0110, &[0.0; 8], &mut rng).unwrap()).collect::<Vec<_>>()
+            (0..64)
+                .map(|_| {
+                    choose(&Policy::Random { seed }, 0b1011_0110, &[0.0; 8], &mut rng).unwrap()
+                })
+                .collect::<Vec<_>>()
         };
         assert_eq!(draw(7), draw(7));
         assert_ne!(draw(7), draw(8));

@@ -3,7 +3,10 @@
 
 use nalgebra::{Matrix4, RowVector4};
 use supervisor::design::DesignSettings;
-use supervisor::{dwell, Algorithm, Bank, Certificate, Controller, Event, Policy, Reference, Supervisor, SupervisorConfig, Why};
+use supervisor::{
+    dwell, Algorithm, Bank, Certificate, Controller, Event, Policy, Reference, Supervisor,
+    SupervisorConfig, Why,
+};
 
 const RATE: f64 = 1000.0;
 const DT: f64 = 1.0 / RATE;
@@ -17,7 +20,14 @@ fn paper_bank() -> Bank {
             mode: format!("mode{}", i + 1),
             gain: RowVector4::zeros(),
             h: Matrix4::identity(),
-            certificate: Certificate { decay: 1.0, growth: growth[i], prune: 2.0, gamma: 0.0, gamma_growth: 0.0, gamma_prune: 0.0 },
+            certificate: Certificate {
+                decay: 1.0,
+                growth: growth[i],
+                prune: 2.0,
+                gamma: 0.0,
+                gamma_growth: 0.0,
+                gamma_prune: 0.0,
+            },
             rates: vec![0.0; 5],
             prune_rates: vec![0.0; 5],
         })
@@ -65,15 +75,20 @@ struct At {
 }
 
 /// Runs `ticks` ticks with V given by `script(tick, active)`.
-fn drive(sup: &mut Supervisor, ticks: u64, mut script: impl FnMut(u64, usize, &mut [f64; 5])) -> Vec<At> {
+fn drive(
+    sup: &mut Supervisor,
+    ticks: u64,
+    mut script: impl FnMut(u64, usize, &mut [f64; 5]),
+) -> Vec<At> {
     let mut log = Vec::new();
     let mut active = sup.active();
     for k in 0..ticks {
         let mut v = [1.0; 5];
         script(k, active, &mut v);
-        let d = sup.step_values(&v, 1.0, &TORQUES);
+        let d = sup.step_values(&v);
         active = d.active;
         log.extend(d.events.iter().map(|&event| At { tick: k, event }));
+        sup.add_cost_sample(1.0, &TORQUES);
     }
     log
 }
@@ -81,7 +96,12 @@ fn drive(sup: &mut Supervisor, ticks: u64, mut script: impl FnMut(u64, usize, &m
 fn switches(log: &[At]) -> Vec<(u64, usize, Why, Option<u64>)> {
     log.iter()
         .filter_map(|a| match a.event {
-            Event::Switched { to, why, dwell_ticks, .. } => Some((a.tick, to, why, dwell_ticks)),
+            Event::Switched {
+                to,
+                why,
+                dwell_ticks,
+                ..
+            } => Some((a.tick, to, why, dwell_ticks)),
             _ => None,
         })
         .collect()
@@ -103,7 +123,10 @@ fn fault_at_1000(k: u64, v: &mut [f64; 5]) {
 fn law6_is_silent_while_v_decays_and_fires_once_it_stalls() {
     let mut sup = Supervisor::new(&paper_bank(), config(Algorithm::One)).unwrap();
     let log = drive(&mut sup, 2100, |k, _, v| fault_at_1000(k, v));
-    let first = log.iter().find(|a| matches!(a.event, Event::Detected { .. })).expect("detection");
+    let first = log
+        .iter()
+        .find(|a| matches!(a.event, Event::Detected { .. }))
+        .expect("detection");
     // From activation at tick 0 the bound is e^{-t} V(0) = e^{-t}; V stalls at e^{-2} from
     // t = 1 s, so (6) fires at the first tick with e^{-t} < e^{-2}: t = 2.001 s.
     assert_eq!(first.tick, 2001);
@@ -117,12 +140,19 @@ fn algorithm1_reproduces_the_papers_sequence_and_eq14_dwells_on_the_tick_grid() 
     let log = drive(&mut sup, 3000, |k, _, v| fault_at_1000(k, v));
     let sw = switches(&log);
     let order: Vec<usize> = sw.iter().map(|s| s.1 + 1).collect();
-    assert_eq!(order[..4], [2, 3, 4, 1], "non-repeated pessimistic order u2 -> u3 -> u4 -> u1");
+    assert_eq!(
+        order[..4],
+        [2, 3, 4, 1],
+        "non-repeated pessimistic order u2 -> u3 -> u4 -> u1"
+    );
     assert_eq!(sw[0].2, Why::Detected);
     assert_eq!(sw[1].2, Why::DwellExpired);
     assert_eq!(sw[2].2, Why::DwellExpired);
     assert_eq!(sw[3].2, Why::LastCandidate);
-    assert_eq!(sw[3].3, None, "the last candidate has no dwell limit (s = M - 2)");
+    assert_eq!(
+        sw[3].3, None,
+        "the last candidate has no dwell limit (s = M - 2)"
+    );
 
     // Dwells: floor(tau_s / dt) with S realized from the rounded dwells.
     let m = [6.2893, 18.8439, 1.4031];
@@ -130,17 +160,34 @@ fn algorithm1_reproduces_the_papers_sequence_and_eq14_dwells_on_the_tick_grid() 
     for (s, &rate) in m.iter().enumerate() {
         let expected = ticks_for(s, sum, rate);
         assert_eq!(sw[s].3, Some(expected), "step {s}");
-        assert_eq!(sw[s + 1].0 - sw[s].0, expected, "switching instant of step {}", s + 1);
+        assert_eq!(
+            sw[s + 1].0 - sw[s].0,
+            expected,
+            "switching instant of step {}",
+            s + 1
+        );
         sum = (rate * expected as f64 * DT).exp() * (1.0 + sum);
-        assert!(sum <= dwell::budget(5, 6.5, 1.0, s).unwrap() + 1e-12, "(14) holds at step {s}");
+        assert!(
+            sum <= dwell::budget(5, 6.5, 1.0, s).unwrap() + 1e-12,
+            "(14) holds at step {s}"
+        );
     }
     // Close to the paper's continuous dwells 0.0245 / 0.0020 / 0.3750 s (within one tick).
-    for (got, paper) in sw[..3].iter().map(|s| s.3.unwrap()).zip([0.0245, 0.0020, 0.3750]) {
-        assert!((got as f64 * DT - paper).abs() <= DT + 1e-4, "{got} ticks vs {paper} s");
+    for (got, paper) in sw[..3]
+        .iter()
+        .map(|s| s.3.unwrap())
+        .zip([0.0245, 0.0020, 0.3750])
+    {
+        assert!(
+            (got as f64 * DT - paper).abs() <= DT + 1e-4,
+            "{got} ticks vs {paper} s"
+        );
     }
     // Rejections precede each dwell-expired switch at the same tick.
     for s in &sw[1..4] {
-        assert!(log.iter().any(|a| a.tick == s.0 && matches!(a.event, Event::Rejected { .. })));
+        assert!(log
+            .iter()
+            .any(|a| a.tick == s.0 && matches!(a.event, Event::Rejected { .. })));
     }
 }
 
@@ -158,9 +205,20 @@ fn acceptance_stops_switching_when_the_candidate_decays_as_certified() {
     });
     let sw = switches(&log);
     assert_eq!(sw.iter().map(|s| s.1 + 1).collect::<Vec<_>>(), vec![2, 3]);
-    let accepted: Vec<_> = log.iter().filter(|a| matches!(a.event, Event::Accepted { .. })).collect();
+    let accepted: Vec<_> = log
+        .iter()
+        .filter(|a| matches!(a.event, Event::Accepted { .. }))
+        .collect();
     assert_eq!(accepted.len(), 1);
-    let Event::Accepted { controller, held_ticks, v, bound } = accepted[0].event else { unreachable!() };
+    let Event::Accepted {
+        controller,
+        held_ticks,
+        v,
+        bound,
+    } = accepted[0].event
+    else {
+        unreachable!()
+    };
     assert_eq!(controller, 2);
     assert_eq!(accepted[0].tick, sw[1].0 + held_ticks);
     assert!(v <= bound);
@@ -185,9 +243,22 @@ fn algorithm2_prunes_an_inconsistent_candidate_and_gives_its_step_to_the_next() 
         }
     });
     let sw = switches(&log);
-    let pruned: Vec<_> = log.iter().filter_map(|a| match a.event { Event::Pruned { controller, .. } => Some((a.tick, controller)), _ => None }).collect();
-    assert_eq!(pruned, vec![(sw[1].0, 2)], "u3 pruned at the second switching instant");
-    assert_eq!(sw.iter().map(|s| s.1 + 1).collect::<Vec<_>>()[..3], [2, 4, 1]);
+    let pruned: Vec<_> = log
+        .iter()
+        .filter_map(|a| match a.event {
+            Event::Pruned { controller, .. } => Some((a.tick, controller)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        pruned,
+        vec![(sw[1].0, 2)],
+        "u3 pruned at the second switching instant"
+    );
+    assert_eq!(
+        sw.iter().map(|s| s.1 + 1).collect::<Vec<_>>()[..3],
+        [2, 4, 1]
+    );
     // u4 takes step s = 1: dwell from (17) with u4's rate, ~0.0269 s in the paper.
     let s0 = sw[0].3.unwrap();
     let sum0 = (6.2893 * s0 as f64 * DT).exp();
@@ -207,11 +278,16 @@ fn algorithm2_prunes_an_inconsistent_candidate_and_gives_its_step_to_the_next() 
             v[2] = 10.0;
         }
     });
-    let first_round = |sw: &[(u64, usize, Why, Option<u64>)]| sw.iter().position(|s| s.2 == Why::LastCandidate).unwrap() + 1;
+    let first_round = |sw: &[(u64, usize, Why, Option<u64>)]| {
+        sw.iter().position(|s| s.2 == Why::LastCandidate).unwrap() + 1
+    };
     let sw1 = switches(&log1);
     assert_eq!(first_round(&sw), 3);
     assert_eq!(first_round(&sw1), 4);
-    assert!(sw[2].0 <= sw1[3].0, "the final candidate is reached no later");
+    assert!(
+        sw[2].0 <= sw1[3].0,
+        "the final candidate is reached no later"
+    );
 }
 
 #[test]
@@ -228,8 +304,20 @@ fn algorithm1_never_prunes() {
 
 #[test]
 fn a_round_never_repeats_a_candidate_and_exhausts_mstar_to_the_last_one() {
-    for policy in [Policy::Pessimistic, Policy::Optimistic, Policy::Random { seed: 1 }, Policy::Random { seed: 99 }] {
-        let mut sup = Supervisor::new(&paper_bank(), SupervisorConfig { policy, ..config(Algorithm::One) }).unwrap();
+    for policy in [
+        Policy::Pessimistic,
+        Policy::Optimistic,
+        Policy::Random { seed: 1 },
+        Policy::Random { seed: 99 },
+    ] {
+        let mut sup = Supervisor::new(
+            &paper_bank(),
+            SupervisorConfig {
+                policy,
+                ..config(Algorithm::One)
+            },
+        )
+        .unwrap();
         // Every candidate fails; the fourth one (the last of M*) decays once applied.
         let mut tried: Vec<usize> = Vec::new();
         let mut last_from: Option<u64> = None;
@@ -245,12 +333,25 @@ fn a_round_never_repeats_a_candidate_and_exhausts_mstar_to_the_last_one() {
             }
         });
         let sw = switches(&log);
-        assert_eq!(sw.len(), 4, "{policy:?}: M - 1 candidates, each once, then nothing");
+        assert_eq!(
+            sw.len(),
+            4,
+            "{policy:?}: M - 1 candidates, each once, then nothing"
+        );
         assert_eq!(sw[3].2, Why::LastCandidate, "{policy:?}");
         let mut order: Vec<usize> = sw.iter().map(|s| s.1).collect();
         order.sort();
-        assert_eq!(order, vec![0, 1, 2, 3], "{policy:?}: never the faulty u5, never twice");
-        assert_eq!(log.iter().filter(|a| matches!(a.event, Event::Detected { .. })).count(), 1);
+        assert_eq!(
+            order,
+            vec![0, 1, 2, 3],
+            "{policy:?}: never the faulty u5, never twice"
+        );
+        assert_eq!(
+            log.iter()
+                .filter(|a| matches!(a.event, Event::Detected { .. }))
+                .count(),
+            1
+        );
     }
 }
 
@@ -258,7 +359,11 @@ fn a_round_never_repeats_a_candidate_and_exhausts_mstar_to_the_last_one() {
 fn keep_current_puts_the_active_controller_back_into_mstar() {
     // Section 3.4: under possible false alarms the current mode stays a candidate.
     let bank = paper_bank();
-    let cfg = SupervisorConfig { keep_current: true, policy: Policy::Optimistic, ..config(Algorithm::One) };
+    let cfg = SupervisorConfig {
+        keep_current: true,
+        policy: Policy::Optimistic,
+        ..config(Algorithm::One)
+    };
     let mut sup = Supervisor::new(&bank, cfg).unwrap();
     let log = drive(&mut sup, 2100, |k, _, v| fault_at_1000(k, v));
     // Optimistic = argmin J: u5 (zero torque) is the cheapest, so it is tried first again.
@@ -267,9 +372,23 @@ fn keep_current_puts_the_active_controller_back_into_mstar() {
 
 #[test]
 fn a_dwell_below_one_tick_is_an_error_naming_the_minimum_rate() {
-    let err = Supervisor::new(&paper_bank(), SupervisorConfig { rate_hz: 400.0, ..config(Algorithm::One) }).unwrap_err();
+    let err = Supervisor::new(
+        &paper_bank(),
+        SupervisorConfig {
+            rate_hz: 400.0,
+            ..config(Algorithm::One)
+        },
+    )
+    .unwrap_err();
     let msg = err.to_string();
     // Shortest dwell: step 1 with u3's 18.8439/s, 0.0020 s -> at least 500 Hz.
     assert!(msg.contains("u3") && msg.contains("500 Hz"), "{msg}");
-    assert!(Supervisor::new(&paper_bank(), SupervisorConfig { rate_hz: 500.0, ..config(Algorithm::One) }).is_ok());
+    assert!(Supervisor::new(
+        &paper_bank(),
+        SupervisorConfig {
+            rate_hz: 500.0,
+            ..config(Algorithm::One)
+        }
+    )
+    .is_ok());
 }

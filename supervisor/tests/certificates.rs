@@ -13,29 +13,60 @@ use supervisor::{Algorithm, Bank, Event, Policy, Reference, Supervisor, Supervis
 const DT: f64 = 1e-3;
 
 fn plant() -> PlantConfig {
-    PlantConfig::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/plant.toml"))).unwrap()
+    PlantConfig::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/plant.toml"
+    )))
+    .unwrap()
 }
 
 fn bank() -> Bank {
-    Bank::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/bank.toml"))).unwrap()
+    Bank::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/bank.toml"
+    )))
+    .unwrap()
 }
 
 /// A point of mode `j`'s box from fractions in [0, 1].
 fn params_in(cfg: &PlantConfig, j: usize, f: [f64; 3]) -> Params {
     let m = &cfg.modes[j];
     let lerp = |iv: [f64; 2], t: f64| iv[0] + (iv[1] - iv[0]) * t;
-    Params { b: lerp(m.b, f[0]), k: lerp(m.k, f[1]), c: lerp(m.c, f[2]), ..cfg.nominal }
+    Params {
+        b: lerp(m.b, f[0]),
+        k: lerp(m.k, f[1]),
+        c: lerp(m.c, f[2]),
+        ..cfg.nominal
+    }
 }
 
-/// Simulates `x' = f(x, -K_ctrl x) + d` in mode params `p` and returns V_h along the way.
-fn trajectory(cfg: &PlantConfig, bank: &Bank, p: &Params, ctrl: usize, lyap: usize, x0: Vector4<f64>, d: &DisturbanceSpec, ticks: usize) -> Vec<f64> {
+#[allow(clippy::too_many_arguments)]
+/// Simulates `x' = f(x, -K_ctrl x) + d in mode params `p` and returns V_h along the way.
+fn trajectory(
+    cfg: &PlantConfig,
+    bank: &Bank,
+    p: &Params,
+    ctrl: usize,
+    lyap: usize,
+    x0: Vector4<f64>,
+    d: &DisturbanceSpec,
+    ticks: usize,
+) -> Vec<f64> {
     let mut dist = Disturbance::new(d, &cfg.nominal);
     let mut x = x0;
     let mut vs = Vec::with_capacity(ticks + 1);
     for k in 0..=ticks {
         vs.push(bank.controllers[lyap].lyapunov(&x));
         let u = bank.controllers[ctrl].torque(&x);
-        x = rk4_step(p, cfg.spring_sign, &x, u, DT, |t, x| dist.value(t, x), k as f64 * DT);
+        x = rk4_step(
+            p,
+            cfg.spring_sign,
+            &x,
+            u,
+            DT,
+            |t, x| dist.value(t, x),
+            k as f64 * DT,
+        );
     }
     vs
 }
@@ -106,13 +137,27 @@ fn no_alarm_in_fault_free_runs() {
     };
     let mut runs = 0;
     for n in 0..200 {
-        let x0 = Vector4::new(3.0 * next() - 1.5, 3.0 * next() - 1.5, 3.0 * next() - 1.5, 3.0 * next() - 1.5);
+        let x0 = Vector4::new(
+            3.0 * next() - 1.5,
+            3.0 * next() - 1.5,
+            3.0 * next() - 1.5,
+            3.0 * next() - 1.5,
+        );
         let d = if n % 2 == 0 {
-            DisturbanceSpec::Random { bound: cfg.dbar, seed: n, hold_s: 0.05 }
+            DisturbanceSpec::Random {
+                bound: cfg.dbar,
+                seed: n,
+                hold_s: 0.05,
+            }
         } else {
-            DisturbanceSpec::Constant { value: if n % 4 == 1 { cfg.dbar } else { -cfg.dbar } }
+            DisturbanceSpec::Constant {
+                value: if n % 4 == 1 { cfg.dbar } else { -cfg.dbar },
+            }
         };
-        for reference in [Reference::Activation, Reference::Sliding { window_ticks: 250 }] {
+        for reference in [
+            Reference::Activation,
+            Reference::Sliding { window_ticks: 250 },
+        ] {
             let sc = SupervisorConfig {
                 algorithm: Algorithm::Two,
                 policy: Policy::Pessimistic,
@@ -130,12 +175,23 @@ fn no_alarm_in_fault_free_runs() {
                 for (ui, c) in u.iter_mut().zip(&bank.controllers) {
                     *ui = c.torque(&x);
                 }
-                let decision = sup.step(&x, &u);
+                let decision = sup.tick(&x, &u);
                 assert!(
-                    !decision.events.iter().any(|e| matches!(e, Event::Detected { .. })),
+                    !decision
+                        .events
+                        .iter()
+                        .any(|e| matches!(e, Event::Detected { .. })),
                     "false alarm: run {n}, {reference:?}, tick {k}, x0 {x0:?}"
                 );
-                x = rk4_step(&cfg.nominal, cfg.spring_sign, &x, u[decision.active], DT, |t, x| dist.value(t, x), k as f64 * DT);
+                x = rk4_step(
+                    &cfg.nominal,
+                    cfg.spring_sign,
+                    &x,
+                    u[decision.active],
+                    DT,
+                    |t, x| dist.value(t, x),
+                    k as f64 * DT,
+                );
             }
             runs += 1;
         }
@@ -155,7 +211,10 @@ fn overstated_certificates_are_caught() {
     let mut cert = bank.controllers[h].certificate;
     cert.decay *= 3.0;
     let vs = trajectory(&cfg, &bank, &cfg.nominal, h, h, x0, &d, 3000);
-    assert!(vs.iter().enumerate().any(|(k, v)| *v > cert.matched_bound(vs[0], k as f64 * DT)));
+    assert!(vs
+        .iter()
+        .enumerate()
+        .any(|(k, v)| *v > cert.matched_bound(vs[0], k as f64 * DT)));
     // u5 on the severe stiffness loss (mode 2), against a growth rate cut tenfold.
     let mut cert = bank.controllers[h].certificate;
     cert.growth *= 0.1;
@@ -163,9 +222,17 @@ fn overstated_certificates_are_caught() {
     let p = params_in(&cfg, 1, [0.0, 0.0, 0.0]);
     let worst = (0..50)
         .map(|n| {
-            let x0 = Vector4::new((n as f64 * 0.7).sin(), (n as f64 * 1.3).cos(), (n as f64 * 0.4).sin(), (n as f64 * 2.1).cos());
+            let x0 = Vector4::new(
+                (n as f64 * 0.7).sin(),
+                (n as f64 * 1.3).cos(),
+                (n as f64 * 0.4).sin(),
+                (n as f64 * 2.1).cos(),
+            );
             let vs = trajectory(&cfg, &bank, &p, h, h, x0, &d, 200);
-            vs.iter().enumerate().map(|(k, v)| v / cert.growth_bound(vs[0], k as f64 * DT)).fold(0.0, f64::max)
+            vs.iter()
+                .enumerate()
+                .map(|(k, v)| v / cert.growth_bound(vs[0], k as f64 * DT))
+                .fold(0.0, f64::max)
         })
         .fold(0.0, f64::max);
     assert!(worst > 1.0, "worst ratio {worst}");
