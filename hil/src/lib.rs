@@ -5,6 +5,9 @@
 //! wires them together on a simulated clock. Main types: [`scenario::Scenario`],
 //! [`sim::run`], [`summary::Summary`].
 
+pub mod launch;
+pub mod process;
+pub mod runconfig;
 pub mod scenario;
 pub mod sim;
 pub mod summary;

@@ -58,6 +58,33 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run a scenario through the three processes (plant emulator, controller bank,
+    /// supervisor) over iceoryx2; writes the run directory (summary.json with the budget
+    /// verdict, trajectory.csv, one .hlog and .json per process).
+    Run {
+        scenario: PathBuf,
+        /// lockstep (deterministic, no wall clock) or realtime (the scenario's default).
+        #[arg(long)]
+        mode: Option<String>,
+        /// Loop rate [Hz], 100..=20000.
+        #[arg(long)]
+        rate: Option<f64>,
+        /// Output directory (default runs/<scenario>-<mode>-<run id>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// How processes wait for peers: spin, yield, event, hybrid[:ns].
+        #[arg(long)]
+        wait: Option<String>,
+        /// Override the scenario's duration [s].
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
+        #[arg(long, value_delimiter = ',')]
+        cores: Option<Vec<usize>>,
+        /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
+        #[arg(long)]
+        run_id: Option<String>,
+    },
     /// Run a scenario on a simulated clock; writes summary.json and trajectory.csv.
     Sim {
         scenario: PathBuf,
@@ -92,6 +119,16 @@ fn main() -> ExitCode {
             algorithm,
             out,
         } => cmd_sim(&scenario, algorithm.as_deref(), out),
+        Command::Run {
+            scenario,
+            mode,
+            rate,
+            out,
+            wait,
+            duration,
+            cores,
+            run_id,
+        } => cmd_run(scenario, mode, rate, out, wait, duration, cores, run_id),
     };
     match result {
         Ok(code) => code,
@@ -273,4 +310,54 @@ fn print_summary(s: &summary::Summary) {
         "final {} (matches fault: {}), max|x| after onset {:.4?}, settled {settle}",
         s.final_controller, s.final_controller_matches_fault, s.max_abs_state
     );
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cmd_run(
+    scenario: PathBuf,
+    mode: Option<String>,
+    rate: Option<f64>,
+    out: Option<PathBuf>,
+    wait: Option<String>,
+    duration: Option<f64>,
+    cores: Option<Vec<usize>>,
+    run_id: Option<String>,
+) -> Result<ExitCode, String> {
+    let cores = match cores {
+        None => None,
+        Some(c) if c.len() == 3 => Some([c[0], c[1], c[2]]),
+        Some(c) => {
+            return Err(format!(
+                "--cores needs three cores (plant, bank, supervisor), got {}",
+                c.len()
+            ))
+        }
+    };
+    let req = hil::launch::RunRequest {
+        scenario,
+        mode,
+        rate,
+        out,
+        wait,
+        duration,
+        cores,
+        bin_dir: None,
+        progress: true,
+        run_id,
+    };
+    let outcome = hil::launch::run(&req)?;
+    println!("run {} -> {}", outcome.run_id, outcome.dir.display());
+    if let Some(v) = &outcome.verdict {
+        hil::launch::print_verdict(v);
+    }
+    if let Ok(text) = std::fs::read_to_string(outcome.dir.join("summary.json")) {
+        if let Ok(s) = serde_json::from_str::<summary::Summary>(&text) {
+            print_summary(&s);
+        }
+    }
+    Ok(if outcome.ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

@@ -31,6 +31,10 @@ struct RawScenario {
     supervisor: RawSupervisor,
     #[serde(default)]
     detector: RawDetector,
+    #[serde(default)]
+    runtime: crate::runconfig::RawRuntime,
+    #[serde(default)]
+    budget: crate::runconfig::RawBudget,
 }
 
 fn default_settle_band() -> f64 {
@@ -120,6 +124,10 @@ pub struct Scenario {
     pub policy_name: String,
     /// The reference policy as written, for reports.
     pub reference_name: String,
+    /// How the three-process runtime runs this scenario (`[runtime]`).
+    pub runtime: crate::runconfig::RuntimeSettings,
+    /// The budget of the run summary's verdict (`[budget]`).
+    pub budget: crate::runconfig::Budget,
 }
 
 impl Scenario {
@@ -253,7 +261,13 @@ impl Scenario {
         // The dwell check (a dwell shorter than one tick) runs here, before anything starts.
         supervisor::Supervisor::new(&bank, supervisor)
             .map_err(|e| src.error("rate_hz", e.to_string()))?;
+        let runtime = crate::runconfig::resolve_runtime(&raw.runtime)
+            .map_err(|(key, msg)| src.error(key, msg))?;
+        let budget = crate::runconfig::resolve_budget(&raw.budget)
+            .map_err(|(key, msg)| src.error(key, msg))?;
         Ok(Scenario {
+            runtime,
+            budget,
             name: raw.name,
             description: raw.description,
             path: src.path.clone(),
@@ -271,6 +285,28 @@ impl Scenario {
             policy_name: sup.policy.clone(),
             reference_name: raw.detector.reference.clone(),
         })
+    }
+
+    /// The same scenario at another loop rate, re-checked (a dwell must still be at least one
+    /// tick); the error names the rate.
+    pub fn with_rate(&self, rate_hz: f64) -> Result<Scenario, String> {
+        if !(rate_hz.is_finite() && (100.0..=20_000.0).contains(&rate_hz)) {
+            return Err(format!(
+                "--rate must be within 100..=20000 Hz, got {rate_hz}"
+            ));
+        }
+        let mut s = self.clone();
+        s.rate_hz = rate_hz;
+        s.supervisor.rate_hz = rate_hz;
+        if let Reference::Sliding { window_ticks } = self.supervisor.reference {
+            let w = window_ticks as f64 / self.rate_hz;
+            s.supervisor.reference = Reference::Sliding {
+                window_ticks: ((w * rate_hz).round() as usize).max(1),
+            };
+        }
+        supervisor::Supervisor::new(&s.bank, s.supervisor)
+            .map_err(|e| format!("--rate {rate_hz}: {e}"))?;
+        Ok(s)
     }
 
     /// Number of ticks the scenario runs.

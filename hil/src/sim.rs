@@ -60,10 +60,7 @@ pub fn run(
     let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
     let dt = sup.dt();
     let ticks = scenario.ticks();
-    let onset_tick = scenario
-        .fault
-        .map(|f| (f.onset_s * scenario.rate_hz).ceil() as u64)
-        .unwrap_or(0);
+    let onset_tick = onset_tick(scenario);
 
     let mut candidates = [0.0; MAX_CONTROLLERS];
     let mut tracker = Tracker::new(scenario, dt);
@@ -94,8 +91,17 @@ pub fn run(
     tracker.finish(scenario, cfg.algorithm, sup.active(), ticks)
 }
 
-/// Running statistics for the summary.
-struct Tracker {
+/// The first tick at or after the fault onset (0 without a fault).
+pub fn onset_tick(scenario: &Scenario) -> u64 {
+    scenario
+        .fault
+        .map(|f| (f.onset_s * scenario.rate_hz - 1e-9).ceil().max(0.0) as u64)
+        .unwrap_or(0)
+}
+
+/// Running statistics for the summary, fed tick by tick (the simulator and the supervisor
+/// process use the same one, so their summaries agree).
+pub struct Tracker {
     dt: f64,
     band: f64,
     names: Vec<String>,
@@ -109,7 +115,7 @@ struct Tracker {
 }
 
 impl Tracker {
-    fn new(scenario: &Scenario, dt: f64) -> Tracker {
+    pub fn new(scenario: &Scenario, dt: f64) -> Tracker {
         Tracker {
             dt,
             band: scenario.settle_band,
@@ -128,7 +134,7 @@ impl Tracker {
         }
     }
 
-    fn event(&mut self, k: u64, e: &Event) {
+    pub fn event(&mut self, k: u64, e: &Event) {
         let t = k as f64 * self.dt;
         let record = |controller: usize, why: Why, dwell: Option<u64>| SwitchRecord {
             time_s: t,
@@ -166,7 +172,7 @@ impl Tracker {
         }
     }
 
-    fn sample(&mut self, after_onset: bool, x: &Vector4<f64>, _active: usize, k: u64) {
+    pub fn sample(&mut self, after_onset: bool, x: &Vector4<f64>, _active: usize, k: u64) {
         if after_onset {
             for (m, v) in self.max_abs.iter_mut().zip(x.iter()) {
                 *m = m.max(v.abs());
@@ -179,7 +185,7 @@ impl Tracker {
         }
     }
 
-    fn finish(
+    pub fn finish(
         self,
         scenario: &Scenario,
         algorithm: Algorithm,

@@ -31,6 +31,7 @@ pub mod disturbance;
 pub mod fault;
 pub mod model;
 pub mod plant;
+pub mod process;
 
 pub use config::{ModeSpec, PlantConfig};
 pub use disturbance::{Disturbance, DisturbanceSpec};

@@ -20,4 +20,12 @@
 //! }
 //! ```
 
+pub mod clock;
 pub mod config;
+pub mod ports;
+pub mod rt;
+pub mod samples;
+pub mod signals;
+pub mod telemetry;
+pub mod timing;
+pub mod wait;

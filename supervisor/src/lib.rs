@@ -37,6 +37,7 @@ pub mod detector;
 pub mod dwell;
 pub mod linalg;
 pub mod policy;
+pub mod process;
 
 pub use algorithm::{Algorithm, Decision, Event, Supervisor, SupervisorConfig, Why};
 pub use bank::{Bank, Controller, MAX_CONTROLLERS};

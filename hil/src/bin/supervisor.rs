@@ -1,0 +1,101 @@
+//! The supervisor process: detector and Algorithm 1 or 2 on every state sample; writes the
+//! run's trajectory.csv and summary.json from a writer thread.
+//! Cycle: `supervisor/src/process/supervise.rs`.
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::Parser;
+use hil::process::{self, ProcessArgs};
+use hil::runconfig::Role;
+use hil::sim::{onset_tick, Row, Tracker};
+use hil::summary;
+use nalgebra::Vector4;
+use supervisor::process::supervise;
+
+fn main() -> ExitCode {
+    let args = ProcessArgs::parse();
+    let setup = match process::setup(Role::Supervisor, &args) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("supervisor: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let run = || -> Result<(), String> {
+        let sc = setup.scenario.clone();
+        let ports = setup.ports()?;
+        let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
+        let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
+        let out = setup.out.clone();
+        let dt = setup.timing.dt();
+        let algorithm = sc.supervisor.algorithm;
+        let ticks = setup.timing.ticks;
+        let scw = sc.clone();
+        // The writer: trajectory.csv row by row, and the summary's tracker.
+        let writer_thread =
+            std::thread::spawn(move || -> Result<(summary::Summary, u64), String> {
+                let path = out.join("trajectory.csv");
+                let file =
+                    std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                let mut w = std::io::BufWriter::new(file);
+                let m = scw.bank.len();
+                writeln!(w, "{}", summary::csv_header(m)).map_err(|e| e.to_string())?;
+                let mut tracker = Tracker::new(&scw, dt);
+                let onset = onset_tick(&scw);
+                let mut line = String::new();
+                let mut rows = 0u64;
+                let mut last_active = scw.supervisor.initial;
+                for r in rx.iter() {
+                    for e in &r.events[..r.n_events] {
+                        tracker.event(r.tick, e);
+                    }
+                    let x = Vector4::from(r.x);
+                    tracker.sample(r.tick >= onset, &x, r.active, r.tick);
+                    let row = Row {
+                        tick: r.tick,
+                        time_s: r.tick as f64 * dt,
+                        x: r.x,
+                        active: r.active,
+                        v: r.v,
+                        threshold: r.threshold,
+                        torque: r.torque,
+                    };
+                    summary::csv_line(&row, m, &mut line);
+                    writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                    rows += 1;
+                    last_active = r.active;
+                }
+                w.flush().map_err(|e| e.to_string())?;
+                Ok((
+                    tracker.finish(&scw, algorithm, last_active, rows.min(ticks)),
+                    rows,
+                ))
+            });
+        let result = supervise::run(
+            &setup.timing,
+            &sc.bank,
+            sc.supervisor,
+            &ports,
+            &mut recorders,
+            &tx,
+        )
+        .map_err(|e| e.to_string());
+        drop(tx);
+        let (summary, _rows) = writer_thread
+            .join()
+            .map_err(|_| "writer thread panicked".to_string())??;
+        summary
+            .write(&setup.out.join("summary.json"))
+            .map_err(|e| e.to_string())?;
+        drop(ports);
+        process::finish(&setup, writer, recorders, result)
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supervisor: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,447 @@
+//! `hil run`: the launcher of the three processes. It checks everything before starting
+//! (scenario, rate vs the bank's shortest dwell, cores, peer binaries), gives the run its own
+//! iceoryx2 prefix, spawns the processes, forwards SIGINT/SIGTERM, reports which process failed
+//! and how, cleans the run's shared memory, and merges the telemetry into the run directory:
+//! `summary.json` gains a `runtime` section with the budget verdict.
+
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+use runtime::ports::{Ports, RunId};
+use runtime::telemetry::Percentiles;
+use runtime::timing::Mode;
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::runconfig::{Budget, Role};
+use crate::scenario::Scenario;
+
+/// What `hil run` was asked for.
+#[derive(Debug, Clone, Default)]
+pub struct RunRequest {
+    pub scenario: PathBuf,
+    pub mode: Option<String>,
+    pub rate: Option<f64>,
+    pub out: Option<PathBuf>,
+    pub wait: Option<String>,
+    pub duration: Option<f64>,
+    /// Cores of plant, bank, supervisor.
+    pub cores: Option<[usize; 3]>,
+    /// Directory of the process binaries (default: next to the running executable).
+    pub bin_dir: Option<PathBuf>,
+    /// Show the plant's progress line.
+    pub progress: bool,
+    pub run_id: Option<String>,
+}
+
+/// How one process ended.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessOutcome {
+    pub process: &'static str,
+    pub pid: u32,
+    pub exit_code: Option<i32>,
+    pub signal: Option<i32>,
+    pub ok: bool,
+}
+
+impl ProcessOutcome {
+    fn describe(&self) -> String {
+        match (self.exit_code, self.signal) {
+            (Some(0), _) => format!("{} exited cleanly", self.process),
+            (Some(c), _) => format!("{} failed with exit code {c}", self.process),
+            (None, Some(s)) => format!(
+                "{} was killed by signal {s} ({})",
+                self.process,
+                signal_name(s)
+            ),
+            _ => format!("{} ended in an unknown way", self.process),
+        }
+    }
+}
+
+fn signal_name(s: i32) -> &'static str {
+    match s {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        _ => "other",
+    }
+}
+
+/// The result of a run.
+#[derive(Debug)]
+pub struct RunOutcome {
+    pub run_id: RunId,
+    pub dir: PathBuf,
+    pub processes: Vec<ProcessOutcome>,
+    pub verdict: Option<Verdict>,
+    pub interrupted: bool,
+}
+
+impl RunOutcome {
+    pub fn ok(&self) -> bool {
+        self.processes.iter().all(|p| p.ok)
+    }
+}
+
+/// One budget check.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub name: String,
+    pub value: f64,
+    pub budget: f64,
+    pub pass: bool,
+}
+
+/// The budget verdict of a realtime run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    pub mode: &'static str,
+    pub period_us: f64,
+    pub round_trip: Percentiles,
+    pub supervisor_compute: Percentiles,
+    pub deadline_misses: u64,
+    pub ticks: u64,
+    /// The shortest dwell the supervisor granted in this run, and how many periods it spans.
+    pub shortest_dwell_s: Option<f64>,
+    pub shortest_dwell_periods: Option<f64>,
+    pub budget: Budget,
+    pub checks: Vec<Check>,
+    /// PASS, FAIL or "n/a (lockstep)".
+    pub verdict: String,
+    pub reasons: Vec<String>,
+}
+
+/// Loads and checks the scenario with the request's overrides (everything that can be wrong
+/// is reported here, before any process starts).
+pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
+    if !req.scenario.exists() {
+        return Err(format!("{}: no such scenario file", req.scenario.display()));
+    }
+    let mut sc = Scenario::load(&req.scenario).map_err(|e| e.to_string())?;
+    if let Some(rate) = req.rate {
+        sc = sc.with_rate(rate)?;
+    }
+    if let Some(m) = &req.mode {
+        sc.runtime.mode = m.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
+    }
+    if let Some(w) = &req.wait {
+        sc.runtime.wait = w
+            .parse()
+            .map_err(|e: runtime::wait::ParseWaitError| format!("--wait: {e}"))?;
+    }
+    if let Some(d) = req.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(format!("--duration must be positive, got {d}"));
+        }
+        sc.duration_s = d;
+    }
+    if let Some(cores) = req.cores {
+        let n = runtime::rt::core_count();
+        for (role, c) in Role::ALL.iter().zip(cores) {
+            if c >= n {
+                return Err(format!(
+                    "--cores: core {c} for {} does not exist: this machine has cores 0..{}",
+                    role.binary(),
+                    n - 1
+                ));
+            }
+        }
+        for (i, c) in cores.iter().enumerate() {
+            sc.runtime.cores[i] = Some(*c);
+        }
+    }
+    let bin_dir = match &req.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()
+            .map_err(|e| format!("cannot locate the hil binary: {e}"))?
+            .parent()
+            .map(Path::to_path_buf)
+            .ok_or("cannot locate the hil binary's directory")?,
+    };
+    for role in Role::ALL {
+        let p = bin_dir.join(role.binary());
+        if !p.is_file() {
+            return Err(format!(
+                "peer binary missing: {} (build it with `cargo build --release -p hil`)",
+                p.display()
+            ));
+        }
+    }
+    Ok((sc, bin_dir))
+}
+
+/// Runs the three processes to completion.
+pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
+    let (sc, bin_dir) = prepare(req)?;
+    let run_id = match &req.run_id {
+        Some(id) => id.parse::<RunId>().map_err(|e| format!("--run-id: {e}"))?,
+        None => RunId::generate(),
+    };
+    let dir = req.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "{}-{}-{}",
+            sc.name,
+            sc.runtime.mode.as_str(),
+            run_id.as_str()
+        ))
+    });
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let scenario_path = std::fs::canonicalize(&req.scenario).map_err(|e| e.to_string())?;
+    runtime::signals::install();
+
+    let mut children: Vec<(Role, Child)> = Vec::new();
+    // Bank and supervisor first: the plant waits for them to connect.
+    for role in [Role::Bank, Role::Supervisor, Role::Plant] {
+        let mut cmd = Command::new(bin_dir.join(role.binary()));
+        cmd.arg("--run-id")
+            .arg(run_id.as_str())
+            .arg("--scenario")
+            .arg(&scenario_path)
+            .arg("--out")
+            .arg(&dir);
+        cmd.arg("--mode").arg(sc.runtime.mode.as_str());
+        cmd.arg("--rate").arg(sc.rate_hz.to_string());
+        cmd.arg("--wait").arg(sc.runtime.wait.to_string());
+        cmd.arg("--duration").arg(sc.duration_s.to_string());
+        if let Some(c) = sc.runtime.cores[role as usize] {
+            cmd.arg("--core").arg(c.to_string());
+        }
+        if role == Role::Plant && req.progress {
+            cmd.arg("--progress");
+        }
+        let child = cmd.spawn().map_err(|e| {
+            kill_all(&mut children, libc::SIGKILL);
+            format!("cannot start {}: {e}", role.binary())
+        })?;
+        children.push((role, child));
+    }
+
+    let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None, None, None];
+    let mut interrupted = false;
+    let mut term_sent_at: Option<Instant> = None;
+    loop {
+        for (i, (role, child)) in children.iter_mut().enumerate() {
+            if outcomes[i].is_none() {
+                if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
+                    outcomes[i] = Some(outcome(*role, child.id(), status));
+                }
+            }
+        }
+        if outcomes.iter().all(Option::is_some) {
+            break;
+        }
+        let failed = outcomes.iter().flatten().any(|o| !o.ok);
+        if (runtime::signals::stop_requested() || failed) && term_sent_at.is_none() {
+            interrupted |= runtime::signals::stop_requested();
+            for (i, (_, child)) in children.iter().enumerate() {
+                if outcomes[i].is_none() {
+                    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                }
+            }
+            term_sent_at = Some(Instant::now());
+        }
+        if term_sent_at.is_some_and(|t| t.elapsed() > Duration::from_secs(5)) {
+            for (i, (_, child)) in children.iter_mut().enumerate() {
+                if outcomes[i].is_none() {
+                    let _ = child.kill();
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let processes: Vec<ProcessOutcome> = outcomes.into_iter().flatten().collect();
+    for p in &processes {
+        if !p.ok {
+            eprintln!("hil run: {}", p.describe());
+        }
+    }
+    match Ports::cleanup_run(&run_id) {
+        Ok(r) if r.failed_nodes > 0 => eprintln!(
+            "hil run: warning: could not clean {} dead node(s)",
+            r.failed_nodes
+        ),
+        Ok(_) => {}
+        Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
+    }
+    let verdict = merge(&dir, &sc, &run_id, &processes).ok();
+    Ok(RunOutcome {
+        run_id,
+        dir,
+        processes,
+        verdict,
+        interrupted,
+    })
+}
+
+fn kill_all(children: &mut [(Role, Child)], _sig: i32) {
+    for (_, c) in children.iter_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+fn outcome(role: Role, pid: u32, status: ExitStatus) -> ProcessOutcome {
+    ProcessOutcome {
+        process: role.binary(),
+        pid,
+        exit_code: status.code(),
+        signal: status.signal(),
+        ok: status.success(),
+    }
+}
+
+fn read_json(path: &Path) -> Option<Value> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+fn percentiles(report: &Value, stream: &str) -> Percentiles {
+    report
+        .get("latency")
+        .and_then(|l| l.get(stream))
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or_default()
+}
+
+/// Merges the process reports into `summary.json` and computes the verdict.
+fn merge(
+    dir: &Path,
+    sc: &Scenario,
+    run_id: &RunId,
+    processes: &[ProcessOutcome],
+) -> Result<Verdict, String> {
+    let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
+    let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
+    let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
+    let mut summary = read_json(&dir.join("summary.json"))
+        .unwrap_or_else(|| serde_json::json!({"scenario": sc.name}));
+
+    let period_us = 1e6 / sc.rate_hz;
+    let round_trip = percentiles(&plant, "round_trip");
+    let supervisor_compute = percentiles(&sup, "supervisor_compute");
+    let counters = |v: &Value, k: &str| {
+        v.get("counters")
+            .and_then(|c| c.get(k))
+            .and_then(Value::as_u64)
+            .unwrap_or(0)
+    };
+    let deadline_misses = counters(&plant, "deadline_misses");
+    let ticks = counters(&plant, "states_published") + counters(&plant, "clock_skipped");
+    let shortest_dwell_s = summary
+        .get("switches")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+        .filter(|s| {
+            matches!(
+                s.get("why").and_then(Value::as_str),
+                Some("detected" | "dwell-expired")
+            )
+        })
+        .filter_map(|s| s.get("dwell_s").and_then(Value::as_f64))
+        .reduce(f64::min);
+    let b = sc.budget;
+    let mut checks = vec![
+        Check {
+            name: "round_trip_p99_us".into(),
+            value: round_trip.p99_us,
+            budget: b.round_trip_p99_us,
+            pass: round_trip.p99_us <= b.round_trip_p99_us,
+        },
+        Check {
+            name: "supervisor_p99_us".into(),
+            value: supervisor_compute.p99_us,
+            budget: b.supervisor_p99_us,
+            pass: supervisor_compute.p99_us <= b.supervisor_p99_us,
+        },
+        Check {
+            name: "deadline_misses".into(),
+            value: deadline_misses as f64,
+            budget: b.max_deadline_misses as f64,
+            pass: deadline_misses <= b.max_deadline_misses,
+        },
+    ];
+    if let Some(max) = b.round_trip_max_us {
+        checks.push(Check {
+            name: "round_trip_max_us".into(),
+            value: round_trip.max_us,
+            budget: max,
+            pass: round_trip.max_us <= max,
+        });
+    }
+    let mut reasons: Vec<String> = checks
+        .iter()
+        .filter(|c| !c.pass)
+        .map(|c| {
+            format!(
+                "{} = {:.3} exceeds the budget {:.3}",
+                c.name, c.value, c.budget
+            )
+        })
+        .collect();
+    for p in processes.iter().filter(|p| !p.ok) {
+        reasons.push(p.describe());
+    }
+    let verdict = match sc.runtime.mode {
+        Mode::Lockstep => "n/a (lockstep)".to_string(),
+        Mode::Realtime if reasons.is_empty() => "PASS".to_string(),
+        Mode::Realtime => "FAIL".to_string(),
+    };
+    let v = Verdict {
+        mode: sc.runtime.mode.as_str(),
+        period_us,
+        round_trip,
+        supervisor_compute,
+        deadline_misses,
+        ticks,
+        shortest_dwell_s,
+        shortest_dwell_periods: shortest_dwell_s.map(|d| d * sc.rate_hz),
+        budget: b,
+        checks,
+        verdict,
+        reasons,
+    };
+    let runtime_section = serde_json::json!({
+        "run_id": run_id.as_str(),
+        "mode": sc.runtime.mode.as_str(),
+        "wait": sc.runtime.wait.to_string(),
+        "cores": sc.runtime.cores,
+        "processes": processes,
+        "plant": plant,
+        "controller_bank": bank,
+        "supervisor": sup,
+        "verdict": v,
+    });
+    if let Value::Object(map) = &mut summary {
+        map.insert("runtime".into(), runtime_section);
+    }
+    crate::process::write_json(&dir.join("summary.json"), &summary)?;
+    Ok(v)
+}
+
+/// The verdict as a few lines for the terminal.
+pub fn print_verdict(v: &Verdict) {
+    let p = |x: &Percentiles| {
+        format!(
+            "p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} us",
+            x.p50_us, x.p99_us, x.p999_us, x.max_us
+        )
+    };
+    println!(
+        "period {:.1} us, {} ticks, {} deadline misses",
+        v.period_us, v.ticks, v.deadline_misses
+    );
+    println!("round trip          {}", p(&v.round_trip));
+    println!("supervisor compute  {}", p(&v.supervisor_compute));
+    if let (Some(d), Some(n)) = (v.shortest_dwell_s, v.shortest_dwell_periods) {
+        println!("shortest dwell used {:.4} s = {n:.0} periods", d);
+    }
+    println!("verdict: {}", v.verdict);
+    for r in &v.reasons {
+        println!("  - {r}");
+    }
+}

@@ -1,0 +1,212 @@
+//! What the three process binaries share: their command line, loading the scenario with the
+//! launcher's overrides, real-time setup, and the per-process report (`<process>.json` next to
+//! `<process>.hlog` in the run directory).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicU64;
+
+use clap::Parser;
+use runtime::clock::monotonic_ns;
+use runtime::ports::{Ports, RunId};
+use runtime::telemetry::{HlogWriter, Percentiles, Recorder};
+use runtime::timing::{Mode, Timing};
+use runtime::wait::Wait;
+use serde::Serialize;
+
+use crate::runconfig::Role;
+use crate::scenario::Scenario;
+
+/// The command line of every process; `hil run` passes all of it, by hand the run id and the
+/// scenario suffice (the three terminals must use the same run id).
+#[derive(Parser, Debug, Clone)]
+pub struct ProcessArgs {
+    /// The run's id: processes with the same id form one loop; other runs are invisible.
+    #[arg(long)]
+    pub run_id: String,
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Where telemetry goes (default runs/<run id>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub mode: Option<String>,
+    #[arg(long)]
+    pub rate: Option<f64>,
+    #[arg(long)]
+    pub wait: Option<String>,
+    /// Override the scenario's duration [s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override the core of this process (`[runtime.<role>] core`).
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Print a progress line (the plant does, when launched by `hil run`).
+    #[arg(long)]
+    pub progress: bool,
+}
+
+/// A process, ready to open its ports and run.
+pub struct Setup {
+    pub role: Role,
+    pub scenario: Scenario,
+    pub timing: Timing,
+    pub run: RunId,
+    pub out: PathBuf,
+    pub rt_warnings: Vec<String>,
+    pub start_ns: u64,
+}
+
+/// Loads the scenario with the overrides and applies the real-time settings of `role`.
+pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
+    let run = args
+        .run_id
+        .parse::<RunId>()
+        .map_err(|e| format!("--run-id: {e}"))?;
+    let mut scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    if let Some(rate) = args.rate {
+        scenario = scenario.with_rate(rate)?;
+    }
+    if let Some(mode) = &args.mode {
+        scenario.runtime.mode = mode.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
+    }
+    if let Some(wait) = &args.wait {
+        scenario.runtime.wait = wait.parse::<Wait>().map_err(|e| format!("--wait: {e}"))?;
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(format!("--duration must be positive, got {d}"));
+        }
+        scenario.duration_s = d;
+    }
+    if let Some(core) = args.core {
+        scenario.runtime.cores[role as usize] = Some(core);
+    }
+    let timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(run.as_str()));
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let warnings = runtime::rt::apply(&scenario.runtime.rt(role)).map_err(|e| e.to_string())?;
+    let rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
+    for w in &rt_warnings {
+        eprintln!("{}: warning: {w}", role.binary());
+    }
+    runtime::signals::install();
+    Ok(Setup {
+        role,
+        scenario,
+        timing,
+        run,
+        out,
+        rt_warnings,
+        start_ns: monotonic_ns(),
+    })
+}
+
+impl Setup {
+    pub fn ports(&self) -> Result<Ports, String> {
+        Ports::open(&self.run, self.role.binary())
+            .map_err(|e| format!("{}: {e}", self.role.binary()))
+    }
+
+    /// The `.hlog` writer and this process's three recorders.
+    pub fn telemetry(&self, streams: [&str; 3]) -> Result<(HlogWriter, [Recorder; 3]), String> {
+        let path = self.out.join(format!("{}.hlog", self.role.binary()));
+        let (writer, recorders) = HlogWriter::start(&path, &streams, self.start_ns)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let recorders: [Recorder; 3] = recorders
+            .try_into()
+            .map_err(|_| "three streams".to_string())?;
+        Ok((writer, recorders))
+    }
+}
+
+/// `<process>.json`: counters, latency percentiles, warnings, and how the loop ended.
+#[derive(Debug, Serialize)]
+pub struct ProcessReport<R: Serialize> {
+    pub process: &'static str,
+    pub run_id: String,
+    pub mode: &'static str,
+    pub rate_hz: f64,
+    pub wait: String,
+    pub ok: bool,
+    pub error: Option<String>,
+    pub counters: Option<R>,
+    pub latency: std::collections::BTreeMap<String, Percentiles>,
+    pub rt_warnings: Vec<String>,
+}
+
+/// Flushes the recorders and the writer and writes `<process>.json`.
+pub fn finish<R: Serialize>(
+    setup: &Setup,
+    writer: HlogWriter,
+    recorders: [Recorder; 3],
+    result: Result<R, String>,
+) -> Result<(), String> {
+    let now = monotonic_ns();
+    for r in recorders {
+        r.finish(now);
+    }
+    let totals = writer.finish().map_err(|e| format!("hlog: {e}"))?;
+    let latency = totals
+        .iter()
+        .map(|(tag, h)| (tag.clone(), Percentiles::of(h)))
+        .collect();
+    let (ok, error, counters) = match result {
+        Ok(r) => (true, None, Some(r)),
+        Err(e) => (false, Some(e), None),
+    };
+    let report = ProcessReport {
+        process: setup.role.binary(),
+        run_id: setup.run.as_str().to_string(),
+        mode: setup.timing.mode.as_str(),
+        rate_hz: setup.timing.rate_hz,
+        wait: setup.timing.wait.to_string(),
+        ok,
+        error: error.clone(),
+        counters,
+        latency,
+        rt_warnings: setup.rt_warnings.clone(),
+    };
+    write_json(
+        &setup.out.join(format!("{}.json", setup.role.binary())),
+        &report,
+    )?;
+    match error {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A progress line on stderr, from a thread that only reads an atomic.
+pub fn progress_thread(total: u64, progress: &'static AtomicU64) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        use std::io::Write;
+        use std::sync::atomic::Ordering;
+        let t0 = std::time::Instant::now();
+        loop {
+            let k = progress.load(Ordering::Relaxed);
+            let pct = if total > 0 {
+                100.0 * k as f64 / total as f64
+            } else {
+                100.0
+            };
+            eprint!(
+                "\r  tick {k:>9} / {total} ({pct:5.1} %)  {:6.1} s",
+                t0.elapsed().as_secs_f64()
+            );
+            let _ = std::io::stderr().flush();
+            if k >= total || runtime::signals::stop_requested() {
+                eprintln!();
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(250));
+        }
+    })
+}

@@ -1,0 +1,250 @@
+//! The plant-emulator process's cycle: it owns the clock, publishes x_k, and applies torque k
+//! over `[t_k, t_k+1)`.
+//!
+//! Per tick k (realtime): wait for the absolute deadline t_k; publish `StateSample{seq k}`; wait
+//! for `TorqueSample{seq k}` until `t_k + torque_deadline`; apply it, or on a miss hold the last
+//! torque (flagged, counted); after `safe_state_after` consecutive misses latch the safe state
+//! (zero torque, flagged on every later state sample); integrate one period. Grid points the
+//! clock skipped after an overrun are integrated too, with the torque held, so plant time stays
+//! wall time. Lockstep: no clock; the plant waits for torque k (up to the peer timeout, then
+//! fails) before integrating.
+//!
+//! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
+//! [`Recorder`]s, progress to an atomic.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use runtime::clock::{monotonic_ns, CyclicClock};
+use runtime::ports::{PortError, Ports, Topic};
+use runtime::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use runtime::signals;
+use runtime::telemetry::Recorder;
+use runtime::timing::{Mode, Timing};
+use serde::Serialize;
+
+use crate::plant::Plant;
+
+/// The plant's latency streams, in this order.
+pub const STREAMS: [&str; 3] = ["round_trip", "hop_bank_to_plant", "clock_lateness"];
+
+/// What the plant process counted.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PlantReport {
+    /// State samples published (ticks run), not counting the final `FLAG_LAST` sample.
+    pub states_published: u64,
+    /// Torque samples received with the tick's sequence number.
+    pub torques_applied: u64,
+    /// Torque samples of an older tick, discarded.
+    pub torques_stale: u64,
+    /// Torque samples with a non-finite value, rejected (never applied).
+    pub torques_rejected: u64,
+    /// Ticks without the torque before the deadline.
+    pub deadline_misses: u64,
+    pub max_consecutive_misses: u32,
+    /// Tick at which the safe state latched.
+    pub safe_state_at: Option<u64>,
+    /// Grid points the clock skipped after overruns (integrated with the held torque).
+    pub clock_skipped: u64,
+    /// The run stopped early on SIGINT/SIGTERM at this tick.
+    pub stopped_at: Option<u64>,
+}
+
+/// Errors that end the plant's loop.
+#[derive(Debug)]
+pub enum PlantError {
+    Port(PortError),
+    /// Lockstep: no torque for the tick within the peer timeout.
+    PeerTimeout {
+        tick: u64,
+        waited_ms: u64,
+    },
+    /// A peer did not connect in time.
+    NotConnected {
+        topic: &'static str,
+        have: usize,
+        want: usize,
+    },
+    Clock(String),
+}
+
+impl std::fmt::Display for PlantError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlantError::Port(e) => write!(f, "{e}"),
+            PlantError::PeerTimeout { tick, waited_ms } => {
+                write!(
+                    f,
+                    "no torque for tick {tick} within {waited_ms} ms: the controller bank is gone"
+                )
+            }
+            PlantError::NotConnected { topic, have, want } => {
+                write!(
+                    f,
+                    "topic {topic}: {have} of {want} peers connected before the timeout"
+                )
+            }
+            PlantError::Clock(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+impl From<PortError> for PlantError {
+    fn from(e: PortError) -> Self {
+        PlantError::Port(e)
+    }
+}
+
+/// Runs the plant loop to the end of the run (or a stop signal).
+pub fn run(
+    timing: &Timing,
+    plant: &mut Plant,
+    ports: &Ports,
+    recorders: &mut [Recorder; 3],
+    progress: &AtomicU64,
+) -> Result<PlantReport, PlantError> {
+    let mut states = ports.publisher::<StateSample>(Topic::State)?;
+    let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
+    let dt = timing.dt();
+    let period = timing.period_ns();
+    let mut report = PlantReport::default();
+
+    // Both the bank and the supervisor must read every state; the bank must publish torque.
+    let t_connect = monotonic_ns() + timing.connect_timeout_ns;
+    loop {
+        let (have_sub, have_pub) = (states.subscriber_count(), torques.publisher_count());
+        if have_sub >= 2 && have_pub >= 1 {
+            break;
+        }
+        if monotonic_ns() > t_connect {
+            let (topic, have, want) = if have_sub < 2 {
+                ("state", have_sub, 2)
+            } else {
+                ("torque", have_pub, 1)
+            };
+            return Err(PlantError::NotConnected { topic, have, want });
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+
+    let mut clock = match timing.mode {
+        Mode::Realtime => Some(
+            CyclicClock::new(timing.rate_hz, timing.clock_spin_ns)
+                .map_err(|e| PlantError::Clock(e.to_string()))?,
+        ),
+        Mode::Lockstep => None,
+    };
+    let [rt, hop, lateness] = recorders;
+    let mut last_u = 0.0;
+    let mut consecutive = 0u32;
+    let mut safe = false;
+    // The torque of the last tick was held (missed): flag the state it produced.
+    let mut held = false;
+    let mut k = 0u64;
+    let mut next_rotation = 0u64;
+    while k < timing.ticks {
+        // Realtime: tick 0 is a handshake (waited for like lockstep, up to the connect
+        // timeout) so that every peer is inside its loop; the clock starts after it.
+        if let (Some(clock), true) = (clock.as_mut(), k > 0) {
+            let tick = clock.wait();
+            lateness.record(tick.lateness_ns);
+            if tick.missed > 0 {
+                // The wall clock moved on: integrate the skipped periods with the held torque.
+                for _ in 0..tick.missed.min(timing.ticks - k) {
+                    plant.step(if safe { 0.0 } else { last_u }, dt);
+                    k += 1;
+                    report.clock_skipped += 1;
+                }
+                if k >= timing.ticks {
+                    break;
+                }
+            }
+        }
+        if signals::stop_requested() {
+            report.stopped_at = Some(k);
+            break;
+        }
+        let x = plant.state();
+        let flags =
+            if safe { FLAG_SAFE_STATE } else { 0 } | if held { FLAG_HELD_TORQUE } else { 0 };
+        let t_pub = monotonic_ns();
+        states.send(&StateSample {
+            seq: k,
+            t_pub_ns: t_pub,
+            x: x.into(),
+            flags,
+            _pad: 0,
+        })?;
+        report.states_published += 1;
+
+        let deadline = match timing.mode {
+            Mode::Realtime if k > 0 => t_pub + timing.torque_deadline_ns,
+            Mode::Realtime => t_pub + timing.connect_timeout_ns,
+            Mode::Lockstep => t_pub + timing.peer_timeout_ns,
+        };
+        let mut got = None;
+        while let Some(t) = torques.wait(&timing.wait, Some(deadline))? {
+            if t.seq == k {
+                got = Some(t);
+                break;
+            }
+            report.torques_stale += 1;
+        }
+        let u = match got {
+            Some(t) if t.torque.is_finite() => {
+                let now = monotonic_ns();
+                rt.record(now.saturating_sub(t_pub));
+                hop.record(now.saturating_sub(t.t_pub_ns));
+                report.torques_applied += 1;
+                consecutive = 0;
+                held = false;
+                last_u = t.torque;
+                t.torque
+            }
+            other => {
+                if other.is_some() {
+                    report.torques_rejected += 1;
+                } else if (timing.mode == Mode::Lockstep || k == 0) && !signals::stop_requested() {
+                    return Err(PlantError::PeerTimeout {
+                        tick: k,
+                        waited_ms: timing.peer_timeout_ns / 1_000_000,
+                    });
+                }
+                report.deadline_misses += 1;
+                consecutive += 1;
+                report.max_consecutive_misses = report.max_consecutive_misses.max(consecutive);
+                held = true;
+                if !safe && consecutive >= timing.safe_state_after {
+                    safe = true;
+                    report.safe_state_at = Some(k);
+                }
+                last_u
+            }
+        };
+        plant.step(if safe { 0.0 } else { u }, dt);
+        if let (Some(clock), 0) = (clock.as_mut(), k) {
+            clock.start_at(monotonic_ns() + period);
+        }
+        k += 1;
+        progress.store(k, Ordering::Relaxed);
+        if k >= next_rotation {
+            let now = monotonic_ns();
+            for r in [&mut *rt, &mut *hop, &mut *lateness] {
+                r.rotate(now);
+            }
+            next_rotation = k + (1_000_000_000 / period).max(1);
+        }
+    }
+    // The final sample tells the peers the run is over.
+    let x = plant.state();
+    let flags = FLAG_LAST | if safe { FLAG_SAFE_STATE } else { 0 };
+    states.send(&StateSample {
+        seq: k,
+        t_pub_ns: monotonic_ns(),
+        x: x.into(),
+        flags,
+        _pad: 0,
+    })?;
+    Ok(report)
+}

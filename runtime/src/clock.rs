@@ -1,0 +1,382 @@
+//! The cyclic clock: absolute deadlines on CLOCK_MONOTONIC.
+//!
+//! Tick n is due at `t0 + n * period`. [`CyclicClock::wait`] sleeps with
+//! `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` until `deadline - spin_ns`, then spins to the
+//! deadline. A late wake-up never shifts the grid: if the clock wakes after one or more later
+//! deadlines, those ticks are skipped (counted in [`Tick::missed`]) and the tick served is the
+//! newest grid point that is already due, so tick indices always equal grid indices.
+//!
+//! The accounting is pure arithmetic ([`next_deadline_after`], [`CyclicClock::account`]) and is
+//! tested without sleeping.
+
+use core::fmt;
+
+/// The lowest rate [`CyclicClock::new`] accepts, in Hz.
+pub const MIN_RATE_HZ: f64 = 100.0;
+/// The highest rate [`CyclicClock::new`] accepts, in Hz.
+pub const MAX_RATE_HZ: f64 = 20_000.0;
+
+/// CLOCK_MONOTONIC now, in nanoseconds. Comparable across processes of one machine.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    debug_assert_eq!(rc, 0);
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `t_ns` (returns at once if it has passed).
+/// Restarts after signals.
+pub fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                core::ptr::null_mut(),
+            )
+        };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// The first grid point strictly after `t_ns` on the grid `t0_ns + n * period_ns`, n >= 0:
+/// returns `(n, t0_ns + n * period_ns)`. For `t_ns < t0_ns` that is `(0, t0_ns)`.
+///
+/// ```
+/// use runtime::clock::next_deadline_after;
+/// assert_eq!(next_deadline_after(1_000, 100, 999), (0, 1_000));
+/// assert_eq!(next_deadline_after(1_000, 100, 1_000), (1, 1_100));
+/// assert_eq!(next_deadline_after(1_000, 100, 1_250), (3, 1_300));
+/// ```
+pub fn next_deadline_after(t0_ns: u64, period_ns: u64, t_ns: u64) -> (u64, u64) {
+    assert!(period_ns > 0, "period must be positive");
+    if t_ns < t0_ns {
+        return (0, t0_ns);
+    }
+    let n = (t_ns - t0_ns) / period_ns + 1;
+    (n, t0_ns + n * period_ns)
+}
+
+/// Why a [`CyclicClock`] could not be built.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClockError {
+    /// The rate is outside [`MIN_RATE_HZ`]..=[`MAX_RATE_HZ`] (or not a number).
+    RateOutOfRange(f64),
+    /// `spin_ns` is not shorter than the period.
+    SpinTooLong {
+        /// The requested spin.
+        spin_ns: u64,
+        /// The clock period.
+        period_ns: u64,
+    },
+}
+
+impl fmt::Display for ClockError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ClockError::RateOutOfRange(r) => write!(
+                f,
+                "clock rate {r} Hz is outside {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz"
+            ),
+            ClockError::SpinTooLong { spin_ns, period_ns } => write!(
+                f,
+                "spin of {spin_ns} ns is not shorter than the period of {period_ns} ns"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for ClockError {}
+
+/// One served tick of a [`CyclicClock`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// The grid index n of this tick (deadline `t0 + n * period`).
+    pub index: u64,
+    /// The tick's deadline, CLOCK_MONOTONIC ns.
+    pub deadline_ns: u64,
+    /// When the clock returned control, CLOCK_MONOTONIC ns.
+    pub woke_ns: u64,
+    /// `woke_ns - deadline_ns` (0 if woke early, which only [`CyclicClock::account`] allows).
+    pub lateness_ns: u64,
+    /// Grid points skipped just before this tick because the wake-up came after them.
+    pub missed: u64,
+}
+
+/// A cyclic clock on absolute CLOCK_MONOTONIC deadlines. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct CyclicClock {
+    period_ns: u64,
+    spin_ns: u64,
+    t0_ns: u64,
+    /// Grid index of the next tick to serve.
+    next_index: u64,
+    /// Deadline of the next tick to serve (`t0 + next_index * period`).
+    next_ns: u64,
+    started: bool,
+    /// Ticks that were served after skipping one or more grid points.
+    overruns: u64,
+    /// Grid points skipped in total.
+    missed_total: u64,
+}
+
+impl CyclicClock {
+    /// A clock at `rate_hz` (100..=20 000 Hz) that spins the last `spin_ns` before each deadline
+    /// (0: sleep only). The period is `round(1e9 / rate_hz)` ns. Not started: call
+    /// [`start_at`](Self::start_at), or the first [`wait`](Self::wait) starts it at "now".
+    pub fn new(rate_hz: f64, spin_ns: u64) -> Result<Self, ClockError> {
+        if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+            return Err(ClockError::RateOutOfRange(rate_hz));
+        }
+        let period_ns = (1e9 / rate_hz).round() as u64;
+        if spin_ns >= period_ns {
+            return Err(ClockError::SpinTooLong { spin_ns, period_ns });
+        }
+        Ok(Self {
+            period_ns,
+            spin_ns,
+            t0_ns: 0,
+            next_index: 0,
+            next_ns: 0,
+            started: false,
+            overruns: 0,
+            missed_total: 0,
+        })
+    }
+
+    /// Puts tick 0 at `t_ns` (CLOCK_MONOTONIC) and resets the counters.
+    pub fn start_at(&mut self, t_ns: u64) {
+        self.t0_ns = t_ns;
+        self.next_index = 0;
+        self.next_ns = t_ns;
+        self.started = true;
+        self.overruns = 0;
+        self.missed_total = 0;
+    }
+
+    /// Sleeps until the next deadline (sleep to `deadline - spin_ns`, then spin) and accounts
+    /// for it with [`account`](Self::account). Returns at once, skipping grid points, when the
+    /// caller is already late.
+    pub fn wait(&mut self) -> Tick {
+        if !self.started {
+            self.start_at(monotonic_ns());
+        }
+        let deadline = self.next_ns;
+        let mut now = monotonic_ns();
+        if now < deadline {
+            let wake = deadline.saturating_sub(self.spin_ns);
+            if now < wake {
+                sleep_until_ns(wake);
+                now = monotonic_ns();
+            }
+            while now < deadline {
+                core::hint::spin_loop();
+                now = monotonic_ns();
+            }
+        }
+        self.account(now)
+    }
+
+    /// The accounting of [`wait`](Self::wait) for a wake-up at `woke_ns`, without sleeping.
+    /// Serves the newest grid point due at `woke_ns` (at least the next one), counts the grid
+    /// points skipped on the way, and moves the next deadline to the grid point after it.
+    pub fn account(&mut self, woke_ns: u64) -> Tick {
+        if !self.started {
+            self.start_at(woke_ns);
+        }
+        let (after, _) = next_deadline_after(self.t0_ns, self.period_ns, woke_ns);
+        // `after` is the first grid point strictly in the future; the newest due one is after-1.
+        let index = after.saturating_sub(1).max(self.next_index);
+        let missed = index - self.next_index;
+        let deadline_ns = self.t0_ns + index * self.period_ns;
+        if missed > 0 {
+            self.overruns += 1;
+            self.missed_total += missed;
+        }
+        self.next_index = index + 1;
+        self.next_ns = self.t0_ns + self.next_index * self.period_ns;
+        Tick {
+            index,
+            deadline_ns,
+            woke_ns,
+            lateness_ns: woke_ns.saturating_sub(deadline_ns),
+            missed,
+        }
+    }
+
+    /// The period in ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// The configured spin before each deadline, in ns.
+    pub fn spin_ns(&self) -> u64 {
+        self.spin_ns
+    }
+
+    /// The deadline of tick 0 (0 before the clock is started).
+    pub fn t0_ns(&self) -> u64 {
+        self.t0_ns
+    }
+
+    /// The grid index of the next tick to serve.
+    pub fn next_index(&self) -> u64 {
+        self.next_index
+    }
+
+    /// The deadline of the next tick to serve (0 before the clock is started).
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.next_ns
+    }
+
+    /// Ticks that were served after skipping one or more grid points.
+    pub fn overruns(&self) -> u64 {
+        self.overruns
+    }
+
+    /// Grid points skipped in total.
+    pub fn missed_total(&self) -> u64 {
+        self.missed_total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rate_limits() {
+        assert!(CyclicClock::new(99.9, 0).is_err());
+        assert!(CyclicClock::new(20_000.1, 0).is_err());
+        assert!(CyclicClock::new(f64::NAN, 0).is_err());
+        assert_eq!(CyclicClock::new(100.0, 0).unwrap().period_ns(), 10_000_000);
+        assert_eq!(CyclicClock::new(1000.0, 0).unwrap().period_ns(), 1_000_000);
+        assert_eq!(CyclicClock::new(20_000.0, 0).unwrap().period_ns(), 50_000);
+        assert_eq!(CyclicClock::new(3000.0, 0).unwrap().period_ns(), 333_333);
+        assert_eq!(
+            CyclicClock::new(20_000.0, 50_000).unwrap_err(),
+            ClockError::SpinTooLong {
+                spin_ns: 50_000,
+                period_ns: 50_000
+            }
+        );
+        assert!(ClockError::RateOutOfRange(5.0).to_string().contains("5 Hz"));
+    }
+
+    #[test]
+    fn next_deadline_after_grid() {
+        assert_eq!(next_deadline_after(1_000, 100, 0), (0, 1_000));
+        assert_eq!(next_deadline_after(1_000, 100, 999), (0, 1_000));
+        assert_eq!(next_deadline_after(1_000, 100, 1_000), (1, 1_100));
+        assert_eq!(next_deadline_after(1_000, 100, 1_099), (1, 1_100));
+        assert_eq!(next_deadline_after(1_000, 100, 1_100), (2, 1_200));
+        assert_eq!(next_deadline_after(1_000, 100, 10_050), (91, 10_100));
+    }
+
+    #[test]
+    fn on_time_ticks_are_contiguous() {
+        let mut c = CyclicClock::new(1000.0, 0).unwrap();
+        let t0 = 5_000_000_000;
+        c.start_at(t0);
+        for n in 0..100u64 {
+            let d = t0 + n * 1_000_000;
+            assert_eq!(c.next_deadline_ns(), d);
+            let t = c.account(d + 30_000);
+            assert_eq!(t.index, n);
+            assert_eq!(t.deadline_ns, d);
+            assert_eq!(t.lateness_ns, 30_000);
+            assert_eq!(t.missed, 0);
+        }
+        assert_eq!(c.overruns(), 0);
+        assert_eq!(c.missed_total(), 0);
+    }
+
+    #[test]
+    fn overrun_skips_and_keeps_phase() {
+        let p = 1_000_000;
+        let mut c = CyclicClock::new(1000.0, 0).unwrap();
+        let t0 = 1_000_000_000;
+        c.start_at(t0);
+        assert_eq!(c.account(t0).index, 0);
+        // Tick 1 is due at t0 + p; wake at t0 + 3.5p: ticks 1 and 2 are skipped, 3 is served.
+        let t = c.account(t0 + 3 * p + p / 2);
+        assert_eq!(t.index, 3);
+        assert_eq!(t.missed, 2);
+        assert_eq!(t.deadline_ns, t0 + 3 * p);
+        assert_eq!(t.lateness_ns, p / 2);
+        // The next deadline stays on the original grid.
+        assert_eq!(c.next_deadline_ns(), t0 + 4 * p);
+        assert_eq!(c.next_index(), 4);
+        // Waking exactly on the next-but-one deadline skips exactly one.
+        let t = c.account(t0 + 5 * p);
+        assert_eq!((t.index, t.missed, t.lateness_ns), (5, 1, 0));
+        // Late but before the following deadline: no skip.
+        let t = c.account(t0 + 7 * p - 1);
+        assert_eq!((t.index, t.missed, t.lateness_ns), (6, 0, p - 1));
+        assert_eq!(c.overruns(), 2);
+        assert_eq!(c.missed_total(), 3);
+        assert_eq!(c.next_deadline_ns(), t0 + 7 * p);
+    }
+
+    #[test]
+    fn early_account_serves_the_next_tick() {
+        let mut c = CyclicClock::new(1000.0, 0).unwrap();
+        c.start_at(10_000_000);
+        let t = c.account(9_000_000);
+        assert_eq!((t.index, t.missed, t.lateness_ns), (0, 0, 0));
+        let t = c.account(10_500_000);
+        assert_eq!((t.index, t.missed), (1, 0));
+    }
+
+    #[test]
+    fn start_at_resets_counters() {
+        let mut c = CyclicClock::new(500.0, 0).unwrap();
+        c.start_at(0);
+        c.account(0);
+        c.account(10 * c.period_ns());
+        assert_eq!(c.missed_total(), 9);
+        c.start_at(100);
+        assert_eq!(c.missed_total(), 0);
+        assert_eq!(c.overruns(), 0);
+        assert_eq!(c.next_deadline_ns(), 100);
+    }
+
+    #[test]
+    fn wait_returns_on_the_grid() {
+        // Accounting only; no latency assertion.
+        let mut c = CyclicClock::new(10_000.0, 20_000).unwrap();
+        let t0 = monotonic_ns() + 1_000_000;
+        c.start_at(t0);
+        let mut last = None;
+        for _ in 0..20 {
+            let t = c.wait();
+            assert!(t.woke_ns >= t.deadline_ns);
+            assert_eq!(t.deadline_ns, t0 + t.index * c.period_ns());
+            if let Some(prev) = last {
+                assert_eq!(t.index, prev + 1 + t.missed);
+            }
+            last = Some(t.index);
+        }
+        assert_eq!(last.unwrap() + 1, 20 + c.missed_total());
+    }
+
+    #[test]
+    fn monotonic_is_monotonic() {
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(b >= a);
+        assert!(a > 0);
+    }
+}

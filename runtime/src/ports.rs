@@ -1,0 +1,936 @@
+//! Typed iceoryx2 ports: a process never touches raw service names.
+//!
+//! Every run has a [`RunId`]; [`Ports::open`] creates one iceoryx2 node (one per process) whose
+//! configuration puts every file of the run under the prefix [`RunId::prefix`], so concurrent
+//! runs (and parallel tests) never see each other. Each [`Topic`] is a publish-subscribe service
+//! `hil/<topic>` paired with an event service `hil/<topic>/event`: [`Publisher::send`] writes the
+//! sample and then notifies, and [`Subscriber::wait`] waits by a [`Wait`] strategy.
+//!
+//! Quality of service, the same for every topic (cyclic streams, one sample per tick):
+//! no history, a subscriber buffer of [`SUBSCRIBER_BUFFER`] samples (lockstep never loses one),
+//! safe overflow (the newest sample wins and a dead subscriber never blocks a publisher), one
+//! publisher and at most [`MAX_SUBSCRIBERS`] subscribers per topic. Sequence numbers in the
+//! samples detect any loss.
+//!
+//! Dead-node cleanup on node creation, node destruction and service open is disabled: with
+//! several processes shutting down together iceoryx2 0.10 may take a peer that is going away
+//! for dead and clean it with its *default* configuration, ignoring the run prefix. Cleanup is
+//! explicit instead: the launcher calls [`Ports::cleanup_run`] once all processes of a run have
+//! exited (and before reusing a run id).
+//!
+//! Ports are not `Send` (iceoryx2's `ipc::Service` is single-threaded): open one [`Ports`] per
+//! thread that needs it.
+
+use core::fmt;
+use core::marker::PhantomData;
+use core::str::FromStr;
+use core::time::Duration;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeState;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::{
+    ipc, FileName, Node, NodeBuilder, NodeName, PortFactory, SemanticString, ServiceName,
+};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use crate::clock::monotonic_ns;
+use crate::samples::{Command, Sample, StateSample, TorqueSample};
+use crate::wait::{yield_now, Wait};
+
+/// Subscriber buffer, in samples, of every topic.
+pub const SUBSCRIBER_BUFFER: usize = 64;
+/// The most subscribers a topic accepts (state: bank and supervisor; torque: plant and
+/// supervisor; room for a recorder).
+pub const MAX_SUBSCRIBERS: usize = 4;
+/// The most publishers a topic accepts.
+pub const MAX_PUBLISHERS: usize = 1;
+/// The most nodes (processes) that may open one topic.
+pub const MAX_NODES: usize = 8;
+/// The longest [`RunId`].
+pub const MAX_RUN_ID_LEN: usize = 40;
+/// Where POSIX shared memory lives on Linux.
+pub const SHM_DIR: &str = "/dev/shm";
+
+type Svc = ipc::Service;
+
+/// Why a port operation failed. `cause` strings carry iceoryx2's own error.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PortError {
+    /// Not `[A-Za-z0-9_-]{1,40}`.
+    InvalidRunId(String),
+    /// Not a valid iceoryx2 node name.
+    InvalidProcessName(String),
+    /// The run configuration could not be built.
+    Config(String),
+    /// The node could not be created.
+    Node {
+        /// The process name.
+        process: String,
+        /// iceoryx2's error.
+        cause: String,
+    },
+    /// A service could not be opened or created.
+    Service {
+        /// `hil/<topic>` or `hil/<topic>/event`.
+        service: &'static str,
+        /// iceoryx2's error (`IncompatibleTypes`, `ExceedsMaxNumberOfNodes`, ...).
+        cause: String,
+    },
+    /// A port could not be created.
+    CreatePort {
+        /// The topic.
+        topic: Topic,
+        /// `publisher`, `subscriber`, `notifier` or `listener`.
+        port: &'static str,
+        /// iceoryx2's error (`ExceedsMaxSupportedPublishers`, ...).
+        cause: String,
+    },
+    /// The sample type is not the topic's type.
+    WrongType {
+        /// The topic.
+        topic: Topic,
+        /// The type's stable name.
+        type_name: &'static str,
+    },
+    /// Loaning or sending a sample failed.
+    Send {
+        /// The topic.
+        topic: Topic,
+        /// iceoryx2's error.
+        cause: String,
+    },
+    /// Notifying the topic's listeners failed (the sample itself was delivered).
+    Notify {
+        /// The topic.
+        topic: Topic,
+        /// iceoryx2's error.
+        cause: String,
+    },
+    /// Receiving a sample failed.
+    Receive {
+        /// The topic.
+        topic: Topic,
+        /// iceoryx2's error.
+        cause: String,
+    },
+    /// Waiting on the topic's listener failed (for instance interrupted by a signal).
+    Wait {
+        /// The topic.
+        topic: Topic,
+        /// iceoryx2's error.
+        cause: String,
+    },
+    /// [`Ports::cleanup_run`] found live nodes in the run and removed nothing.
+    RunInUse {
+        /// The run.
+        run: String,
+        /// Live nodes found.
+        alive_nodes: usize,
+    },
+    /// [`Ports::cleanup_run`] failed.
+    Cleanup {
+        /// The run.
+        run: String,
+        /// What failed.
+        cause: String,
+    },
+}
+
+impl fmt::Display for PortError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PortError::InvalidRunId(s) => write!(
+                f,
+                "invalid run id `{s}`: expected 1 to {MAX_RUN_ID_LEN} characters of [A-Za-z0-9_-]"
+            ),
+            PortError::InvalidProcessName(s) => write!(f, "invalid process name `{s}`"),
+            PortError::Config(c) => write!(f, "cannot build the iceoryx2 configuration: {c}"),
+            PortError::Node { process, cause } => {
+                write!(f, "cannot create the iceoryx2 node of `{process}`: {cause}")
+            }
+            PortError::Service { service, cause } => {
+                write!(f, "cannot open service `{service}`: {cause}")
+            }
+            PortError::CreatePort { topic, port, cause } => {
+                write!(f, "cannot create the {port} of topic {topic}: {cause}")
+            }
+            PortError::WrongType { topic, type_name } => {
+                write!(f, "topic {topic} does not carry `{type_name}`")
+            }
+            PortError::Send { topic, cause } => write!(f, "cannot send on topic {topic}: {cause}"),
+            PortError::Notify { topic, cause } => {
+                write!(f, "cannot notify the listeners of topic {topic}: {cause}")
+            }
+            PortError::Receive { topic, cause } => {
+                write!(f, "cannot receive on topic {topic}: {cause}")
+            }
+            PortError::Wait { topic, cause } => {
+                write!(f, "cannot wait on topic {topic}: {cause}")
+            }
+            PortError::RunInUse { run, alive_nodes } => write!(
+                f,
+                "run `{run}` still has {alive_nodes} live node(s); nothing was removed"
+            ),
+            PortError::Cleanup { run, cause } => write!(f, "cannot clean up run `{run}`: {cause}"),
+        }
+    }
+}
+
+impl std::error::Error for PortError {}
+
+/// The identity of one run: `[A-Za-z0-9_-]{1,40}`. Every process of the run opens its
+/// [`Ports`] with the same id (pass it to child processes, e.g. on the command line).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RunId(String);
+
+impl RunId {
+    /// Validates `s`.
+    pub fn new(s: &str) -> Result<Self, PortError> {
+        let ok = !s.is_empty()
+            && s.len() <= MAX_RUN_ID_LEN
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok {
+            Ok(RunId(s.to_string()))
+        } else {
+            Err(PortError::InvalidRunId(s.to_string()))
+        }
+    }
+
+    /// A fresh id `hil-<pid>-<ns base36>` (wall-clock ns, strictly increasing within a process,
+    /// so ids generated in one process never repeat).
+    pub fn generate() -> Self {
+        static LAST: AtomicU64 = AtomicU64::new(0);
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        let mut prev = LAST.load(Ordering::Relaxed);
+        let stamp = loop {
+            let next = now.max(prev + 1);
+            match LAST.compare_exchange_weak(prev, next, Ordering::Relaxed, Ordering::Relaxed) {
+                Ok(_) => break next,
+                Err(p) => prev = p,
+            }
+        };
+        RunId(format!("hil-{}-{}", std::process::id(), base36(stamp)))
+    }
+
+    /// The id.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The iceoryx2 `global.prefix` of the run: `<run id>_`. Every shared-memory segment and
+    /// file of the run starts with it.
+    pub fn prefix(&self) -> String {
+        format!("{}_", self.0)
+    }
+}
+
+fn base36(mut v: u64) -> String {
+    const DIGITS: &[u8; 36] = b"0123456789abcdefghijklmnopqrstuvwxyz";
+    let mut out = Vec::with_capacity(13);
+    loop {
+        out.push(DIGITS[(v % 36) as usize]);
+        v /= 36;
+        if v == 0 {
+            break;
+        }
+    }
+    out.reverse();
+    String::from_utf8(out).expect("ascii digits")
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl FromStr for RunId {
+    type Err = PortError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        RunId::new(s)
+    }
+}
+
+/// A stream between processes. One sample type per topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// [`StateSample`]: plant → bank, supervisor.
+    State,
+    /// [`Command`]: supervisor → bank.
+    Command,
+    /// [`TorqueSample`]: bank → plant, supervisor.
+    Torque,
+}
+
+impl Topic {
+    /// Every topic.
+    pub const ALL: [Topic; 3] = [Topic::State, Topic::Command, Topic::Torque];
+
+    /// `state`, `command` or `torque`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Topic::State => "state",
+            Topic::Command => "command",
+            Topic::Torque => "torque",
+        }
+    }
+
+    /// The publish-subscribe service: `hil/<topic>`.
+    pub fn service_name(self) -> &'static str {
+        match self {
+            Topic::State => "hil/state",
+            Topic::Command => "hil/command",
+            Topic::Torque => "hil/torque",
+        }
+    }
+
+    /// The event service: `hil/<topic>/event`.
+    pub fn event_name(self) -> &'static str {
+        match self {
+            Topic::State => "hil/state/event",
+            Topic::Command => "hil/command/event",
+            Topic::Torque => "hil/torque/event",
+        }
+    }
+
+    /// The stable type name of the topic's sample.
+    pub fn type_name(self) -> &'static str {
+        // SAFETY: `type_name` is an unsafe trait fn only because implementors must keep it stable.
+        unsafe {
+            use iceoryx2::prelude::ZeroCopySend;
+            match self {
+                Topic::State => StateSample::type_name(),
+                Topic::Command => Command::type_name(),
+                Topic::Torque => TorqueSample::type_name(),
+            }
+        }
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The sample types that have a topic. Sealed: only [`StateSample`], [`Command`] and
+/// [`TorqueSample`].
+pub trait TopicSample: Sample + sealed::Sealed {
+    /// The topic that carries this type.
+    const TOPIC: Topic;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for crate::samples::StateSample {}
+    impl Sealed for crate::samples::Command {}
+    impl Sealed for crate::samples::TorqueSample {}
+}
+
+impl TopicSample for StateSample {
+    const TOPIC: Topic = Topic::State;
+}
+impl TopicSample for Command {
+    const TOPIC: Topic = Topic::Command;
+}
+impl TopicSample for TorqueSample {
+    const TOPIC: Topic = Topic::Torque;
+}
+
+/// What [`Ports::cleanup_run`] did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    /// Dead nodes whose stale resources iceoryx2 removed.
+    pub dead_nodes: usize,
+    /// Dead nodes iceoryx2 could not clean (their files are removed anyway).
+    pub failed_nodes: usize,
+    /// Leftover files and directories removed by prefix (`/dev/shm` and the iceoryx2 root).
+    pub removed: Vec<PathBuf>,
+}
+
+/// The iceoryx2 configuration of a run (isolated by its prefix, automatic cleanup off).
+pub fn run_config(run: &RunId) -> Result<Config, PortError> {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(run.prefix().as_bytes()).map_err(|e| PortError::Config(format!("{e:?}")))?;
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
+    config.global.service.cleanup_dead_nodes_on_open = false;
+    Ok(config)
+}
+
+/// One process's access to the topics of a run: one iceoryx2 node.
+pub struct Ports {
+    node: Node<Svc>,
+    run: RunId,
+    process: String,
+}
+
+impl fmt::Debug for Ports {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Ports")
+            .field("run", &self.run)
+            .field("process", &self.process)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Ports {
+    /// Creates this process's node in `run`, named `process_name` (e.g. `plant`).
+    pub fn open(run: &RunId, process_name: &str) -> Result<Ports, PortError> {
+        let config = run_config(run)?;
+        let name = NodeName::new(process_name)
+            .map_err(|_| PortError::InvalidProcessName(process_name.to_string()))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .create::<Svc>()
+            .map_err(|e| PortError::Node {
+                process: process_name.to_string(),
+                cause: format!("{e:?}"),
+            })?;
+        Ok(Ports {
+            node,
+            run: run.clone(),
+            process: process_name.to_string(),
+        })
+    }
+
+    /// The run.
+    pub fn run(&self) -> &RunId {
+        &self.run
+    }
+
+    /// The process name given to [`open`](Self::open).
+    pub fn process_name(&self) -> &str {
+        &self.process
+    }
+
+    /// The topic's publisher (at most one per topic and run).
+    pub fn publisher<T: TopicSample>(&self, topic: Topic) -> Result<Publisher<T>, PortError> {
+        let service = self.pubsub::<T>(topic)?;
+        let publisher =
+            service
+                .publisher_builder()
+                .create()
+                .map_err(|e| PortError::CreatePort {
+                    topic,
+                    port: "publisher",
+                    cause: format!("{e:?}"),
+                })?;
+        let notifier = self
+            .event(topic)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| PortError::CreatePort {
+                topic,
+                port: "notifier",
+                cause: format!("{e:?}"),
+            })?;
+        Ok(Publisher {
+            publisher,
+            notifier,
+            service,
+            topic,
+            sent: 0,
+        })
+    }
+
+    /// A subscriber of the topic (at most [`MAX_SUBSCRIBERS`] per topic and run). Receives
+    /// samples published after it was created.
+    pub fn subscriber<T: TopicSample>(&self, topic: Topic) -> Result<Subscriber<T>, PortError> {
+        let service = self.pubsub::<T>(topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(SUBSCRIBER_BUFFER)
+            .create()
+            .map_err(|e| PortError::CreatePort {
+                topic,
+                port: "subscriber",
+                cause: format!("{e:?}"),
+            })?;
+        let listener = self
+            .event(topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| PortError::CreatePort {
+                topic,
+                port: "listener",
+                cause: format!("{e:?}"),
+            })?;
+        Ok(Subscriber {
+            subscriber,
+            listener,
+            service,
+            topic,
+            received: 0,
+            skipped: 0,
+            _t: PhantomData,
+        })
+    }
+
+    fn pubsub<T: TopicSample>(&self, topic: Topic) -> Result<PubSubFactory<Svc, T, ()>, PortError> {
+        if T::TOPIC != topic {
+            // SAFETY: see `Topic::type_name`.
+            let type_name = unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() };
+            return Err(PortError::WrongType { topic, type_name });
+        }
+        let name = service_name(topic.service_name())?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .history_size(0)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| PortError::Service {
+                service: topic.service_name(),
+                cause: format!("{e:?}"),
+            })
+    }
+
+    fn event(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
+        let name = service_name(topic.event_name())?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| PortError::Service {
+                service: topic.event_name(),
+                cause: format!("{e:?}"),
+            })
+    }
+
+    /// Removes what `run` left behind: the stale resources of its dead nodes (through iceoryx2),
+    /// then every file whose name starts with the run's prefix in `/dev/shm` and under the
+    /// iceoryx2 root directory. Call it once every process of the run has exited (or before
+    /// reusing a run id). Refuses, removing nothing, while any node of the run is alive,
+    /// including one of this process: drop all [`Ports`] of the run first.
+    pub fn cleanup_run(run: &RunId) -> Result<CleanupReport, PortError> {
+        let config = run_config(run)?;
+        let mut report = CleanupReport::default();
+        let mut alive = 0usize;
+        let mut dead = Vec::new();
+        Node::<Svc>::list(&config, |state| {
+            match state {
+                NodeState::Alive(_) => alive += 1,
+                NodeState::Dead(d) => dead.push(d),
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => (),
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        })
+        .map_err(|e| PortError::Cleanup {
+            run: run.to_string(),
+            cause: format!("listing nodes: {e:?}"),
+        })?;
+        if alive > 0 {
+            return Err(PortError::RunInUse {
+                run: run.to_string(),
+                alive_nodes: alive,
+            });
+        }
+        for d in dead {
+            match d.blocking_remove_stale_resources(Duration::from_millis(500)) {
+                Ok(()) => report.dead_nodes += 1,
+                Err(_) => report.failed_nodes += 1,
+            }
+        }
+        let prefix = run.prefix();
+        let root = PathBuf::from(config.global.root_path().to_string());
+        for dir in [PathBuf::from(SHM_DIR), root] {
+            remove_prefixed(&dir, &prefix, &mut report.removed).map_err(|e| {
+                PortError::Cleanup {
+                    run: run.to_string(),
+                    cause: format!("{}: {e}", dir.display()),
+                }
+            })?;
+        }
+        Ok(report)
+    }
+
+    /// Entries of `/dev/shm` and the iceoryx2 root (recursively) whose names start with the
+    /// run's prefix: what [`cleanup_run`](Self::cleanup_run) would remove.
+    pub fn run_files(run: &RunId) -> Vec<PathBuf> {
+        let prefix = run.prefix();
+        let mut out = Vec::new();
+        let root = run_config(run)
+            .map(|c| PathBuf::from(c.global.root_path().to_string()))
+            .ok();
+        for dir in std::iter::once(PathBuf::from(SHM_DIR)).chain(root) {
+            list_prefixed(&dir, &prefix, &mut out);
+        }
+        out
+    }
+}
+
+fn service_name(s: &'static str) -> Result<ServiceName, PortError> {
+    ServiceName::new(s).map_err(|e| PortError::Service {
+        service: s,
+        cause: format!("{e:?}"),
+    })
+}
+
+/// Whether `name` is an iceoryx2 file of the run with `prefix`. The prefix alone is ambiguous
+/// (run `a` has prefix `a_`, run `a_b` has `a_b_`), so the rest must look like what iceoryx2
+/// 0.10 writes after the prefix: a 40-digit hex hash and `_`, a decimal id and `.`, or `node.`.
+/// Another run's id always follows with `_`, and a run id is at most 40 characters, so no other
+/// run's file matches.
+fn is_run_file(name: &str, prefix: &str) -> bool {
+    let Some(rest) = name.strip_prefix(prefix) else {
+        return false;
+    };
+    let b = rest.as_bytes();
+    let hash = b.len() > 40
+        && b[..40]
+            .iter()
+            .all(|c| c.is_ascii_digit() || (b'a'..=b'f').contains(c))
+        && b[40] == b'_';
+    let digits = b.iter().take_while(|c| c.is_ascii_digit()).count();
+    let id = digits > 0 && b.get(digits) == Some(&b'.');
+    hash || id || rest.starts_with("node.")
+}
+
+fn list_prefixed(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let is_dir = e.file_type().map(|t| t.is_dir()).unwrap_or(false);
+        if is_run_file(&e.file_name().to_string_lossy(), prefix) {
+            out.push(path);
+        } else if is_dir {
+            list_prefixed(&path, prefix, out);
+        }
+    }
+}
+
+fn remove_prefixed(dir: &Path, prefix: &str, removed: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    let mut found = Vec::new();
+    list_prefixed(dir, prefix, &mut found);
+    let mut parents = Vec::new();
+    for path in found {
+        let r = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match r {
+            Ok(()) => {
+                if let Some(p) = path.parent() {
+                    if p != dir && !parents.iter().any(|q: &PathBuf| q == p) {
+                        parents.push(p.to_path_buf());
+                    }
+                }
+                removed.push(path);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => (),
+            Err(e) => return Err(e),
+        }
+    }
+    // A dead node's directory (`nodes/<node id>/`) is named by the node id only; once its
+    // files of this run are gone, remove it if empty (node ids are unique, so it was ours).
+    for p in parents {
+        let numeric = p
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().bytes().all(|c| c.is_ascii_digit()));
+        if numeric && std::fs::remove_dir(&p).is_ok() {
+            removed.push(p);
+        }
+    }
+    Ok(())
+}
+
+/// Sends one topic's samples. See [`Ports::publisher`].
+pub struct Publisher<T: TopicSample> {
+    publisher: iceoryx2::port::publisher::Publisher<Svc, T, ()>,
+    notifier: Notifier<Svc>,
+    service: PubSubFactory<Svc, T, ()>,
+    topic: Topic,
+    sent: u64,
+}
+
+impl<T: TopicSample> fmt::Debug for Publisher<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Publisher")
+            .field("topic", &self.topic)
+            .field("sent", &self.sent)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<T: TopicSample> Publisher<T> {
+    /// Copies `value` into a loaned shared-memory sample, sends it, then notifies the topic's
+    /// listeners. A subscriber whose buffer is full loses its oldest sample.
+    ///
+    /// Heap: iceoryx2 0.10 allocates one small `Rc` per loaned sample (its `ChunkMutSharedState`),
+    /// so each send makes exactly one heap allocation (and frees it); nothing else allocates
+    /// (`tests/no_alloc.rs`). Receiving and waiting allocate nothing.
+    pub fn send(&mut self, value: &T) -> Result<(), PortError> {
+        let topic = self.topic;
+        let sample = self.publisher.loan_uninit().map_err(|e| PortError::Send {
+            topic,
+            cause: format!("{e:?}"),
+        })?;
+        sample
+            .write_payload(*value)
+            .send()
+            .map_err(|e| PortError::Send {
+                topic,
+                cause: format!("{e:?}"),
+            })?;
+        self.sent += 1;
+        self.notifier.notify().map_err(|e| PortError::Notify {
+            topic,
+            cause: format!("{e:?}"),
+        })?;
+        Ok(())
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    /// Samples sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Subscribers currently registered on the topic (a launcher can wait for all peers before
+    /// starting the clock).
+    pub fn subscriber_count(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// Receives one topic's samples. See [`Ports::subscriber`].
+pub struct Subscriber<T: TopicSample> {
+    subscriber: iceoryx2::port::subscriber::Subscriber<Svc, T, ()>,
+    listener: Listener<Svc>,
+    service: PubSubFactory<Svc, T, ()>,
+    topic: Topic,
+    received: u64,
+    skipped: u64,
+    _t: PhantomData<T>,
+}
+
+impl<T: TopicSample> fmt::Debug for Subscriber<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Subscriber")
+            .field("topic", &self.topic)
+            .field("received", &self.received)
+            .field("skipped", &self.skipped)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<T: TopicSample> Subscriber<T> {
+    /// The oldest unread sample, copied out, or `None`. Does not touch the listener.
+    pub fn try_recv(&mut self) -> Result<Option<T>, PortError> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => {
+                self.received += 1;
+                Ok(Some(*sample.payload()))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(PortError::Receive {
+                topic: self.topic,
+                cause: format!("{e:?}"),
+            }),
+        }
+    }
+
+    /// Drains the buffer and returns the newest sample; the older ones are counted in
+    /// [`skipped`](Self::skipped). Also drains pending notifications.
+    pub fn latest(&mut self) -> Result<Option<T>, PortError> {
+        let mut newest = None;
+        while let Some(s) = self.try_recv()? {
+            if newest.is_some() {
+                self.skipped += 1;
+            }
+            newest = Some(s);
+        }
+        if newest.is_some() {
+            self.drain_events()?;
+        }
+        Ok(newest)
+    }
+
+    /// The next sample, waiting by `strategy` until the absolute CLOCK_MONOTONIC `deadline_ns`
+    /// (`None`: forever). `Ok(None)` means the deadline passed with nothing received (a sample
+    /// that is already there is returned even after the deadline). With [`Wait::Event`] and
+    /// [`Wait::Hybrid`] pending notifications are drained, so notifications never pile up and a
+    /// stale one costs at most one extra poll.
+    pub fn wait(
+        &mut self,
+        strategy: &Wait,
+        deadline_ns: Option<u64>,
+    ) -> Result<Option<T>, PortError> {
+        let uses_events = matches!(strategy, Wait::Event | Wait::Hybrid { .. });
+        if let Some(s) = self.try_recv()? {
+            if uses_events {
+                self.drain_events()?;
+            }
+            return Ok(Some(s));
+        }
+        let expired = |now: u64| deadline_ns.is_some_and(|d| now >= d);
+        match *strategy {
+            Wait::Spin | Wait::Yield => loop {
+                if let Some(s) = self.try_recv()? {
+                    return Ok(Some(s));
+                }
+                if expired(monotonic_ns()) {
+                    return Ok(None);
+                }
+                if *strategy == Wait::Yield {
+                    yield_now();
+                } else {
+                    core::hint::spin_loop();
+                }
+            },
+            Wait::Event => self.wait_event(deadline_ns),
+            Wait::Hybrid { spin_ns } => {
+                let spin_until = monotonic_ns().saturating_add(spin_ns);
+                let spin_until = deadline_ns.map_or(spin_until, |d| d.min(spin_until));
+                loop {
+                    if let Some(s) = self.try_recv()? {
+                        self.drain_events()?;
+                        return Ok(Some(s));
+                    }
+                    if monotonic_ns() >= spin_until {
+                        break;
+                    }
+                    core::hint::spin_loop();
+                }
+                self.wait_event(deadline_ns)
+            }
+        }
+    }
+
+    fn wait_event(&mut self, deadline_ns: Option<u64>) -> Result<Option<T>, PortError> {
+        loop {
+            // A sample is always delivered before its notification: check, then block.
+            if let Some(s) = self.try_recv()? {
+                return Ok(Some(s));
+            }
+            let r = match deadline_ns {
+                None => self.listener.blocking_wait(|_| {}),
+                Some(d) => {
+                    let now = monotonic_ns();
+                    if now >= d {
+                        return Ok(None);
+                    }
+                    self.listener
+                        .timed_wait(|_| {}, Duration::from_nanos(d - now))
+                }
+            };
+            r.map_err(|e| PortError::Wait {
+                topic: self.topic,
+                cause: format!("{e:?}"),
+            })?;
+        }
+    }
+
+    fn drain_events(&mut self) -> Result<(), PortError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| PortError::Wait {
+                topic: self.topic,
+                cause: format!("{e:?}"),
+            })
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    /// Samples received so far (including skipped ones).
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Samples [`latest`](Self::latest) discarded in favour of a newer one.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Publishers currently registered on the topic.
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids() {
+        for ok in ["a", "hil-1-x", "A_b-9", &"x".repeat(40)] {
+            assert_eq!(ok.parse::<RunId>().unwrap().as_str(), ok);
+        }
+        for bad in ["", "a.b", "a/b", "a b", "ü", &"x".repeat(41)] {
+            assert!(matches!(
+                bad.parse::<RunId>(),
+                Err(PortError::InvalidRunId(_))
+            ));
+        }
+        let a = RunId::generate();
+        let b = RunId::generate();
+        assert_ne!(a, b);
+        assert!(a
+            .as_str()
+            .starts_with(&format!("hil-{}-", std::process::id())));
+        assert_eq!(a.to_string().parse::<RunId>().unwrap(), a);
+        assert_eq!(base36(0), "0");
+        assert_eq!(base36(36 * 36 + 35), "10z");
+    }
+
+    #[test]
+    fn run_file_names_are_unambiguous() {
+        let h = "0354a209029e7d094a819e2d4030ea331e6caaf0";
+        let a = "a_";
+        assert!(is_run_file(&format!("a_{h}_396140984849.data"), a));
+        assert!(is_run_file("a_316912822334980596339262359191.event", a));
+        assert!(is_run_file("a_node.details", a));
+        assert!(is_run_file(&format!("a_{h}_node.0_10_0.global_mgmt"), a));
+        // Files of runs `a_b`, `a_1`, `a_node` and `ab`.
+        assert!(!is_run_file(&format!("a_b_{h}_1.data"), a));
+        assert!(!is_run_file("a_1_316912822334980596339262359191.event", a));
+        assert!(!is_run_file("a_node_node.details", a));
+        assert!(!is_run_file("ab_node.details", a));
+        assert!(!is_run_file("iox2_node.details", a));
+    }
+
+    #[test]
+    fn topics() {
+        assert_eq!(Topic::State.service_name(), "hil/state");
+        assert_eq!(Topic::Torque.event_name(), "hil/torque/event");
+        assert_eq!(Topic::Command.type_name(), "hil::Command.v1");
+        for t in Topic::ALL {
+            assert_eq!(t.service_name(), format!("hil/{t}"));
+            assert_eq!(t.event_name(), format!("hil/{t}/event"));
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! The samples that cross process boundaries: one type per topic.
+//!
+//! **Interface boundary.** These types are laid out in shared memory (`#[repr(C)]`) and are
+//! identified across processes by their `#[type_name]`, not by the Rust path: changing a field,
+//! its order or its meaning is an interface change and must bump the `.vN` suffix of the type
+//! name, so that old and new processes refuse to connect (iceoryx2 reports incompatible types)
+//! instead of reading garbage.
+//!
+//! Every timestamp is CLOCK_MONOTONIC in nanoseconds ([`monotonic_ns`]), comparable across the
+//! processes of one machine.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+pub use crate::clock::monotonic_ns;
+
+/// The largest controller bank a [`TorqueSample`] can carry.
+pub const MAX_CANDIDATES: usize = 16;
+
+/// The bank used the last command because this tick's command was late.
+pub const FLAG_STALE_COMMAND: u32 = 1 << 0;
+/// The plant is in its safe state and applies zero torque.
+pub const FLAG_SAFE_STATE: u32 = 1 << 1;
+/// The plant reused the last torque because this tick's torque was late.
+pub const FLAG_HELD_TORQUE: u32 = 1 << 2;
+/// The plant's final sample: peers shut down cleanly when they see it.
+pub const FLAG_LAST: u32 = 1 << 3;
+/// The sender runs degraded (for instance it missed deadlines); details go to telemetry.
+pub const FLAG_DEGRADED: u32 = 1 << 4;
+
+/// [`Command::event`]: the supervisor's detector fired on this tick.
+pub const EVENT_DETECTED: u32 = 1;
+/// [`Command::event`]: the supervisor switched the active controller on this tick.
+pub const EVENT_SWITCHED: u32 = 2;
+/// [`Command::event`]: candidates were pruned on this tick.
+pub const EVENT_PRUNED: u32 = 4;
+/// [`Command::event`]: a candidate was accepted on this tick.
+pub const EVENT_ACCEPTED: u32 = 8;
+/// [`Command::event`]: a candidate was rejected on this tick.
+pub const EVENT_REJECTED: u32 = 16;
+
+/// Plant → bank and supervisor: the measured state x_k of tick `seq`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::StateSample.v1")]
+pub struct StateSample {
+    /// The tick index k; contiguous, starting at 0.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC ns when the plant published this sample.
+    pub t_pub_ns: u64,
+    /// The state x_k.
+    pub x: [f64; 4],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Explicit padding; write 0.
+    pub _pad: u32,
+}
+
+/// Supervisor → bank: which controller is active for the state `seq`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::Command.v1")]
+pub struct Command {
+    /// The state seq this command answers.
+    pub seq: u64,
+    /// [`StateSample::t_pub_ns`] of the state it answers.
+    pub t_state_ns: u64,
+    /// When the supervisor received that state.
+    pub t_recv_ns: u64,
+    /// When the supervisor published this command.
+    pub t_pub_ns: u64,
+    /// The index of the active controller.
+    pub active: u32,
+    /// `EVENT_*` bits of what the supervisor did on this tick.
+    pub event: u32,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Explicit padding; write 0.
+    pub _pad: u32,
+}
+
+/// Bank → plant and supervisor: the torque to apply over [t_k, t_k+1) and every candidate.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("hil::TorqueSample.v1")]
+pub struct TorqueSample {
+    /// The state seq this torque answers.
+    pub seq: u64,
+    /// [`StateSample::t_pub_ns`] of that state.
+    pub t_state_ns: u64,
+    /// [`Command::t_pub_ns`] of the command used.
+    pub t_cmd_pub_ns: u64,
+    /// When the bank received that command.
+    pub t_cmd_recv_ns: u64,
+    /// When the bank published this sample.
+    pub t_pub_ns: u64,
+    /// The torque of the active controller.
+    pub torque: f64,
+    /// The index of the active controller used.
+    pub active: u32,
+    /// How many entries of `candidates` are valid.
+    pub n_candidates: u32,
+    /// Every candidate torque u_i(x_k); entries past `n_candidates` are 0.
+    pub candidates: [f64; MAX_CANDIDATES],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Explicit padding; write 0.
+    pub _pad: u32,
+}
+
+/// What every sample type offers to generic code ([`crate::ports`]).
+pub trait Sample: core::fmt::Debug + Copy + ZeroCopySend + 'static {
+    /// The sequence number ([`StateSample::seq`] or the state seq answered).
+    fn seq(&self) -> u64;
+    /// The `FLAG_*` bits.
+    fn flags(&self) -> u32;
+}
+
+macro_rules! impl_sample {
+    ($($t:ty),*) => {$(
+        impl Sample for $t {
+            fn seq(&self) -> u64 { self.seq }
+            fn flags(&self) -> u32 { self.flags }
+        }
+    )*};
+}
+impl_sample!(StateSample, Command, TorqueSample);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_have_no_implicit_padding() {
+        assert_eq!(core::mem::size_of::<StateSample>(), 8 + 8 + 32 + 8);
+        assert_eq!(core::mem::size_of::<Command>(), 4 * 8 + 4 * 4);
+        assert_eq!(
+            core::mem::size_of::<TorqueSample>(),
+            6 * 8 + 2 * 4 + MAX_CANDIDATES * 8 + 2 * 4
+        );
+    }
+
+    #[test]
+    fn type_names_are_stable() {
+        unsafe {
+            assert_eq!(StateSample::type_name(), "hil::StateSample.v1");
+            assert_eq!(Command::type_name(), "hil::Command.v1");
+            assert_eq!(TorqueSample::type_name(), "hil::TorqueSample.v1");
+        }
+    }
+
+    #[test]
+    fn flags_and_events_are_distinct_bits() {
+        let flags = [
+            FLAG_STALE_COMMAND,
+            FLAG_SAFE_STATE,
+            FLAG_HELD_TORQUE,
+            FLAG_LAST,
+            FLAG_DEGRADED,
+        ];
+        let events = [
+            EVENT_DETECTED,
+            EVENT_SWITCHED,
+            EVENT_PRUNED,
+            EVENT_ACCEPTED,
+            EVENT_REJECTED,
+        ];
+        for set in [&flags[..], &events[..]] {
+            let mut all = 0;
+            for &b in set {
+                assert_eq!(b.count_ones(), 1);
+                assert_eq!(all & b, 0);
+                all |= b;
+            }
+        }
+    }
+}

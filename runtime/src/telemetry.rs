@@ -1,0 +1,240 @@
+//! Telemetry that leaves the cyclic path without allocating, locking or doing I/O in it.
+//!
+//! * [`Recorder`]: a latency histogram (ns) recorded in the loop. Every interval it swaps its
+//!   full histogram for an empty one handed back by the writer thread: the boxes travel over
+//!   bounded crossbeam channels (no allocation per send), so the loop only ever does
+//!   `saturating_record`, a `try_recv` and a `try_send`.
+//! * [`HlogWriter`]: the non-real-time thread that writes every interval into a standard
+//!   HdrHistogram interval log (`.hlog`, V2 deflate), accumulates the run totals and recycles
+//!   the boxes.
+//!
+//! If the writer falls behind, the recorder keeps recording into its current histogram (the
+//! interval gets longer); nothing is dropped, and `rotations_skipped` counts it.
+
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::Path;
+use std::thread::JoinHandle;
+use std::time::{Duration, SystemTime};
+
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
+use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+/// Highest value a histogram tracks: 10 s in ns.
+pub const MAX_NS: u64 = 10_000_000_000;
+
+/// A histogram of nanoseconds, 3 significant digits, fixed size (no auto-resize).
+pub fn histogram() -> Box<Histogram<u64>> {
+    Box::new(Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid bounds"))
+}
+
+/// Percentiles of a histogram, in microseconds (the unit of a real-time budget).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub p9999_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+}
+
+impl Percentiles {
+    pub fn of(h: &Histogram<u64>) -> Percentiles {
+        if h.is_empty() {
+            return Percentiles::default();
+        }
+        let us = |q: f64| h.value_at_quantile(q) as f64 / 1e3;
+        Percentiles {
+            count: h.len(),
+            p50_us: us(0.5),
+            p90_us: us(0.9),
+            p99_us: us(0.99),
+            p999_us: us(0.999),
+            p9999_us: us(0.9999),
+            max_us: h.max() as f64 / 1e3,
+            mean_us: h.mean() / 1e3,
+        }
+    }
+}
+
+struct Full {
+    tag: usize,
+    start_ns: u64,
+    end_ns: u64,
+    hist: Box<Histogram<u64>>,
+}
+
+/// One latency stream recorded in the cyclic loop.
+pub struct Recorder {
+    tag: usize,
+    current: Box<Histogram<u64>>,
+    interval_start_ns: u64,
+    full: Sender<Full>,
+    spare: Receiver<Box<Histogram<u64>>>,
+    rotations_skipped: u64,
+}
+
+impl Recorder {
+    /// Records one value in ns (values below 1 ns count as 1 ns).
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        self.current.saturating_record(ns.max(1));
+    }
+
+    /// Ends the current interval at `now_ns` if a spare histogram is available. Call it at
+    /// the interval boundary from the loop; it never blocks or allocates.
+    #[inline]
+    pub fn rotate(&mut self, now_ns: u64) {
+        match self.spare.try_recv() {
+            Ok(spare) => {
+                let hist = std::mem::replace(&mut self.current, spare);
+                let msg = Full {
+                    tag: self.tag,
+                    start_ns: self.interval_start_ns,
+                    end_ns: now_ns,
+                    hist,
+                };
+                if let Err(e) = self.full.try_send(msg) {
+                    // Writer gone or full: keep recording into the old one.
+                    let back = e.into_inner();
+                    let spare = std::mem::replace(&mut self.current, back.hist);
+                    drop(spare);
+                    self.rotations_skipped += 1;
+                } else {
+                    self.interval_start_ns = now_ns;
+                }
+            }
+            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => {
+                self.rotations_skipped += 1
+            }
+        }
+    }
+
+    pub fn rotations_skipped(&self) -> u64 {
+        self.rotations_skipped
+    }
+
+    /// Hands the last interval to the writer (blocking; call after the loop).
+    pub fn finish(mut self, now_ns: u64) {
+        let hist = std::mem::replace(
+            &mut self.current,
+            Box::new(Histogram::new(1).expect("tiny")),
+        );
+        let _ = self.full.send(Full {
+            tag: self.tag,
+            start_ns: self.interval_start_ns,
+            end_ns: now_ns,
+            hist,
+        });
+    }
+}
+
+/// The writer thread of one process's `.hlog` file.
+pub struct HlogWriter {
+    tags: Vec<String>,
+    full_tx: Sender<Full>,
+    spare_txs: Vec<Sender<Box<Histogram<u64>>>>,
+    thread: Option<JoinHandle<io::Result<Vec<Histogram<u64>>>>>,
+}
+
+/// Spare histograms per stream: how many intervals may be in flight to the writer.
+const SPARES: usize = 4;
+
+impl HlogWriter {
+    /// Starts the writer for `tags` (one per latency stream) writing `path`; returns it and one
+    /// [`Recorder`] per tag, all preallocated. `start_ns` is the CLOCK_MONOTONIC time of the
+    /// run's start (interval timestamps are relative to it).
+    pub fn start(
+        path: &Path,
+        tags: &[&str],
+        start_ns: u64,
+    ) -> io::Result<(HlogWriter, Vec<Recorder>)> {
+        let file = File::create(path)?;
+        let (full_tx, full_rx) = bounded::<Full>(SPARES * tags.len() + 1);
+        let mut recorders = Vec::new();
+        let mut spare_txs = Vec::new();
+        for (i, _) in tags.iter().enumerate() {
+            let (tx, rx) = bounded(SPARES + 1);
+            for _ in 0..SPARES {
+                tx.send(histogram()).expect("fresh channel");
+            }
+            recorders.push(Recorder {
+                tag: i,
+                current: histogram(),
+                interval_start_ns: start_ns,
+                full: full_tx.clone(),
+                spare: rx,
+                rotations_skipped: 0,
+            });
+            spare_txs.push(tx);
+        }
+        let names: Vec<String> = tags.iter().map(|s| s.to_string()).collect();
+        let thread_names = names.clone();
+        let thread_spares = spare_txs.clone();
+        let thread = std::thread::Builder::new()
+            .name("hlog-writer".into())
+            .spawn(move || {
+                let mut out = BufWriter::new(file);
+                let mut serializer = V2DeflateSerializer::new();
+                let mut totals: Vec<Histogram<u64>> =
+                    thread_names.iter().map(|_| *histogram()).collect();
+                let mut builder = IntervalLogWriterBuilder::new();
+                builder.add_comment("hil telemetry: latencies in ns; tags name the stream");
+                builder.with_start_time(SystemTime::now());
+                let mut log = builder
+                    .begin_log_with(&mut out, &mut serializer)
+                    .map_err(io::Error::other)?;
+                for msg in full_rx.iter() {
+                    let start = Duration::from_nanos(msg.start_ns.saturating_sub(start_ns));
+                    let dur = Duration::from_nanos(msg.end_ns.saturating_sub(msg.start_ns));
+                    let tag = Tag::new(&thread_names[msg.tag]);
+                    if !msg.hist.is_empty() {
+                        log.write_histogram(&msg.hist, start, dur, tag)
+                            .map_err(io::Error::other)?;
+                        totals[msg.tag]
+                            .add(&*msg.hist)
+                            .map_err(|e| io::Error::other(format!("{e:?}")))?;
+                    }
+                    let mut hist = msg.hist;
+                    hist.reset();
+                    let _ = thread_spares[msg.tag].try_send(hist);
+                }
+                drop(log);
+                use std::io::Write;
+                out.flush()?;
+                Ok(totals)
+            })?;
+        Ok((
+            HlogWriter {
+                tags: names,
+                full_tx,
+                spare_txs,
+                thread: Some(thread),
+            },
+            recorders,
+        ))
+    }
+
+    /// Waits for every recorder to be finished (or dropped) and returns the run totals by tag.
+    pub fn finish(self) -> io::Result<Vec<(String, Histogram<u64>)>> {
+        let HlogWriter {
+            tags,
+            full_tx,
+            spare_txs,
+            thread,
+        } = self;
+        drop(full_tx);
+        drop(spare_txs);
+        let totals = thread
+            .expect("joined once")
+            .join()
+            .map_err(|_| io::Error::other("hlog writer panicked"))??;
+        Ok(tags.into_iter().zip(totals).collect())
+    }
+}

@@ -1,0 +1,67 @@
+//! The timing contract shared by the three processes (see ARCHITECTURE.md, "Timing contract").
+
+use crate::wait::Wait;
+
+/// How the plant side keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The plant waits for torque k before integrating; no wall clock; deterministic.
+    Lockstep,
+    /// The plant runs at the configured rate whatever happens; late peers are deadline misses.
+    Realtime,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Mode, String> {
+        match s {
+            "lockstep" => Ok(Mode::Lockstep),
+            "realtime" => Ok(Mode::Realtime),
+            other => Err(format!(
+                "unknown mode `{other}`; expected lockstep or realtime"
+            )),
+        }
+    }
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// Deadlines and counts every process of a run agrees on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    pub mode: Mode,
+    pub rate_hz: f64,
+    /// Ticks the plant runs.
+    pub ticks: u64,
+    /// How a process waits for a peer's sample.
+    pub wait: Wait,
+    /// The clock spins this long before each deadline instead of sleeping.
+    pub clock_spin_ns: u64,
+    /// Realtime: the plant waits for torque k until `t_k + torque_deadline_ns`.
+    pub torque_deadline_ns: u64,
+    /// Realtime: the bank waits for command k until `t_k + command_deadline_ns`.
+    pub command_deadline_ns: u64,
+    /// Consecutive torque misses after which the plant goes to its safe state.
+    pub safe_state_after: u32,
+    /// No sample from a peer for this long: the peer is gone (also the lockstep watchdog).
+    pub peer_timeout_ns: u64,
+    /// Wait this long at start for every peer to connect.
+    pub connect_timeout_ns: u64,
+}
+
+impl Timing {
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+
+    pub fn dt(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}

@@ -1,0 +1,234 @@
+//! The controller-bank process's cycle: every candidate torque `u_i(x_k)`, and the one the
+//! supervisor's command for tick k selects.
+//!
+//! Per state sample k: compute `u_i(x_k) = -K_i x_k` for every controller; wait for
+//! `Command{seq k}` (realtime: until `t_k + command_deadline`; lockstep: up to the peer timeout);
+//! publish `TorqueSample{seq k, torque = u_active(x_k), every candidate}`. A late command: keep
+//! the last active controller and set `FLAG_STALE_COMMAND`. A state sample whose values are not
+//! finite is rejected and counted; no torque is published for it (the plant holds its last
+//! torque). No state for the peer timeout: the plant is gone, the bank stops publishing.
+
+use nalgebra::{RowVector4, Vector4};
+use runtime::clock::monotonic_ns;
+use runtime::ports::{PortError, Ports, Topic};
+use runtime::samples::{
+    Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
+};
+use runtime::signals;
+use runtime::telemetry::Recorder;
+use runtime::timing::{Mode, Timing};
+use serde::Serialize;
+
+use crate::bank::Bank;
+
+/// The bank's latency streams, in this order.
+pub const STREAMS: [&str; 3] = [
+    "bank_compute",
+    "hop_plant_to_bank",
+    "hop_supervisor_to_bank",
+];
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct BankReport {
+    pub states_received: u64,
+    /// States the bank fell behind on and skipped to the newest.
+    pub states_skipped: u64,
+    pub states_rejected: u64,
+    pub torques_published: u64,
+    pub commands_received: u64,
+    /// Commands of an older tick, discarded.
+    pub commands_stale: u64,
+    /// Ticks served with the last command because this tick's was late.
+    pub commands_late: u64,
+    /// Commands naming a controller the bank does not have, rejected.
+    pub commands_rejected: u64,
+    /// The plant's final sample arrived (a clean end of the run).
+    pub saw_last: bool,
+}
+
+#[derive(Debug)]
+pub enum BankError {
+    Port(PortError),
+    /// No state sample within the peer timeout.
+    PlantGone {
+        after_seq: Option<u64>,
+        waited_ms: u64,
+    },
+    /// Lockstep: no command within the peer timeout.
+    SupervisorGone {
+        seq: u64,
+        waited_ms: u64,
+    },
+    NotConnected {
+        topic: &'static str,
+    },
+}
+
+impl std::fmt::Display for BankError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BankError::Port(e) => write!(f, "{e}"),
+            BankError::PlantGone {
+                after_seq,
+                waited_ms,
+            } => {
+                write!(f, "no state sample for {waited_ms} ms after seq {after_seq:?}: the plant is gone; torque publishing stopped")
+            }
+            BankError::SupervisorGone { seq, waited_ms } => {
+                write!(
+                    f,
+                    "no command for tick {seq} within {waited_ms} ms: the supervisor is gone"
+                )
+            }
+            BankError::NotConnected { topic } => {
+                write!(f, "topic {topic}: peers did not connect in time")
+            }
+        }
+    }
+}
+
+impl std::error::Error for BankError {}
+
+impl From<PortError> for BankError {
+    fn from(e: PortError) -> Self {
+        BankError::Port(e)
+    }
+}
+
+/// Runs the bank until the plant's final sample (or a stop signal).
+pub fn run(
+    timing: &Timing,
+    bank: &Bank,
+    initial: usize,
+    ports: &Ports,
+    recorders: &mut [Recorder; 3],
+) -> Result<BankReport, BankError> {
+    let mut states = ports.subscriber::<StateSample>(Topic::State)?;
+    let mut commands = ports.subscriber::<Command>(Topic::Command)?;
+    let mut torques = ports.publisher::<TorqueSample>(Topic::Torque)?;
+    let m = bank.len().min(MAX_CANDIDATES);
+    let mut gains = [RowVector4::zeros(); MAX_CANDIDATES];
+    for (g, c) in gains.iter_mut().zip(&bank.controllers) {
+        *g = c.gain;
+    }
+    let mut report = BankReport::default();
+    let [compute, hop_state, hop_cmd] = recorders;
+
+    let t_connect = monotonic_ns() + timing.connect_timeout_ns;
+    while commands.publisher_count() < 1 || torques.subscriber_count() < 2 {
+        if monotonic_ns() > t_connect {
+            return Err(BankError::NotConnected {
+                topic: if commands.publisher_count() < 1 {
+                    "command"
+                } else {
+                    "torque"
+                },
+            });
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+
+    let mut active = initial;
+    let mut last_seq: Option<u64> = None;
+    let mut next_rotation = 0u64;
+    let rotation_every = (timing.rate_hz as u64).max(1);
+    loop {
+        if signals::stop_requested() {
+            break;
+        }
+        let Some(mut s) =
+            states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
+        else {
+            if signals::stop_requested() {
+                break;
+            }
+            return Err(BankError::PlantGone {
+                after_seq: last_seq,
+                waited_ms: timing.peer_timeout_ns / 1_000_000,
+            });
+        };
+        // Fell behind (realtime): serve the newest state.
+        if timing.mode == Mode::Realtime {
+            while let Some(newer) = states.try_recv()? {
+                report.states_skipped += 1;
+                s = newer;
+            }
+        }
+        let t_recv = monotonic_ns();
+        report.states_received += 1;
+        hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
+        if s.flags & FLAG_LAST != 0 {
+            report.saw_last = true;
+            break;
+        }
+        last_seq = Some(s.seq);
+        if !s.x.iter().all(|v| v.is_finite()) {
+            report.states_rejected += 1;
+            continue;
+        }
+        let x = Vector4::from(s.x);
+        let mut candidates = [0.0; MAX_CANDIDATES];
+        for (u, k) in candidates.iter_mut().zip(&gains).take(m) {
+            *u = -(k * x)[0];
+        }
+        compute.record(monotonic_ns().saturating_sub(t_recv));
+
+        let deadline = match timing.mode {
+            Mode::Realtime => s.t_pub_ns + timing.command_deadline_ns,
+            Mode::Lockstep => t_recv + timing.peer_timeout_ns,
+        };
+        let mut cmd = None;
+        while let Some(c) = commands.wait(&timing.wait, Some(deadline))? {
+            if c.seq == s.seq {
+                cmd = Some(c);
+                break;
+            }
+            report.commands_stale += 1;
+        }
+        let mut flags = 0;
+        let (t_cmd_pub, t_cmd_recv) = match cmd {
+            Some(c) if (c.active as usize) < m => {
+                let now = monotonic_ns();
+                report.commands_received += 1;
+                hop_cmd.record(now.saturating_sub(c.t_pub_ns));
+                active = c.active as usize;
+                (c.t_pub_ns, now)
+            }
+            other => {
+                if other.is_some() {
+                    report.commands_rejected += 1;
+                } else if timing.mode == Mode::Lockstep && !signals::stop_requested() {
+                    return Err(BankError::SupervisorGone {
+                        seq: s.seq,
+                        waited_ms: timing.peer_timeout_ns / 1_000_000,
+                    });
+                }
+                report.commands_late += 1;
+                flags |= FLAG_STALE_COMMAND;
+                (0, 0)
+            }
+        };
+        torques.send(&TorqueSample {
+            seq: s.seq,
+            t_state_ns: s.t_pub_ns,
+            t_cmd_pub_ns: t_cmd_pub,
+            t_cmd_recv_ns: t_cmd_recv,
+            t_pub_ns: monotonic_ns(),
+            torque: candidates[active],
+            active: active as u32,
+            n_candidates: m as u32,
+            candidates,
+            flags,
+            _pad: 0,
+        })?;
+        report.torques_published += 1;
+        if report.torques_published >= next_rotation {
+            let now = monotonic_ns();
+            for r in [&mut *compute, &mut *hop_state, &mut *hop_cmd] {
+                r.rotate(now);
+            }
+            next_rotation = report.torques_published + rotation_every;
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,319 @@
+//! The supervisor process's cycle: the [`Supervisor`] state machine on every state sample.
+//!
+//! Per state sample k: `Supervisor::step(x_k)` decides the controller for `[t_k, t_k+1)` and
+//! `Command{seq k}` goes to the bank, so a switch takes effect on torque k itself: zero ticks of
+//! extra delay, as in the paper. Then the bank's `TorqueSample{seq k}` (every candidate
+//! `u_i(x_k)`) goes into the costs `J_i` used from tick k+1 on (lockstep waits for it; realtime
+//! waits until the plant's torque deadline and counts a missing one).
+//!
+//! Realtime gaps (state samples the supervisor never saw) are filled by stepping the last
+//! sample again, so a dwell counted in ticks never lasts longer in time than (14) allows; each
+//! filled tick is counted. A non-finite state is rejected, counted and replaced the same way.
+//!
+//! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded crossbeam
+//! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
+//! blocks and counts what it drops.
+
+use crossbeam_channel::Sender;
+use nalgebra::Vector4;
+use runtime::clock::monotonic_ns;
+use runtime::ports::{PortError, Ports, Topic};
+use runtime::samples::{
+    Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_PRUNED,
+    EVENT_REJECTED, EVENT_SWITCHED, FLAG_LAST,
+};
+use runtime::signals;
+use runtime::telemetry::Recorder;
+use runtime::timing::{Mode, Timing};
+use serde::Serialize;
+
+use crate::algorithm::{Event, Supervisor, SupervisorConfig, SupervisorError, MAX_EVENTS};
+use crate::bank::{Bank, MAX_CONTROLLERS};
+
+/// The supervisor's latency streams, in this order.
+pub const STREAMS: [&str; 3] = [
+    "supervisor_compute",
+    "hop_plant_to_supervisor",
+    "hop_bank_to_supervisor",
+];
+
+/// One tick as the supervisor saw it, for the trajectory and the summary.
+#[derive(Debug, Clone, Copy)]
+pub struct Row {
+    pub tick: u64,
+    pub x: [f64; 4],
+    pub active: usize,
+    pub v: [f64; MAX_CONTROLLERS],
+    pub threshold: f64,
+    /// The torque the bank published for this tick (NaN if it never arrived).
+    pub torque: f64,
+    pub events: [Event; MAX_EVENTS],
+    pub n_events: usize,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SupervisorReport {
+    pub states_received: u64,
+    pub states_skipped: u64,
+    pub states_rejected: u64,
+    /// Ticks stepped again with the last sample because their state never arrived.
+    pub ticks_filled: u64,
+    pub torques_received: u64,
+    /// Torque samples that did not arrive in time for the cost (realtime).
+    pub costs_missing: u64,
+    pub commands_published: u64,
+    pub rows_dropped: u64,
+    pub saw_last: bool,
+}
+
+#[derive(Debug)]
+pub enum ProcessError {
+    Port(PortError),
+    Supervisor(SupervisorError),
+    PlantGone {
+        after_seq: Option<u64>,
+        waited_ms: u64,
+    },
+    BankGone {
+        seq: u64,
+        waited_ms: u64,
+    },
+    NotConnected {
+        topic: &'static str,
+    },
+}
+
+impl std::fmt::Display for ProcessError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ProcessError::Port(e) => write!(f, "{e}"),
+            ProcessError::Supervisor(e) => write!(f, "{e}"),
+            ProcessError::PlantGone {
+                after_seq,
+                waited_ms,
+            } => {
+                write!(
+                    f,
+                    "no state sample for {waited_ms} ms after seq {after_seq:?}: the plant is gone"
+                )
+            }
+            ProcessError::BankGone { seq, waited_ms } => {
+                write!(f, "no torque sample for tick {seq} within {waited_ms} ms: the controller bank is gone")
+            }
+            ProcessError::NotConnected { topic } => {
+                write!(f, "topic {topic}: peers did not connect in time")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ProcessError {}
+
+impl From<PortError> for ProcessError {
+    fn from(e: PortError) -> Self {
+        ProcessError::Port(e)
+    }
+}
+
+fn event_bits(events: &[Event]) -> u32 {
+    events.iter().fold(0, |acc, e| {
+        acc | match e {
+            Event::Detected { .. } => EVENT_DETECTED,
+            Event::Switched { .. } => EVENT_SWITCHED,
+            Event::Pruned { .. } => EVENT_PRUNED,
+            Event::Accepted { .. } => EVENT_ACCEPTED,
+            Event::Rejected { .. } => EVENT_REJECTED,
+        }
+    })
+}
+
+struct Loop<'a> {
+    timing: &'a Timing,
+    sup: Supervisor,
+    m: usize,
+    rows: &'a Sender<Row>,
+    report: SupervisorReport,
+}
+
+impl Loop<'_> {
+    fn emit(&mut self, row: Row) {
+        match self.timing.mode {
+            Mode::Lockstep => {
+                if self.rows.send(row).is_err() {
+                    self.report.rows_dropped += 1;
+                }
+            }
+            Mode::Realtime => {
+                if self.rows.try_send(row).is_err() {
+                    self.report.rows_dropped += 1;
+                }
+            }
+        }
+    }
+
+    /// Steps the state machine on `x` as tick `tick`; returns the row (torque pending).
+    fn step(&mut self, tick: u64, x: &Vector4<f64>) -> Row {
+        let d = self.sup.step(x);
+        let mut events = [Event::Detected {
+            controller: 0,
+            v: 0.0,
+            threshold: 0.0,
+        }; MAX_EVENTS];
+        events[..d.events.len()].copy_from_slice(d.events);
+        let n_events = d.events.len();
+        let active = d.active;
+        let mut v = [0.0; MAX_CONTROLLERS];
+        v[..self.m].copy_from_slice(self.sup.lyapunov_values());
+        Row {
+            tick,
+            x: (*x).into(),
+            active,
+            v,
+            threshold: self.sup.threshold(),
+            torque: f64::NAN,
+            events,
+            n_events,
+        }
+    }
+}
+
+/// Runs the supervisor until the plant's final sample (or a stop signal).
+pub fn run(
+    timing: &Timing,
+    bank: &Bank,
+    cfg: SupervisorConfig,
+    ports: &Ports,
+    recorders: &mut [Recorder; 3],
+    rows: &Sender<Row>,
+) -> Result<SupervisorReport, ProcessError> {
+    let mut states = ports.subscriber::<StateSample>(Topic::State)?;
+    let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
+    let mut commands = ports.publisher::<Command>(Topic::Command)?;
+    let sup = Supervisor::new(bank, cfg).map_err(ProcessError::Supervisor)?;
+    let mut lp = Loop {
+        timing,
+        sup,
+        m: bank.len(),
+        rows,
+        report: SupervisorReport::default(),
+    };
+    let [compute, hop_state, hop_torque] = recorders;
+
+    let t_connect = monotonic_ns() + timing.connect_timeout_ns;
+    while states.publisher_count() < 1
+        || torques.publisher_count() < 1
+        || commands.subscriber_count() < 1
+    {
+        if monotonic_ns() > t_connect {
+            return Err(ProcessError::NotConnected {
+                topic: "state/torque/command",
+            });
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+
+    let mut expected = 0u64;
+    let mut last_x = Vector4::zeros();
+    let mut next_rotation = 0u64;
+    let rotation_every = (timing.rate_hz as u64).max(1);
+    loop {
+        if signals::stop_requested() {
+            break;
+        }
+        let Some(mut s) =
+            states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
+        else {
+            if signals::stop_requested() {
+                break;
+            }
+            return Err(ProcessError::PlantGone {
+                after_seq: expected.checked_sub(1),
+                waited_ms: timing.peer_timeout_ns / 1_000_000,
+            });
+        };
+        if timing.mode == Mode::Realtime {
+            while let Some(newer) = states.try_recv()? {
+                lp.report.states_skipped += 1;
+                s = newer;
+            }
+        }
+        let t_recv = monotonic_ns();
+        lp.report.states_received += 1;
+        hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
+
+        if s.flags & FLAG_LAST != 0 {
+            lp.report.saw_last = true;
+            break;
+        }
+
+        // Ticks never seen: step the last sample again so dwells keep their length in time.
+        while expected < s.seq {
+            let row = lp.step(expected, &last_x);
+            lp.report.ticks_filled += 1;
+            lp.emit(row);
+            expected += 1;
+        }
+        let x = if s.x.iter().all(|v| v.is_finite()) {
+            Vector4::from(s.x)
+        } else {
+            lp.report.states_rejected += 1;
+            last_x
+        };
+        let t0 = monotonic_ns();
+        let row = lp.step(s.seq, &x);
+        let t1 = monotonic_ns();
+        compute.record(t1.saturating_sub(t0));
+        commands.send(&Command {
+            seq: s.seq,
+            t_state_ns: s.t_pub_ns,
+            t_recv_ns: t_recv,
+            t_pub_ns: monotonic_ns(),
+            active: row.active as u32,
+            event: event_bits(&row.events[..row.n_events]),
+            flags: 0,
+            _pad: 0,
+        })?;
+        lp.report.commands_published += 1;
+
+        // The bank's answer for this tick: every candidate u_i(x_k) into the costs J_i, and
+        // the torque into the row. Realtime waits no longer than the plant does.
+        let deadline = match timing.mode {
+            Mode::Lockstep => monotonic_ns() + timing.peer_timeout_ns,
+            Mode::Realtime => s.t_pub_ns + timing.torque_deadline_ns,
+        };
+        let mut row = row;
+        let mut found = None;
+        while let Some(t) = torques.wait(&timing.wait, Some(deadline))? {
+            lp.report.torques_received += 1;
+            if t.seq == row.tick {
+                hop_torque.record(monotonic_ns().saturating_sub(t.t_pub_ns));
+                found = Some(t);
+                break;
+            }
+        }
+        match found {
+            Some(t) => {
+                lp.sup
+                    .add_cost_sample(x.norm_squared(), &t.candidates[..lp.m]);
+                row.torque = t.torque;
+            }
+            None if timing.mode == Mode::Lockstep && !signals::stop_requested() => {
+                return Err(ProcessError::BankGone {
+                    seq: row.tick,
+                    waited_ms: timing.peer_timeout_ns / 1_000_000,
+                });
+            }
+            None => lp.report.costs_missing += 1,
+        }
+        lp.emit(row);
+        last_x = x;
+        expected = s.seq + 1;
+        if lp.report.commands_published >= next_rotation {
+            for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
+                r.rotate(t1);
+            }
+            next_rotation = lp.report.commands_published + rotation_every;
+        }
+    }
+    Ok(lp.report)
+}
