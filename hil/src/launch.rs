@@ -182,6 +182,11 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         Some(id) => id.parse::<RunId>().map_err(|e| format!("--run-id: {e}"))?,
         None => RunId::generate(),
     };
+    // A reused run id may carry what a killed run left (dead nodes still registered as the
+    // topics' publishers): clean it first. Refused while a node of the run is alive.
+    if req.run_id.is_some() {
+        Ports::cleanup_run(&run_id).map_err(|e| format!("--run-id: {e}"))?;
+    }
     let dir = req.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "{}-{}-{}",
@@ -317,7 +322,12 @@ fn merge(
     let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
     let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
     let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
-    let mut summary = read_json(&dir.join("summary.json"))
+    // The supervisor's text is kept as written: serde_json (without `float_roundtrip`) may
+    // parse a float one ULP off, so a parse-and-rewrite would change the record.
+    let summary_text = std::fs::read_to_string(dir.join("summary.json")).ok();
+    let mut summary = summary_text
+        .as_deref()
+        .and_then(|t| serde_json::from_str::<Value>(t).ok())
         .unwrap_or_else(|| serde_json::json!({"scenario": sc.name}));
 
     let period_us = 1e6 / sc.rate_hz;
@@ -416,11 +426,29 @@ fn merge(
         "supervisor": sup,
         "verdict": v,
     });
-    if let Value::Object(map) = &mut summary {
-        map.insert("runtime".into(), runtime_section);
+    let spliced = summary_text
+        .filter(|_| summary.is_object() && summary.get("runtime").is_none())
+        .and_then(|t| append_key(&t, "runtime", &runtime_section));
+    let path = dir.join("summary.json");
+    match spliced {
+        Some(text) => std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?,
+        None => {
+            if let Value::Object(map) = &mut summary {
+                map.insert("runtime".into(), runtime_section);
+            }
+            crate::process::write_json(&path, &summary)?;
+        }
     }
-    crate::process::write_json(&dir.join("summary.json"), &summary)?;
     Ok(v)
+}
+
+/// `text` (a pretty-printed JSON object) with `"key": value` appended as its last member,
+/// every other byte unchanged; `None` if `text` does not end like an object.
+fn append_key(text: &str, key: &str, value: &Value) -> Option<String> {
+    let body = text.trim_end().strip_suffix('}')?.trim_end();
+    let value = serde_json::to_string_pretty(value).ok()?.replace('\n', "\n  ");
+    let sep = if body.ends_with('{') { "" } else { "," };
+    Some(format!("{body}{sep}\n  \"{key}\": {value}\n}}\n"))
 }
 
 /// The verdict as a few lines for the terminal.

@@ -110,14 +110,14 @@ impl Setup {
             .map_err(|e| format!("{}: {e}", self.role.binary()))
     }
 
-    /// The `.hlog` writer and this process's three recorders.
-    pub fn telemetry(&self, streams: [&str; 3]) -> Result<(HlogWriter, [Recorder; 3]), String> {
+    /// The `.hlog` writer and one recorder per stream.
+    pub fn telemetry<const N: usize>(&self, streams: [&str; N]) -> Result<(HlogWriter, [Recorder; N]), String> {
         let path = self.out.join(format!("{}.hlog", self.role.binary()));
         let (writer, recorders) = HlogWriter::start(&path, &streams, self.start_ns)
             .map_err(|e| format!("{}: {e}", path.display()))?;
-        let recorders: [Recorder; 3] = recorders
+        let recorders: [Recorder; N] = recorders
             .try_into()
-            .map_err(|_| "three streams".to_string())?;
+            .map_err(|_| "one recorder per stream".to_string())?;
         Ok((writer, recorders))
     }
 }
@@ -138,10 +138,10 @@ pub struct ProcessReport<R: Serialize> {
 }
 
 /// Flushes the recorders and the writer and writes `<process>.json`.
-pub fn finish<R: Serialize>(
+pub fn finish<R: Serialize, const N: usize>(
     setup: &Setup,
     writer: HlogWriter,
-    recorders: [Recorder; 3],
+    recorders: [Recorder; N],
     result: Result<R, String>,
 ) -> Result<(), String> {
     let now = monotonic_ns();

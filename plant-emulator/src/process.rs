@@ -25,7 +25,10 @@ use serde::Serialize;
 use crate::plant::Plant;
 
 /// The plant's latency streams, in this order.
-pub const STREAMS: [&str; 3] = ["round_trip", "hop_bank_to_plant", "clock_lateness"];
+pub const STREAMS: [&str; 4] = ["round_trip", "hop_bank_to_plant", "clock_lateness", "switch_latency"];
+
+/// Switch instants the plant keeps (ticks where the torque's controller changed).
+pub const MAX_SWITCHES: usize = 256;
 
 /// What the plant process counted.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -47,6 +50,11 @@ pub struct PlantReport {
     pub clock_skipped: u64,
     /// The run stopped early on SIGINT/SIGTERM at this tick.
     pub stopped_at: Option<u64>,
+    /// Ticks whose torque came from another controller than the tick before: the switch
+    /// instants as applied at the actuator (the first `MAX_SWITCHES`).
+    pub switch_ticks: Vec<u64>,
+    /// Controllers switched to, at `switch_ticks` (1-based).
+    pub switch_to: Vec<u32>,
 }
 
 /// Errors that end the plant's loop.
@@ -101,7 +109,7 @@ pub fn run(
     timing: &Timing,
     plant: &mut Plant,
     ports: &Ports,
-    recorders: &mut [Recorder; 3],
+    recorders: &mut [Recorder; 4],
     progress: &AtomicU64,
 ) -> Result<PlantReport, PlantError> {
     let mut states = ports.publisher::<StateSample>(Topic::State)?;
@@ -135,7 +143,11 @@ pub fn run(
         ),
         Mode::Lockstep => None,
     };
-    let [rt, hop, lateness] = recorders;
+    let [rt, hop, lateness, switch] = recorders;
+    let mut switch_ticks = [0u64; MAX_SWITCHES];
+    let mut switch_to = [0u32; MAX_SWITCHES];
+    let mut n_switches = 0usize;
+    let mut last_active: Option<u32> = None;
     let mut last_u = 0.0;
     let mut consecutive = 0u32;
     let mut safe = false;
@@ -197,6 +209,17 @@ pub fn run(
                 rt.record(now.saturating_sub(t_pub));
                 hop.record(now.saturating_sub(t.t_pub_ns));
                 report.torques_applied += 1;
+                if last_active.is_some_and(|a| a != t.active) {
+                    // Latency of a switch: from the state sample that triggered it (the
+                    // command for tick k answers state k) to the new controller's torque.
+                    switch.record(now.saturating_sub(t.t_state_ns));
+                    if n_switches < MAX_SWITCHES {
+                        switch_ticks[n_switches] = k;
+                        switch_to[n_switches] = t.active + 1;
+                        n_switches += 1;
+                    }
+                }
+                last_active = Some(t.active);
                 consecutive = 0;
                 held = false;
                 last_u = t.torque;
@@ -230,12 +253,14 @@ pub fn run(
         progress.store(k, Ordering::Relaxed);
         if k >= next_rotation {
             let now = monotonic_ns();
-            for r in [&mut *rt, &mut *hop, &mut *lateness] {
+            for r in [&mut *rt, &mut *hop, &mut *lateness, &mut *switch] {
                 r.rotate(now);
             }
             next_rotation = k + (1_000_000_000 / period).max(1);
         }
     }
+    report.switch_ticks = switch_ticks[..n_switches].to_vec();
+    report.switch_to = switch_to[..n_switches].to_vec();
     // The final sample tells the peers the run is over.
     let x = plant.state();
     let flags = FLAG_LAST | if safe { FLAG_SAFE_STATE } else { 0 };

@@ -41,7 +41,13 @@ fn main() -> ExitCode {
             runtime::signals::request_stop();
         }
         if let Some(p) = progress {
-            PROGRESS.store(setup.timing.ticks, std::sync::atomic::Ordering::Relaxed);
+            // The last line shows the ticks actually run (not the total after a Ctrl-C); the
+            // stop flag ends the thread whatever the count.
+            if let Ok(r) = &result {
+                let k = r.states_published + r.clock_skipped;
+                PROGRESS.store(k, std::sync::atomic::Ordering::Relaxed);
+            }
+            runtime::signals::request_stop();
             let _ = p.join();
         }
         drop(ports);
