@@ -431,7 +431,9 @@ fn merge(
         .and_then(|t| append_key(&t, "runtime", &runtime_section));
     let path = dir.join("summary.json");
     match spliced {
-        Some(text) => std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?,
+        Some(text) => {
+            std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?
+        }
         None => {
             if let Value::Object(map) = &mut summary {
                 map.insert("runtime".into(), runtime_section);
@@ -446,7 +448,9 @@ fn merge(
 /// every other byte unchanged; `None` if `text` does not end like an object.
 fn append_key(text: &str, key: &str, value: &Value) -> Option<String> {
     let body = text.trim_end().strip_suffix('}')?.trim_end();
-    let value = serde_json::to_string_pretty(value).ok()?.replace('\n', "\n  ");
+    let value = serde_json::to_string_pretty(value)
+        .ok()?
+        .replace('\n', "\n  ");
     let sep = if body.ends_with('{') { "" } else { "," };
     Some(format!("{body}{sep}\n  \"{key}\": {value}\n}}\n"))
 }

@@ -1,7 +1,8 @@
 //! `hil`: design the bank, compute dwell schedules, run scenarios.
 //!
-//! Exit codes: 0 success; 1 the command ran and found a failure (e.g. `design --check`
-//! differs); 2 bad input (arguments, configuration files).
+//! Exit codes: 0 success; 1 the command ran and found a failure (`design --check` differs, a
+//! process of `hil run` failed); 2 bad input (arguments, configuration files); 130 `hil run`
+//! was interrupted (SIGINT/SIGTERM) and stopped cleanly.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -354,6 +354,35 @@ impl Supervisor {
         self.decision()
     }
 
+    /// A tick whose state sample never arrived (a realtime gap): time advances, nothing is
+    /// judged on stale data. Law (6) is not evaluated (the detector's reference ages, see
+    /// `Detector::skip`). A dwell ending on this tick cannot pass its acceptance test without
+    /// a sample: the candidate is rejected and the next one applied on time, so (14) holds;
+    /// pruning (16) is skipped for lack of data, and the new candidate's reference values are
+    /// those of the last sample (one or a few ticks old).
+    pub fn skip_tick(&mut self) -> Decision<'_> {
+        let k = self.tick;
+        self.tick += 1;
+        self.n_events = 0;
+        if k == 0 {
+            return self.decision();
+        }
+        self.detector.skip();
+        if let Phase::Dwell { ticks } = self.phase {
+            if k - self.activated_at >= ticks {
+                let sigma = self.active;
+                let held = ticks as f64 * self.dt;
+                let bound = self.certs[sigma].matched_bound(self.v_start[sigma], held);
+                self.push(Event::Rejected { controller: sigma, v: f64::NAN, bound });
+                self.mstar &= !(1 << sigma);
+                self.sum = self.certs[sigma].growth_gain(held) * (1.0 + self.sum);
+                self.s += 1;
+                self.next_candidate(k, Why::DwellExpired, f64::NAN);
+            }
+        }
+        self.decision()
+    }
+
     /// One tick from precomputed `V_i(x_k)`: the core of [`Supervisor::step`], public so the
     /// algorithms can be driven by scripted V sequences.
     pub fn step_values(&mut self, values: &[f64]) -> Decision<'_> {
@@ -456,7 +485,8 @@ impl Supervisor {
                 return;
             };
             let last = self.mstar.count_ones() == 1;
-            if self.cfg.algorithm == Algorithm::Two && why == Why::DwellExpired && !last {
+            // since_last is NaN when the sample is missing: no pruning on stale data.
+            if self.cfg.algorithm == Algorithm::Two && why == Why::DwellExpired && !last && since_last.is_finite() {
                 let bound = self.certs[i].prune_bound(self.v_start[i], since_last);
                 if self.v[i] > bound {
                     self.push(Event::Pruned {

@@ -71,6 +71,16 @@ impl Detector {
         self.threshold
     }
 
+    /// A tick without a sample: the reference ages; the sliding window repeats its newest value
+    /// (a value older than the truth, so only a looser threshold later: never a false alarm).
+    pub fn skip(&mut self) {
+        self.age += 1;
+        if let Reference::Sliding { .. } = self.reference {
+            let len = self.ring.len();
+            self.ring[self.age % len] = self.ring[(self.age - 1) % len];
+        }
+    }
+
     /// Feeds the next tick's `V_i(x)`; returns an alarm when (6) is violated.
     #[inline]
     pub fn check(&mut self, v: f64, cert: &Certificate) -> Option<Alarm> {

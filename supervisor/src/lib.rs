@@ -35,7 +35,9 @@ pub mod certificate;
 pub mod design;
 pub mod detector;
 pub mod dwell;
+pub mod isolation;
 pub mod linalg;
+pub mod observer;
 pub mod policy;
 pub mod process;
 

@@ -6,9 +6,10 @@
 //! `u_i(x_k)`) goes into the costs `J_i` used from tick k+1 on (lockstep waits for it; realtime
 //! waits until the plant's torque deadline and counts a missing one).
 //!
-//! Realtime gaps (state samples the supervisor never saw) are filled by stepping the last
-//! sample again, so a dwell counted in ticks never lasts longer in time than (14) allows; each
-//! filled tick is counted. A non-finite state is rejected, counted and replaced the same way.
+//! Realtime gaps (state samples the supervisor never saw) advance the state machine's clock
+//! without judging stale data (`Supervisor::skip_tick`), so a dwell counted in ticks never lasts
+//! longer in time than (14) allows; each filled tick is counted. A non-finite state is rejected,
+//! counted and replaced by the last good one.
 //!
 //! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded crossbeam
 //! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
@@ -151,6 +152,18 @@ impl Loop<'_> {
         }
     }
 
+    /// A tick never seen: time advances in the state machine, nothing is judged (see
+    /// `Supervisor::skip_tick`). The row repeats the last state, flagged by a NaN torque.
+    fn skip(&mut self, tick: u64, last_x: &Vector4<f64>) -> Row {
+        let d = self.sup.skip_tick();
+        let mut events = [Event::Detected { controller: 0, v: 0.0, threshold: 0.0 }; MAX_EVENTS];
+        events[..d.events.len()].copy_from_slice(d.events);
+        let n_events = d.events.len();
+        let active = d.active;
+        let v = [f64::NAN; MAX_CONTROLLERS];
+        Row { tick, x: (*last_x).into(), active, v, threshold: f64::NAN, torque: f64::NAN, events, n_events }
+    }
+
     /// Steps the state machine on `x` as tick `tick`; returns the row (torque pending).
     fn step(&mut self, tick: u64, x: &Vector4<f64>) -> Row {
         let d = self.sup.step(x);
@@ -248,19 +261,21 @@ pub fn run(
 
         // Ticks never seen: step the last sample again so dwells keep their length in time.
         while expected < s.seq {
-            let row = lp.step(expected, &last_x);
+            let row = lp.skip(expected, &last_x);
             lp.report.ticks_filled += 1;
             lp.emit(row);
             expected += 1;
         }
-        let x = if s.x.iter().all(|v| v.is_finite()) {
-            Vector4::from(s.x)
-        } else {
-            lp.report.states_rejected += 1;
-            last_x
-        };
+        let finite = s.x.iter().all(|v| v.is_finite());
+        let x = if finite { Vector4::from(s.x) } else { last_x };
         let t0 = monotonic_ns();
-        let row = lp.step(s.seq, &x);
+        let row = if finite {
+            lp.step(s.seq, &x)
+        } else {
+            // Rejected, counted, and treated as a missing sample: never judged.
+            lp.report.states_rejected += 1;
+            lp.skip(s.seq, &last_x)
+        };
         let t1 = monotonic_ns();
         compute.record(t1.saturating_sub(t0));
         commands.send(&Command {

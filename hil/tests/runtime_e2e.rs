@@ -1,0 +1,503 @@
+//! `hil run` end to end: the three processes over iceoryx2 against `hil sim` (lockstep must be
+//! byte-identical), the accounting of a realtime run, and bad input refused before anything
+//! starts. Accounting only: no latency bound is asserted (this machine has ms outliers).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Output;
+
+use common::{hil, ok, read, replace_once, stderr, workspace, TempDir};
+use runtime::ports::{Ports, RunId};
+use serde_json::Value;
+
+const PAPER: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../config/scenarios/paper-case1.toml"
+);
+const DEMO: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../config/scenarios/demo-case2-switching.toml"
+);
+const PROCESSES: [&str; 3] = ["plant-emulator", "controller-bank", "supervisor"];
+
+/// A run id unique to this test and this test process.
+fn run_id(tag: &str) -> RunId {
+    let id = format!("t-{tag}-{}", std::process::id());
+    id.parse()
+        .unwrap_or_else(|e| panic!("test run id `{id}`: {e}"))
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+fn json(p: &Path) -> Value {
+    let text = read(p);
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
+}
+
+fn counter(report: &Value, key: &str) -> u64 {
+    report["counters"][key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("counter `{key}` missing in {}", report["counters"]))
+}
+
+/// The three process reports, each checked for `ok = true` and a non-empty `.hlog` beside it.
+fn reports(dir: &Path) -> [Value; 3] {
+    PROCESSES.map(|p| {
+        let r = json(&dir.join(format!("{p}.json")));
+        assert_eq!(r["ok"], Value::Bool(true), "{p} not ok: {r}");
+        assert_eq!(r["process"], p, "{r}");
+        let hlog = dir.join(format!("{p}.hlog"));
+        let len = std::fs::metadata(&hlog)
+            .unwrap_or_else(|e| panic!("{}: {e}", hlog.display()))
+            .len();
+        assert!(len > 0, "{} is empty", hlog.display());
+        r
+    })
+}
+
+fn assert_no_run_files(id: &RunId) {
+    let left = Ports::run_files(id);
+    assert!(left.is_empty(), "files of run {id} left behind: {left:#?}");
+}
+
+/// A JSON value with numbers parsed by `str::parse::<f64>` (correctly rounded) and strings kept
+/// as written: serde_json without `float_roundtrip` may read a float one ULP off, which would
+/// hide exactly the difference this comparison is for.
+#[derive(Debug, PartialEq)]
+enum Exact {
+    Null,
+    Bool(bool),
+    Num(u64),
+    Str(String),
+    Arr(Vec<Exact>),
+    Obj(BTreeMap<String, Exact>),
+}
+
+fn exact(text: &str) -> Exact {
+    fn ws(b: &[u8], i: &mut usize) {
+        while *i < b.len() && b[*i].is_ascii_whitespace() {
+            *i += 1;
+        }
+    }
+    fn string(b: &[u8], i: &mut usize) -> String {
+        assert_eq!(b[*i], b'"');
+        let start = *i + 1;
+        *i += 1;
+        while b[*i] != b'"' {
+            *i += if b[*i] == b'\\' { 2 } else { 1 };
+        }
+        *i += 1;
+        String::from_utf8(b[start..*i - 1].to_vec()).expect("utf-8")
+    }
+    fn value(b: &[u8], i: &mut usize) -> Exact {
+        ws(b, i);
+        match b[*i] {
+            b'{' => {
+                *i += 1;
+                let mut m = BTreeMap::new();
+                loop {
+                    ws(b, i);
+                    if b[*i] == b'}' {
+                        *i += 1;
+                        return Exact::Obj(m);
+                    }
+                    if b[*i] == b',' {
+                        *i += 1;
+                        ws(b, i);
+                    }
+                    let k = string(b, i);
+                    ws(b, i);
+                    assert_eq!(b[*i], b':');
+                    *i += 1;
+                    let v = value(b, i);
+                    assert!(m.insert(k.clone(), v).is_none(), "duplicate key `{k}`");
+                }
+            }
+            b'[' => {
+                *i += 1;
+                let mut a = Vec::new();
+                loop {
+                    ws(b, i);
+                    match b[*i] {
+                        b']' => {
+                            *i += 1;
+                            return Exact::Arr(a);
+                        }
+                        b',' => *i += 1,
+                        _ => a.push(value(b, i)),
+                    }
+                }
+            }
+            b'"' => Exact::Str(string(b, i)),
+            b't' | b'f' | b'n' => {
+                let word = b[*i..]
+                    .iter()
+                    .take_while(|c| c.is_ascii_alphabetic())
+                    .count();
+                let w = &b[*i..*i + word];
+                *i += word;
+                match w {
+                    b"true" => Exact::Bool(true),
+                    b"false" => Exact::Bool(false),
+                    b"null" => Exact::Null,
+                    _ => panic!("bad JSON word {:?}", String::from_utf8_lossy(w)),
+                }
+            }
+            _ => {
+                let n = b[*i..]
+                    .iter()
+                    .take_while(|c| c.is_ascii_digit() || b"+-.eE".contains(c))
+                    .count();
+                let s = std::str::from_utf8(&b[*i..*i + n]).expect("ascii");
+                *i += n;
+                let x: f64 = s.parse().unwrap_or_else(|e| panic!("number `{s}`: {e}"));
+                Exact::Num(x.to_bits())
+            }
+        }
+    }
+    let b = text.as_bytes();
+    let mut i = 0;
+    let v = value(b, &mut i);
+    ws(b, &mut i);
+    assert_eq!(i, b.len(), "trailing text after the JSON value");
+    v
+}
+
+/// `hil run --mode lockstep` against `hil sim` on the same scenario: the trajectory byte for
+/// byte, the summary on every key `hil sim` writes, every sample accounted for.
+fn lockstep_equals_sim(tag: &str, run_scenario: &str, extra: &[&str], sim_scenario: &Path) {
+    let tmp = TempDir::new(tag);
+    let (d_run, d_sim) = (tmp.join("run"), tmp.join("sim"));
+    let id = run_id(tag);
+    let mut args = vec![
+        "run",
+        run_scenario,
+        "--mode",
+        "lockstep",
+        "--out",
+        path(&d_run),
+        "--run-id",
+        id.as_str(),
+    ];
+    args.extend_from_slice(extra);
+    ok(&hil(args));
+    ok(&hil(["sim", path(sim_scenario), "--out", path(&d_sim)]));
+
+    let (t_run, t_sim) = (
+        read(&d_run.join("trajectory.csv")),
+        read(&d_sim.join("trajectory.csv")),
+    );
+    if t_run != t_sim {
+        let (i, (a, b)) = t_run
+            .lines()
+            .zip(t_sim.lines())
+            .enumerate()
+            .find(|(_, (a, b))| a != b)
+            .unwrap_or((0, ("(length differs)", "")));
+        panic!(
+            "trajectory.csv differs ({} vs {} lines), first at line {}:\nrun: {a}\nsim: {b}",
+            t_run.lines().count(),
+            t_sim.lines().count(),
+            i + 1
+        );
+    }
+
+    let sim_text = read(&d_sim.join("summary.json"));
+    let run_text = read(&d_run.join("summary.json"));
+    let (Exact::Obj(sim), Exact::Obj(mut run)) = (exact(&sim_text), exact(&run_text)) else {
+        panic!("summary.json is not an object");
+    };
+    assert!(
+        run.remove("runtime").is_some(),
+        "no `runtime` key in the run's summary"
+    );
+    for (k, v) in &sim {
+        assert_eq!(run.get(k), Some(v), "summary key `{k}` differs");
+    }
+    assert_eq!(
+        run.keys().collect::<Vec<_>>(),
+        sim.keys().collect::<Vec<_>>(),
+        "the run's summary has other keys than hil sim's (besides `runtime`)"
+    );
+
+    let ticks = json(&d_sim.join("summary.json"))["ticks"]
+        .as_u64()
+        .expect("ticks");
+    assert_eq!(t_sim.lines().count() as u64, ticks + 1, "rows + header");
+    let [plant, bank, sup] = reports(&d_run);
+    for (r, key, want) in [
+        (&plant, "states_published", ticks),
+        (&plant, "torques_applied", ticks),
+        (&plant, "deadline_misses", 0),
+        (&plant, "torques_stale", 0),
+        (&plant, "torques_rejected", 0),
+        (&plant, "clock_skipped", 0),
+        (&bank, "torques_published", ticks),
+        (&bank, "commands_received", ticks),
+        (&bank, "commands_late", 0),
+        (&bank, "states_skipped", 0),
+        (&sup, "commands_published", ticks),
+        (&sup, "costs_missing", 0),
+        (&sup, "rows_dropped", 0),
+        (&sup, "ticks_filled", 0),
+    ] {
+        assert_eq!(counter(r, key), want, "{}.{key}", r["process"]);
+    }
+    assert_eq!(plant["counters"]["stopped_at"], Value::Null);
+    assert_eq!(bank["counters"]["saw_last"], Value::Bool(true));
+    assert_eq!(sup["counters"]["saw_last"], Value::Bool(true));
+    let summary = json(&d_run.join("summary.json"));
+    assert_eq!(summary["runtime"]["verdict"]["verdict"], "n/a (lockstep)");
+    assert_eq!(summary["runtime"]["run_id"], id.as_str());
+    assert_no_run_files(&id);
+}
+
+#[test]
+fn lockstep_paper_case1_equals_sim() {
+    lockstep_equals_sim("ls-paper", PAPER, &[], Path::new(PAPER));
+}
+
+#[test]
+fn lockstep_demo_switching_equals_sim() {
+    // 3 s covers detection, switching, pruning and acceptance; `hil sim` has no --duration,
+    // so it gets a copy of the scenario with the duration changed (and absolute file paths).
+    let tmp = TempDir::new("ls-demo-scenario");
+    let cfg = workspace().join("config");
+    let text = read(Path::new(DEMO));
+    let text = replace_once(&text, "duration_s = 10.0", "duration_s = 3.0");
+    let text = replace_once(
+        &text,
+        "plant = \"../plant.toml\"",
+        &format!("plant = {:?}", path(&cfg.join("plant.toml"))),
+    );
+    let text = replace_once(
+        &text,
+        "bank = \"../bank.toml\"",
+        &format!("bank = {:?}", path(&cfg.join("bank.toml"))),
+    );
+    let copy = tmp.join("demo-3s.toml");
+    std::fs::write(&copy, text).expect("write the scenario copy");
+
+    lockstep_equals_sim("ls-demo", DEMO, &["--duration", "3"], &copy);
+
+    // The scenario did exercise the whole switching path within 3 s.
+    let out = TempDir::new("ls-demo-check");
+    ok(&hil(["sim", path(&copy), "--out", path(out.path())]));
+    let s = json(&out.join("summary.json"));
+    let whys: Vec<&str> = s["switches"]
+        .as_array()
+        .expect("switches")
+        .iter()
+        .filter_map(|w| w["why"].as_str())
+        .collect();
+    for why in ["detected", "dwell-expired", "pruned", "accepted"] {
+        assert!(whys.contains(&why), "no `{why}` switch in 3 s: {whys:?}");
+    }
+}
+
+#[test]
+fn realtime_accounting_at_1khz() {
+    let tmp = TempDir::new("rt-acct");
+    let dir = tmp.join("run");
+    let id = run_id("rt-acct");
+    let out = hil([
+        "run",
+        PAPER,
+        "--duration",
+        "3",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+    ]);
+    ok(&out);
+    let ticks = 3000u64;
+    let [plant, bank, sup] = reports(&dir);
+    let c = |r: &Value, k: &str| counter(r, k);
+
+    // Plant: every grid point either published or skipped by the clock; every published state
+    // got its torque or a counted miss; nothing non-finite.
+    let published = c(&plant, "states_published");
+    assert_eq!(
+        published + c(&plant, "clock_skipped"),
+        ticks,
+        "plant {}",
+        plant["counters"]
+    );
+    assert_eq!(
+        c(&plant, "torques_applied") + c(&plant, "deadline_misses"),
+        published,
+        "plant {}",
+        plant["counters"]
+    );
+    assert_eq!(c(&plant, "torques_rejected"), 0);
+    assert_eq!(plant["counters"]["stopped_at"], Value::Null);
+
+    // Bank: at most one torque per state received (the final sample gets none); each torque was
+    // served with this tick's command or a counted late one.
+    assert!(
+        c(&bank, "torques_published") <= c(&bank, "states_received"),
+        "bank {}",
+        bank["counters"]
+    );
+    assert!(c(&bank, "states_received") <= published + 1);
+    assert_eq!(
+        c(&bank, "commands_received") + c(&bank, "commands_late") + c(&bank, "commands_rejected"),
+        c(&bank, "torques_published"),
+        "bank {}",
+        bank["counters"]
+    );
+    assert_eq!(c(&bank, "commands_rejected"), 0);
+    assert_eq!(bank["counters"]["saw_last"], Value::Bool(true));
+
+    // Supervisor: one row per tick it covered, stepped on a sample or filled; rows contiguous.
+    let traj = read(&dir.join("trajectory.csv"));
+    let rows: Vec<&str> = traj.lines().skip(1).collect();
+    assert_eq!(
+        c(&sup, "commands_published") + c(&sup, "ticks_filled"),
+        rows.len() as u64,
+        "supervisor {}",
+        sup["counters"]
+    );
+    assert!(rows.len() as u64 <= ticks && !rows.is_empty());
+    for (i, row) in rows.iter().enumerate() {
+        let t: f64 = row
+            .split(',')
+            .next()
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("row {i}: {row}"));
+        assert!(
+            (t - i as f64 / 1000.0).abs() < 1e-9,
+            "row {i} has time {t}: rows are not one per tick"
+        );
+    }
+    assert!(c(&sup, "commands_published") <= c(&sup, "states_received"));
+    assert_eq!(c(&sup, "states_rejected"), 0);
+    assert_eq!(sup["counters"]["saw_last"], Value::Bool(true));
+
+    // The verdict: PASS or FAIL (this machine decides), every check present and consistent.
+    let summary = json(&dir.join("summary.json"));
+    let v = &summary["runtime"]["verdict"];
+    let verdict = v["verdict"].as_str().expect("verdict string");
+    assert!(["PASS", "FAIL"].contains(&verdict), "verdict {verdict}");
+    assert_eq!(v["mode"], "realtime");
+    assert_eq!(v["ticks"].as_u64(), Some(ticks));
+    assert_eq!(
+        v["deadline_misses"].as_u64(),
+        Some(c(&plant, "deadline_misses"))
+    );
+    let checks = v["checks"].as_array().expect("checks");
+    let mut names: Vec<&str> = checks.iter().filter_map(|c| c["name"].as_str()).collect();
+    names.sort_unstable();
+    let mut want = vec!["deadline_misses", "round_trip_p99_us", "supervisor_p99_us"];
+    if !v["budget"]["round_trip_max_us"].is_null() {
+        want.push("round_trip_max_us");
+    }
+    want.sort_unstable();
+    assert_eq!(names, want, "checks: {checks:?}");
+    let all_pass = checks.iter().all(|c| c["pass"] == Value::Bool(true));
+    assert_eq!(verdict == "PASS", all_pass, "verdict vs checks: {v}");
+    assert_eq!(v["reasons"].as_array().map(Vec::is_empty), Some(all_pass));
+    assert_no_run_files(&id);
+}
+
+/// Bad input: exit code 2, `error: ` naming the problem, no run directory, nothing in /dev/shm.
+fn refused(tag: &str, hil_bin: &Path, args: &[&str], expect: &[&str]) {
+    let tmp = TempDir::new(tag);
+    let dir = tmp.join("run");
+    let id = run_id(tag);
+    let mut all = vec!["run"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", path(&dir)]);
+    if !args.contains(&"--run-id") {
+        all.extend_from_slice(&["--run-id", id.as_str()]);
+    }
+    let o: Output = std::process::Command::new(hil_bin)
+        .args(&all)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("hil runs");
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{all:?}: expected exit code 2\nstderr:\n{}",
+        stderr(&o)
+    );
+    let err = stderr(&o);
+    assert!(err.starts_with("error: "), "{all:?}: stderr:\n{err}");
+    for e in expect {
+        assert!(err.contains(e), "{all:?}: stderr should name `{e}`:\n{err}");
+    }
+    assert!(!dir.exists(), "{all:?}: the run directory was created");
+    assert_no_run_files(&id);
+}
+
+fn hil_bin() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_hil"))
+}
+
+#[test]
+fn bad_input_refused_before_start() {
+    let missing = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/scenarios/nope.toml");
+    refused(
+        "bad-file",
+        hil_bin(),
+        &[missing],
+        &["nope.toml", "no such scenario file"],
+    );
+    refused(
+        "bad-cores",
+        hil_bin(),
+        &[PAPER, "--cores", "0,0,99"],
+        &["--cores", "core 99", "does not exist"],
+    );
+    refused(
+        "bad-cores2",
+        hil_bin(),
+        &[PAPER, "--cores", "0,0"],
+        &["--cores", "three cores"],
+    );
+    refused(
+        "bad-rate",
+        hil_bin(),
+        &[PAPER, "--rate", "100"],
+        &["--rate 100", "shortest dwell", "at least 110 Hz"],
+    );
+    refused(
+        "bad-mode",
+        hil_bin(),
+        &[PAPER, "--mode", "sometimes"],
+        &["--mode", "sometimes", "lockstep or realtime"],
+    );
+    refused(
+        "bad-duration",
+        hil_bin(),
+        &[PAPER, "--duration", "0"],
+        &["--duration must be positive"],
+    );
+    refused(
+        "bad-id",
+        hil_bin(),
+        &[PAPER, "--run-id", "no/slashes"],
+        &["--run-id", "invalid run id"],
+    );
+}
+
+#[test]
+fn missing_peer_binary_refused() {
+    // A lone copy of `hil`: the launcher looks for its peers next to itself.
+    let tmp = TempDir::new("lone-hil");
+    let lone = tmp.join("hil");
+    std::fs::copy(hil_bin(), &lone).expect("copy the hil binary");
+    refused(
+        "bad-peer",
+        &lone,
+        &[PAPER],
+        &["peer binary missing", "plant-emulator"],
+    );
+}
