@@ -12,6 +12,9 @@
 //! No argument parser crate: the options are few and shared by every subcommand.
 
 mod machine;
+mod matrix;
+mod refloop;
+mod report;
 mod sim;
 mod stats;
 
@@ -23,6 +26,9 @@ usage: bench [SUBCOMMAND] [OPTIONS]
 
 subcommands:
   sim        simulated ticks per second and Supervisor::step cost per tick (default)
+  loop       the three-process closed loop over placements x waits x rates, side by side
+             with the iceoryx2 floor, UDP on loopback and threads (report.md, report.json,
+             .hlog files and percentile plots in DIR, default target/bench/loop)
   help       this text
 
 options:
@@ -31,7 +37,15 @@ options:
   --out DIR          where the JSON figures go (default target/bench)
   --scenario FILE    scenario to measure (repeatable; default: paper-case1 and
                      demo-case2-switching from config/scenarios, or every *.toml there
-                     when one of them is missing)";
+                     when one of them is missing; `loop` uses the first, default
+                     bench-switching, whose fault switches twice in the first 0.55 s)
+
+loop options:
+  --rates R,R,...          loop rates in Hz (default 1000,5000,10000)
+  --placements P;P;...     core placements plant,bank,supervisor (default 0,0,0;0,1,1;0,0,1;0,1,0)
+  --waits W,W,...          spin, yield, event, hybrid[:ns] (default all four)
+  --duration S             seconds per cell (default 3)
+  --no-refs                skip the reference loops";
 
 /// Options every subcommand understands.
 #[derive(Debug, Clone)]
@@ -40,6 +54,13 @@ pub struct Opts {
     pub core: Option<usize>,
     pub out: PathBuf,
     pub scenarios: Vec<PathBuf>,
+    pub rates: Option<Vec<f64>>,
+    pub placements: Option<Vec<[usize; 3]>>,
+    pub waits: Option<Vec<runtime::wait::Wait>>,
+    pub duration: Option<f64>,
+    pub no_refs: bool,
+    /// The command line, for the report.
+    pub command: String,
 }
 
 fn parse(args: &[String]) -> Result<(String, Opts), String> {
@@ -49,6 +70,15 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
         core: None,
         out: PathBuf::from("target/bench"),
         scenarios: Vec::new(),
+        rates: None,
+        placements: None,
+        waits: None,
+        duration: None,
+        no_refs: false,
+        command: std::iter::once("bench".to_string())
+            .chain(args.iter().cloned())
+            .collect::<Vec<_>>()
+            .join(" "),
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -68,6 +98,55 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
             }
             "--out" => opts.out = PathBuf::from(value("--out")?),
             "--scenario" => opts.scenarios.push(PathBuf::from(value("--scenario")?)),
+            "--rates" => {
+                let v = value("--rates")?;
+                opts.rates = Some(
+                    v.split(',')
+                        .map(|r| {
+                            r.parse::<f64>()
+                                .map_err(|_| format!("--rates: not a rate: `{r}`"))
+                        })
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--placements" => {
+                let v = value("--placements")?;
+                let mut ps = Vec::new();
+                for p in v.split(';') {
+                    let cores: Vec<usize> = p
+                        .split(',')
+                        .map(|c| {
+                            c.trim()
+                                .parse::<usize>()
+                                .map_err(|_| format!("--placements: not a core: `{c}`"))
+                        })
+                        .collect::<Result<_, _>>()?;
+                    let cores: [usize; 3] = cores.try_into().map_err(|_| {
+                        format!("--placements: `{p}` needs three cores (plant,bank,supervisor)")
+                    })?;
+                    ps.push(cores);
+                }
+                opts.placements = Some(ps);
+            }
+            "--waits" => {
+                let v = value("--waits")?;
+                opts.waits = Some(
+                    v.split(',')
+                        .map(|w| {
+                            w.parse::<runtime::wait::Wait>()
+                                .map_err(|e| format!("--waits: {e}"))
+                        })
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--duration" => {
+                let v = value("--duration")?;
+                opts.duration = Some(
+                    v.parse()
+                        .map_err(|_| format!("--duration: not a number: `{v}`"))?,
+                );
+            }
+            "--no-refs" => opts.no_refs = true,
             "-h" | "--help" => cmd = Some("help".to_string()),
             s if s.starts_with('-') => return Err(format!("unknown option `{s}`")),
             s if cmd.is_none() => cmd = Some(s.to_string()),
@@ -79,6 +158,16 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    // A role of a reference loop, started by `bench loop` itself.
+    if args.first().map(String::as_str) == Some("ref-role") {
+        return match refloop::parse_role(&args[1..]).and_then(|a| refloop::role_main(&a)) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("bench ref-role: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let (cmd, opts) = match parse(&args) {
         Ok(p) => p,
         Err(e) => {
@@ -88,6 +177,7 @@ fn main() -> ExitCode {
     };
     let result = match cmd.as_str() {
         "sim" => sim::main(&opts),
+        "loop" => loop_main(&opts),
         "help" => {
             println!("{USAGE}");
             Ok(())
@@ -104,6 +194,66 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn loop_main(opts: &Opts) -> Result<(), String> {
+    let scenario = opts
+        .scenarios
+        .first()
+        .cloned()
+        .unwrap_or_else(|| PathBuf::from("config/scenarios/bench-switching.toml"));
+    let out = if opts.out.as_path() == std::path::Path::new("target/bench") {
+        opts.out.join("loop")
+    } else {
+        opts.out.clone()
+    };
+    let mut spec = if opts.quick {
+        matrix::Spec::quick(scenario, out.clone())
+    } else {
+        matrix::Spec::full(scenario, out.clone())
+    };
+    if let Some(r) = &opts.rates {
+        spec.rates = r.clone();
+    }
+    if let Some(p) = &opts.placements {
+        spec.placements = p.clone();
+    }
+    if let Some(w) = &opts.waits {
+        spec.waits = w.clone();
+    }
+    if let Some(d) = opts.duration {
+        spec.duration_s = d;
+    }
+    spec.references = !opts.no_refs;
+    spec.validate()?;
+    let t0 = std::time::Instant::now();
+    let report = matrix::run(&spec, |i, n, label| {
+        let elapsed = t0.elapsed().as_secs_f64();
+        let eta = if i > 0 {
+            elapsed / i as f64 * (n - i) as f64
+        } else {
+            f64::NAN
+        };
+        eprintln!(
+            "[{:>3}/{n}] {label}  ({elapsed:.0} s elapsed, ~{eta:.0} s left)",
+            i + 1
+        );
+    })?;
+    let md = report::markdown(&report, &opts.command);
+    std::fs::write(out.join("report.md"), &md).map_err(|e| e.to_string())?;
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let plots = report::plots(&report, &out.join("plots"));
+    println!("{md}");
+    println!(
+        "wrote {}/report.md, report.json, {} plot files, cells/*/ (.hlog, summary.json)",
+        out.display(),
+        plots.len()
+    );
+    Ok(())
 }
 
 #[cfg(test)]

@@ -259,6 +259,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    // Ctrl-C in a terminal signals the whole process group: the children may have stopped
+    // before this loop saw the flag.
+    interrupted |= runtime::signals::stop_requested();
     let processes: Vec<ProcessOutcome> = outcomes.into_iter().flatten().collect();
     for p in &processes {
         if !p.ok {

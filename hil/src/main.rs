@@ -356,6 +356,13 @@ fn cmd_run(
             print_summary(&s);
         }
     }
+    if outcome.interrupted {
+        eprintln!(
+            "hil run: interrupted; the telemetry up to the stop is in {}",
+            outcome.dir.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
     Ok(if outcome.ok() {
         ExitCode::SUCCESS
     } else {

@@ -111,7 +111,10 @@ impl Setup {
     }
 
     /// The `.hlog` writer and one recorder per stream.
-    pub fn telemetry<const N: usize>(&self, streams: [&str; N]) -> Result<(HlogWriter, [Recorder; N]), String> {
+    pub fn telemetry<const N: usize>(
+        &self,
+        streams: [&str; N],
+    ) -> Result<(HlogWriter, [Recorder; N]), String> {
         let path = self.out.join(format!("{}.hlog", self.role.binary()));
         let (writer, recorders) = HlogWriter::start(&path, &streams, self.start_ns)
             .map_err(|e| format!("{}: {e}", path.display()))?;

@@ -169,6 +169,7 @@ impl RuntimeSettings {
             torque_deadline_ns: (self.torque_deadline * period) as u64,
             command_deadline_ns: (self.command_deadline * period) as u64,
             safe_state_after: self.safe_state_after,
+            degraded_after: self.safe_state_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
             connect_timeout_ns: 10_000_000_000,
         }

@@ -211,7 +211,12 @@ fn ctrl_c_stops_cleanly() {
         0
     );
     let status = run.wait(Duration::from_secs(15));
-    assert_eq!(status.code(), Some(130), "{status:?} after SIGINT:\n{}", run.log());
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "{status:?} after SIGINT:\n{}",
+        run.log()
+    );
 
     let ticks = 30_000u64;
     for (p, streams) in PROCESSES.iter().zip(STREAMS) {

@@ -25,7 +25,12 @@ use serde::Serialize;
 use crate::plant::Plant;
 
 /// The plant's latency streams, in this order.
-pub const STREAMS: [&str; 4] = ["round_trip", "hop_bank_to_plant", "clock_lateness", "switch_latency"];
+pub const STREAMS: [&str; 4] = [
+    "round_trip",
+    "hop_bank_to_plant",
+    "clock_lateness",
+    "switch_latency",
+];
 
 /// Switch instants the plant keeps (ticks where the torque's controller changed).
 pub const MAX_SWITCHES: usize = 256;
@@ -44,8 +49,12 @@ pub struct PlantReport {
     /// Ticks without the torque before the deadline.
     pub deadline_misses: u64,
     pub max_consecutive_misses: u32,
-    /// Tick at which the safe state latched.
+    /// Tick at which the safe state latched (the first time).
     pub safe_state_at: Option<u64>,
+    /// Ticks at which an explicit re-enable (SIGUSR1) released the safe state; a request
+    /// while torque is still missing is refused and counted.
+    pub reenabled_at: Vec<u64>,
+    pub reenable_refused: u64,
     /// Grid points the clock skipped after overruns (integrated with the held torque).
     pub clock_skipped: u64,
     /// The run stopped early on SIGINT/SIGTERM at this tick.
@@ -147,6 +156,8 @@ pub fn run(
     let mut switch_ticks = [0u64; MAX_SWITCHES];
     let mut switch_to = [0u32; MAX_SWITCHES];
     let mut n_switches = 0usize;
+    let mut reenabled = [0u64; MAX_SWITCHES];
+    let mut n_reenabled = 0usize;
     let mut last_active: Option<u32> = None;
     let mut last_u = 0.0;
     let mut consecutive = 0u32;
@@ -240,11 +251,24 @@ pub fn run(
                 held = true;
                 if !safe && consecutive >= timing.safe_state_after {
                     safe = true;
-                    report.safe_state_at = Some(k);
+                    report.safe_state_at.get_or_insert(k);
                 }
                 last_u
             }
         };
+        // Control resumes after the safe state only on an explicit re-enable, and only while
+        // torque samples arrive again.
+        if safe && signals::take_reenable() {
+            if consecutive == 0 {
+                safe = false;
+                if n_reenabled < MAX_SWITCHES {
+                    reenabled[n_reenabled] = k;
+                    n_reenabled += 1;
+                }
+            } else {
+                report.reenable_refused += 1;
+            }
+        }
         plant.step(if safe { 0.0 } else { u }, dt);
         if let (Some(clock), 0) = (clock.as_mut(), k) {
             clock.start_at(monotonic_ns() + period);
@@ -260,6 +284,7 @@ pub fn run(
         }
     }
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
+    report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();
     // The final sample tells the peers the run is over.
     let x = plant.state();

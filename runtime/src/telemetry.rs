@@ -12,7 +12,7 @@
 //! interval gets longer); nothing is dropped, and `rotations_skipped` counts it.
 
 use std::fs::File;
-use std::io::{self, BufWriter};
+use std::io;
 use std::path::Path;
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime};
@@ -180,7 +180,9 @@ impl HlogWriter {
         let thread = std::thread::Builder::new()
             .name("hlog-writer".into())
             .spawn(move || {
-                let mut out = BufWriter::new(file);
+                // Unbuffered: every interval is on disk as soon as it is written, so a process
+                // killed mid-run keeps its histograms up to the last rotation (one a second).
+                let mut out = file;
                 let mut serializer = V2DeflateSerializer::new();
                 let mut totals: Vec<Histogram<u64>> =
                     thread_names.iter().map(|_| *histogram()).collect();
@@ -206,8 +208,6 @@ impl HlogWriter {
                     let _ = thread_spares[msg.tag].try_send(hist);
                 }
                 drop(log);
-                use std::io::Write;
-                out.flush()?;
                 Ok(totals)
             })?;
         Ok((

@@ -50,6 +50,8 @@ pub struct Timing {
     pub command_deadline_ns: u64,
     /// Consecutive torque misses after which the plant goes to its safe state.
     pub safe_state_after: u32,
+    /// Consecutive late commands after which the bank flags its torque samples degraded.
+    pub degraded_after: u32,
     /// No sample from a peer for this long: the peer is gone (also the lockstep watchdog).
     pub peer_timeout_ns: u64,
     /// Wait this long at start for every peer to connect.

@@ -373,7 +373,11 @@ impl Supervisor {
                 let sigma = self.active;
                 let held = ticks as f64 * self.dt;
                 let bound = self.certs[sigma].matched_bound(self.v_start[sigma], held);
-                self.push(Event::Rejected { controller: sigma, v: f64::NAN, bound });
+                self.push(Event::Rejected {
+                    controller: sigma,
+                    v: f64::NAN,
+                    bound,
+                });
                 self.mstar &= !(1 << sigma);
                 self.sum = self.certs[sigma].growth_gain(held) * (1.0 + self.sum);
                 self.s += 1;
@@ -486,7 +490,11 @@ impl Supervisor {
             };
             let last = self.mstar.count_ones() == 1;
             // since_last is NaN when the sample is missing: no pruning on stale data.
-            if self.cfg.algorithm == Algorithm::Two && why == Why::DwellExpired && !last && since_last.is_finite() {
+            if self.cfg.algorithm == Algorithm::Two
+                && why == Why::DwellExpired
+                && !last
+                && since_last.is_finite()
+            {
                 let bound = self.certs[i].prune_bound(self.v_start[i], since_last);
                 if self.v[i] > bound {
                     self.push(Event::Pruned {

@@ -102,7 +102,7 @@ const C: usize = 2;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IsolationConfig {
-    /// λ [1/s] of `Λ = λ I`: estimator pole and threshold filter (default 10).
+    /// λ (1/s) of `Λ = λ I`: estimator pole and threshold filter (default 10).
     pub lambda: f64,
     /// Adaptation gain Γ (`Γ = gamma I`, per unit of each parameter; default 1000).
     pub gamma: f64,
@@ -113,8 +113,8 @@ pub struct IsolationConfig {
     pub model_error_bound: Option<f64>,
     /// Extra bound on `|x_j(0) - x̂_j(0)|` beyond the noise (default 0: `x̂(0) = y(0)`).
     pub initial_error_bound: f64,
-    /// ι: bound of RK4's local error per tick and component (default 1e-8; the plant's own
-    /// integrator at 1 kHz differs from a 16-substep one by ~1e-12 per tick here).
+    /// ι: bound of RK4's local error per tick and component (default 1e-8; one 1 kHz RK4
+    /// step differs from 16 substeps by at most 7.6e-11 for |x| <= 3, |u| <= 10, b up to 15).
     pub integration_error_bound: f64,
 }
 
@@ -142,7 +142,9 @@ pub enum IsolationError {
     /// The plant file has no fault mode, or more than [`MAX_CLASSES`].
     Classes(usize),
     /// `dt |J|` too large for the one-tick bounds (the loop is too slow for the model).
-    TickTooLong { dt_j: f64 },
+    TickTooLong {
+        dt_j: f64,
+    },
 }
 
 impl std::fmt::Display for IsolationError {
@@ -202,12 +204,7 @@ impl Model {
             B => Vector4::new(0.0, -x[1] / n.jm, 0.0, 0.0),
             K => {
                 let spring = x[2] - x[0];
-                Vector4::new(
-                    0.0,
-                    self.sign.factor() * spring / n.jm,
-                    0.0,
-                    -spring / n.jl,
-                )
+                Vector4::new(0.0, self.sign.factor() * spring / n.jm, 0.0, -spring / n.jl)
             }
             _ => Vector4::new(0.0, u / n.jm, 0.0, 0.0),
         }
@@ -247,7 +244,11 @@ impl Estimator {
             lo,
             hi,
             width: [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]],
-            theta: [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])],
+            theta: [
+                0.5 * (lo[0] + hi[0]),
+                0.5 * (lo[1] + hi[1]),
+                0.5 * (lo[2] + hi[2]),
+            ],
             omega: [Vector4::zeros(); 3],
             xhat: Vector4::zeros(),
             resid: Vector4::zeros(),

@@ -62,7 +62,7 @@ use crate::linalg;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserverConfig {
-    /// Loop rate [Hz]; the certificate is for this tick (default 1000).
+    /// Loop rate (Hz); the certificate is for this tick (default 1000).
     pub rate_hz: f64,
     /// Q of the gain design, per tick (default [1e-8, 1e-4, 1e-8, 1e-4]).
     pub process_weight: [f64; 4],
@@ -100,7 +100,9 @@ pub enum ObserverError {
     /// The Riccati equation has no stabilizing solution (unobservable measured set, bad weights).
     Riccati,
     /// The certificate fails: the worst vertex does not contract (`rho >= 1`).
-    NotContracting { rho: f64 },
+    NotContracting {
+        rho: f64,
+    },
 }
 
 impl std::fmt::Display for ObserverError {
@@ -109,7 +111,10 @@ impl std::fmt::Display for ObserverError {
             ObserverError::BadConfig(k, m) => write!(f, "observer.{k}: {m}"),
             ObserverError::NothingMeasured => write!(f, "no state is measured"),
             ObserverError::Riccati => {
-                write!(f, "the observer Riccati equation has no stabilizing solution")
+                write!(
+                    f,
+                    "the observer Riccati equation has no stabilizing solution"
+                )
             }
             ObserverError::NotContracting { rho } => write!(
                 f,
@@ -234,7 +239,7 @@ fn certify(
         .iter()
         .map(|v| norm2(&(rt * v * rt_inv)))
         .fold(0.0, f64::max);
-    if !(rho < 1.0) {
+    if rho.is_nan() || rho >= 1.0 {
         return None;
     }
     let col_norm = |m: &Matrix4<f64>, j: usize| (rt * m.column(j)).norm();
@@ -298,7 +303,8 @@ impl Observer {
         let dbar = cfg.model_error_bound.unwrap_or(plant.dbar);
         let jac = |cos: f64| linear(&n, sign, cos).0;
         let f0 = rk4_jacobian(&[jac(0.0); 4], dt);
-        let sel = Matrix4::from_diagonal(&Vector4::from_fn(|j, _| f64::from(u8::from(measured[j]))));
+        let sel =
+            Matrix4::from_diagonal(&Vector4::from_fn(|j, _| f64::from(u8::from(measured[j]))));
         let rinv = Matrix4::from_diagonal(&Vector4::from_fn(|j, _| {
             if measured[j] {
                 1.0 / cfg.measurement_weight[j]
@@ -310,9 +316,9 @@ impl Observer {
         let g = sel * rinv * sel;
         let p = dare_sda(&f0.transpose(), &g, &q).ok_or(ObserverError::Riccati)?;
         let i4 = Matrix4::identity();
-        let res = f0 * p * (i4 + g * p).try_inverse().ok_or(ObserverError::Riccati)? * f0.transpose()
-            + q
-            - p;
+        let res =
+            f0 * p * (i4 + g * p).try_inverse().ok_or(ObserverError::Riccati)? * f0.transpose() + q
+                - p;
         if res.norm() > 1e-8 * (1.0 + p.norm()) {
             return Err(ObserverError::Riccati);
         }
@@ -350,13 +356,21 @@ impl Observer {
             .iter()
             .map(|z| z.norm())
             .fold(0.0, f64::max);
-        if !(radius < 1.0) {
+        if radius.is_nan() || radius >= 1.0 {
             return Err(ObserverError::NotContracting { rho: radius });
         }
         let mut best: Option<Certificate> = None;
         for frac in CERTIFIED_RATE_FRACTIONS {
-            let Some(c) = certify(&m0, radius.powf(frac), &vertices, &gain, &ilc, &wbar, &measured, &cfg)
-            else {
+            let Some(c) = certify(
+                &m0,
+                radius.powf(frac),
+                &vertices,
+                &gain,
+                &ilc,
+                &wbar,
+                &measured,
+                &cfg,
+            ) else {
                 continue;
             };
             if best.as_ref().is_none_or(|b| c.radius() < b.radius()) {

@@ -408,15 +408,42 @@ fn missing_samples_never_alarm_and_a_dwell_ending_on_one_is_rejected_on_time() {
     // Detection, then u2's 24-tick dwell ends on a missing sample.
     let mut v = [1.0; 5];
     let d = sup.tick_values(&v, 1.0, &TORQUES);
-    assert!(matches!(d.events[0], Event::Detected { controller: 4, .. }), "{:?}", d.events);
-    let Event::Switched { to: 1, dwell_ticks: Some(n), .. } = d.events[1] else { panic!("{:?}", d.events) };
+    assert!(
+        matches!(d.events[0], Event::Detected { controller: 4, .. }),
+        "{:?}",
+        d.events
+    );
+    let Event::Switched {
+        to: 1,
+        dwell_ticks: Some(n),
+        ..
+    } = d.events[1]
+    else {
+        panic!("{:?}", d.events)
+    };
     for _ in 1..n {
         v[1] = 1.0;
         assert!(sup.tick_values(&v, 1.0, &TORQUES).events.is_empty());
     }
     let d = sup.skip_tick();
-    assert!(matches!(d.events[0], Event::Rejected { controller: 1, v, .. } if v.is_nan()), "{:?}", d.events);
+    assert!(
+        matches!(d.events[0], Event::Rejected { controller: 1, v, .. } if v.is_nan()),
+        "{:?}",
+        d.events
+    );
     // The next candidate is applied on the same tick, without pruning on stale data.
-    assert!(matches!(d.events[1], Event::Switched { to: 2, why: Why::DwellExpired, step: 1, .. }), "{:?}", d.events);
+    assert!(
+        matches!(
+            d.events[1],
+            Event::Switched {
+                to: 2,
+                why: Why::DwellExpired,
+                step: 1,
+                ..
+            }
+        ),
+        "{:?}",
+        d.events
+    );
     assert_eq!(d.events.len(), 2);
 }

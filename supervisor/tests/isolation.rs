@@ -145,7 +145,10 @@ fn paper_scenario_detects_and_isolates_friction() {
         out.final_active + 1
     );
     let detected = out.detected.expect("the fault is detected");
-    assert!(detected >= 1500, "no detection before the onset: {detected}");
+    assert!(
+        detected >= 1500,
+        "no detection before the onset: {detected}"
+    );
     assert!(out.isolated.is_some(), "isolated");
     assert_eq!(out.final_active, 0, "u1 is applied");
     assert_eq!(out.switched_events, 1);
@@ -309,5 +312,70 @@ proptest! {
         if out.isolated.is_some() {
             prop_assert_eq!(out.final_active, s);
         }
+    }
+}
+
+mod no_alloc {
+    //! `IsolationSupervisor::tick` and `Observer::update` allocate nothing: a counting
+    //! allocator armed per thread watches a run through detection, exclusions and isolation.
+
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    use super::*;
+    use supervisor::observer::{Observer, ObserverConfig};
+
+    struct Counting;
+
+    thread_local! {
+        static ARMED: Cell<bool> = const { Cell::new(false) };
+        static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+    }
+
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            if ARMED.try_with(Cell::get).unwrap_or(false) {
+                let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+            }
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            unsafe { System.dealloc(ptr, layout) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    #[test]
+    fn per_tick_paths_do_not_allocate() {
+        let (plant_cfg, bank) = configs();
+        let fault = fault_in_box(&plant_cfg, 0, [0.3, 0.0, 0.0], 0.5);
+        let mut sup =
+            IsolationSupervisor::new(&plant_cfg, &bank, IsolationConfig::default(), RATE).unwrap();
+        let mut obs = Observer::new(
+            &plant_cfg,
+            [true, false, true, false],
+            ObserverConfig::default(),
+        )
+        .unwrap();
+        let d = Disturbance::new(&plant_cfg.disturbance, &plant_cfg.nominal);
+        let mut plant = Plant::new(&plant_cfg, Vector4::new(1.0, 0.4, 0.5, 0.1), Some(fault), d);
+        let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
+        let m = bank.len();
+        let mut cand = [0.0; MAX_CONTROLLERS];
+        let mut u = 0.0;
+        ARMED.with(|a| a.set(true));
+        for _ in 0..3000 {
+            let x = plant.state();
+            let _ = obs.update(&x.into(), u, 1.0 / RATE);
+            candidate_torques(&gains, &x, &mut cand[..m]);
+            let active = sup.tick(&x, &cand[..m]).active;
+            u = cand[active];
+            plant.step(u, 1.0 / RATE);
+        }
+        ARMED.with(|a| a.set(false));
+        assert!(sup.isolated().is_some());
+        assert_eq!(ALLOCATIONS.with(Cell::get), 0);
     }
 }

@@ -31,6 +31,7 @@ struct Worst {
 }
 
 /// Closed loop `u = -K_healthy x̂`; checks the bounds at every tick.
+#[allow(clippy::too_many_arguments)]
 fn run(
     plant_cfg: &PlantConfig,
     bank: &Bank,
@@ -42,12 +43,7 @@ fn run(
     seconds: f64,
 ) -> Worst {
     let mut obs = Observer::new(plant_cfg, measured, cfg).unwrap();
-    let mut plant = Plant::new(
-        plant_cfg,
-        x0,
-        None,
-        Disturbance::new(d, &plant_cfg.nominal),
-    );
+    let mut plant = Plant::new(plant_cfg, x0, None, Disturbance::new(d, &plant_cfg.nominal));
     let mut noise = SensorNoise::new(cfg.noise_bound, seed);
     let hs: Vec<Matrix4<f64>> = bank.controllers.iter().map(|c| c.h).collect();
     let ch: Vec<f64> = hs.iter().map(|h| obs.h_gain(h)).collect();

@@ -46,25 +46,44 @@ fn main() -> ExitCode {
                 let mut line = String::new();
                 let mut rows = 0u64;
                 let mut last_active = scw.supervisor.initial;
-                for r in rx.iter() {
-                    for e in &r.events[..r.n_events] {
-                        tracker.event(r.tick, e);
+                // Polls every 10 ms instead of blocking per row: a blocked receiver would be
+                // woken by every send, a context switch per tick on the loop's core. Flushed
+                // after every drain, so a killed supervisor loses at most ~10 ms of rows.
+                loop {
+                    let mut disconnected = false;
+                    loop {
+                        let r = match rx.try_recv() {
+                            Ok(r) => r,
+                            Err(crossbeam_channel::TryRecvError::Empty) => break,
+                            Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                                disconnected = true;
+                                break;
+                            }
+                        };
+                        for e in &r.events[..r.n_events] {
+                            tracker.event(r.tick, e);
+                        }
+                        let x = Vector4::from(r.x);
+                        tracker.sample(r.tick >= onset, &x, r.active, r.tick);
+                        let row = Row {
+                            tick: r.tick,
+                            time_s: r.tick as f64 * dt,
+                            x: r.x,
+                            active: r.active,
+                            v: r.v,
+                            threshold: r.threshold,
+                            torque: r.torque,
+                        };
+                        summary::csv_line(&row, m, &mut line);
+                        writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                        rows += 1;
+                        last_active = r.active;
                     }
-                    let x = Vector4::from(r.x);
-                    tracker.sample(r.tick >= onset, &x, r.active, r.tick);
-                    let row = Row {
-                        tick: r.tick,
-                        time_s: r.tick as f64 * dt,
-                        x: r.x,
-                        active: r.active,
-                        v: r.v,
-                        threshold: r.threshold,
-                        torque: r.torque,
-                    };
-                    summary::csv_line(&row, m, &mut line);
-                    writeln!(w, "{line}").map_err(|e| e.to_string())?;
-                    rows += 1;
-                    last_active = r.active;
+                    w.flush().map_err(|e| e.to_string())?;
+                    if disconnected {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(10));
                 }
                 w.flush().map_err(|e| e.to_string())?;
                 Ok((

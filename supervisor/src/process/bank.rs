@@ -4,7 +4,8 @@
 //! Per state sample k: compute `u_i(x_k) = -K_i x_k` for every controller; wait for
 //! `Command{seq k}` (realtime: until `t_k + command_deadline`; lockstep: up to the peer timeout);
 //! publish `TorqueSample{seq k, torque = u_active(x_k), every candidate}`. A late command: keep
-//! the last active controller and set `FLAG_STALE_COMMAND`. A state sample whose values are not
+//! the last active controller and set `FLAG_STALE_COMMAND`; `degraded_after` late commands in a
+//! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again. A state sample whose values are not
 //! finite is rejected and counted; no torque is published for it (the plant holds its last
 //! torque). No state for the peer timeout: the plant is gone, the bank stops publishing.
 
@@ -12,7 +13,8 @@ use nalgebra::{RowVector4, Vector4};
 use runtime::clock::monotonic_ns;
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{
-    Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
+    Command, StateSample, TorqueSample, FLAG_DEGRADED, FLAG_LAST, FLAG_STALE_COMMAND,
+    MAX_CANDIDATES,
 };
 use runtime::signals;
 use runtime::telemetry::Recorder;
@@ -44,6 +46,12 @@ pub struct BankReport {
     pub commands_rejected: u64,
     /// The plant's final sample arrived (a clean end of the run).
     pub saw_last: bool,
+    /// First tick served degraded: `degraded_after` consecutive late commands (the supervisor
+    /// is late or gone); the last active controller keeps running, `FLAG_DEGRADED` is set.
+    pub degraded_at: Option<u64>,
+    pub degraded_ticks: u64,
+    /// First tick with a command again after being degraded (a supervisor re-attached).
+    pub recovered_at: Option<u64>,
 }
 
 #[derive(Debug)]
@@ -129,6 +137,7 @@ pub fn run(
     }
 
     let mut active = initial;
+    let mut late_in_a_row = 0u32;
     let mut last_seq: Option<u64> = None;
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
@@ -174,6 +183,8 @@ pub fn run(
         compute.record(monotonic_ns().saturating_sub(t_recv));
 
         let deadline = match timing.mode {
+            // Tick 0 is the plant's handshake: every process answers it, however late.
+            Mode::Realtime if s.seq == 0 => t_recv + timing.connect_timeout_ns,
             Mode::Realtime => s.t_pub_ns + timing.command_deadline_ns,
             Mode::Lockstep => t_recv + timing.peer_timeout_ns,
         };
@@ -192,12 +203,18 @@ pub fn run(
                 report.commands_received += 1;
                 hop_cmd.record(now.saturating_sub(c.t_pub_ns));
                 active = c.active as usize;
+                if late_in_a_row >= timing.degraded_after && report.recovered_at.is_none() {
+                    report.recovered_at = Some(s.seq);
+                }
+                late_in_a_row = 0;
                 (c.t_pub_ns, now)
             }
             other => {
                 if other.is_some() {
                     report.commands_rejected += 1;
-                } else if timing.mode == Mode::Lockstep && !signals::stop_requested() {
+                } else if (timing.mode == Mode::Lockstep || s.seq == 0)
+                    && !signals::stop_requested()
+                {
                     return Err(BankError::SupervisorGone {
                         seq: s.seq,
                         waited_ms: timing.peer_timeout_ns / 1_000_000,
@@ -205,6 +222,12 @@ pub fn run(
                 }
                 report.commands_late += 1;
                 flags |= FLAG_STALE_COMMAND;
+                late_in_a_row += 1;
+                if late_in_a_row >= timing.degraded_after {
+                    flags |= FLAG_DEGRADED;
+                    report.degraded_ticks += 1;
+                    report.degraded_at.get_or_insert(s.seq);
+                }
                 (0, 0)
             }
         };

@@ -65,6 +65,11 @@ pub struct SupervisorReport {
     pub commands_published: u64,
     pub rows_dropped: u64,
     pub saw_last: bool,
+    /// This supervisor joined a running loop: the controller it found active (1-based),
+    /// read from the bank's torque samples.
+    pub reattached_to: Option<u32>,
+    /// The first tick this supervisor saw.
+    pub first_tick: Option<u64>,
 }
 
 #[derive(Debug)]
@@ -156,12 +161,25 @@ impl Loop<'_> {
     /// `Supervisor::skip_tick`). The row repeats the last state, flagged by a NaN torque.
     fn skip(&mut self, tick: u64, last_x: &Vector4<f64>) -> Row {
         let d = self.sup.skip_tick();
-        let mut events = [Event::Detected { controller: 0, v: 0.0, threshold: 0.0 }; MAX_EVENTS];
+        let mut events = [Event::Detected {
+            controller: 0,
+            v: 0.0,
+            threshold: 0.0,
+        }; MAX_EVENTS];
         events[..d.events.len()].copy_from_slice(d.events);
         let n_events = d.events.len();
         let active = d.active;
         let v = [f64::NAN; MAX_CONTROLLERS];
-        Row { tick, x: (*last_x).into(), active, v, threshold: f64::NAN, torque: f64::NAN, events, n_events }
+        Row {
+            tick,
+            x: (*last_x).into(),
+            active,
+            v,
+            threshold: f64::NAN,
+            torque: f64::NAN,
+            events,
+            n_events,
+        }
     }
 
     /// Steps the state machine on `x` as tick `tick`; returns the row (torque pending).
@@ -202,16 +220,6 @@ pub fn run(
     let mut states = ports.subscriber::<StateSample>(Topic::State)?;
     let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
     let mut commands = ports.publisher::<Command>(Topic::Command)?;
-    let sup = Supervisor::new(bank, cfg).map_err(ProcessError::Supervisor)?;
-    let mut lp = Loop {
-        timing,
-        sup,
-        m: bank.len(),
-        rows,
-        report: SupervisorReport::default(),
-    };
-    let [compute, hop_state, hop_torque] = recorders;
-
     let t_connect = monotonic_ns() + timing.connect_timeout_ns;
     while states.publisher_count() < 1
         || torques.publisher_count() < 1
@@ -224,8 +232,42 @@ pub fn run(
         }
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
+    // Re-attach: if the bank is already publishing (a supervisor restarted mid-run), start
+    // from the controller it runs, so the restart causes no switch. A fresh run has no torque
+    // sample yet: the plant's handshake waits for this supervisor's first command.
+    let mut cfg = cfg;
+    let mut reattached_to = None;
+    let probe_until = monotonic_ns() + 20 * timing.period_ns();
+    let mut latest = None;
+    while let Some(t) = torques.wait(&timing.wait, Some(probe_until))? {
+        latest = Some(t);
+        if let Some(newer) = torques.latest()? {
+            latest = Some(newer);
+            break;
+        }
+    }
+    if let Some(t) = latest {
+        if t.seq > 0 && (t.active as usize) < bank.len() {
+            cfg.initial = t.active as usize;
+            reattached_to = Some(t.active + 1);
+        }
+    }
+    let sup = Supervisor::new(bank, cfg).map_err(ProcessError::Supervisor)?;
+    let report = SupervisorReport {
+        reattached_to,
+        ..Default::default()
+    };
+    let mut lp = Loop {
+        timing,
+        sup,
+        m: bank.len(),
+        rows,
+        report,
+    };
+    let [compute, hop_state, hop_torque] = recorders;
 
-    let mut expected = 0u64;
+    // The next tick this supervisor expects (None until the first state sample).
+    let mut expected: Option<u64> = None;
     let mut last_x = Vector4::zeros();
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
@@ -240,7 +282,7 @@ pub fn run(
                 break;
             }
             return Err(ProcessError::PlantGone {
-                after_seq: expected.checked_sub(1),
+                after_seq: expected.and_then(|e| e.checked_sub(1)),
                 waited_ms: timing.peer_timeout_ns / 1_000_000,
             });
         };
@@ -260,11 +302,14 @@ pub fn run(
         }
 
         // Ticks never seen: step the last sample again so dwells keep their length in time.
-        while expected < s.seq {
-            let row = lp.skip(expected, &last_x);
+        let first = *expected.get_or_insert(s.seq);
+        lp.report.first_tick.get_or_insert(first);
+        let mut next = first;
+        while next < s.seq {
+            let row = lp.skip(next, &last_x);
             lp.report.ticks_filled += 1;
             lp.emit(row);
-            expected += 1;
+            next += 1;
         }
         let finite = s.x.iter().all(|v| v.is_finite());
         let x = if finite { Vector4::from(s.x) } else { last_x };
@@ -322,7 +367,7 @@ pub fn run(
         }
         lp.emit(row);
         last_x = x;
-        expected = s.seq + 1;
+        expected = Some(s.seq + 1);
         if lp.report.commands_published >= next_rotation {
             for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
                 r.rotate(t1);

@@ -1,0 +1,186 @@
+//! The matrix report: Markdown (a table per rate, the best placement highlighted, the machine
+//! described), JSON with every figure, and percentile-spectrum plots per cell.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::matrix::{CellResult, Pct, Report};
+
+fn f(v: f64) -> String {
+    if v.is_finite() {
+        if v >= 100.0 {
+            format!("{v:.0}")
+        } else {
+            format!("{v:.1}")
+        }
+    } else {
+        "–".into()
+    }
+}
+
+fn fo(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "–".into())
+}
+
+fn p4(p: &Pct) -> String {
+    format!("{} / {} / {} / {}", f(p.p50), f(p.p99), f(p.p999), f(p.max))
+}
+
+/// The best cell of a rate: fewest misses, then lowest round-trip p99.
+pub fn best(cells: &[&CellResult]) -> Option<usize> {
+    (0..cells.len()).min_by(|&a, &b| {
+        let (x, y) = (cells[a], cells[b]);
+        x.deadline_misses
+            .cmp(&y.deadline_misses)
+            .then(x.round_trip.p99.total_cmp(&y.round_trip.p99))
+    })
+}
+
+pub fn markdown(r: &Report, command: &str) -> String {
+    let mut s = String::new();
+    let m = &r.machine;
+    let _ = writeln!(s, "# Closed-loop latency on this machine\n");
+    let _ = writeln!(
+        s,
+        "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (the runs use SCHED_OTHER, \
+         timer slack 1 ns, mlockall). Scenario `{}`, {} s per cell.\n",
+        m["cpu"].as_str().unwrap_or("?"),
+        m["logical_cpus"],
+        m["kernel"].as_str().unwrap_or("?"),
+        if r.fifo_permitted { "yes" } else { "no" },
+        r.scenario,
+        r.duration_s
+    );
+    let _ = writeln!(s, "Command: `{command}`\n");
+    let _ = writeln!(
+        s,
+        "Round trip = state published by the plant → torque received by the plant (4 hops, 3 \
+         processes), in us as p50 / p99 / p99.9 / max. Cores are plant, bank, supervisor. floor = \
+         the same topology and payloads over iceoryx2 with no control work; udp = over UDP on \
+         loopback; threads = three threads over crossbeam channels. overhead = real / floor; \
+         ×udp, ×thr = reference p99 / real p99 (> 1: the real loop is faster). **Bold**: the best \
+         cell of the rate (fewest misses, then lowest p99).\n"
+    );
+    let mut rates: Vec<f64> = r.cells.iter().map(|c| c.rate_hz).collect();
+    rates.dedup();
+    for rate in rates {
+        let cells: Vec<&CellResult> = r.cells.iter().filter(|c| c.rate_hz == rate).collect();
+        let b = best(&cells);
+        let _ = writeln!(s, "## {rate:.0} Hz (period {:.0} us)\n", 1e6 / rate);
+        let _ = writeln!(
+            s,
+            "| cores | wait | round trip | misses (rate) | sup. compute p50/p99 | clock late p50/p99 | switch latency p50/max (n, tick ok) | floor | overhead p50/p99 | udp | ×udp | threads | ×thr |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for (i, c) in cells.iter().enumerate() {
+            let bold = |t: String| if Some(i) == b { format!("**{t}**") } else { t };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} ({:.2e}) | {} / {} | {} / {} | {} / {} ({}, {}) | {} | {} / {} | {} | {} | {} | {} |",
+                bold(format!("{},{},{}", c.cores[0], c.cores[1], c.cores[2])),
+                bold(c.wait.clone()),
+                bold(p4(&c.round_trip)),
+                c.deadline_misses,
+                c.miss_rate,
+                f(c.supervisor_compute.p50),
+                f(c.supervisor_compute.p99),
+                f(c.clock_lateness.p50),
+                f(c.clock_lateness.p99),
+                f(c.switch_latency.p50),
+                f(c.switch_latency.max),
+                c.switches_at_plant,
+                if c.switch_ticks_match { "0 ticks" } else { "mismatch" },
+                c.floor.as_ref().map(p4).unwrap_or_else(|| "–".into()),
+                fo(c.overhead_p50),
+                fo(c.overhead_p99),
+                c.udp.as_ref().map(p4).unwrap_or_else(|| "–".into()),
+                fo(c.speedup_udp_p99),
+                c.threads.as_ref().map(p4).unwrap_or_else(|| "–".into()),
+                fo(c.speedup_threads_p99),
+            );
+        }
+        let _ = writeln!(s);
+        let _ = writeln!(s, "Per-hop latency (p50 / p99 us) of the same cells:\n");
+        let _ = writeln!(s, "| cores | wait | plant→supervisor | plant→bank | supervisor→bank | bank→plant | bank compute p99 |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+        for c in &cells {
+            let h = |k: &str| {
+                c.hops
+                    .get(k)
+                    .map(|p| format!("{} / {}", f(p.p50), f(p.p99)))
+                    .unwrap_or_else(|| "–".into())
+            };
+            let _ = writeln!(
+                s,
+                "| {},{},{} | {} | {} | {} | {} | {} | {} |",
+                c.cores[0],
+                c.cores[1],
+                c.cores[2],
+                c.wait,
+                h("plant_to_supervisor"),
+                h("plant_to_bank"),
+                h("supervisor_to_bank"),
+                h("bank_to_plant"),
+                f(c.bank_compute.p99)
+            );
+        }
+        let _ = writeln!(s);
+    }
+    s
+}
+
+/// Percentile-spectrum plots, one per cell (real loop and its references).
+pub fn plots(r: &Report, dir: &Path) -> Vec<PathBuf> {
+    let mut files = Vec::new();
+    let _ = std::fs::create_dir_all(dir);
+    for c in &r.cells {
+        let mut series = Vec::new();
+        let pts = |p: &Pct| {
+            vec![
+                (0.5, p.p50),
+                (0.9, p.p90),
+                (0.99, p.p99),
+                (0.999, p.p999),
+                (0.9999, p.p9999),
+            ]
+        };
+        series.push(("closed loop".to_string(), pts(&c.round_trip)));
+        if let Some(p) = &c.floor {
+            series.push(("iceoryx2 floor".to_string(), pts(p)));
+        }
+        if let Some(p) = &c.udp {
+            series.push(("UDP loopback".to_string(), pts(p)));
+        }
+        if let Some(p) = &c.threads {
+            series.push(("threads".to_string(), pts(p)));
+        }
+        let series: Vec<(String, Vec<(f64, f64)>)> = series
+            .into_iter()
+            .map(|(n, v)| {
+                (
+                    n,
+                    v.into_iter()
+                        .filter(|(_, y)| y.is_finite() && *y > 0.0)
+                        .collect::<Vec<_>>(),
+                )
+            })
+            .filter(|(_, v): &(String, Vec<(f64, f64)>)| !v.is_empty())
+            .collect();
+        let stem = dir.join(format!(
+            "{:.0}hz-{}{}{}-{}",
+            c.rate_hz,
+            c.cores[0],
+            c.cores[1],
+            c.cores[2],
+            c.wait.replace(':', "-")
+        ));
+        let title = format!(
+            "{:.0} Hz, cores {},{},{}, {}: round trip",
+            c.rate_hz, c.cores[0], c.cores[1], c.cores[2], c.wait
+        );
+        if let Ok(mut f) = plot::percentile_spectrum(&series, &title, &stem) {
+            files.append(&mut f);
+        }
+    }
+    files
+}
