@@ -233,6 +233,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     bin_dir: None,
                     progress: false,
                     run_id: None,
+                    keep_going: false,
                 };
                 let t0 = Instant::now();
                 let outcome = hil::launch::run(&req)?;

@@ -179,13 +179,21 @@ fn supervisor_loop(link: &mut dyn Link, wait: &Wait) {
 
 fn bank_loop(link: &mut dyn Link, wait: &Wait) {
     loop {
-        let Some(s) = link.recv_state(wait, monotonic_ns() + 10_000_000_000) else {
+        let Some(mut s) = link.recv_state(wait, monotonic_ns() + 10_000_000_000) else {
             return;
         };
+        // Fallen behind (a starved role): serve the newest state, as the real bank does.
+        while s.flags & FLAG_LAST == 0 {
+            match link.recv_state(&Wait::Spin, 0) {
+                Some(newer) => s = newer,
+                None => break,
+            }
+        }
         if s.flags & FLAG_LAST != 0 {
             return;
         }
-        let deadline = monotonic_ns() + 10_000_000_000;
+        // A command later than this is no answer to this state (the supervisor may be gone).
+        let deadline = monotonic_ns() + 100_000_000;
         while let Some(c) = link.recv_command(wait, deadline) {
             if c.seq == s.seq {
                 break;
@@ -621,19 +629,31 @@ pub fn run_processes(
             .arg(&out);
         children.push(c.spawn().map_err(|e| e.to_string())?);
     }
+    // A reference must end: three spinning processes on one core can starve a role past the
+    // plant's last sample, so every role is killed 20 s after the cell's nominal end.
+    let give_up = std::time::Instant::now() + Duration::from_secs_f64(cell.ticks as f64 / cell.rate_hz + 20.0);
     let mut ok = true;
     for mut c in children {
-        ok &= c.wait().map(|s| s.success()).unwrap_or(false);
+        let status = loop {
+            match c.try_wait() {
+                Ok(Some(s)) => break Some(s),
+                Ok(None) if std::time::Instant::now() < give_up => std::thread::sleep(Duration::from_millis(20)),
+                _ => {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break None;
+                }
+            }
+        };
+        ok &= status.is_some_and(|s| s.success());
     }
     if transport == Transport::Iox {
         if let Ok(id) = run_id.parse::<RunId>() {
             let _ = Ports::cleanup_run(&id);
         }
     }
-    if !ok {
-        return Err(format!("{} reference failed", transport.as_str()));
-    }
-    let text = std::fs::read_to_string(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    // The plant's figures count; a peer killed after the plant finished does not spoil them.
+    let text = std::fs::read_to_string(&out).map_err(|e| format!("{} reference failed (ok = {ok}): {}: {e}", transport.as_str(), out.display()))?;
     let _ = std::fs::remove_file(&out);
     serde_json::from_str(&text).map_err(|e| e.to_string())
 }

@@ -15,7 +15,10 @@ use runtime::timing::Mode;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::runconfig::{Budget, Role};
+use crate::runconfig::{Backend, Budget, Role};
+
+/// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
+pub const DRIVE_EMULATOR: &str = "drive-emulator";
 use crate::scenario::Scenario;
 
 /// What `hil run` was asked for.
@@ -34,6 +37,9 @@ pub struct RunRequest {
     /// Show the plant's progress line.
     pub progress: bool,
     pub run_id: Option<String>,
+    /// Keep the other processes running when one dies (crash drills: each side's own
+    /// fault handling decides), instead of stopping the run.
+    pub keep_going: bool,
 }
 
 /// How one process ended.
@@ -163,8 +169,13 @@ pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
             .map(Path::to_path_buf)
             .ok_or("cannot locate the hil binary's directory")?,
     };
-    for role in Role::ALL {
-        let p = bin_dir.join(role.binary());
+    let spawn = sc.runtime.drive.backend == Backend::Udp && sc.runtime.drive.spawn_emulator;
+    let binaries = Role::ALL
+        .iter()
+        .map(|r| r.binary())
+        .chain(spawn.then_some(DRIVE_EMULATOR));
+    for binary in binaries {
+        let p = bin_dir.join(binary);
         if !p.is_file() {
             return Err(format!(
                 "peer binary missing: {} (build it with `cargo build --release -p hil`)",
@@ -199,7 +210,36 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
     let scenario_path = std::fs::canonicalize(&req.scenario).map_err(|e| e.to_string())?;
     runtime::signals::install();
 
-    let mut children: Vec<(Role, Child)> = Vec::new();
+    let mut children: Vec<(&'static str, Child)> = Vec::new();
+    let ds = &sc.runtime.drive;
+    if ds.backend == Backend::Udp && ds.spawn_emulator {
+        // The drive first: the plant's power-up handshake retries until it answers.
+        let bin = bin_dir.join(DRIVE_EMULATOR);
+        let mut cmd = match &ds.emulator_netns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns.as_str()]).arg(&bin);
+                c
+            }
+            None => Command::new(&bin),
+        };
+        cmd.arg("--run-id")
+            .arg(run_id.as_str())
+            .arg("--scenario")
+            .arg(&scenario_path)
+            .arg("--out")
+            .arg(&dir)
+            .arg("--mode")
+            .arg(sc.runtime.mode.as_str())
+            .arg("--rate")
+            .arg(sc.rate_hz.to_string())
+            .arg("--duration")
+            .arg(sc.duration_s.to_string());
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start {DRIVE_EMULATOR}: {e}"))?;
+        children.push((DRIVE_EMULATOR, child));
+    }
     // Bank and supervisor first: the plant waits for them to connect.
     for role in [Role::Bank, Role::Supervisor, Role::Plant] {
         let mut cmd = Command::new(bin_dir.join(role.binary()));
@@ -223,24 +263,24 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
             kill_all(&mut children, libc::SIGKILL);
             format!("cannot start {}: {e}", role.binary())
         })?;
-        children.push((role, child));
+        children.push((role.binary(), child));
     }
 
-    let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None, None, None];
+    let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
     loop {
-        for (i, (role, child)) in children.iter_mut().enumerate() {
+        for (i, (binary, child)) in children.iter_mut().enumerate() {
             if outcomes[i].is_none() {
                 if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
-                    outcomes[i] = Some(outcome(*role, child.id(), status));
+                    outcomes[i] = Some(outcome(binary, child.id(), status));
                 }
             }
         }
         if outcomes.iter().all(Option::is_some) {
             break;
         }
-        let failed = outcomes.iter().flatten().any(|o| !o.ok);
+        let failed = !req.keep_going && outcomes.iter().flatten().any(|o| !o.ok);
         if (runtime::signals::stop_requested() || failed) && term_sent_at.is_none() {
             interrupted |= runtime::signals::stop_requested();
             for (i, (_, child)) in children.iter().enumerate() {
@@ -286,16 +326,16 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
     })
 }
 
-fn kill_all(children: &mut [(Role, Child)], _sig: i32) {
+fn kill_all(children: &mut [(&'static str, Child)], _sig: i32) {
     for (_, c) in children.iter_mut() {
         let _ = c.kill();
         let _ = c.wait();
     }
 }
 
-fn outcome(role: Role, pid: u32, status: ExitStatus) -> ProcessOutcome {
+fn outcome(process: &'static str, pid: u32, status: ExitStatus) -> ProcessOutcome {
     ProcessOutcome {
-        process: role.binary(),
+        process,
         pid,
         exit_code: status.code(),
         signal: status.signal(),
@@ -325,6 +365,7 @@ fn merge(
     let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
     let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
     let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
+    let drive_emulator = read_json(&dir.join("drive-emulator.json")).unwrap_or(Value::Null);
     // The supervisor's text is kept as written: serde_json (without `float_roundtrip`) may
     // parse a float one ULP off, so a parse-and-rewrite would change the record.
     let summary_text = std::fs::read_to_string(dir.join("summary.json")).ok();
@@ -427,6 +468,8 @@ fn merge(
         "plant": plant,
         "controller_bank": bank,
         "supervisor": sup,
+        "drive_backend": sc.runtime.drive.backend.as_str(),
+        "drive_emulator": drive_emulator,
         "verdict": v,
     });
     let spliced = summary_text

@@ -5,6 +5,7 @@
 //! wires them together on a simulated clock. Main types: [`scenario::Scenario`],
 //! [`sim::run`], [`summary::Summary`].
 
+pub mod campaign;
 pub mod launch;
 pub mod process;
 pub mod runconfig;

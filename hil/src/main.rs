@@ -14,7 +14,7 @@ use hil::summary;
 use plant_emulator::PlantConfig;
 use serde::Deserialize;
 use supervisor::design::{self, DesignSettings};
-use supervisor::{dwell, Algorithm};
+use supervisor::{dwell, Choice};
 
 #[derive(Parser)]
 #[command(
@@ -85,14 +85,46 @@ enum Command {
         /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
         #[arg(long)]
         run_id: Option<String>,
+        /// When a process dies, keep the others running (their own fault handling decides).
+        #[arg(long)]
+        keep_going: bool,
+    },
+    /// Render a run directory (or several, DIR or DIR=LABEL) as the paper's Fig. 2 (V of the
+    /// active controller and the threshold), Fig. 3 (the four states, every run on one set of
+    /// axes) and the active controller over time, in SVG and PNG.
+    Plot {
+        #[arg(required = true)]
+        runs: Vec<String>,
+        /// Output directory (default: the first run's directory).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run a scenario under Algorithm 1, Algorithm 2 and the standard FI baseline, and plot
+    /// the three side by side.
+    Compare {
+        scenario: PathBuf,
+        /// Output directory (default runs/compare-<scenario>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run a campaign grid in the deterministic simulator, in parallel.
+    Campaign {
+        spec: PathBuf,
+        /// Output directory (default runs/campaign-<name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
     /// Run a scenario on a simulated clock; writes summary.json and trajectory.csv.
     Sim {
         scenario: PathBuf,
-        /// Override the scenario's algorithm.
-        #[arg(long, value_parser = ["1", "2"])]
+        /// Override the scenario's strategy: 1 (Algorithm 1), 2 (Algorithm 2) or fi (the
+        /// standard fault-isolation baseline).
+        #[arg(long, value_parser = ["1", "2", "fi"])]
         algorithm: Option<String>,
-        /// Output directory (default runs/<scenario>-alg<N>).
+        /// Output directory (default runs/<scenario>-<strategy>).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -120,6 +152,9 @@ fn main() -> ExitCode {
             algorithm,
             out,
         } => cmd_sim(&scenario, algorithm.as_deref(), out),
+        Command::Plot { runs, out } => cmd_plot(&runs, out),
+        Command::Compare { scenario, out } => cmd_compare(&scenario, out),
+        Command::Campaign { spec, out, threads } => cmd_campaign(&spec, out, threads),
         Command::Run {
             scenario,
             mode,
@@ -129,7 +164,8 @@ fn main() -> ExitCode {
             duration,
             cores,
             run_id,
-        } => cmd_run(scenario, mode, rate, out, wait, duration, cores, run_id),
+            keep_going,
+        } => cmd_run(scenario, mode, rate, out, wait, duration, cores, run_id, keep_going),
     };
     match result {
         Ok(code) => code,
@@ -254,17 +290,11 @@ fn cmd_dwell(
 
 fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result<ExitCode, String> {
     let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
-    let algorithm = algorithm.map(|a| {
-        if a == "2" {
-            Algorithm::Two
-        } else {
-            Algorithm::One
-        }
-    });
+    let choice = algorithm.map(|a| a.parse::<Choice>()).transpose()?;
     let mut rows = Vec::with_capacity(scenario.ticks() as usize);
-    let summary = sim::run(&scenario, algorithm, &mut rows);
+    let summary = sim::run(&scenario, choice, &mut rows);
     let dir = out.unwrap_or_else(|| {
-        PathBuf::from(format!("runs/{}-alg{}", scenario.name, summary.algorithm))
+        PathBuf::from(format!("runs/{}-{}", scenario.name, summary.strategy))
     });
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     summary
@@ -283,8 +313,8 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
 
 fn print_summary(s: &summary::Summary) {
     println!(
-        "scenario {} | algorithm {} | policy {} | {} Hz, {} ticks",
-        s.scenario, s.algorithm, s.policy, s.rate_hz, s.ticks
+        "scenario {} | {} | policy {} | {} Hz, {} ticks",
+        s.scenario, s.strategy, s.policy, s.rate_hz, s.ticks
     );
     match &s.fault {
         Some(f) => println!(
@@ -323,6 +353,7 @@ fn cmd_run(
     duration: Option<f64>,
     cores: Option<Vec<usize>>,
     run_id: Option<String>,
+    keep_going: bool,
 ) -> Result<ExitCode, String> {
     let cores = match cores {
         None => None,
@@ -345,6 +376,7 @@ fn cmd_run(
         bin_dir: None,
         progress: true,
         run_id,
+        keep_going,
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());
@@ -368,4 +400,95 @@ fn cmd_run(
     } else {
         ExitCode::from(1)
     })
+}
+
+fn cmd_plot(runs: &[String], out: Option<PathBuf>) -> Result<ExitCode, String> {
+    let mut loaded = Vec::new();
+    for r in runs {
+        let (dir, label) = match r.split_once('=') {
+            Some((d, l)) => (d, Some(l)),
+            None => (r.as_str(), None),
+        };
+        let run = plot::Run::load(dir).map_err(|e| e.to_string())?;
+        loaded.push(match label {
+            Some(l) => run.with_label(l),
+            None => run,
+        });
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from(runs[0].split('=').next().unwrap_or(".")));
+    let files = plot::all(&loaded, &out).map_err(|e| e.to_string())?;
+    for f in &files {
+        println!("wrote {}", f.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
+    let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/compare-{}", scenario.name)));
+    let mut runs = Vec::new();
+    println!("| strategy | detection [s] | switching sequence | final | set at [s] | peak abs(x) after onset | settle [s] |");
+    println!("|---|---|---|---|---|---|---|");
+    for choice in Choice::ALL {
+        let mut rows = Vec::with_capacity(scenario.ticks() as usize);
+        let s = sim::run(&scenario, Some(choice), &mut rows);
+        let sub = dir.join(choice.as_str());
+        std::fs::create_dir_all(&sub).map_err(|e| format!("{}: {e}", sub.display()))?;
+        s.write(&sub.join("summary.json")).map_err(|e| e.to_string())?;
+        summary::write_csv(&sub.join("trajectory.csv"), &rows, scenario.bank.len()).map_err(|e| e.to_string())?;
+        let seq: Vec<String> = s
+            .switches
+            .iter()
+            .map(|w| {
+                let mark = match w.why.as_str() {
+                    "pruned" => "✗",
+                    "accepted" => "✓",
+                    _ => "",
+                };
+                format!("{}{mark}@{:.3}", w.controller, w.time_s)
+            })
+            .collect();
+        let peak = s.max_abs_state.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ");
+        println!(
+            "| {} | {} | {} | {} | {} | {peak} | {} |",
+            choice.label(),
+            s.detection_time_s.map_or("none".into(), |t| format!("{t:.3}")),
+            if seq.is_empty() { "—".into() } else { seq.join(" → ") },
+            s.final_controller,
+            s.switches.last().map_or("—".into(), |w| format!("{:.3}", w.time_s)),
+            s.settle_time_s.map_or("never".into(), |t| format!("{t:.2}")),
+        );
+        runs.push(plot::Run::load(&sub).map_err(|e| e.to_string())?.with_label(choice.label()));
+    }
+    let files = plot::all(&runs, &dir).map_err(|e| e.to_string())?;
+    println!("wrote {} figure files in {}", files.len(), dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_campaign(spec: &Path, out: Option<PathBuf>, threads: Option<usize>) -> Result<ExitCode, String> {
+    let c = hil::campaign::Campaign::load(spec).map_err(|e| e.to_string())?;
+    let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let dir = out.unwrap_or_else(|| hil::campaign::default_out(&c));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    eprintln!("campaign {}: {} runs on {threads} threads", c.name, c.points.len());
+    let t0 = std::time::Instant::now();
+    let last = std::sync::atomic::AtomicUsize::new(0);
+    let outcomes = c.run(threads, &|done, total| {
+        use std::io::Write;
+        let step = (total / 50).max(1);
+        if done == total || done - last.load(std::sync::atomic::Ordering::Relaxed) >= step {
+            last.store(done, std::sync::atomic::Ordering::Relaxed);
+            let w = 40 * done / total;
+            eprint!("\r  [{}{}] {done}/{total}", "#".repeat(w), " ".repeat(40 - w));
+            let _ = std::io::stderr().flush();
+        }
+    })?;
+    eprintln!();
+    let wall = t0.elapsed().as_secs_f64();
+    hil::campaign::write_csv(&dir.join("runs.csv"), &outcomes).map_err(|e| e.to_string())?;
+    let md = hil::campaign::summary_md(&c, &outcomes, wall, threads);
+    std::fs::write(dir.join("summary.md"), &md).map_err(|e| e.to_string())?;
+    println!("{md}");
+    println!("wrote {}/runs.csv and summary.md", dir.display());
+    Ok(ExitCode::SUCCESS)
 }

@@ -106,6 +106,25 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
 
 impl Setup {
     pub fn ports(&self) -> Result<Ports, String> {
+        // A process restarted into a running loop (after a crash): its dead predecessor holds
+        // the topic's publisher slot until its stale resources are removed. A fresh run has
+        // no dead node and this does nothing.
+        match Ports::cleanup_dead_nodes(&self.run) {
+            Ok(r) if r.dead_nodes > 0 => eprintln!(
+                "{}: cleaned {} dead node(s) of run {}",
+                self.role.binary(),
+                r.dead_nodes,
+                self.run
+            ),
+            Ok(r) if r.failed_nodes > 0 => eprintln!(
+                "{}: warning: could not clean {} dead node(s) of run {}",
+                self.role.binary(),
+                r.failed_nodes,
+                self.run
+            ),
+            Ok(_) => {}
+            Err(e) => eprintln!("{}: warning: {e}", self.role.binary()),
+        }
         Ports::open(&self.run, self.role.binary())
             .map_err(|e| format!("{}: {e}", self.role.binary()))
     }
@@ -147,6 +166,21 @@ pub fn finish<R: Serialize, const N: usize>(
     recorders: [Recorder; N],
     result: Result<R, String>,
 ) -> Result<(), String> {
+    match result {
+        Ok(r) => finish_with(setup, writer, recorders, Some(r), None),
+        Err(e) => finish_with::<R, N>(setup, writer, recorders, None, Some(e)),
+    }
+}
+
+/// [`finish`] with the counters kept when the loop ended in an error that carries them (a
+/// peer gone: what was counted up to then is part of the record).
+pub fn finish_with<R: Serialize, const N: usize>(
+    setup: &Setup,
+    writer: HlogWriter,
+    recorders: [Recorder; N],
+    counters: Option<R>,
+    error: Option<String>,
+) -> Result<(), String> {
     let now = monotonic_ns();
     for r in recorders {
         r.finish(now);
@@ -156,10 +190,7 @@ pub fn finish<R: Serialize, const N: usize>(
         .iter()
         .map(|(tag, h)| (tag.clone(), Percentiles::of(h)))
         .collect();
-    let (ok, error, counters) = match result {
-        Ok(r) => (true, None, Some(r)),
-        Err(e) => (false, Some(e), None),
-    };
+    let ok = error.is_none();
     let report = ProcessReport {
         process: setup.role.binary(),
         run_id: setup.run.as_str().to_string(),

@@ -3,6 +3,9 @@
 //! configuration measured best on a 2-core machine (all three processes polling with
 //! `sched_yield`; see docs/performance.md).
 
+use std::net::SocketAddr;
+
+use runtime::drive::server::LinkFaults;
 use runtime::rt::RtSettings;
 use runtime::timing::{Mode, Timing};
 use runtime::wait::Wait;
@@ -42,6 +45,84 @@ pub(crate) struct RawRuntime {
     pub bank: RawRole,
     #[serde(default)]
     pub supervisor: RawRole,
+    /// `[runtime.drive]`: which drive the plant process talks to (docs/drive.md).
+    #[serde(default)]
+    pub drive: RawDrive,
+}
+
+/// `[runtime.drive]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawDrive {
+    /// `emulator` (in process) or `udp` (a drive speaking the UDP cyclic protocol).
+    #[serde(default = "d_backend")]
+    pub backend: String,
+    /// udp: the drive's address, `ip:port`.
+    pub address: Option<String>,
+    /// udp: this side's address (default `0.0.0.0:0`).
+    pub local: Option<String>,
+    /// The drive removes torque after this many periods without a setpoint.
+    #[serde(default = "d_watchdog")]
+    pub watchdog_periods: u32,
+    /// The actuator's torque limit [N·m] (saturated beyond, counted).
+    pub torque_limit: Option<f64>,
+    /// udp: `hil run` starts the drive emulator (listening on `address`) and waits for it.
+    #[serde(default)]
+    pub spawn_emulator: bool,
+    /// udp: the network namespace the spawned drive emulator runs in (`ip netns exec`).
+    pub emulator_netns: Option<String>,
+    /// udp: link faults the drive emulator injects.
+    #[serde(default)]
+    pub faults: RawLinkFaults,
+}
+
+impl Default for RawDrive {
+    fn default() -> Self {
+        RawDrive {
+            backend: d_backend(),
+            address: None,
+            local: None,
+            watchdog_periods: d_watchdog(),
+            torque_limit: None,
+            spawn_emulator: false,
+            emulator_netns: None,
+            faults: RawLinkFaults::default(),
+        }
+    }
+}
+
+/// `[runtime.drive.faults]`: rates in [0, 1].
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawLinkFaults {
+    #[serde(default)]
+    pub drop: f64,
+    #[serde(default)]
+    pub delay: f64,
+    #[serde(default)]
+    pub delay_us: f64,
+    #[serde(default)]
+    pub duplicate: f64,
+    #[serde(default)]
+    pub reorder: f64,
+    #[serde(default)]
+    pub corrupt: f64,
+    #[serde(default)]
+    pub rx_drop: f64,
+    #[serde(default)]
+    pub rx_corrupt: f64,
+    #[serde(default)]
+    pub seed: u64,
+    pub cut_after_tick: Option<u64>,
+    #[serde(default)]
+    pub cut_ms: f64,
+}
+
+fn d_backend() -> String {
+    "emulator".into()
+}
+fn d_watchdog() -> u32 {
+    5
 }
 
 impl Default for RawRuntime {
@@ -59,6 +140,7 @@ impl Default for RawRuntime {
             plant: RawRole::default(),
             bank: RawRole::default(),
             supervisor: RawRole::default(),
+            drive: RawDrive::default(),
         }
     }
 }
@@ -139,6 +221,65 @@ impl Role {
     }
 }
 
+/// Which drive the plant process talks to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Emulator,
+    Udp,
+}
+
+impl Backend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Emulator => "emulator",
+            Backend::Udp => "udp",
+        }
+    }
+}
+
+/// Resolved `[runtime.drive]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveSettings {
+    pub backend: Backend,
+    /// udp: the drive.
+    pub address: Option<SocketAddr>,
+    /// udp: this side.
+    pub local: SocketAddr,
+    pub watchdog_periods: u32,
+    pub torque_limit: Option<f64>,
+    pub spawn_emulator: bool,
+    pub emulator_netns: Option<String>,
+    pub faults: LinkFaults,
+}
+
+impl Default for DriveSettings {
+    fn default() -> Self {
+        DriveSettings {
+            backend: Backend::Emulator,
+            address: None,
+            local: SocketAddr::from(([0, 0, 0, 0], 0)),
+            watchdog_periods: d_watchdog(),
+            torque_limit: None,
+            spawn_emulator: false,
+            emulator_netns: None,
+            faults: LinkFaults::default(),
+        }
+    }
+}
+
+impl DriveSettings {
+    /// The drive's watchdog period [ns]: the control period in realtime; in lockstep (no
+    /// clock) the peer timeout spread over the watchdog's periods, so the lockstep watchdog is
+    /// the contract's peer timeout.
+    pub fn watchdog_period_ns(&self, timing: &Timing) -> u64 {
+        match timing.mode {
+            Mode::Realtime => timing.period_ns(),
+            Mode::Lockstep => (timing.peer_timeout_ns / u64::from(self.watchdog_periods.max(1)))
+                .max(timing.period_ns()),
+        }
+    }
+}
+
 /// Resolved `[runtime]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RuntimeSettings {
@@ -154,6 +295,7 @@ pub struct RuntimeSettings {
     pub timer_slack_ns: u64,
     pub cores: [Option<usize>; 3],
     pub priorities: [Option<i32>; 3],
+    pub drive: DriveSettings,
 }
 
 impl RuntimeSettings {
@@ -277,6 +419,114 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         timer_slack_ns: raw.timer_slack_ns,
         cores,
         priorities,
+        drive: resolve_drive(&raw.drive)?,
+    })
+}
+
+fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)> {
+    let backend = match raw.backend.as_str() {
+        "emulator" => Backend::Emulator,
+        "udp" => Backend::Udp,
+        other => {
+            return Err((
+                "runtime.drive.backend",
+                format!("unknown drive backend `{other}`; expected \"emulator\" or \"udp\""),
+            ))
+        }
+    };
+    let addr = |key: &'static str, v: &str| {
+        v.parse::<SocketAddr>()
+            .map_err(|e| (key, format!("`{v}` is not an ip:port address: {e}")))
+    };
+    let address = match &raw.address {
+        Some(a) => Some(addr("runtime.drive.address", a)?),
+        None if backend == Backend::Udp => {
+            return Err((
+                "runtime.drive.backend",
+                "the udp backend needs `address = \"ip:port\"` (the drive)".into(),
+            ))
+        }
+        None => None,
+    };
+    let local = match &raw.local {
+        Some(a) => addr("runtime.drive.local", a)?,
+        None => SocketAddr::from(([0, 0, 0, 0], 0)),
+    };
+    if raw.watchdog_periods == 0 {
+        return Err((
+            "runtime.drive.watchdog_periods",
+            "must be at least 1 period".into(),
+        ));
+    }
+    if let Some(l) = raw.torque_limit {
+        if !(l.is_finite() && l > 0.0) {
+            return Err((
+                "runtime.drive.torque_limit",
+                format!("a torque limit must be positive [N·m], got {l}"),
+            ));
+        }
+    }
+    if raw.spawn_emulator && backend != Backend::Udp {
+        return Err((
+            "runtime.drive.spawn_emulator",
+            "the drive emulator serves the udp backend only".into(),
+        ));
+    }
+    let f = &raw.faults;
+    for (key, v) in [
+        ("runtime.drive.faults.drop", f.drop),
+        ("runtime.drive.faults.delay", f.delay),
+        ("runtime.drive.faults.duplicate", f.duplicate),
+        ("runtime.drive.faults.reorder", f.reorder),
+        ("runtime.drive.faults.corrupt", f.corrupt),
+        ("runtime.drive.faults.rx_drop", f.rx_drop),
+        ("runtime.drive.faults.rx_corrupt", f.rx_corrupt),
+    ] {
+        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+            return Err((key, format!("a rate in [0, 1], got {v}")));
+        }
+    }
+    if f.drop + f.delay + f.duplicate + f.reorder + f.corrupt > 1.0 {
+        return Err((
+            "runtime.drive.faults",
+            "the rates of drop, delay, duplicate, reorder and corrupt add up to more than 1".into(),
+        ));
+    }
+    if f.rx_drop + f.rx_corrupt > 1.0 {
+        return Err((
+            "runtime.drive.faults",
+            "the rates of rx_drop and rx_corrupt add up to more than 1".into(),
+        ));
+    }
+    for (key, v) in [
+        ("runtime.drive.faults.delay_us", f.delay_us),
+        ("runtime.drive.faults.cut_ms", f.cut_ms),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err((key, format!("must be >= 0, got {v}")));
+        }
+    }
+    Ok(DriveSettings {
+        backend,
+        address,
+        local,
+        watchdog_periods: raw.watchdog_periods,
+        torque_limit: raw.torque_limit,
+        spawn_emulator: raw.spawn_emulator,
+        emulator_netns: raw.emulator_netns.clone(),
+        faults: LinkFaults {
+            drop: f.drop,
+            delay: f.delay,
+            delay_ns: (f.delay_us * 1e3) as u64,
+            duplicate: f.duplicate,
+            reorder: f.reorder,
+            corrupt: f.corrupt,
+            rx_drop: f.rx_drop,
+            rx_corrupt: f.rx_corrupt,
+            seed: f.seed,
+            cut_after_tick: f.cut_after_tick,
+            cut_ns: (f.cut_ms * 1e6) as u64,
+        },
     })
 }
 

@@ -31,6 +31,11 @@ struct RawScenario {
     supervisor: RawSupervisor,
     #[serde(default)]
     detector: RawDetector,
+    /// Section 3.4: only some states measured, an observer feeds the supervisor.
+    observer: Option<RawObserver>,
+    /// The standard FI baseline's bounds and gains (`[isolation]`).
+    #[serde(default)]
+    isolation: supervisor::isolation::IsolationConfig,
     #[serde(default)]
     runtime: crate::runconfig::RawRuntime,
     #[serde(default)]
@@ -46,6 +51,8 @@ fn default_settle_band() -> f64 {
 struct RawSupervisor {
     #[serde(default = "default_algorithm")]
     algorithm: u8,
+    /// `algorithm-1`, `algorithm-2` or `standard-fi`; overrides `algorithm` when given.
+    strategy: Option<String>,
     #[serde(default = "default_policy")]
     policy: String,
     #[serde(default)]
@@ -62,6 +69,7 @@ impl Default for RawSupervisor {
     fn default() -> Self {
         RawSupervisor {
             algorithm: default_algorithm(),
+            strategy: None,
             policy: default_policy(),
             seed: 0,
             priors: None,
@@ -103,6 +111,30 @@ fn default_reference() -> String {
     "activation".into()
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObserver {
+    /// Which of theta_m, omega_m, theta_l, omega_l are measured.
+    measured: [bool; 4],
+    /// Seed of the measurement noise.
+    #[serde(default)]
+    seed: u64,
+    /// Bound of the injected uniform noise per component (default: the design's noise bound).
+    noise: Option<[f64; 4]>,
+    /// The observer's design and certified bounds (`supervisor::observer::ObserverConfig`).
+    #[serde(default)]
+    design: supervisor::observer::ObserverConfig,
+}
+
+/// The observer variant of a scenario (section 3.4), resolved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObserverSpec {
+    pub measured: [bool; 4],
+    pub seed: u64,
+    pub noise: [f64; 4],
+    pub design: supervisor::observer::ObserverConfig,
+}
+
 /// A loaded, validated scenario with its plant and bank.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -124,6 +156,12 @@ pub struct Scenario {
     pub policy_name: String,
     /// The reference policy as written, for reports.
     pub reference_name: String,
+    /// Section 3.4: the supervisor sees an observer's estimate from the measured components.
+    pub observer: Option<ObserverSpec>,
+    /// The supervision strategy (Algorithm 1, 2 or the standard FI baseline).
+    pub choice: supervisor::Choice,
+    /// The baseline's configuration (`[isolation]`), used when `choice` is standard FI.
+    pub isolation: supervisor::isolation::IsolationConfig,
     /// How the three-process runtime runs this scenario (`[runtime]`).
     pub runtime: crate::runconfig::RuntimeSettings,
     /// The budget of the run summary's verdict (`[budget]`).
@@ -201,6 +239,13 @@ impl Scenario {
                 ))
             }
         };
+        let choice = match &sup.strategy {
+            None => match algorithm {
+                Algorithm::One => supervisor::Choice::Algorithm1,
+                Algorithm::Two => supervisor::Choice::Algorithm2,
+            },
+            Some(name) => name.parse::<supervisor::Choice>().map_err(|e| src.error("supervisor.strategy", e))?,
+        };
         let policy = parse_policy(&sup.policy, sup.seed, sup.priors.as_deref(), bank.len())
             .map_err(|(key, msg)| src.error(&format!("supervisor.{key}"), msg))?;
         let initial = match &sup.initial {
@@ -265,7 +310,40 @@ impl Scenario {
             .map_err(|(key, msg)| src.error(key, msg))?;
         let budget = crate::runconfig::resolve_budget(&raw.budget)
             .map_err(|(key, msg)| src.error(key, msg))?;
+        let mut supervisor = supervisor;
+        let observer = match &raw.observer {
+            None => None,
+            Some(o) => {
+                if !o.measured.iter().any(|m| *m) {
+                    return Err(src.error("observer.measured", "at least one component must be measured"));
+                }
+                if supervisor.reference != Reference::Activation {
+                    return Err(src.error(
+                        "detector.reference",
+                        "the observer variant takes its 2 eps margin from the activation: use reference = \"activation\"",
+                    ));
+                }
+                if choice == supervisor::Choice::StandardFi {
+                    return Err(src.error("supervisor.strategy", "the observer variant runs with Algorithm 1 or 2, not the standard FI baseline"));
+                }
+                let mut design = o.design;
+                design.rate_hz = raw.rate_hz;
+                let noise = o.noise.unwrap_or(design.noise_bound);
+                if noise.iter().zip(design.noise_bound).any(|(n, b)| !(n.is_finite() && *n >= 0.0 && *n <= b)) {
+                    return Err(src.error("observer.noise", format!("must be within the design's noise bound {:?}", design.noise_bound)));
+                }
+                supervisor::observer::Observer::new(&plant, o.measured, design).map_err(|e| src.error("observer.design", e.to_string()))?;
+                // Section 3.4: under possible false alarms the current mode stays in M*.
+                supervisor.keep_current = true;
+                Some(ObserverSpec { measured: o.measured, seed: o.seed, noise, design })
+            }
+        };
+        supervisor::Strategy::new(supervisor::Choice::StandardFi, &plant, &bank, supervisor, &raw.isolation)
+            .map_err(|e| src.error("isolation", e))?;
         Ok(Scenario {
+            observer,
+            choice,
+            isolation: raw.isolation.clone(),
             runtime,
             budget,
             name: raw.name,
@@ -307,6 +385,15 @@ impl Scenario {
         supervisor::Supervisor::new(&s.bank, s.supervisor)
             .map_err(|e| format!("--rate {rate_hz}: {e}"))?;
         Ok(s)
+    }
+
+    /// The scenario's strategy, built (validated when the scenario was loaded).
+    pub fn strategy(&self, choice: Option<supervisor::Choice>, initial: Option<usize>) -> Result<supervisor::Strategy, String> {
+        let mut cfg = self.supervisor;
+        if let Some(i) = initial {
+            cfg.initial = i;
+        }
+        supervisor::Strategy::new(choice.unwrap_or(self.choice), &self.plant, &self.bank, cfg, &self.isolation)
     }
 
     /// Number of ticks the scenario runs.

@@ -5,7 +5,8 @@
 
 use nalgebra::{RowVector4, Vector4};
 use plant_emulator::{Disturbance, Plant};
-use supervisor::{Algorithm, Event, Supervisor, Why, MAX_CONTROLLERS};
+use supervisor::observer::{eps_from, threshold_margin, Observer, SensorNoise};
+use supervisor::{Bank, Choice, Event, Strategy, Supervisor, Why, MAX_CONTROLLERS};
 
 use crate::scenario::Scenario;
 use crate::summary::{FaultSummary, Summary, SwitchRecord};
@@ -42,19 +43,16 @@ impl Recorder for Vec<Row> {
     }
 }
 
-/// Runs `scenario` (optionally with another algorithm) and returns its summary.
+/// Runs `scenario` (optionally with another strategy) and returns its summary.
 pub fn run(
     scenario: &Scenario,
-    algorithm: Option<Algorithm>,
+    choice: Option<Choice>,
     recorder: &mut dyn Recorder,
 ) -> Summary {
-    let mut cfg = scenario.supervisor;
-    if let Some(a) = algorithm {
-        cfg.algorithm = a;
-    }
+    let choice = choice.unwrap_or(scenario.choice);
     let bank = &scenario.bank;
     let m = bank.len();
-    let mut sup = Supervisor::new(bank, cfg).expect("validated when the scenario was loaded");
+    let mut sup = scenario.strategy(Some(choice), None).expect("validated when the scenario was loaded");
     let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
     let mut plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
     let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
@@ -64,13 +62,32 @@ pub fn run(
 
     let mut candidates = [0.0; MAX_CONTROLLERS];
     let mut tracker = Tracker::new(scenario, dt);
+    let mut estimator = scenario.observer.as_ref().map(|o| Estimator::new(o, scenario));
+    let mut u_prev = 0.0;
     for k in 0..ticks {
         let x = plant.state();
-        supervisor::algorithm::candidate_torques(&gains, &x, &mut candidates[..m]);
-        let decision = sup.tick(&x, &candidates[..m]);
+        // What the controller side sees: the state, or an observer's estimate (section 3.4).
+        let seen = match estimator.as_mut() {
+            None => x,
+            Some(est) => {
+                let t = k as f64 * dt;
+                let xh = est.update(&x, u_prev, t);
+                if let Strategy::Switching(s) = &mut sup {
+                    est.rebase_when_converged(s, bank, t);
+                    s.set_margin(est.margin(s, bank, t));
+                }
+                xh
+            }
+        };
+        supervisor::algorithm::candidate_torques(&gains, &seen, &mut candidates[..m]);
+        let decision = sup.tick(&seen, &candidates[..m]);
         let active = decision.active;
+        let switched = decision.events.iter().any(|e| matches!(e, Event::Switched { .. }));
         for e in decision.events {
             tracker.event(k, e);
+        }
+        if let (Some(est), true) = (estimator.as_mut(), switched || k == 0) {
+            est.activated(active, bank, &seen, k as f64 * dt);
         }
         let torque = candidates[active];
         let mut v = [0.0; MAX_CONTROLLERS];
@@ -87,8 +104,84 @@ pub fn run(
         tracker.sample(k >= onset_tick, &x, active, k);
         recorder.row(&row);
         plant.step(torque, dt);
+        u_prev = torque;
     }
-    tracker.finish(scenario, cfg.algorithm, sup.active(), ticks)
+    tracker.finish(scenario, choice, sup.active(), ticks)
+}
+
+/// Section 3.4 in the simulator: measured components with seeded noise, an observer, and the
+/// eps margin of the detection threshold.
+struct Estimator {
+    observer: Observer,
+    noise: SensorNoise,
+    measured: [bool; 4],
+    /// `c_H` of every controller (precomputed).
+    c_h: [f64; MAX_CONTROLLERS],
+    /// eps at the active controller's activation (or the detector's last rebase).
+    eps_ref: f64,
+    /// The detector's reference was moved to the end of the observer's transient.
+    rebased: bool,
+    first: bool,
+}
+
+impl Estimator {
+    fn new(o: &crate::scenario::ObserverSpec, sc: &Scenario) -> Estimator {
+        let observer = Observer::new(&sc.plant, o.measured, o.design).expect("validated when the scenario was loaded");
+        let mut c_h = [0.0; MAX_CONTROLLERS];
+        for (c, ctrl) in c_h.iter_mut().zip(&sc.bank.controllers) {
+            *c = observer.h_gain(&ctrl.h);
+        }
+        Estimator { observer, noise: SensorNoise::new(o.noise, o.seed), measured: o.measured, c_h, eps_ref: 0.0, rebased: false, first: true }
+    }
+
+    fn update(&mut self, x: &Vector4<f64>, u_prev: f64, _t: f64) -> Vector4<f64> {
+        let mut y = self.noise.apply(x);
+        for (yj, m) in y.iter_mut().zip(self.measured) {
+            if !m {
+                *yj = 0.0;
+            }
+        }
+        if self.first {
+            // Start from the measured components (unmeasured ones at 0): the design's
+            // initial_error_bound covers the rest.
+            self.first = false;
+            self.observer.set_initial(Vector4::from(y));
+        }
+        let dt = self.observer.dt();
+        self.observer.update(&y, u_prev, dt)
+    }
+
+    /// Once the observer's certified error is within twice its asymptote, restart law (6)'s
+    /// reference there: the margin from the activation instant (the transient's huge eps)
+    /// would otherwise blind the detector for seconds.
+    fn rebase_when_converged(&mut self, sup: &mut Supervisor, bank: &Bank, t: f64) {
+        if self.rebased || self.observer.x_norm_bound(t) > 2.0 * self.observer.x_norm_bound(1e6) {
+            return;
+        }
+        if sup.rebase_detector() {
+            self.rebased = true;
+            let xh = self.observer.estimate();
+            self.eps_ref = self.eps(sup.active(), bank, &xh, t);
+        }
+    }
+
+    fn eps(&self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) -> f64 {
+        let v_hat = bank.controllers[i].lyapunov(xh);
+        eps_from(self.c_h[i], self.observer.x_norm_bound(t), v_hat)
+    }
+
+    /// eps(t) + e^{-l tau} eps(t_ik) for the active controller, before the tick's decision.
+    fn margin(&self, sup: &Supervisor, bank: &Bank, t: f64) -> f64 {
+        let i = sup.active();
+        let (_, age) = sup.activation();
+        let xh = self.observer.estimate();
+        let eps_now = self.eps(i, bank, &xh, t);
+        threshold_margin(eps_now, self.eps_ref, bank.controllers[i].certificate.decay, age as f64 * sup.dt())
+    }
+
+    fn activated(&mut self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) {
+        self.eps_ref = self.eps(i, bank, xh, t);
+    }
 }
 
 /// The first tick at or after the fault onset (0 without a fault).
@@ -188,7 +281,7 @@ impl Tracker {
     pub fn finish(
         self,
         scenario: &Scenario,
-        algorithm: Algorithm,
+        choice: Choice,
         final_active: usize,
         ticks: u64,
     ) -> Summary {
@@ -218,10 +311,8 @@ impl Tracker {
             .unwrap_or(scenario.bank.healthy);
         Summary {
             scenario: scenario.name.clone(),
-            algorithm: match algorithm {
-                Algorithm::One => 1,
-                Algorithm::Two => 2,
-            },
+            algorithm: choice.algorithm(),
+            strategy: choice.as_str().to_string(),
             policy: scenario.policy_name.clone(),
             detector_reference: scenario.reference_name.clone(),
             rate_hz: scenario.rate_hz,

@@ -36,7 +36,10 @@ pub struct SwitchRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub scenario: String,
-    pub algorithm: u8,
+    /// The paper's algorithm (1 or 2); null for the standard FI baseline.
+    pub algorithm: Option<u8>,
+    /// algorithm-1, algorithm-2 or standard-fi.
+    pub strategy: String,
     pub policy: String,
     pub detector_reference: String,
     pub rate_hz: f64,

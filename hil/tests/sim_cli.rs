@@ -281,10 +281,10 @@ fn algorithm_override_is_recorded() {
 fn default_output_directory_is_runs_scenario_alg() {
     let tmp = TempDir::new("sim-default-out");
     ok(&hil_in(tmp.path(), ["sim", PAPER]));
-    assert!(tmp.join("runs/paper-case1-alg1/summary.json").is_file());
-    assert!(tmp.join("runs/paper-case1-alg1/trajectory.csv").is_file());
+    assert!(tmp.join("runs/paper-case1-algorithm-1/summary.json").is_file());
+    assert!(tmp.join("runs/paper-case1-algorithm-1/trajectory.csv").is_file());
     ok(&hil_in(tmp.path(), ["sim", PAPER, "--algorithm", "2"]));
-    assert_eq!(summary(&tmp.join("runs/paper-case1-alg2"))["algorithm"], 2);
+    assert_eq!(summary(&tmp.join("runs/paper-case1-algorithm-2"))["algorithm"], 2);
 }
 
 #[test]

@@ -28,6 +28,7 @@
 
 pub mod config;
 pub mod disturbance;
+pub mod drive;
 pub mod fault;
 pub mod model;
 pub mod plant;

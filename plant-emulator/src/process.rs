@@ -1,7 +1,11 @@
-//! The plant-emulator process's cycle: it owns the clock, publishes x_k, and applies torque k
-//! over `[t_k, t_k+1)`.
+//! The plant process's cycle: it owns the clock, reads x_k from the drive, publishes it, and
+//! writes torque k to the drive over `[t_k, t_k+1)`. The drive is any [`Drive`]: the in-process
+//! emulator ([`crate::drive::EmulatorDrive`]) or a drive on the wire
+//! ([`runtime::drive::udp::UdpDrive`]); see docs/drive.md.
 //!
-//! Per tick k (realtime): wait for the absolute deadline t_k; publish `StateSample{seq k}`; wait
+//! Per tick k (realtime): wait for the absolute deadline t_k; read x_k from the drive (a state
+//! that does not arrive before the torque deadline: the tick is not published, it counts as a
+//! miss, the held torque goes out); publish `StateSample{seq k}`; wait
 //! for `TorqueSample{seq k}` until `t_k + torque_deadline`; apply it, or on a miss hold the last
 //! torque (flagged, counted); after `safe_state_after` consecutive misses latch the safe state
 //! (zero torque, flagged on every later state sample); integrate one period. Grid points the
@@ -9,12 +13,16 @@
 //! wall time. Lockstep: no clock; the plant waits for torque k (up to the peer timeout, then
 //! fails) before integrating.
 //!
+//! Actuator limits: a torque beyond `torque_limit` is saturated (counted), a non-finite one is
+//! rejected (counted, the held torque goes out): the drive never sees a NaN.
+//!
 //! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
 //! [`Recorder`]s, progress to an atomic.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use runtime::clock::{monotonic_ns, CyclicClock};
+use runtime::drive::{Drive, DriveError, DriveHealth};
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use runtime::signals;
@@ -22,14 +30,14 @@ use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
-use crate::plant::Plant;
-
-/// The plant's latency streams, in this order.
-pub const STREAMS: [&str; 4] = [
+/// The plant's latency streams, in this order (`link_round_trip`: setpoint frame out to the
+/// state frame back, drives on a link only).
+pub const STREAMS: [&str; 5] = [
     "round_trip",
     "hop_bank_to_plant",
     "clock_lateness",
     "switch_latency",
+    "link_round_trip",
 ];
 
 /// Switch instants the plant keeps (ticks where the torque's controller changed).
@@ -46,6 +54,10 @@ pub struct PlantReport {
     pub torques_stale: u64,
     /// Torque samples with a non-finite value, rejected (never applied).
     pub torques_rejected: u64,
+    /// Torques beyond the actuator's `torque_limit`, applied saturated.
+    pub torques_saturated: u64,
+    /// The actuator's limit [N·m] (`null`: none).
+    pub torque_limit: Option<f64>,
     /// Ticks without the torque before the deadline.
     pub deadline_misses: u64,
     pub max_consecutive_misses: u32,
@@ -64,6 +76,8 @@ pub struct PlantReport {
     pub switch_ticks: Vec<u64>,
     /// Controllers switched to, at `switch_ticks` (1-based).
     pub switch_to: Vec<u32>,
+    /// The drive's counters (link health for a drive on the wire).
+    pub drive: DriveHealth,
 }
 
 /// Errors that end the plant's loop.
@@ -82,6 +96,7 @@ pub enum PlantError {
         want: usize,
     },
     Clock(String),
+    Drive(DriveError),
 }
 
 impl std::fmt::Display for PlantError {
@@ -101,11 +116,18 @@ impl std::fmt::Display for PlantError {
                 )
             }
             PlantError::Clock(e) => write!(f, "{e}"),
+            PlantError::Drive(e) => write!(f, "{e}"),
         }
     }
 }
 
 impl std::error::Error for PlantError {}
+
+impl From<DriveError> for PlantError {
+    fn from(e: DriveError) -> Self {
+        PlantError::Drive(e)
+    }
+}
 
 impl From<PortError> for PlantError {
     fn from(e: PortError) -> Self {
@@ -113,19 +135,23 @@ impl From<PortError> for PlantError {
     }
 }
 
-/// Runs the plant loop to the end of the run (or a stop signal).
+/// Runs the plant loop to the end of the run (or a stop signal). `torque_limit` is the
+/// actuator's limit (`f64::INFINITY`: none).
 pub fn run(
     timing: &Timing,
-    plant: &mut Plant,
+    drive: &mut dyn Drive,
     ports: &Ports,
-    recorders: &mut [Recorder; 4],
+    recorders: &mut [Recorder; 5],
     progress: &AtomicU64,
+    torque_limit: f64,
 ) -> Result<PlantReport, PlantError> {
     let mut states = ports.publisher::<StateSample>(Topic::State)?;
     let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
-    let dt = timing.dt();
     let period = timing.period_ns();
-    let mut report = PlantReport::default();
+    let mut report = PlantReport {
+        torque_limit: torque_limit.is_finite().then_some(torque_limit),
+        ..PlantReport::default()
+    };
 
     // Both the bank and the supervisor must read every state; the bank must publish torque.
     let t_connect = monotonic_ns() + timing.connect_timeout_ns;
@@ -144,6 +170,8 @@ pub fn run(
         }
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
+    // Every peer is there: power the drive up (operation enabled) before tick 0.
+    drive.enable()?;
 
     let mut clock = match timing.mode {
         Mode::Realtime => Some(
@@ -152,7 +180,7 @@ pub fn run(
         ),
         Mode::Lockstep => None,
     };
-    let [rt, hop, lateness, switch] = recorders;
+    let [rt, hop, lateness, switch, link] = recorders;
     let mut switch_ticks = [0u64; MAX_SWITCHES];
     let mut switch_to = [0u32; MAX_SWITCHES];
     let mut n_switches = 0usize;
@@ -160,6 +188,7 @@ pub fn run(
     let mut n_reenabled = 0usize;
     let mut last_active: Option<u32> = None;
     let mut last_u = 0.0;
+    let mut last_x = [0.0; 4];
     let mut consecutive = 0u32;
     let mut safe = false;
     // The torque of the last tick was held (missed): flag the state it produced.
@@ -175,7 +204,7 @@ pub fn run(
             if tick.missed > 0 {
                 // The wall clock moved on: integrate the skipped periods with the held torque.
                 for _ in 0..tick.missed.min(timing.ticks - k) {
-                    plant.step(if safe { 0.0 } else { last_u }, dt);
+                    drive.write_torque(k, if safe { 0.0 } else { last_u })?;
                     k += 1;
                     report.clock_skipped += 1;
                 }
@@ -188,24 +217,54 @@ pub fn run(
             report.stopped_at = Some(k);
             break;
         }
-        let x = plant.state();
+        let t_tick = monotonic_ns();
+        let deadline = match timing.mode {
+            Mode::Realtime if k > 0 => t_tick + timing.torque_deadline_ns,
+            Mode::Realtime => t_tick + timing.connect_timeout_ns,
+            Mode::Lockstep => t_tick + timing.peer_timeout_ns,
+        };
+        let x = match drive.read_state(k, deadline)? {
+            Some(x) => x,
+            None if (timing.mode == Mode::Lockstep || k == 0) && !signals::stop_requested() => {
+                return Err(PlantError::Drive(DriveError::Timeout {
+                    tick: k,
+                    waited_ms: deadline.saturating_sub(t_tick) / 1_000_000,
+                }));
+            }
+            None => {
+                // No x_k: the tick is not published (the peers fill it); a miss like a late
+                // torque, and the held torque goes out.
+                report.deadline_misses += 1;
+                consecutive += 1;
+                report.max_consecutive_misses = report.max_consecutive_misses.max(consecutive);
+                held = true;
+                if !safe && consecutive >= timing.safe_state_after {
+                    safe = true;
+                    report.safe_state_at.get_or_insert(k);
+                    drive.safe_stop()?;
+                }
+                drive.write_torque(k, if safe { 0.0 } else { last_u })?;
+                k += 1;
+                progress.store(k, Ordering::Relaxed);
+                continue;
+            }
+        };
+        if let Some(r) = drive.take_round_trip_ns() {
+            link.record(r);
+        }
+        last_x = x;
         let flags =
             if safe { FLAG_SAFE_STATE } else { 0 } | if held { FLAG_HELD_TORQUE } else { 0 };
         let t_pub = monotonic_ns();
         states.send(&StateSample {
             seq: k,
             t_pub_ns: t_pub,
-            x: x.into(),
+            x,
             flags,
             _pad: 0,
         })?;
         report.states_published += 1;
 
-        let deadline = match timing.mode {
-            Mode::Realtime if k > 0 => t_pub + timing.torque_deadline_ns,
-            Mode::Realtime => t_pub + timing.connect_timeout_ns,
-            Mode::Lockstep => t_pub + timing.peer_timeout_ns,
-        };
         let mut got = None;
         while let Some(t) = torques.wait(&timing.wait, Some(deadline))? {
             if t.seq == k {
@@ -233,8 +292,13 @@ pub fn run(
                 last_active = Some(t.active);
                 consecutive = 0;
                 held = false;
-                last_u = t.torque;
-                t.torque
+                let mut u = t.torque;
+                if u.abs() > torque_limit {
+                    report.torques_saturated += 1;
+                    u = u.clamp(-torque_limit, torque_limit);
+                }
+                last_u = u;
+                u
             }
             other => {
                 if other.is_some() {
@@ -252,6 +316,7 @@ pub fn run(
                 if !safe && consecutive >= timing.safe_state_after {
                     safe = true;
                     report.safe_state_at.get_or_insert(k);
+                    drive.safe_stop()?;
                 }
                 last_u
             }
@@ -261,6 +326,7 @@ pub fn run(
         if safe && signals::take_reenable() {
             if consecutive == 0 {
                 safe = false;
+                drive.enable()?;
                 if n_reenabled < MAX_SWITCHES {
                     reenabled[n_reenabled] = k;
                     n_reenabled += 1;
@@ -269,7 +335,7 @@ pub fn run(
                 report.reenable_refused += 1;
             }
         }
-        plant.step(if safe { 0.0 } else { u }, dt);
+        drive.write_torque(k, if safe { 0.0 } else { u })?;
         if let (Some(clock), 0) = (clock.as_mut(), k) {
             clock.start_at(monotonic_ns() + period);
         }
@@ -277,7 +343,7 @@ pub fn run(
         progress.store(k, Ordering::Relaxed);
         if k >= next_rotation {
             let now = monotonic_ns();
-            for r in [&mut *rt, &mut *hop, &mut *lateness, &mut *switch] {
+            for r in [&mut *rt, &mut *hop, &mut *lateness, &mut *switch, &mut *link] {
                 r.rotate(now);
             }
             next_rotation = k + (1_000_000_000 / period).max(1);
@@ -286,15 +352,19 @@ pub fn run(
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
     report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();
-    // The final sample tells the peers the run is over.
-    let x = plant.state();
+    // The final sample tells the peers the run is over (x_k if the drive delivers it, else the
+    // last state read).
+    let t_end = monotonic_ns() + timing.peer_timeout_ns.min(100_000_000);
+    let x = drive.read_state(k, t_end)?.unwrap_or(last_x);
     let flags = FLAG_LAST | if safe { FLAG_SAFE_STATE } else { 0 };
     states.send(&StateSample {
         seq: k,
         t_pub_ns: monotonic_ns(),
-        x: x.into(),
+        x,
         flags,
         _pad: 0,
     })?;
+    drive.finish()?;
+    report.drive = drive.health();
     Ok(report)
 }

@@ -22,6 +22,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod drive;
 pub mod ports;
 pub mod rt;
 pub mod samples;

@@ -566,6 +566,40 @@ impl Ports {
         Ok(report)
     }
 
+    /// Removes the stale resources of the run's *dead* nodes only, leaving live nodes and their
+    /// files alone. A process restarted into a running loop (a supervisor or bank after a
+    /// crash) calls it before opening its ports: its dead predecessor still holds the topic's
+    /// only publisher slot (and subscriber and node slots) until someone cleans it. Returns how
+    /// many dead nodes were cleaned (`removed` stays empty: files are iceoryx2's business here).
+    pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, PortError> {
+        let config = run_config(run)?;
+        let mut report = CleanupReport::default();
+        let mut dead = Vec::new();
+        Node::<Svc>::list(&config, |state| {
+            // Without its details iceoryx2 would clean with its *default* configuration
+            // (outside this run's prefix): leave such a node to `cleanup_run`.
+            if let NodeState::Dead(d) = state {
+                if iceoryx2::node::NodeView::details(&d).is_some() {
+                    dead.push(d);
+                } else {
+                    report.failed_nodes += 1;
+                }
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        })
+        .map_err(|e| PortError::Cleanup {
+            run: run.to_string(),
+            cause: format!("listing nodes: {e:?}"),
+        })?;
+        for d in dead {
+            match d.blocking_remove_stale_resources(Duration::from_millis(500)) {
+                Ok(()) => report.dead_nodes += 1,
+                Err(_) => report.failed_nodes += 1,
+            }
+        }
+        Ok(report)
+    }
+
     /// Entries of `/dev/shm` and the iceoryx2 root (recursively) whose names start with the
     /// run's prefix: what [`cleanup_run`](Self::cleanup_run) would remove.
     pub fn run_files(run: &RunId) -> Vec<PathBuf> {

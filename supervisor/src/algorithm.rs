@@ -187,6 +187,8 @@ pub struct Supervisor {
     /// `V_i(x(t_s))` at the last activation (for the acceptance test and (16)).
     v_start: [f64; MAX_CONTROLLERS],
     cost: [f64; MAX_CONTROLLERS],
+    /// Extra margin on the thresholds of (6) and of the acceptance test (section 3.4).
+    margin: f64,
     /// The candidate set M* as a bit mask.
     mstar: u32,
     /// s: candidates tried in this round.
@@ -270,6 +272,7 @@ impl Supervisor {
             v: [0.0; MAX_CONTROLLERS],
             v_start: [0.0; MAX_CONTROLLERS],
             cost: [0.0; MAX_CONTROLLERS],
+            margin: 0.0,
             mstar: 0,
             s: 0,
             sum: 0.0,
@@ -290,6 +293,31 @@ impl Supervisor {
 
     pub fn dt(&self) -> f64 {
         self.dt
+    }
+
+    /// Section 3.4: with V evaluated on an observer's estimate, the thresholds of (6) and of
+    /// the acceptance test get this margin (`2 eps`, or the tighter eps(t) + e^{-l tau}
+    /// eps(t_ik)); set it before each `step`. 0 with full state.
+    pub fn set_margin(&mut self, margin: f64) {
+        self.margin = margin.max(0.0);
+    }
+
+    /// Restarts the reference point of law (6) at the last sample, while monitoring (a
+    /// windowed reference, as the detector's sliding policy; section 3.4 uses it once the
+    /// observer has converged). Returns whether it restarted.
+    pub fn rebase_detector(&mut self) -> bool {
+        if self.phase == Phase::Monitoring && self.tick > 0 {
+            self.detector.restart(self.v[self.active]);
+            self.activated_at = self.tick - 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The controller's activation tick and the ticks since, for a margin that depends on them.
+    pub fn activation(&self) -> (u64, u64) {
+        (self.activated_at, self.tick.saturating_sub(self.activated_at))
     }
 
     /// `V_i(x_k)` of every controller at the last tick.
@@ -401,9 +429,7 @@ impl Supervisor {
             self.detector.restart(self.v[self.active]);
             return self.decision();
         }
-        let alarm = self
-            .detector
-            .check(self.v[self.active], &self.certs[self.active]);
+        let alarm = self.detector.check_with_margin(self.v[self.active], &self.certs[self.active], self.margin);
         match self.phase {
             Phase::Monitoring => {
                 if let Some(a) = alarm {
@@ -454,7 +480,7 @@ impl Supervisor {
     fn end_of_dwell(&mut self, k: u64, ticks: u64) {
         let sigma = self.active;
         let held = ticks as f64 * self.dt;
-        let bound = self.certs[sigma].matched_bound(self.v_start[sigma], held);
+        let bound = self.certs[sigma].matched_bound(self.v_start[sigma], held) + self.margin;
         let v = self.v[sigma];
         if v <= bound {
             self.push(Event::Accepted {

@@ -84,6 +84,13 @@ impl Detector {
     /// Feeds the next tick's `V_i(x)`; returns an alarm when (6) is violated.
     #[inline]
     pub fn check(&mut self, v: f64, cert: &Certificate) -> Option<Alarm> {
+        self.check_with_margin(v, cert, 0.0)
+    }
+
+    /// Law (6) with an extra margin on the threshold: section 3.4's `2 eps` when V is
+    /// evaluated on an observer's estimate.
+    #[inline]
+    pub fn check_with_margin(&mut self, v: f64, cert: &Certificate, margin: f64) -> Option<Alarm> {
         self.age += 1;
         let (v_ref, lag) = match self.reference {
             Reference::Activation => (self.v_activation, self.age),
@@ -98,7 +105,7 @@ impl Detector {
                 }
             }
         };
-        self.threshold = cert.matched_bound(v_ref, lag as f64 * self.dt);
+        self.threshold = cert.matched_bound(v_ref, lag as f64 * self.dt) + margin;
         (v > self.threshold).then_some(Alarm {
             v,
             threshold: self.threshold,

@@ -345,6 +345,8 @@ pub struct IsolationSupervisor {
     isolation_tick: Option<u64>,
     events: [Event; MAX_EVENTS],
     n_events: usize,
+    /// A tick passed without a sample: restart the estimators at the next one.
+    resync: bool,
 }
 
 impl IsolationSupervisor {
@@ -475,7 +477,18 @@ impl IsolationSupervisor {
                 threshold: 0.0,
             }; MAX_EVENTS],
             n_events: 0,
+            resync: false,
         })
+    }
+
+    /// A tick without a sample (a realtime gap): nothing is integrated on data that does not
+    /// exist; at the next sample the running estimators restart from it (exclusions made so
+    /// far stand).
+    pub fn hold(&mut self) -> Decision<'_> {
+        self.tick += 1;
+        self.n_events = 0;
+        self.resync = true;
+        self.decision()
     }
 
     /// One tick: `y` is the sample `y_k`; returns the controller for `[t_k, t_k+1)`.
@@ -489,6 +502,19 @@ impl IsolationSupervisor {
         let model = self.model;
         if k == 0 {
             self.fd.start(&model, y, self.extra0);
+        } else if self.resync {
+            self.resync = false;
+            match self.phase {
+                Phase::Monitoring => self.fd.start(&model, y, self.extra0),
+                Phase::Isolating => {
+                    for s in 0..self.n_classes {
+                        if self.excluded & (1 << s) == 0 {
+                            self.classes[s].start(&model, y, 0.0);
+                        }
+                    }
+                }
+                Phase::Isolated(_) | Phase::Unidentified => {}
+            }
         } else {
             let (y_prev, u) = (self.y_prev, self.u_prev);
             match self.phase {

@@ -40,9 +40,11 @@ pub mod linalg;
 pub mod observer;
 pub mod policy;
 pub mod process;
+pub mod strategy;
 
 pub use algorithm::{Algorithm, Decision, Event, Supervisor, SupervisorConfig, Why};
 pub use bank::{Bank, Controller, MAX_CONTROLLERS};
 pub use certificate::Certificate;
 pub use detector::Reference;
 pub use policy::Policy;
+pub use strategy::{Choice, Strategy};

@@ -24,12 +24,20 @@ fn main() -> ExitCode {
             &setup.timing,
             &sc.bank,
             sc.supervisor.initial,
+            supervisor::process::guard::Guards::for_timing(&setup.timing),
             &ports,
             &mut recorders,
         )
-        .map_err(|e| e.to_string());
+        ;
         drop(ports);
-        process::finish(&setup, writer, recorders, result)
+        match result {
+            Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
+            // A peer gone: the counters up to then stay in the report.
+            Err(e) => {
+                let counters = e.report().cloned();
+                process::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
+            }
+        }
     };
     match run() {
         Ok(()) => ExitCode::SUCCESS,

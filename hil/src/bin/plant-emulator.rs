@@ -1,13 +1,17 @@
-//! The plant-emulator process: owns the clock, publishes x_k, applies torque k.
-//! Cycle: `plant-emulator/src/process.rs`.
+//! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
+//! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
+//! (docs/drive.md). Cycle: `plant-emulator/src/process.rs`.
 
 use std::process::ExitCode;
 use std::sync::atomic::AtomicU64;
 
 use clap::Parser;
 use hil::process::{self, ProcessArgs};
-use hil::runconfig::Role;
+use hil::runconfig::{Backend, Role};
+use plant_emulator::drive::EmulatorDrive;
 use plant_emulator::{Disturbance, Plant};
+use runtime::drive::udp::{UdpDrive, UdpSettings};
+use runtime::drive::Drive;
 
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
 
@@ -25,20 +29,38 @@ fn main() -> ExitCode {
         let ports = setup.ports()?;
         let (writer, mut recorders) = setup.telemetry(plant_emulator::process::STREAMS)?;
         let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
-        let mut plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
+        let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
+        let ds = &sc.runtime.drive;
+        let mut drive: Box<dyn Drive> = match ds.backend {
+            Backend::Emulator => Box::new(EmulatorDrive::new(plant, setup.timing.dt())),
+            Backend::Udp => {
+                let address = ds.address.ok_or("[runtime.drive] udp needs an address")?;
+                Box::new(
+                    UdpDrive::open(UdpSettings {
+                        address,
+                        local: ds.local,
+                        handshake_timeout_ns: setup.timing.connect_timeout_ns,
+                    })
+                    .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
+                )
+            }
+        };
+        let torque_limit = ds.torque_limit.unwrap_or(f64::INFINITY);
         let progress = args
             .progress
             .then(|| process::progress_thread(setup.timing.ticks, &PROGRESS));
         let result = plant_emulator::process::run(
             &setup.timing,
-            &mut plant,
+            drive.as_mut(),
             &ports,
             &mut recorders,
             &PROGRESS,
+            torque_limit,
         )
         .map_err(|e| e.to_string());
         if result.is_err() {
             runtime::signals::request_stop();
+            // A drive on the wire removes torque by its watchdog once the frames stop.
         }
         if let Some(p) = progress {
             // The last line shows the ticks actually run (not the total after a Ctrl-C); the

@@ -29,7 +29,7 @@ fn main() -> ExitCode {
         let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
         let out = setup.out.clone();
         let dt = setup.timing.dt();
-        let algorithm = sc.supervisor.algorithm;
+        let choice = sc.choice;
         let ticks = setup.timing.ticks;
         let scw = sc.clone();
         // The writer: trajectory.csv row by row, and the summary's tracker.
@@ -87,19 +87,20 @@ fn main() -> ExitCode {
                 }
                 w.flush().map_err(|e| e.to_string())?;
                 Ok((
-                    tracker.finish(&scw, algorithm, last_active, rows.min(ticks)),
+                    tracker.finish(&scw, choice, last_active, rows.min(ticks)),
                     rows,
                 ))
             });
         let result = supervise::run(
             &setup.timing,
             &sc.bank,
-            sc.supervisor,
+            sc.supervisor.initial,
+            |initial| sc.strategy(None, Some(initial)),
+            supervisor::process::guard::Guards::for_timing(&setup.timing),
             &ports,
             &mut recorders,
             &tx,
-        )
-        .map_err(|e| e.to_string());
+        );
         drop(tx);
         let (summary, _rows) = writer_thread
             .join()
@@ -108,7 +109,14 @@ fn main() -> ExitCode {
             .write(&setup.out.join("summary.json"))
             .map_err(|e| e.to_string())?;
         drop(ports);
-        process::finish(&setup, writer, recorders, result)
+        match result {
+            Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
+            // A peer gone: the counters up to then stay in the report.
+            Err(e) => {
+                let counters = e.report().cloned();
+                process::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
+            }
+        }
     };
     match run() {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,9 +5,12 @@
 //! `Command{seq k}` (realtime: until `t_k + command_deadline`; lockstep: up to the peer timeout);
 //! publish `TorqueSample{seq k, torque = u_active(x_k), every candidate}`. A late command: keep
 //! the last active controller and set `FLAG_STALE_COMMAND`; `degraded_after` late commands in a
-//! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again. A state sample whose values are not
-//! finite is rejected and counted; no torque is published for it (the plant holds its last
-//! torque). No state for the peer timeout: the plant is gone, the bank stops publishing.
+//! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again. Every
+//! state sample passes the [`guard`](super::guard) first: a repeated, reordered or implausible
+//! sequence number, a clock going backwards, a NaN, infinite or out-of-range value: rejected
+//! and counted per kind; no torque is published for it (the plant holds its last torque). A
+//! torque that is not finite is never published. No state for the peer timeout: the plant is
+//! gone, the bank stops publishing.
 
 use nalgebra::{RowVector4, Vector4};
 use runtime::clock::monotonic_ns;
@@ -21,6 +24,7 @@ use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
+use super::guard::{Guards, Rejections, StateGuard, Verdict};
 use crate::bank::Bank;
 
 /// The bank's latency streams, in this order.
@@ -35,7 +39,13 @@ pub struct BankReport {
     pub states_received: u64,
     /// States the bank fell behind on and skipped to the newest.
     pub states_skipped: u64,
+    /// State samples rejected, of every kind (see `rejections`).
     pub states_rejected: u64,
+    /// Rejected state samples per kind (the guard's counters).
+    pub rejections: Rejections,
+    /// Torques that came out non-finite (a gain or state the guard let through): never
+    /// published.
+    pub torques_nonfinite: u64,
     pub torques_published: u64,
     pub commands_received: u64,
     /// Commands of an older tick, discarded.
@@ -57,10 +67,11 @@ pub struct BankReport {
 #[derive(Debug)]
 pub enum BankError {
     Port(PortError),
-    /// No state sample within the peer timeout.
+    /// No state sample within the peer timeout. Carries what the bank counted up to then.
     PlantGone {
         after_seq: Option<u64>,
         waited_ms: u64,
+        report: Box<BankReport>,
     },
     /// Lockstep: no command within the peer timeout.
     SupervisorGone {
@@ -79,6 +90,7 @@ impl std::fmt::Display for BankError {
             BankError::PlantGone {
                 after_seq,
                 waited_ms,
+                ..
             } => {
                 write!(f, "no state sample for {waited_ms} ms after seq {after_seq:?}: the plant is gone; torque publishing stopped")
             }
@@ -97,6 +109,16 @@ impl std::fmt::Display for BankError {
 
 impl std::error::Error for BankError {}
 
+impl BankError {
+    /// What the bank counted before the error, where the error keeps it.
+    pub fn report(&self) -> Option<&BankReport> {
+        match self {
+            BankError::PlantGone { report, .. } => Some(report),
+            _ => None,
+        }
+    }
+}
+
 impl From<PortError> for BankError {
     fn from(e: PortError) -> Self {
         BankError::Port(e)
@@ -108,6 +130,7 @@ pub fn run(
     timing: &Timing,
     bank: &Bank,
     initial: usize,
+    guards: Guards,
     ports: &Ports,
     recorders: &mut [Recorder; 3],
 ) -> Result<BankReport, BankError> {
@@ -138,41 +161,60 @@ pub fn run(
 
     let mut active = initial;
     let mut late_in_a_row = 0u32;
-    let mut last_seq: Option<u64> = None;
+    let mut guard = StateGuard::new(guards);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
     loop {
         if signals::stop_requested() {
             break;
         }
-        let Some(mut s) =
+        let Some(first) =
             states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
         else {
             if signals::stop_requested() {
                 break;
             }
             return Err(BankError::PlantGone {
-                after_seq: last_seq,
+                after_seq: guard.last_seq(),
                 waited_ms: timing.peer_timeout_ns / 1_000_000,
+                report: Box::new(report),
             });
         };
-        // Fell behind (realtime): serve the newest state.
-        if timing.mode == Mode::Realtime {
-            while let Some(newer) = states.try_recv()? {
-                report.states_skipped += 1;
-                s = newer;
+        // Every sample through the guard; serve the newest sound one (realtime: the bank fell
+        // behind and skips to it).
+        let mut served: Option<(StateSample, Verdict)> = None;
+        let mut next = Some(first);
+        while let Some(s) = next {
+            report.states_received += 1;
+            match guard.check(&s) {
+                Verdict::BadHeader => {}
+                v => {
+                    if served.is_some() {
+                        report.states_skipped += 1;
+                    }
+                    served = Some((s, v));
+                }
             }
+            if served.is_some_and(|(s, _)| s.flags & FLAG_LAST != 0) {
+                break;
+            }
+            next = match timing.mode {
+                Mode::Realtime => states.try_recv()?,
+                Mode::Lockstep => None,
+            };
         }
+        report.states_rejected = guard.counts.rejected();
+        report.rejections = guard.counts;
+        let Some((s, verdict)) = served else {
+            continue;
+        };
         let t_recv = monotonic_ns();
-        report.states_received += 1;
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.flags & FLAG_LAST != 0 {
             report.saw_last = true;
             break;
         }
-        last_seq = Some(s.seq);
-        if !s.x.iter().all(|v| v.is_finite()) {
-            report.states_rejected += 1;
+        if verdict != Verdict::Accept {
             continue;
         }
         let x = Vector4::from(s.x);
@@ -231,13 +273,18 @@ pub fn run(
                 (0, 0)
             }
         };
+        let torque = candidates[active];
+        if !torque.is_finite() {
+            report.torques_nonfinite += 1;
+            continue;
+        }
         torques.send(&TorqueSample {
             seq: s.seq,
             t_state_ns: s.t_pub_ns,
             t_cmd_pub_ns: t_cmd_pub,
             t_cmd_recv_ns: t_cmd_recv,
             t_pub_ns: monotonic_ns(),
-            torque: candidates[active],
+            torque,
             active: active as u32,
             n_candidates: m as u32,
             candidates,

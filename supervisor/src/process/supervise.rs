@@ -1,6 +1,7 @@
-//! The supervisor process's cycle: the [`Supervisor`] state machine on every state sample.
+//! The supervisor process's cycle: the supervision [`Strategy`] (Algorithm 1, 2 or the
+//! standard FI baseline) on every state sample.
 //!
-//! Per state sample k: `Supervisor::step(x_k)` decides the controller for `[t_k, t_k+1)` and
+//! Per state sample k: `Strategy::step(x_k)` decides the controller for `[t_k, t_k+1)` and
 //! `Command{seq k}` goes to the bank, so a switch takes effect on torque k itself: zero ticks of
 //! extra delay, as in the paper. Then the bank's `TorqueSample{seq k}` (every candidate
 //! `u_i(x_k)`) goes into the costs `J_i` used from tick k+1 on (lockstep waits for it; realtime
@@ -8,8 +9,11 @@
 //!
 //! Realtime gaps (state samples the supervisor never saw) advance the state machine's clock
 //! without judging stale data (`Supervisor::skip_tick`), so a dwell counted in ticks never lasts
-//! longer in time than (14) allows; each filled tick is counted. A non-finite state is rejected,
-//! counted and replaced by the last good one.
+//! longer in time than (14) allows; each filled tick is counted. Every state sample passes the
+//! [`guard`](super::guard) first: a repeated, reordered or implausible sequence number or a clock
+//! going backwards is ignored (a repeat must not step the state machine's clock twice, which
+//! would end a dwell early); a NaN, infinite or out-of-range state is treated as a missing
+//! sample (never judged). Both are counted per kind.
 //!
 //! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded crossbeam
 //! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
@@ -28,7 +32,9 @@ use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
-use crate::algorithm::{Event, Supervisor, SupervisorConfig, SupervisorError, MAX_EVENTS};
+use super::guard::{Guards, Rejections, StateGuard, Verdict};
+use crate::algorithm::{Event, MAX_EVENTS};
+use crate::strategy::Strategy;
 use crate::bank::{Bank, MAX_CONTROLLERS};
 
 /// The supervisor's latency streams, in this order.
@@ -56,7 +62,10 @@ pub struct Row {
 pub struct SupervisorReport {
     pub states_received: u64,
     pub states_skipped: u64,
+    /// State samples rejected, of every kind (see `rejections`).
     pub states_rejected: u64,
+    /// Rejected state samples per kind (the guard's counters).
+    pub rejections: Rejections,
     /// Ticks stepped again with the last sample because their state never arrived.
     pub ticks_filled: u64,
     pub torques_received: u64,
@@ -75,10 +84,13 @@ pub struct SupervisorReport {
 #[derive(Debug)]
 pub enum ProcessError {
     Port(PortError),
-    Supervisor(SupervisorError),
+    /// The strategy could not be built.
+    Strategy(String),
+    /// No state sample within the peer timeout. Carries what the supervisor counted.
     PlantGone {
         after_seq: Option<u64>,
         waited_ms: u64,
+        report: Box<SupervisorReport>,
     },
     BankGone {
         seq: u64,
@@ -93,10 +105,11 @@ impl std::fmt::Display for ProcessError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             ProcessError::Port(e) => write!(f, "{e}"),
-            ProcessError::Supervisor(e) => write!(f, "{e}"),
+            ProcessError::Strategy(e) => write!(f, "{e}"),
             ProcessError::PlantGone {
                 after_seq,
                 waited_ms,
+                ..
             } => {
                 write!(
                     f,
@@ -114,6 +127,16 @@ impl std::fmt::Display for ProcessError {
 }
 
 impl std::error::Error for ProcessError {}
+
+impl ProcessError {
+    /// What the supervisor counted before the error, where the error keeps it.
+    pub fn report(&self) -> Option<&SupervisorReport> {
+        match self {
+            ProcessError::PlantGone { report, .. } => Some(report),
+            _ => None,
+        }
+    }
+}
 
 impl From<PortError> for ProcessError {
     fn from(e: PortError) -> Self {
@@ -135,7 +158,7 @@ fn event_bits(events: &[Event]) -> u32 {
 
 struct Loop<'a> {
     timing: &'a Timing,
-    sup: Supervisor,
+    sup: Strategy,
     m: usize,
     rows: &'a Sender<Row>,
     report: SupervisorReport,
@@ -212,7 +235,9 @@ impl Loop<'_> {
 pub fn run(
     timing: &Timing,
     bank: &Bank,
-    cfg: SupervisorConfig,
+    initial: usize,
+    make: impl FnOnce(usize) -> Result<Strategy, String>,
+    guards: Guards,
     ports: &Ports,
     recorders: &mut [Recorder; 3],
     rows: &Sender<Row>,
@@ -235,7 +260,7 @@ pub fn run(
     // Re-attach: if the bank is already publishing (a supervisor restarted mid-run), start
     // from the controller it runs, so the restart causes no switch. A fresh run has no torque
     // sample yet: the plant's handshake waits for this supervisor's first command.
-    let mut cfg = cfg;
+    let mut initial = initial;
     let mut reattached_to = None;
     let probe_until = monotonic_ns() + 20 * timing.period_ns();
     let mut latest = None;
@@ -248,11 +273,11 @@ pub fn run(
     }
     if let Some(t) = latest {
         if t.seq > 0 && (t.active as usize) < bank.len() {
-            cfg.initial = t.active as usize;
+            initial = t.active as usize;
             reattached_to = Some(t.active + 1);
         }
     }
-    let sup = Supervisor::new(bank, cfg).map_err(ProcessError::Supervisor)?;
+    let sup = make(initial).map_err(ProcessError::Strategy)?;
     let report = SupervisorReport {
         reattached_to,
         ..Default::default()
@@ -269,13 +294,14 @@ pub fn run(
     // The next tick this supervisor expects (None until the first state sample).
     let mut expected: Option<u64> = None;
     let mut last_x = Vector4::zeros();
+    let mut guard = StateGuard::new(guards);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
     loop {
         if signals::stop_requested() {
             break;
         }
-        let Some(mut s) =
+        let Some(first) =
             states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
         else {
             if signals::stop_requested() {
@@ -284,16 +310,37 @@ pub fn run(
             return Err(ProcessError::PlantGone {
                 after_seq: expected.and_then(|e| e.checked_sub(1)),
                 waited_ms: timing.peer_timeout_ns / 1_000_000,
+                report: Box::new(lp.report),
             });
         };
-        if timing.mode == Mode::Realtime {
-            while let Some(newer) = states.try_recv()? {
-                lp.report.states_skipped += 1;
-                s = newer;
+        // Every sample through the guard; serve the newest sound one (realtime: fell behind).
+        let mut served: Option<(StateSample, Verdict)> = None;
+        let mut next_sample = Some(first);
+        while let Some(s) = next_sample {
+            lp.report.states_received += 1;
+            match guard.check(&s) {
+                Verdict::BadHeader => {}
+                v => {
+                    if served.is_some() {
+                        lp.report.states_skipped += 1;
+                    }
+                    served = Some((s, v));
+                }
             }
+            if served.is_some_and(|(s, _)| s.flags & FLAG_LAST != 0) {
+                break;
+            }
+            next_sample = match timing.mode {
+                Mode::Realtime => states.try_recv()?,
+                Mode::Lockstep => None,
+            };
         }
+        lp.report.states_rejected = guard.counts.rejected();
+        lp.report.rejections = guard.counts;
+        let Some((s, verdict)) = served else {
+            continue;
+        };
         let t_recv = monotonic_ns();
-        lp.report.states_received += 1;
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
 
         if s.flags & FLAG_LAST != 0 {
@@ -301,7 +348,8 @@ pub fn run(
             break;
         }
 
-        // Ticks never seen: step the last sample again so dwells keep their length in time.
+        // Ticks never seen: step the last sample again so dwells keep their length in time
+        // (at most the guard's `max_gap`).
         let first = *expected.get_or_insert(s.seq);
         lp.report.first_tick.get_or_insert(first);
         let mut next = first;
@@ -311,14 +359,13 @@ pub fn run(
             lp.emit(row);
             next += 1;
         }
-        let finite = s.x.iter().all(|v| v.is_finite());
+        let finite = verdict == Verdict::Accept;
         let x = if finite { Vector4::from(s.x) } else { last_x };
         let t0 = monotonic_ns();
         let row = if finite {
             lp.step(s.seq, &x)
         } else {
-            // Rejected, counted, and treated as a missing sample: never judged.
-            lp.report.states_rejected += 1;
+            // Rejected (counted by the guard) and treated as a missing sample: never judged.
             lp.skip(s.seq, &last_x)
         };
         let t1 = monotonic_ns();

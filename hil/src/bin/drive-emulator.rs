@@ -1,0 +1,119 @@
+//! The drive emulator: the scenario's flexible-joint model behind the UDP cyclic drive
+//! protocol (CiA 402 power states, setpoint watchdog), a stand-in for a real drive on the wire,
+//! with the link faults of `[runtime.drive.faults]` injected (seeded) and counted. It serves
+//! one run: it exits on the runtime's end frame, on SIGINT/SIGTERM, or when no datagram came
+//! for 30 s, and writes `drive-emulator.json` (what it applied, rejected and injected).
+//!
+//! `hil run` starts it when `[runtime.drive] spawn_emulator = true`; by hand:
+//! `drive-emulator --scenario S --out DIR [--listen ip:port] [--mode lockstep]`.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use hil::scenario::Scenario;
+use plant_emulator::drive::PlantAxis;
+use plant_emulator::{Disturbance, Plant};
+use runtime::drive::server::{DriveServer, ServerReport, ServerSettings};
+use runtime::timing::Mode;
+use serde::Serialize;
+
+#[derive(Parser, Debug)]
+struct Args {
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Where `drive-emulator.json` goes (default: the working directory).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Listen here instead of `[runtime.drive] address`.
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    #[arg(long)]
+    mode: Option<String>,
+    #[arg(long)]
+    rate: Option<f64>,
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Accepted for symmetry with the other processes (the emulator uses no iceoryx2).
+    #[arg(long)]
+    run_id: Option<String>,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    process: &'static str,
+    listen: String,
+    mode: &'static str,
+    ok: bool,
+    error: Option<String>,
+    counters: &'a ServerReport,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let run = || -> Result<(), String> {
+        let mut sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+        if let Some(rate) = args.rate {
+            sc = sc.with_rate(rate)?;
+        }
+        if let Some(m) = &args.mode {
+            sc.runtime.mode = m.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
+        }
+        if let Some(d) = args.duration {
+            sc.duration_s = d;
+        }
+        let ds = sc.runtime.drive.clone();
+        let listen = args
+            .listen
+            .or(ds.address)
+            .ok_or("no address: give --listen or [runtime.drive] address")?;
+        let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
+        let sock = UdpSocket::bind(listen).map_err(|e| format!("bind {listen}: {e}"))?;
+        runtime::signals::install();
+        let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
+        let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
+        let axis = PlantAxis {
+            plant,
+            dt: timing.dt(),
+        };
+        let settings = ServerSettings {
+            watchdog_period_ns: ds.watchdog_period_ns(&timing),
+            watchdog_periods: ds.watchdog_periods,
+            free_run: timing.mode == Mode::Realtime,
+            torque_limit: ds.torque_limit.unwrap_or(f64::INFINITY),
+            faults: ds.faults,
+            idle_exit_ns: 30_000_000_000,
+        };
+        eprintln!(
+            "drive-emulator: listening on {listen} ({}, watchdog {} x {} us)",
+            timing.mode.as_str(),
+            settings.watchdog_periods,
+            settings.watchdog_period_ns / 1000
+        );
+        let mut server = DriveServer::new(sock, axis, settings);
+        let result = server
+            .run(&runtime::signals::stop_requested)
+            .map(|_| ())
+            .map_err(|e| format!("drive-emulator: {e}"));
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
+        std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+        let report = Report {
+            process: "drive-emulator",
+            listen: listen.to_string(),
+            mode: timing.mode.as_str(),
+            ok: result.is_ok(),
+            error: result.as_ref().err().cloned(),
+            counters: &server.report,
+        };
+        hil::process::write_json(&out.join("drive-emulator.json"), &report)?;
+        result
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("drive-emulator: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,466 @@
+//! `hil campaign SPEC.toml`: a grid of deterministic simulations (every fault case x fault
+//! values across its interval x onset times x initial states x strategy and cost policy, plus
+//! fault-free runs), in parallel over the machine's cores, with a progress line. Writes
+//! `runs.csv` (one row per run) and `summary.md` (per fault case and strategy).
+//!
+//! Every run is the scenario `base` with the grid point's fault, onset, initial state,
+//! strategy and policy substituted, simulated by [`sim::run`]: a row equals a single `hil sim`
+//! of the same parameters (tested).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use nalgebra::Vector4;
+use plant_emulator::FaultSpec;
+use runtime::config::{self, ConfigError};
+use serde::Deserialize;
+use supervisor::{Choice, Policy};
+
+use crate::scenario::{parse_policy, Scenario};
+use crate::sim::{self, Recorder, Row};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSpec {
+    name: String,
+    /// The scenario every run starts from (relative to the spec file).
+    base: String,
+    duration_s: Option<f64>,
+    /// Fault cases, paper numbering (1..M-1).
+    modes: Vec<usize>,
+    /// Fault values per mode: a count (evenly across each mode's interval, ends included) or
+    /// the explicit values of the parameter the modes change (each must lie in every listed
+    /// mode's interval).
+    values: Values,
+    onsets: Vec<f64>,
+    initial_states: Vec<[f64; 4]>,
+    strategies: Vec<String>,
+    /// Cost policies of the switching strategies (the baseline has none).
+    #[serde(default = "default_policies")]
+    policies: Vec<String>,
+    #[serde(default)]
+    seed: u64,
+    /// Add one fault-free run per initial state and strategy (false alarms).
+    #[serde(default = "default_true")]
+    fault_free: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum Values {
+    Count(usize),
+    List(Vec<f64>),
+}
+
+fn default_policies() -> Vec<String> {
+    vec!["pessimistic".into()]
+}
+fn default_true() -> bool {
+    true
+}
+
+/// One grid point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    pub index: usize,
+    /// Paper mode number, `None` = fault-free.
+    pub mode: Option<usize>,
+    /// The fault's parameter values (those the mode changes): (name, value).
+    pub value: Vec<(&'static str, f64)>,
+    pub onset_s: f64,
+    pub x0: [f64; 4],
+    pub choice: Choice,
+    pub policy: String,
+}
+
+/// A loaded, validated campaign.
+#[derive(Debug, Clone)]
+pub struct Campaign {
+    pub name: String,
+    pub base: Scenario,
+    pub points: Vec<Point>,
+    seed: u64,
+}
+
+/// What one run gave.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub point: Point,
+    pub detection_time_s: Option<f64>,
+    pub switches: usize,
+    pub final_controller: String,
+    pub correct_final: bool,
+    /// When the last supervisor decision was made (switch or acceptance); setting delay =
+    /// this minus the detection time.
+    pub setting_time_s: Option<f64>,
+    /// max |x|_inf between detection and setting.
+    pub peak_during_setting: f64,
+    /// |x|_inf at the first tick the correct controller was applied (Corollary 1).
+    pub x_at_correct: Option<f64>,
+    /// max |x_j| after the onset.
+    pub peak_after_onset: f64,
+    /// int_0^T |x|^2 + 0.1 u^2 dt with the applied torque.
+    pub cost: f64,
+    pub settle_time_s: Option<f64>,
+}
+
+impl Campaign {
+    pub fn load(path: &Path) -> Result<Campaign, ConfigError> {
+        let (raw, src) = config::load::<RawSpec>(path)?;
+        let mut base = Scenario::load(&src.resolve(&raw.base))?;
+        if let Some(d) = raw.duration_s {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(src.error("duration_s", format!("must be positive, got {d}")));
+            }
+            base.duration_s = d;
+        }
+        let m = base.plant.modes.len();
+        let healthy = base.plant.healthy_mode() + 1;
+        if raw.modes.is_empty() && !raw.fault_free {
+            return Err(src.error("modes", "the grid is empty: no fault case and no fault-free run"));
+        }
+        for (i, &mode) in raw.modes.iter().enumerate() {
+            if mode < 1 || mode > m || mode == healthy {
+                return Err(src.error(&format!("modes[{i}]"), format!("{mode} is not a fault case (1..={} except the fault-free {healthy})", m)));
+            }
+        }
+        let no_values = match &raw.values {
+            Values::Count(n) => *n == 0,
+            Values::List(v) => v.is_empty(),
+        };
+        if no_values && !raw.modes.is_empty() {
+            return Err(src.error("values", "the grid is empty: needs at least one fault value per mode"));
+        }
+        if raw.onsets.is_empty() {
+            return Err(src.error("onsets", "the grid is empty: give at least one onset time"));
+        }
+        for (i, &t) in raw.onsets.iter().enumerate() {
+            if !(t.is_finite() && t >= 0.0 && t < base.duration_s) {
+                return Err(src.error(&format!("onsets[{i}]"), format!("{t} s is outside the run [0, {}) s", base.duration_s)));
+            }
+        }
+        if raw.initial_states.is_empty() {
+            return Err(src.error("initial_states", "the grid is empty: give at least one initial state"));
+        }
+        if raw.initial_states.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(src.error("initial_states", "every component must be finite"));
+        }
+        if raw.strategies.is_empty() {
+            return Err(src.error("strategies", "the grid is empty: give at least one strategy"));
+        }
+        let mut choices = Vec::new();
+        for (i, s) in raw.strategies.iter().enumerate() {
+            choices.push(s.parse::<Choice>().map_err(|e| src.error(&format!("strategies[{i}]"), e))?);
+        }
+        for (i, p) in raw.policies.iter().enumerate() {
+            parse_policy(p, raw.seed, base_priors(&base).as_deref(), base.bank.len()).map_err(|(_, e)| src.error(&format!("policies[{i}]"), e))?;
+        }
+        if raw.policies.is_empty() {
+            return Err(src.error("policies", "give at least one cost policy"));
+        }
+        let mut points = Vec::new();
+        let mut faults: Vec<(Option<usize>, Vec<(&'static str, f64)>, f64)> = Vec::new();
+        for (mi, &mode) in raw.modes.iter().enumerate() {
+            let spec = &base.plant.modes[mode - 1];
+            let n = &base.plant.nominal;
+            // The parameters this mode changes, with their intervals.
+            let changed: Vec<(&'static str, [f64; 2])> = [("b", spec.b, n.b), ("k", spec.k, n.k), ("c", spec.c, n.c)]
+                .into_iter()
+                .filter(|(_, iv, nominal)| iv[0] != iv[1] || iv[0] != *nominal)
+                .map(|(name, iv, _)| (name, iv))
+                .collect();
+            let grid: Vec<Vec<(&'static str, f64)>> = match &raw.values {
+                Values::Count(count) => (0..*count)
+                    .map(|v| {
+                        let frac = if *count == 1 { 0.5 } else { v as f64 / (*count - 1) as f64 };
+                        changed.iter().map(|(name, iv)| (*name, iv[0] + (iv[1] - iv[0]) * frac)).collect()
+                    })
+                    .collect(),
+                Values::List(list) => {
+                    let mut g = Vec::new();
+                    for (vi, &value) in list.iter().enumerate() {
+                        for (name, iv) in &changed {
+                            if !(value.is_finite() && value >= iv[0] * (1.0 - 1e-12) && value <= iv[1] * (1.0 + 1e-12)) {
+                                return Err(src.error(
+                                    &format!("values[{vi}]"),
+                                    format!("{value} is outside mode {mode} (`{}`, modes[{mi}]): {name} in [{}, {}]", spec.name, iv[0], iv[1]),
+                                ));
+                            }
+                        }
+                        g.push(changed.iter().map(|(name, _)| (*name, value)).collect());
+                    }
+                    g
+                }
+            };
+            for value in grid {
+                for &onset in &raw.onsets {
+                    faults.push((Some(mode), value.clone(), onset));
+                }
+            }
+        }
+        if raw.fault_free {
+            faults.push((None, Vec::new(), 0.0));
+        }
+        for (mode, value, onset) in faults {
+            for x0 in &raw.initial_states {
+                for &choice in &choices {
+                    let policies: Vec<String> = if choice == Choice::StandardFi { vec!["none".into()] } else { raw.policies.clone() };
+                    for policy in policies {
+                        points.push(Point { index: points.len(), mode, value: value.clone(), onset_s: onset, x0: *x0, choice, policy });
+                    }
+                }
+            }
+        }
+        Ok(Campaign { name: raw.name, base, points, seed: raw.seed })
+    }
+
+    /// The scenario of one grid point.
+    pub fn scenario(&self, p: &Point) -> Result<Scenario, String> {
+        let mut sc = self.base.clone();
+        sc.x0 = Vector4::from(p.x0);
+        sc.fault = match p.mode {
+            None => None,
+            Some(mode) => {
+                let mut spec = FaultSpec { mode, onset_s: p.onset_s, ..Default::default() };
+                for &(name, v) in &p.value {
+                    match name {
+                        "b" => spec.b = Some(v),
+                        "k" => spec.k = Some(v),
+                        _ => spec.c = Some(v),
+                    }
+                }
+                Some(spec.resolve(&sc.plant)?)
+            }
+        };
+        sc.choice = p.choice;
+        if p.choice != Choice::StandardFi {
+            // The random policy draws from `seed + run index`: one seed for all runs would try
+            // the same order everywhere.
+            let seed = self.seed.wrapping_add(p.index as u64);
+            sc.supervisor.policy = parse_policy(&p.policy, seed, base_priors(&sc).as_deref(), sc.bank.len()).map_err(|(_, e)| e)?;
+            sc.policy_name = p.policy.clone();
+        }
+        Ok(sc)
+    }
+
+    /// Runs every point on `threads` workers; `progress(done, total)` is called as runs end.
+    pub fn run(&self, threads: usize, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<Outcome>, String> {
+        let next = AtomicUsize::new(0);
+        let done = AtomicUsize::new(0);
+        let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; self.points.len()]);
+        let error: Mutex<Option<String>> = Mutex::new(None);
+        std::thread::scope(|s| {
+            for _ in 0..threads.max(1) {
+                s.spawn(|| loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= self.points.len() {
+                        return;
+                    }
+                    match self.run_point(&self.points[i]) {
+                        Ok(o) => results.lock().expect("no panics")[i] = Some(o),
+                        Err(e) => *error.lock().expect("no panics") = Some(e),
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, self.points.len());
+                });
+            }
+        });
+        if let Some(e) = error.into_inner().expect("no panics") {
+            return Err(e);
+        }
+        Ok(results.into_inner().expect("no panics").into_iter().flatten().collect())
+    }
+
+    /// One run.
+    pub fn run_point(&self, p: &Point) -> Result<Outcome, String> {
+        let sc = self.scenario(p)?;
+        let mut rec = Stats { dt: 1.0 / sc.rate_hz, samples: Vec::with_capacity(sc.ticks() as usize), cost: 0.0 };
+        let s = sim::run(&sc, None, &mut rec);
+        let expected = sc.fault.map(|f| f.mode).unwrap_or(sc.bank.healthy);
+        let expected_name = &sc.bank.controllers[expected].name;
+        let setting_time_s = s.switches.last().map(|w| w.time_s);
+        let (t_det, t_set) = (s.detection_time_s, setting_time_s);
+        let peak_during_setting = match (t_det, t_set) {
+            (Some(a), Some(b)) => rec.samples.iter().filter(|(t, _, _)| *t >= a - 1e-12 && *t <= b + 1e-12).map(|(_, x, _)| *x).fold(0.0, f64::max),
+            _ => 0.0,
+        };
+        let x_at_correct = s
+            .switches
+            .iter()
+            .find(|w| &w.controller == expected_name && w.why != "pruned")
+            .and_then(|w| rec.samples.get(w.tick as usize).map(|(_, x, _)| *x));
+        Ok(Outcome {
+            point: p.clone(),
+            detection_time_s: s.detection_time_s,
+            switches: s.switches.iter().filter(|w| matches!(w.why.as_str(), "detected" | "dwell-expired" | "last-candidate")).count(),
+            final_controller: s.final_controller.clone(),
+            correct_final: s.final_controller_matches_fault,
+            setting_time_s,
+            peak_during_setting,
+            x_at_correct,
+            peak_after_onset: s.max_abs_state.iter().copied().fold(0.0, f64::max),
+            cost: rec.cost,
+            settle_time_s: s.settle_time_s,
+        })
+    }
+}
+
+fn base_priors(sc: &Scenario) -> Option<Vec<f64>> {
+    match sc.supervisor.policy {
+        Policy::Probability { priors } => Some(priors[..sc.bank.len()].to_vec()),
+        _ => None,
+    }
+}
+
+/// Per-tick statistics a campaign needs beyond the summary.
+struct Stats {
+    dt: f64,
+    /// (t, |x|_inf, active)
+    samples: Vec<(f64, f64, usize)>,
+    cost: f64,
+}
+
+impl Recorder for Stats {
+    fn row(&mut self, row: &Row) {
+        let x = Vector4::from(row.x);
+        self.cost += self.dt * (x.norm_squared() + 0.1 * row.torque * row.torque);
+        self.samples.push((row.time_s, x.amax(), row.active));
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| format!("{x}")).unwrap_or_default()
+}
+
+/// `runs.csv`.
+pub fn write_csv(path: &Path, outcomes: &[Outcome]) -> std::io::Result<()> {
+    let mut s = String::from(
+        "index,mode,fault_value,onset_s,x0_1,x0_2,x0_3,x0_4,strategy,policy,detected,detection_time_s,detection_delay_s,\
+         switches,final_controller,correct_final,setting_time_s,setting_delay_s,peak_during_setting,x_at_correct,peak_after_onset,cost,settle_time_s\n",
+    );
+    for o in outcomes {
+        let p = &o.point;
+        let value: Vec<String> = p.value.iter().map(|(n, v)| format!("{n}={v}")).collect();
+        let delay = o.detection_time_s.map(|t| t - p.onset_s);
+        let setting_delay = match (o.detection_time_s, o.setting_time_s) {
+            (Some(a), Some(b)) => Some(b - a),
+            _ => None,
+        };
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            p.index,
+            p.mode.map(|m| m.to_string()).unwrap_or_else(|| "none".into()),
+            value.join(" "),
+            p.onset_s,
+            p.x0[0],
+            p.x0[1],
+            p.x0[2],
+            p.x0[3],
+            p.choice.as_str(),
+            p.policy,
+            o.detection_time_s.is_some(),
+            opt(o.detection_time_s),
+            opt(delay),
+            o.switches,
+            o.final_controller,
+            o.correct_final,
+            opt(o.setting_time_s),
+            opt(setting_delay),
+            o.peak_during_setting,
+            opt(o.x_at_correct),
+            o.peak_after_onset,
+            o.cost,
+            opt(o.settle_time_s),
+        );
+    }
+    std::fs::write(path, s)
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (n, sum) = v.fold((0usize, 0.0), |(n, s), x| (n + 1, s + x));
+    (n > 0).then(|| sum / n as f64)
+}
+
+fn fmt(v: Option<f64>, unit: &str) -> String {
+    v.map(|x| format!("{x:.3}{unit}")).unwrap_or_else(|| "–".into())
+}
+
+/// `summary.md`: per fault case and strategy (and policy), and the paper's claims checked.
+pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usize) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Campaign `{}`\n", c.name);
+    let _ = writeln!(
+        s,
+        "{} runs of `{}` ({} s each at {} Hz) in {:.2} s on {} threads: {:.0} runs/s.\n",
+        outcomes.len(),
+        c.base.name,
+        c.base.duration_s,
+        c.base.rate_hz,
+        wall_s,
+        threads,
+        outcomes.len() as f64 / wall_s.max(1e-9)
+    );
+    let _ = writeln!(s, "Rates are over the runs of the row; delays and peaks are means over the runs where they exist. Setting delay = detection to the last supervisor decision; peak = max |x|_inf over that interval.\n");
+    let _ = writeln!(s, "| fault case | strategy | policy | runs | detection rate | false alarms | detection delay | setting delay | switches | correct final | peak during setting | peak after onset | cost |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut keys: Vec<(Option<usize>, Choice, String)> = outcomes.iter().map(|o| (o.point.mode, o.point.choice, o.point.policy.clone())).collect();
+    keys.sort_by(|a, b| (a.0.unwrap_or(99), a.1 as u8, &a.2).cmp(&(b.0.unwrap_or(99), b.1 as u8, &b.2)));
+    keys.dedup();
+    for (mode, choice, policy) in keys {
+        let rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.point.mode == mode && o.point.choice == choice && o.point.policy == policy).collect();
+        let n = rows.len() as f64;
+        let detected = rows.iter().filter(|o| o.detection_time_s.is_some()).count() as f64;
+        let case = match mode {
+            Some(m) => format!("{m} ({})", c.base.plant.modes[m - 1].name),
+            None => "fault-free".into(),
+        };
+        let (det_rate, false_alarms) = if mode.is_some() { (format!("{:.0} %", 100.0 * detected / n), "–".to_string()) } else { ("–".to_string(), format!("{:.0} %", 100.0 * detected / n)) };
+        let _ = writeln!(
+            s,
+            "| {case} | {} | {policy} | {} | {det_rate} | {false_alarms} | {} | {} | {:.2} | {:.0} % | {} | {:.3} | {:.3} |",
+            choice.label(),
+            rows.len(),
+            fmt(mean(rows.iter().filter_map(|o| o.detection_time_s.map(|t| t - o.point.onset_s))), " s"),
+            fmt(mean(rows.iter().filter_map(|o| match (o.detection_time_s, o.setting_time_s) { (Some(a), Some(b)) => Some(b - a), _ => None })), " s"),
+            mean(rows.iter().map(|o| o.switches as f64)).unwrap_or(0.0),
+            100.0 * rows.iter().filter(|o| o.correct_final).count() as f64 / n,
+            fmt(mean(rows.iter().filter(|o| o.detection_time_s.is_some()).map(|o| o.peak_during_setting)), ""),
+            mean(rows.iter().map(|o| o.peak_after_onset)).unwrap_or(0.0),
+            mean(rows.iter().map(|o| o.cost)).unwrap_or(0.0),
+        );
+    }
+    // Corollary 1: on the same grid point, Algorithm 2 reaches the correct controller no later
+    // and with |x| no larger than Algorithm 1.
+    let mut pairs = 0;
+    let mut later = Vec::new();
+    let mut larger = Vec::new();
+    for a2 in outcomes.iter().filter(|o| o.point.choice == Choice::Algorithm2) {
+        let Some(a1) = outcomes.iter().find(|o| {
+            o.point.choice == Choice::Algorithm1 && o.point.mode == a2.point.mode && o.point.value == a2.point.value && o.point.onset_s == a2.point.onset_s && o.point.x0 == a2.point.x0 && o.point.policy == a2.point.policy
+        }) else {
+            continue;
+        };
+        let (Some(x1), Some(x2)) = (a1.x_at_correct, a2.x_at_correct) else { continue };
+        let t_correct = |o: &Outcome| o.setting_time_s.unwrap_or(f64::INFINITY);
+        pairs += 1;
+        if t_correct(a2) > t_correct(a1) + 1e-9 {
+            later.push((a2.point.index, a1.point.index));
+        }
+        if x2 > x1 + 1e-9 {
+            larger.push((a2.point.index, a1.point.index, x2, x1));
+        }
+    }
+    let _ = writeln!(s, "\n## Corollary 1 (Algorithm 2 vs Algorithm 1 on the same grid point)\n");
+    let _ = writeln!(s, "{pairs} pairs where both reached the correct controller. Algorithm 2 set its last controller later in {} of them; |x| at the instant the correct controller was applied was larger under Algorithm 2 in {}.", later.len(), larger.len());
+    for (i2, i1, x2, x1) in larger.iter().take(10) {
+        let _ = writeln!(s, "- run {i2} (Algorithm 2) |x| = {x2:.4} vs run {i1} (Algorithm 1) |x| = {x1:.4}");
+    }
+    s
+}
+
+/// Default output directory of a campaign.
+pub fn default_out(c: &Campaign) -> PathBuf {
+    PathBuf::from("runs").join(format!("campaign-{}", c.name))
+}

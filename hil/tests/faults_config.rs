@@ -1,0 +1,185 @@
+//! Configuration validated before anything starts: every shipped file parses with its loader,
+//! and each cross-field rule of a scenario's `[runtime]` and `[budget]` has a test whose error
+//! names the file, the line and the key. (The plant, bank and scenario rules, the rate vs the
+//! bank's shortest dwell and the matrices H_i symmetric positive definite, are in
+//! `bad_input.rs`, through the CLI.)
+//!
+//! In-process: `Scenario::parse` with the shipped scenario's path, so its relative plant and
+//! bank paths resolve to the shipped files; no temporary files.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{config, read};
+use hil::scenario::Scenario;
+
+fn toml_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            toml_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            out.push(p);
+        }
+    }
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct DesignFile {
+    design: supervisor::design::DesignSettings,
+}
+
+#[test]
+fn every_shipped_config_file_parses() {
+    let mut files = Vec::new();
+    toml_files(&common::workspace().join("config"), &mut files);
+    files.sort();
+    assert!(files.len() >= 10, "{files:?}");
+    let mut checked = Vec::new();
+    for f in &files {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let parent = f.parent().unwrap().file_name().unwrap().to_string_lossy().into_owned();
+        let result = match (parent.as_str(), name.as_str()) {
+            ("scenarios", _) => Scenario::load(f).map(|_| ()),
+            ("campaigns", _) => hil::campaign::Campaign::load(f).map(|_| ()),
+            (_, "plant.toml") => plant_emulator::config::PlantConfig::load(f).map(|_| ()),
+            (_, "bank.toml") => supervisor::Bank::load(f).map(|_| ()),
+            (_, "design.toml") => runtime::config::load::<DesignFile>(f).map(|(d, src)| {
+                if let Err((key, msg)) = d.design.validate() {
+                    panic!("{}", src.error(&format!("design.{key}"), msg));
+                }
+            }),
+            _ => panic!("{}: no loader for this file; add it here", f.display()),
+        };
+        if let Err(e) = result {
+            panic!("shipped file does not load: {e}");
+        }
+        checked.push(name);
+    }
+    eprintln!("{} shipped files load: {checked:?}", checked.len());
+}
+
+/// The paper scenario with `extra` appended; the error of loading it.
+fn scenario_err(extra: &str) -> (runtime::config::ConfigError, String) {
+    let path = config("scenarios/paper-case1.toml");
+    let text = format!("{}\n{extra}", read(&path));
+    let err = Scenario::parse(&path, &text).expect_err("the edit must be refused");
+    (err, text)
+}
+
+/// Asserts the error names the scenario file, the key and the line of `needle`.
+fn assert_at(extra: &str, key: &str, needle: &str, message: &str) {
+    let (err, text) = scenario_err(extra);
+    let line = common::line_of(&text, needle);
+    assert_eq!(err.file, config("scenarios/paper-case1.toml"), "{err}");
+    assert_eq!(err.key.as_deref(), Some(key), "{err}");
+    assert_eq!(err.line, Some(line), "{err}");
+    assert!(err.message.contains(message), "`{message}` not in: {err}");
+    let shown = err.to_string();
+    assert!(shown.contains(&format!(":{line}: key `{key}`: ")), "{shown}");
+}
+
+#[test]
+fn unedited_paper_scenario_parses() {
+    let path = config("scenarios/paper-case1.toml");
+    Scenario::parse(&path, &read(&path)).expect("shipped text");
+}
+
+#[test]
+fn core_must_exist() {
+    for role in ["plant", "bank", "supervisor"] {
+        assert_at(
+            &format!("[runtime.{role}]\ncore = 4096\n"),
+            &format!("runtime.{role}.core"),
+            "core = 4096",
+            "does not exist",
+        );
+    }
+}
+
+#[test]
+fn priority_must_be_a_fifo_priority() {
+    for p in [0, 100] {
+        assert_at(
+            &format!("[runtime.bank]\npriority = {p}\n"),
+            "runtime.bank.priority",
+            &format!("priority = {p}"),
+            "1..=99",
+        );
+    }
+}
+
+#[test]
+fn budgets_must_be_positive() {
+    for key in ["round_trip_p99_us", "supervisor_p99_us", "round_trip_max_us"] {
+        for v in ["0.0", "-5.0", "nan", "inf"] {
+            let (err, _) = scenario_err(&format!("[budget]\n{key} = {v}\n"));
+            assert_eq!(err.key.as_deref(), Some(&*format!("budget.{key}")), "{v}: {err}");
+            assert!(err.message.contains("positive"), "{err}");
+            assert!(err.line.is_some(), "{err}");
+        }
+    }
+}
+
+#[test]
+fn deadlines_are_fractions_of_the_period_and_ordered() {
+    for key in ["torque_deadline", "command_deadline"] {
+        for v in ["0.0", "1.0", "1.5", "-0.1"] {
+            assert_at(
+                &format!("[runtime]\n{key} = {v}\n"),
+                &format!("runtime.{key}"),
+                &format!("{key} = {v}"),
+                "(0, 1)",
+            );
+        }
+    }
+    // The bank must answer before the plant gives up.
+    assert_at(
+        "[runtime]\ntorque_deadline = 0.3\ncommand_deadline = 0.3\n",
+        "runtime.command_deadline",
+        "command_deadline = 0.3",
+        "below torque_deadline",
+    );
+}
+
+#[test]
+fn safe_state_peer_timeout_spin_mode_and_wait() {
+    assert_at(
+        "[runtime]\nsafe_state_after = 0\n",
+        "runtime.safe_state_after",
+        "safe_state_after = 0",
+        "at least 1",
+    );
+    for v in ["0.0", "-1.0"] {
+        assert_at(
+            &format!("[runtime]\npeer_timeout_ms = {v}\n"),
+            "runtime.peer_timeout_ms",
+            &format!("peer_timeout_ms = {v}"),
+            "positive",
+        );
+    }
+    assert_at(
+        "[runtime]\nclock_spin_us = -1.0\n",
+        "runtime.clock_spin_us",
+        "clock_spin_us = -1.0",
+        ">= 0",
+    );
+    assert_at("[runtime]\nmode = \"fast\"\n", "runtime.mode", "mode = \"fast\"", "fast");
+    assert_at("[runtime]\nwait = \"nap\"\n", "runtime.wait", "wait = \"nap\"", "nap");
+}
+
+#[test]
+fn unknown_runtime_and_budget_keys() {
+    for (extra, key) in [
+        ("[runtime]\ntorque_dedline = 0.5\n", "torque_dedline"),
+        ("[budget]\nmax_misses = 3\n", "max_misses"),
+        ("[runtime.plant]\ncores = 1\n", "cores"),
+    ] {
+        let (err, text) = scenario_err(extra);
+        assert_eq!(err.key.as_deref(), Some(key), "{err}");
+        assert_eq!(err.line, Some(common::line_of(&text, key)), "{err}");
+    }
+}

@@ -1,0 +1,411 @@
+//! Process crashes in real-time runs: `hil run --keep-going` and a SIGKILL of each process in
+//! turn (found by a /proc scan for the run id), with an observer on the run's topics.
+//!
+//! * supervisor: the bank keeps the last active controller and flags degraded within
+//!   `degraded_after` ticks of the last command; the plant stays controlled (no safe state);
+//!   a supervisor started by hand re-attaches to the active controller, with no switch;
+//! * controller bank: the plant latches its safe state `safe_state_after` ticks after the last
+//!   torque; a bank started by hand does not resume control until SIGUSR1 re-enables it;
+//! * plant: the bank and the supervisor report it gone after the peer timeout and stop.
+//!
+//! Each test also checks the launcher's report of every death (signal, exit code) and that the
+//! killed process's telemetry survives up to the kill, less at most one rotation interval
+//! (`.hlog` intervals rotate once a second; trajectory rows are flushed every ~10 ms).
+//!
+//! Bounds are in ticks, with a slack that is itself counted: ticks the plant's clock skipped
+//! after an overrun (no state published, so nobody can count them as late) and states the
+//! bank skipped to catch up. Nothing asserts a latency; synchronisation is by polling.
+
+mod common;
+mod faults_util;
+
+use std::time::Duration;
+
+use common::TempDir;
+use faults_util::*;
+use runtime::samples::{FLAG_DEGRADED, FLAG_SAFE_STATE, FLAG_STALE_COMMAND};
+use serde_json::Value;
+
+const LONG: Duration = Duration::from_secs(30);
+const RATE: f64 = 1000.0;
+/// Kill after this tick: past the scenario's switches (0.48 s) and two `.hlog` rotations.
+const KILL_AFTER: u64 = 2500;
+
+fn scenario() -> std::path::PathBuf {
+    shipped("scenarios/bench-switching.toml")
+}
+
+fn timing() -> runtime::timing::Timing {
+    let sc = hil::scenario::Scenario::load(&scenario()).expect("scenario");
+    assert_eq!(sc.rate_hz, RATE);
+    sc.runtime.timing(sc.rate_hz, sc.ticks())
+}
+
+fn process_entry<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["runtime"]["processes"]
+        .as_array()
+        .expect("runtime.processes")
+        .iter()
+        .find(|p| p["process"] == name)
+        .unwrap_or_else(|| panic!("{name} in {}", summary["runtime"]["processes"]))
+}
+
+/// The killed process's `.hlog`: every stream has its intervals up to the kill, less at most
+/// one rotation interval (plus the one in flight). Returns the ticks lost for the report.
+fn check_hlog_of_killed(dir: &std::path::Path, process: &str, stream: &str, kill_tick: u64) -> u64 {
+    let counts = hlog_counts(&dir.join(format!("{process}.hlog")));
+    let (intervals, total) = counts
+        .get(stream)
+        .copied()
+        .unwrap_or_else(|| panic!("{process}.hlog has no {stream}: {counts:?}"));
+    let lost = kill_tick.saturating_sub(total);
+    eprintln!(
+        "{process}.hlog: {stream}: {intervals} intervals, {total} samples, killed at tick \
+         {kill_tick}: {lost} not on disk"
+    );
+    assert!(intervals >= 2, "{process}.hlog: {counts:?}");
+    assert!(
+        lost <= 2 * RATE as u64,
+        "{process}.hlog lost {lost} samples (more than the rotation interval): {counts:?}"
+    );
+    lost
+}
+
+#[test]
+fn supervisor_killed_bank_degrades_and_a_restarted_supervisor_reattaches() {
+    let _serial = serial();
+    let timing = timing();
+    let tmp = TempDir::new("fault-supervisor");
+    let id = run_id("sup");
+    let duration = "8";
+    let mut run = Launch::start(
+        &tmp,
+        "run",
+        &id,
+        &scenario(),
+        &["--keep-going", "--duration", duration],
+    );
+    run.wait_running();
+    let sup = run.pid_of("supervisor");
+    let plant_pid = run.pid_of("plant-emulator");
+    let mut obs = Observer::attach(&id);
+    obs.until("the run passes the kill tick", LONG, |o| {
+        o.last_state_seq() >= Some(KILL_AFTER) && o.last_torque().is_some()
+    });
+    let k0 = obs.last_state_seq().unwrap();
+    let active = obs.last_torque().unwrap().active;
+    kill9(sup);
+    obs.poll();
+    let k1 = obs.last_state_seq().unwrap();
+
+    obs.until("a degraded torque sample", LONG, |o| {
+        o.torques.iter().any(|t| t.flags & FLAG_DEGRADED != 0)
+    });
+    let degraded_seen = obs
+        .torques
+        .iter()
+        .find(|t| t.flags & FLAG_DEGRADED != 0)
+        .unwrap()
+        .seq;
+    // Controlled while degraded: torque keeps coming, with the last active controller.
+    obs.states_after(degraded_seen, 300);
+
+    let mut sup2 = Restarted::start(&tmp, "supervisor", &id, &scenario(), duration);
+    obs.until("commands again from the restarted supervisor", LONG, |o| {
+        o.torques
+            .iter()
+            .any(|t| t.seq > degraded_seen && t.flags & FLAG_STALE_COMMAND == 0)
+    });
+    let resumed = obs
+        .torques
+        .iter()
+        .find(|t| t.seq > degraded_seen && t.flags & FLAG_STALE_COMMAND == 0)
+        .unwrap()
+        .seq;
+    obs.states_after(resumed, 300);
+    let observed_states = obs.states.clone();
+    let observed_torques = obs.torques.clone();
+    drop(obs);
+
+    let status = run.wait(LONG);
+    let status2 = sup2.wait(LONG);
+    let log = run.log();
+    assert_eq!(status.code(), Some(1), "{status:?}:\n{log}");
+    assert!(status2.success(), "restarted supervisor: {status2:?}\n{}", sup2.log());
+    assert!(
+        log.contains("hil run: supervisor was killed by signal 9 (SIGKILL)"),
+        "{log}"
+    );
+    let summary = json(&run.dir.join("summary.json"));
+    let entry = process_entry(&summary, "supervisor");
+    assert_eq!(entry["signal"], 9, "{entry}");
+    assert!(entry["exit_code"].is_null(), "{entry}");
+    for p in ["plant-emulator", "controller-bank"] {
+        assert_eq!(process_entry(&summary, p)["exit_code"], 0, "{p}");
+    }
+
+    // The bank: degraded within degraded_after ticks of the last command.
+    let plant = json(&run.dir.join("plant-emulator.json"));
+    let bank = json(&run.dir.join("controller-bank.json"));
+    let degraded_at = counter(&bank, "degraded_at");
+    let recovered_at = counter(&bank, "recovered_at");
+    let slack = counter(&plant, "clock_skipped") + counter(&bank, "states_skipped");
+    let bound = k1 + timing.degraded_after as u64 + slack;
+    eprintln!(
+        "supervisor killed between ticks {k0} and {k1}: bank degraded at {degraded_at} \
+         (bound {bound}: degraded_after {} + slack {slack}), recovered at {recovered_at}",
+        timing.degraded_after
+    );
+    assert!(degraded_at >= k0, "degraded before the kill: {}", bank["counters"]);
+    assert!(degraded_at <= bound, "degraded at {degraded_at} > {bound}");
+    assert!(degraded_seen >= degraded_at);
+    assert!(recovered_at > degraded_at && recovered_at <= resumed);
+    // Every torque from the kill to the re-attach ran the last active controller.
+    for t in observed_torques.iter().filter(|t| t.seq > k0 && t.seq < resumed) {
+        assert_eq!(t.active, active, "tick {}: controller changed while degraded", t.seq);
+    }
+    // The plant was controlled throughout: no safe state, torque applied.
+    assert!(plant["counters"]["safe_state_at"].is_null(), "{}", plant["counters"]);
+    assert!(
+        (counter(&plant, "max_consecutive_misses") as u32) < timing.safe_state_after,
+        "{}",
+        plant["counters"]
+    );
+    assert!(observed_states.iter().all(|s| s.flags & FLAG_SAFE_STATE == 0));
+    let ticks = counter(&plant, "states_published");
+    assert!(
+        counter(&plant, "torques_applied") + counter(&plant, "deadline_misses") >= ticks - 1,
+        "{}",
+        plant["counters"]
+    );
+
+    // The restarted supervisor: re-attached to the active controller, no switch.
+    let s2 = json(&sup2.dir.join("supervisor.json"));
+    assert_eq!(s2["ok"], true, "{s2}");
+    assert_eq!(
+        s2["counters"]["reattached_to"].as_u64(),
+        Some(active as u64 + 1),
+        "{}",
+        s2["counters"]
+    );
+    assert!(counter(&s2, "first_tick") > k1);
+    let summary2 = json(&sup2.dir.join("summary.json"));
+    assert_eq!(summary2["switches"], serde_json::json!([]), "{summary2}");
+    let switches_after: Vec<u64> = plant["counters"]["switch_ticks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_u64)
+        .filter(|&t| t > k0)
+        .collect();
+    assert!(switches_after.is_empty(), "switches at the actuator: {switches_after:?}");
+    let _ = plant_pid;
+
+    // Telemetry of the killed supervisor: rows and histograms up to the kill.
+    let rows = trajectory_ticks(&run.dir.join("trajectory.csv"), RATE);
+    assert!(
+        rows.windows(2).all(|w| w[1] == w[0] + 1) && rows.first() == Some(&0),
+        "rows are ticks 0.. without gaps or repeats"
+    );
+    let last_row = *rows.last().expect("rows");
+    eprintln!("trajectory.csv of the killed supervisor: rows up to tick {last_row}, killed at {k0}..{k1}");
+    assert!(
+        last_row + RATE as u64 >= k0,
+        "trajectory lost {} rows before the kill",
+        k0 - last_row
+    );
+    check_hlog_of_killed(&run.dir, "supervisor", "supervisor_compute", k0);
+    drop(run);
+    assert!(runtime::ports::Ports::run_files(&id).is_empty());
+}
+
+#[test]
+fn bank_killed_plant_goes_safe_and_resumes_only_on_reenable() {
+    let _serial = serial();
+    let timing = timing();
+    let tmp = TempDir::new("fault-bank");
+    let id = run_id("bank");
+    let duration = "8";
+    let mut run = Launch::start(
+        &tmp,
+        "run",
+        &id,
+        &scenario(),
+        &["--keep-going", "--duration", duration],
+    );
+    run.wait_running();
+    let bank = run.pid_of("controller-bank");
+    let plant_pid = run.pid_of("plant-emulator");
+    let mut obs = Observer::attach(&id);
+    obs.until("the run passes the kill tick", LONG, |o| {
+        o.last_state_seq() >= Some(KILL_AFTER)
+    });
+    let k0 = obs.last_state_seq().unwrap();
+    kill9(bank);
+    obs.poll();
+    let last_torque = obs.last_torque().expect("torques before the kill").seq;
+
+    obs.until("the safe state", LONG, |o| {
+        o.states.iter().any(|s| s.flags & FLAG_SAFE_STATE != 0)
+    });
+    let safe_seen = obs
+        .states
+        .iter()
+        .find(|s| s.flags & FLAG_SAFE_STATE != 0)
+        .unwrap()
+        .seq;
+
+    let mut bank2 = Restarted::start(&tmp, "controller-bank", &id, &scenario(), duration);
+    obs.until("torque from the restarted bank", LONG, |o| {
+        o.torques.iter().any(|t| t.seq > last_torque)
+    });
+    let restarted = obs
+        .torques
+        .iter()
+        .find(|t| t.seq > last_torque)
+        .unwrap()
+        .seq;
+    // Torque arrives again, but without a re-enable the plant stays safe.
+    obs.states_after(restarted, 300);
+    let unsafe_before_reenable: Vec<u64> = obs
+        .states
+        .iter()
+        .filter(|s| s.seq > safe_seen && s.flags & FLAG_SAFE_STATE == 0)
+        .map(|s| s.seq)
+        .collect();
+    assert!(
+        unsafe_before_reenable.is_empty(),
+        "control resumed without a re-enable at {unsafe_before_reenable:?}"
+    );
+    let before_signal = obs.last_state_seq().unwrap();
+    assert_eq!(unsafe { libc::kill(plant_pid, libc::SIGUSR1) }, 0);
+    obs.until("control resumes after the re-enable", LONG, |o| {
+        o.states
+            .iter()
+            .any(|s| s.seq > before_signal && s.flags & FLAG_SAFE_STATE == 0)
+    });
+    let resumed = obs
+        .states
+        .iter()
+        .find(|s| s.seq > before_signal && s.flags & FLAG_SAFE_STATE == 0)
+        .unwrap()
+        .seq;
+    obs.states_after(resumed, 100);
+    let observed = obs.states.clone();
+    drop(obs);
+
+    let status = run.wait(LONG);
+    let status2 = bank2.wait(LONG);
+    let log = run.log();
+    assert_eq!(status.code(), Some(1), "{status:?}:\n{log}");
+    assert!(status2.success(), "restarted bank: {status2:?}\n{}", bank2.log());
+    assert!(
+        log.contains("hil run: controller-bank was killed by signal 9 (SIGKILL)"),
+        "{log}"
+    );
+    let summary = json(&run.dir.join("summary.json"));
+    assert_eq!(process_entry(&summary, "controller-bank")["signal"], 9);
+
+    let plant = json(&run.dir.join("plant-emulator.json"));
+    let c = &plant["counters"];
+    let safe_at = counter(&plant, "safe_state_at");
+    let slack = counter(&plant, "clock_skipped");
+    let bound = last_torque + timing.safe_state_after as u64 + slack;
+    eprintln!(
+        "bank killed after tick {k0}, last torque {last_torque}: safe state at {safe_at} \
+         (bound {bound}: safe_state_after {} + clock skipped {slack}); restarted bank's first \
+         torque {restarted}; SIGUSR1 after {before_signal}; re-enabled at {}",
+        timing.safe_state_after, c["reenabled_at"]
+    );
+    assert!(safe_at > last_torque && safe_at <= bound, "{c}");
+    assert!(safe_seen > safe_at);
+    let reenabled: Vec<u64> = c["reenabled_at"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_u64)
+        .collect();
+    assert_eq!(reenabled.len(), 1, "{c}");
+    assert!(reenabled[0] >= before_signal && reenabled[0] < resumed, "{c}");
+    assert_eq!(counter(&plant, "reenable_refused"), 0);
+    // Safe on every observed tick from the latch to the re-enable; controlled after it.
+    for s in &observed {
+        let safe = s.flags & FLAG_SAFE_STATE != 0;
+        if s.seq > safe_at && s.seq <= reenabled[0] {
+            assert!(safe, "tick {} not safe before the re-enable", s.seq);
+        } else if s.seq > reenabled[0] || s.seq <= safe_at {
+            assert!(!safe, "tick {} safe outside the safe interval", s.seq);
+        }
+    }
+    let b2 = json(&bank2.dir.join("controller-bank.json"));
+    assert_eq!(b2["ok"], true, "{b2}");
+    assert!(counter(&b2, "torques_published") > 0);
+    check_hlog_of_killed(&run.dir, "controller-bank", "bank_compute", k0);
+    drop(run);
+    assert!(runtime::ports::Ports::run_files(&id).is_empty());
+}
+
+#[test]
+fn plant_killed_bank_and_supervisor_report_it_and_stop() {
+    let _serial = serial();
+    let timing = timing();
+    let tmp = TempDir::new("fault-plant");
+    let id = run_id("plant");
+    let mut run = Launch::start(
+        &tmp,
+        "run",
+        &id,
+        &scenario(),
+        &["--keep-going", "--duration", "8"],
+    );
+    run.wait_running();
+    let plant_pid = run.pid_of("plant-emulator");
+    let mut obs = Observer::attach(&id);
+    obs.until("the run passes the kill tick", LONG, |o| {
+        o.last_state_seq() >= Some(KILL_AFTER)
+    });
+    kill9(plant_pid);
+    obs.poll();
+    let last = obs.last_state_seq().unwrap();
+    drop(obs);
+
+    let status = run.wait(LONG);
+    let log = run.log();
+    assert_eq!(status.code(), Some(1), "{status:?}:\n{log}");
+    for line in [
+        "hil run: plant-emulator was killed by signal 9 (SIGKILL)",
+        "hil run: controller-bank failed with exit code 1",
+        "hil run: supervisor failed with exit code 1",
+    ] {
+        assert!(log.contains(line), "`{line}` missing:\n{log}");
+    }
+    let summary = json(&run.dir.join("summary.json"));
+    assert_eq!(process_entry(&summary, "plant-emulator")["signal"], 9);
+    for p in ["controller-bank", "supervisor"] {
+        let e = process_entry(&summary, p);
+        assert_eq!(e["exit_code"], 1, "{e}");
+        let r = json(&run.dir.join(format!("{p}.json")));
+        let err = r["error"].as_str().unwrap_or_default();
+        let waited = timing.peer_timeout_ns / 1_000_000;
+        assert!(
+            err.contains(&format!("no state sample for {waited} ms after seq Some({last})"))
+                && err.contains("the plant is gone"),
+            "{p}: {err}"
+        );
+        // The counters survive the error: nothing answered a state after the last one.
+        let c = &r["counters"];
+        assert!(c.is_object(), "{p}: counters lost: {r}");
+    }
+    let bank = json(&run.dir.join("controller-bank.json"));
+    assert!(counter(&bank, "torques_published") <= last + 1);
+    assert!(bank["error"]
+        .as_str()
+        .unwrap()
+        .contains("torque publishing stopped"));
+    let rows = trajectory_ticks(&run.dir.join("trajectory.csv"), RATE);
+    assert_eq!(rows.last(), Some(&last), "the supervisor's rows end at the last state");
+    assert!(rows.windows(2).all(|w| w[1] == w[0] + 1));
+    check_hlog_of_killed(&run.dir, "plant-emulator", "round_trip", last);
+    drop(run);
+    assert!(runtime::ports::Ports::run_files(&id).is_empty());
+}

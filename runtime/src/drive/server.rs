@@ -1,0 +1,508 @@
+//! The drive side of the UDP cyclic protocol over any [`Axis`]: the CiA 402 power state
+//! machine, the setpoint watchdog, torque limiting, and (for the drive emulator) injectable
+//! link faults, seeded and counted, since this machine has no netem.
+//!
+//! The drive is synchronous to its master: a valid cyclic setpoint for tick k (with the drive
+//! at tick k) applies torque k for one period and answers with the state at tick k+1. Ticks
+//! whose setpoints were lost are integrated with the held torque when the next setpoint
+//! arrives; stale setpoints (an older tick) are never applied. When no valid setpoint arrives
+//! for `watchdog_periods` watchdog periods while operation is enabled, the watchdog trips: the
+//! drive goes to fault (CiA 402 transitions 13, 14) and applies zero torque until a fault reset
+//! and a new enable; with `free_run` the physics then goes on by wall time with zero torque.
+
+use std::io::ErrorKind;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+use serde::Serialize;
+
+use super::cia402::{self, PowerMachine, PowerState, Watchdog};
+use super::frame::{Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use super::link::{SeqClass, SeqWindow};
+use crate::clock::monotonic_ns;
+
+/// What the drive moves: one period of the physics under a held torque.
+pub trait Axis {
+    fn state(&self) -> [f64; 4];
+    /// Integrates one period with `torque` held.
+    fn step(&mut self, torque: f64);
+}
+
+/// Injected link faults, as rates in [0, 1] per state frame (drive → runtime; at most one
+/// fault per frame) and per received setpoint (`rx_*`), plus a timed cut of both directions.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LinkFaults {
+    pub drop: f64,
+    pub delay: f64,
+    /// How long a delayed frame is held [ns].
+    pub delay_ns: u64,
+    pub duplicate: f64,
+    /// The frame is sent after the next one.
+    pub reorder: f64,
+    /// 1 to 3 bytes of the frame are flipped.
+    pub corrupt: f64,
+    pub rx_drop: f64,
+    pub rx_corrupt: f64,
+    pub seed: u64,
+    /// After the setpoint of this tick was applied, drop everything for `cut_ns`.
+    pub cut_after_tick: Option<u64>,
+    pub cut_ns: u64,
+}
+
+impl LinkFaults {
+    pub fn any(&self) -> bool {
+        self.drop + self.delay + self.duplicate + self.reorder + self.corrupt + self.rx_drop + self.rx_corrupt > 0.0
+            || self.cut_after_tick.is_some()
+    }
+}
+
+/// How the drive runs.
+#[derive(Debug, Clone, Copy)]
+pub struct ServerSettings {
+    /// The watchdog's period [ns] (the control period in realtime; longer in lockstep).
+    pub watchdog_period_ns: u64,
+    pub watchdog_periods: u32,
+    /// After a watchdog trip, integrate zero torque per watchdog period (wall time).
+    pub free_run: bool,
+    /// Setpoints beyond +-limit are saturated (counted).
+    pub torque_limit: f64,
+    pub faults: LinkFaults,
+    /// No datagram at all for this long: the run is over (the master is gone).
+    pub idle_exit_ns: u64,
+}
+
+/// What was injected on the link, to compare with what the runtime counted.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Injected {
+    pub dropped: u64,
+    pub delayed: u64,
+    pub duplicated: u64,
+    pub reordered: u64,
+    pub corrupted: u64,
+    pub rx_dropped: u64,
+    pub rx_corrupted: u64,
+    /// Datagrams dropped by the cut (both directions).
+    pub cut: u64,
+}
+
+/// The drive's counters.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ServerReport {
+    pub setpoints_received: u64,
+    /// Cyclic setpoints whose torque was applied (operation enabled).
+    pub setpoints_applied: u64,
+    /// Datagrams failing the frame checks: never applied.
+    pub setpoints_corrupted: u64,
+    pub setpoints_duplicated: u64,
+    /// Setpoints for a tick the drive has passed: never applied.
+    pub setpoints_stale: u64,
+    /// Ticks without a setpoint, integrated with the held torque (zero once the watchdog
+    /// expired or torque is disabled).
+    pub setpoints_lost: u64,
+    /// Cyclic setpoints received while torque was not enabled (zero torque applied).
+    pub setpoints_not_enabled: u64,
+    pub setpoints_saturated: u64,
+    pub setpoints_non_finite: u64,
+    pub commands_illegal: u64,
+    pub transitions: u64,
+    pub state_frames_sent: u64,
+    pub watchdog_trips: u64,
+    /// The drive's tick at each trip, and the last tick a valid setpoint was applied before it.
+    pub watchdog_trip_ticks: Vec<u64>,
+    pub last_setpoint_before_trip: Vec<u64>,
+    /// Periods integrated by wall time with zero torque after a trip.
+    pub free_run_periods: u64,
+    /// The drive re-based its tick on the master's after a re-enable.
+    pub rebased: u64,
+    /// The drive's tick at the end (periods integrated).
+    pub ticks: u64,
+    pub power_state: Option<PowerState>,
+    pub ended_by: &'static str,
+    pub injected: Injected,
+}
+
+/// xorshift64*: small, seeded, deterministic.
+#[derive(Debug, Clone)]
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Rng {
+        Rng(seed ^ 0x9E37_79B9_7F4A_7C15 | 1)
+    }
+    fn next(&mut self) -> u64 {
+        let mut x = self.0;
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        self.0 = x;
+        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+const MAX_DELAYED: usize = 64;
+
+/// The drive.
+pub struct DriveServer<A: Axis> {
+    sock: UdpSocket,
+    axis: A,
+    settings: ServerSettings,
+    machine: PowerMachine,
+    watchdog: Watchdog,
+    rng: Rng,
+    rx: SeqWindow,
+    peer: Option<SocketAddr>,
+    tx_seq: u64,
+    next_tick: u64,
+    held: f64,
+    last_valid_ns: u64,
+    periods_counted: u64,
+    last_applied_tick: Option<u64>,
+    was_enabled: bool,
+    cut_until: Option<u64>,
+    cut_done: bool,
+    held_frame: Option<[u8; FRAME_LEN]>,
+    delayed: [(u64, [u8; FRAME_LEN]); MAX_DELAYED],
+    n_delayed: usize,
+    pub report: ServerReport,
+}
+
+impl<A: Axis> DriveServer<A> {
+    /// A drive listening on `sock`, in "switch on disabled".
+    pub fn new(sock: UdpSocket, axis: A, settings: ServerSettings) -> DriveServer<A> {
+        DriveServer {
+            sock,
+            axis,
+            machine: PowerMachine::new(),
+            watchdog: Watchdog::new(settings.watchdog_periods),
+            rng: Rng::new(settings.faults.seed),
+            rx: SeqWindow::default(),
+            peer: None,
+            tx_seq: 0,
+            next_tick: 0,
+            held: 0.0,
+            last_valid_ns: monotonic_ns(),
+            periods_counted: 0,
+            last_applied_tick: None,
+            was_enabled: false,
+            cut_until: None,
+            cut_done: false,
+            held_frame: None,
+            delayed: [(0, [0; FRAME_LEN]); MAX_DELAYED],
+            n_delayed: 0,
+            settings,
+            report: ServerReport::default(),
+        }
+    }
+
+    pub fn axis(&self) -> &A {
+        &self.axis
+    }
+
+    pub fn power_state(&self) -> PowerState {
+        self.machine.state()
+    }
+
+    fn cut_active(&mut self, now: u64) -> bool {
+        match self.cut_until {
+            Some(t) if now < t => true,
+            Some(_) => {
+                self.cut_until = None;
+                false
+            }
+            None => false,
+        }
+    }
+
+    fn raw_send(&mut self, buf: &[u8; FRAME_LEN]) {
+        if let Some(peer) = self.peer {
+            // A send error is a lost frame, as on a wire.
+            let _ = self.sock.send_to(buf, peer);
+        }
+    }
+
+    /// Sends a state frame; cyclic ones go through the fault injection.
+    fn send_state(&mut self, mode: u8, t_echo_ns: u64) {
+        let x = self.axis.state();
+        let f = Frame {
+            kind: Kind::State,
+            word: self.machine.state().status_word()
+                | if self.report.watchdog_trips > 0 && self.machine.state() == PowerState::Fault {
+                    cia402::sw::WATCHDOG
+                } else {
+                    0
+                },
+            seq: self.tx_seq,
+            tick: self.next_tick,
+            t_send_ns: monotonic_ns(),
+            t_echo_ns,
+            mode,
+            flags: 0,
+            error_code: if self.machine.state() == PowerState::Fault && self.report.watchdog_trips > 0 {
+                cia402::ERROR_WATCHDOG
+            } else {
+                0
+            },
+            payload: x,
+        };
+        self.tx_seq += 1;
+        self.report.state_frames_sent += 1;
+        let mut buf = [0u8; FRAME_LEN];
+        f.encode(&mut buf);
+        let now = monotonic_ns();
+        if self.cut_active(now) {
+            self.report.injected.cut += 1;
+            return;
+        }
+        if mode != MODE_CST {
+            // Handshake answers are not faulted: they would only slow the tests down.
+            self.raw_send(&buf);
+            return;
+        }
+        let fl = self.settings.faults;
+        let r = self.rng.uniform();
+        let mut edge = 0.0;
+        let mut hit = |rate: f64| {
+            let lo = edge;
+            edge += rate;
+            r >= lo && r < edge
+        };
+        if hit(fl.drop) {
+            self.report.injected.dropped += 1;
+        } else if hit(fl.delay) && self.n_delayed < MAX_DELAYED {
+            self.report.injected.delayed += 1;
+            self.delayed[self.n_delayed] = (now + fl.delay_ns, buf);
+            self.n_delayed += 1;
+        } else if hit(fl.duplicate) {
+            self.report.injected.duplicated += 1;
+            self.raw_send(&buf);
+            self.raw_send(&buf);
+        } else if hit(fl.reorder) && self.held_frame.is_none() {
+            self.report.injected.reordered += 1;
+            self.held_frame = Some(buf);
+            return;
+        } else if hit(fl.corrupt) {
+            self.report.injected.corrupted += 1;
+            let n = 1 + self.rng.next() % 3;
+            for _ in 0..n {
+                let i = (self.rng.next() % FRAME_LEN as u64) as usize;
+                let mask = (self.rng.next() % 255 + 1) as u8;
+                buf[i] ^= mask;
+            }
+            self.raw_send(&buf);
+        } else {
+            self.raw_send(&buf);
+        }
+        if let Some(h) = self.held_frame.take() {
+            self.raw_send(&h);
+        }
+    }
+
+    fn flush(&mut self) {
+        if let Some(h) = self.held_frame.take() {
+            self.raw_send(&h);
+        }
+        for i in 0..self.n_delayed {
+            let b = self.delayed[i].1;
+            self.raw_send(&b);
+        }
+        self.n_delayed = 0;
+    }
+
+    fn send_due(&mut self, now: u64) {
+        let mut i = 0;
+        while i < self.n_delayed {
+            if self.delayed[i].0 <= now {
+                let b = self.delayed[i].1;
+                self.raw_send(&b);
+                self.n_delayed -= 1;
+                self.delayed[i] = self.delayed[self.n_delayed];
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    /// One period of the physics at the drive's tick.
+    fn integrate(&mut self, torque: f64) {
+        self.axis.step(torque);
+        self.next_tick += 1;
+    }
+
+    fn trip(&mut self) {
+        if self.machine.fault() {
+            self.report.watchdog_trips += 1;
+            self.report.watchdog_trip_ticks.push(self.next_tick);
+            self.report
+                .last_setpoint_before_trip
+                .push(self.last_applied_tick.unwrap_or(0));
+            self.held = 0.0;
+        }
+    }
+
+    /// Watchdog periods that passed by wall time since the last valid setpoint.
+    fn watch(&mut self, now: u64) {
+        let p = self.settings.watchdog_period_ns.max(1);
+        let elapsed = now.saturating_sub(self.last_valid_ns) / p;
+        while self.periods_counted < elapsed {
+            self.periods_counted += 1;
+            // Armed from the first cyclic setpoint of an enabled period on.
+            if self.machine.state().torque_enabled() && self.was_enabled {
+                if self.watchdog.period_elapsed() {
+                    self.trip();
+                }
+            } else if self.settings.free_run && self.report.watchdog_trips > 0 {
+                // The physics goes on with the torque removed.
+                self.integrate(0.0);
+                self.report.free_run_periods += 1;
+            }
+        }
+    }
+
+    /// Serves until the master's end frame, `stop`, or the idle timeout. Returns how it ended.
+    pub fn run(&mut self, stop: &dyn Fn() -> bool) -> std::io::Result<&ServerReport> {
+        let mut buf = [0u8; FRAME_LEN + 1];
+        let mut last_rx = monotonic_ns();
+        loop {
+            let now = monotonic_ns();
+            self.send_due(now);
+            self.watch(now);
+            if stop() {
+                self.report.ended_by = "signal";
+                break;
+            }
+            if now.saturating_sub(last_rx) > self.settings.idle_exit_ns {
+                self.report.ended_by = "idle";
+                break;
+            }
+            // Wake up at the next watchdog period boundary at the latest (1 ms at most).
+            let p = self.settings.watchdog_period_ns.max(1);
+            let next_wd = self.last_valid_ns + (self.periods_counted + 1) * p;
+            let mut wake = next_wd.min(now + 1_000_000);
+            for i in 0..self.n_delayed {
+                wake = wake.min(self.delayed[i].0);
+            }
+            let wait = wake.saturating_sub(now).max(10_000);
+            self.sock.set_read_timeout(Some(Duration::from_nanos(wait)))?;
+            let (n, from) = match self.sock.recv_from(&mut buf) {
+                Ok(r) => r,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                    ) =>
+                {
+                    continue
+                }
+                Err(e) if e.kind() == ErrorKind::ConnectionRefused => continue,
+                Err(e) => return Err(e),
+            };
+            let now = monotonic_ns();
+            last_rx = now;
+            if self.cut_active(now) {
+                self.report.injected.cut += 1;
+                continue;
+            }
+            let fl = self.settings.faults;
+            // Setpoint-direction faults hit cyclic frames only (the handshake stays reliable).
+            if (fl.rx_drop > 0.0 || fl.rx_corrupt > 0.0) && n == FRAME_LEN && buf[40] == MODE_CST {
+                let r = self.rng.uniform();
+                if r < fl.rx_drop {
+                    self.report.injected.rx_dropped += 1;
+                    continue;
+                }
+                if r < fl.rx_drop + fl.rx_corrupt {
+                    self.report.injected.rx_corrupted += 1;
+                    let i = (self.rng.next() % n as u64) as usize;
+                    buf[i] ^= (self.rng.next() % 255 + 1) as u8;
+                }
+            }
+            let f = match Frame::decode(&buf[..n]) {
+                Ok(f) if f.kind == Kind::Setpoint => f,
+                _ => {
+                    self.report.setpoints_corrupted += 1;
+                    continue;
+                }
+            };
+            self.peer = Some(from);
+            self.report.setpoints_received += 1;
+            if self.rx.observe(f.seq) == SeqClass::Duplicate {
+                self.report.setpoints_duplicated += 1;
+                continue;
+            }
+            match self.machine.controlword(f.word) {
+                Ok(Some(_)) => self.report.transitions += 1,
+                Ok(None) => {}
+                Err(_) => self.report.commands_illegal += 1,
+            }
+            let enabled = self.machine.state().torque_enabled();
+            if !enabled {
+                self.watchdog.feed();
+                self.was_enabled = false;
+            }
+            if f.flags & FLAG_END != 0 {
+                self.report.setpoints_lost += f.tick.saturating_sub(self.next_tick);
+                self.flush();
+                self.send_state(MODE_NONE, f.t_send_ns);
+                self.report.ended_by = "end frame";
+                break;
+            }
+            if f.mode != MODE_CST {
+                self.send_state(MODE_NONE, f.t_send_ns);
+                continue;
+            }
+            if enabled && !self.was_enabled {
+                // Newly enabled: a master that went on while the drive ran alone sets the tick.
+                if f.tick < self.next_tick {
+                    self.next_tick = f.tick;
+                    self.report.rebased += 1;
+                }
+                self.was_enabled = true;
+            }
+            if f.tick < self.next_tick {
+                self.report.setpoints_stale += 1;
+                // Answer with the status so the master sees why (not a cyclic state).
+                self.send_state(MODE_NONE, f.t_send_ns);
+                continue;
+            }
+            // A valid cyclic setpoint: the watchdog is fed.
+            self.last_valid_ns = now;
+            self.periods_counted = 0;
+            self.watchdog.feed();
+            while self.next_tick < f.tick {
+                self.report.setpoints_lost += 1;
+                let u = if enabled { self.held } else { 0.0 };
+                self.integrate(u);
+            }
+            let mut u = f.payload[0];
+            if !u.is_finite() {
+                self.report.setpoints_non_finite += 1;
+                u = self.held;
+            } else if u.abs() > self.settings.torque_limit {
+                self.report.setpoints_saturated += 1;
+                u = u.clamp(-self.settings.torque_limit, self.settings.torque_limit);
+            }
+            if enabled {
+                self.report.setpoints_applied += 1;
+                self.last_applied_tick = Some(f.tick);
+            } else {
+                self.report.setpoints_not_enabled += 1;
+                u = 0.0;
+            }
+            self.held = u;
+            self.integrate(u);
+            if let (Some(t), false) = (fl.cut_after_tick, self.cut_done) {
+                if f.tick >= t {
+                    self.cut_done = true;
+                    self.cut_until = Some(now + fl.cut_ns);
+                }
+            }
+            self.send_state(MODE_CST, f.t_send_ns);
+        }
+        self.report.ticks = self.next_tick;
+        self.report.power_state = Some(self.machine.state());
+        Ok(&self.report)
+    }
+}

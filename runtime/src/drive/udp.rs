@@ -1,0 +1,332 @@
+//! The runtime side of the UDP cyclic drive protocol: per tick one setpoint frame out (the
+//! controlword and torque k) and one state frame back (x_(k+1), the status word). Every
+//! received datagram is checked ([`Frame::decode`]) and classified ([`SeqWindow`]); only a
+//! valid, new state frame of the tick being waited for is ever returned as a state.
+//!
+//! The controlword travels in every cyclic frame, as in a CiA 402 process data object: a
+//! quick stop or a re-enable during the run takes effect with the next setpoint frame.
+
+use std::io::ErrorKind;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+use super::cia402::{cw, sw, PowerState};
+use super::frame::{Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use super::link::{SeqClass, SeqWindow};
+use super::{Drive, DriveError, DriveHealth};
+use crate::clock::monotonic_ns;
+
+/// Ticks remembered for "was this tick skipped by the clock".
+const TICK_WINDOW: u64 = 1024;
+
+/// Where the drive is and how long the power-up handshake may take.
+#[derive(Debug, Clone, Copy)]
+pub struct UdpSettings {
+    /// The drive's address.
+    pub address: SocketAddr,
+    /// This side's address (port 0: any).
+    pub local: SocketAddr,
+    /// The handshake (enable, disable, fault reset) gives up after this long.
+    pub handshake_timeout_ns: u64,
+}
+
+/// A drive on the wire.
+pub struct UdpDrive {
+    sock: UdpSocket,
+    settings: UdpSettings,
+    tx_seq: u64,
+    rx: SeqWindow,
+    health: DriveHealth,
+    controlword: u16,
+    /// A state reply to a handshake, usable as x of its tick (the first tick's state).
+    cached: Option<(u64, [f64; 4])>,
+    last_read: Option<u64>,
+    skipped: [u64; (TICK_WINDOW / 64) as usize],
+    rtt: Option<u64>,
+    timeout_set: Option<Duration>,
+    next_tick: u64,
+}
+
+impl UdpDrive {
+    /// Binds the local socket; nothing is sent until [`Drive::enable`].
+    pub fn open(settings: UdpSettings) -> Result<UdpDrive, DriveError> {
+        let sock = UdpSocket::bind(settings.local)?;
+        Ok(UdpDrive {
+            sock,
+            settings,
+            tx_seq: 0,
+            rx: SeqWindow::default(),
+            health: DriveHealth {
+                backend: "udp",
+                ..DriveHealth::default()
+            },
+            controlword: cw::DISABLE_VOLTAGE,
+            cached: None,
+            last_read: None,
+            skipped: [0; (TICK_WINDOW / 64) as usize],
+            rtt: None,
+            timeout_set: None,
+            next_tick: 0,
+        })
+    }
+
+    /// The local address actually bound.
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.sock.local_addr()
+    }
+
+    fn send(&mut self, tick: u64, controlword: u16, mode: u8, torque: f64, flags: u8) -> Result<(), DriveError> {
+        let mut f = Frame::setpoint(self.tx_seq, tick, controlword, mode, torque);
+        f.flags = flags;
+        f.t_send_ns = monotonic_ns();
+        let mut buf = [0u8; FRAME_LEN];
+        f.encode(&mut buf);
+        self.tx_seq += 1;
+        self.health.frames_sent += 1;
+        match self.sock.send_to(&buf, self.settings.address) {
+            Ok(_) => Ok(()),
+            // The drive is not (yet) listening: the frame is lost like on a cut wire.
+            Err(e) if e.kind() == ErrorKind::ConnectionRefused => Ok(()),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Receives one datagram until `deadline_ns`; `None` at the deadline. Corrupted and
+    /// duplicated or reordered frames are counted here and never returned.
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Frame>, DriveError> {
+        let mut buf = [0u8; FRAME_LEN + 1];
+        loop {
+            let now = monotonic_ns();
+            if now >= deadline_ns {
+                return Ok(None);
+            }
+            let wait = Duration::from_nanos((deadline_ns - now).max(1_000));
+            // Never wait past the deadline; re-arm only when the timeout is far off the wait.
+            if self.timeout_set.is_none_or(|t| t > wait || t * 2 < wait) {
+                self.sock.set_read_timeout(Some(wait))?;
+                self.timeout_set = Some(wait);
+            }
+            let (n, from) = match self.sock.recv_from(&mut buf) {
+                Ok(r) => r,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                    ) =>
+                {
+                    continue;
+                }
+                Err(e) if e.kind() == ErrorKind::ConnectionRefused => continue,
+                Err(e) => return Err(e.into()),
+            };
+            if from != self.settings.address {
+                continue;
+            }
+            let frame = match Frame::decode(&buf[..n]) {
+                Ok(f) if f.kind == Kind::State => f,
+                _ => {
+                    self.health.frames_corrupted += 1;
+                    continue;
+                }
+            };
+            match self.rx.observe(frame.seq) {
+                SeqClass::Duplicate => {
+                    self.health.frames_duplicated += 1;
+                    continue;
+                }
+                SeqClass::Reordered => {
+                    self.health.frames_reordered += 1;
+                    continue;
+                }
+                SeqClass::New => {}
+            }
+            self.health.status_word = frame.word;
+            self.health.power_state = PowerState::from_status_word(frame.word);
+            self.health.error_code = frame.error_code;
+            if frame.word & sw::FAULT != 0 {
+                self.health.fault_frames += 1;
+                self.health.first_fault_tick.get_or_insert(frame.tick);
+            }
+            if frame.t_echo_ns != 0 {
+                self.rtt = Some(monotonic_ns().saturating_sub(frame.t_echo_ns));
+            }
+            return Ok(Some(frame));
+        }
+    }
+
+    fn power_state(&self) -> Option<PowerState> {
+        self.health.power_state
+    }
+
+    /// Sends command frames with the controlword chosen by `next` for the reported state until
+    /// `done` holds, resending every 20 ms, up to the handshake timeout.
+    fn handshake(
+        &mut self,
+        what: &str,
+        flags: u8,
+        mut next: impl FnMut(Option<PowerState>) -> Result<u16, String>,
+        done: impl Fn(Option<PowerState>) -> bool,
+    ) -> Result<(), DriveError> {
+        let t_end = monotonic_ns() + self.settings.handshake_timeout_ns;
+        let mut known: Option<PowerState> = None;
+        loop {
+            let cw = next(known).map_err(DriveError::Power)?;
+            self.controlword = cw;
+            self.send(self.next_tick, cw, MODE_NONE, 0.0, flags)?;
+            let t_retry = (monotonic_ns() + 20_000_000).min(t_end);
+            while let Some(f) = self.recv(t_retry)? {
+                if f.mode == MODE_NONE {
+                    known = self.power_state();
+                    self.cached = Some((f.tick, f.payload));
+                    break;
+                }
+                self.classify_stale(&f);
+            }
+            if done(known) {
+                return Ok(());
+            }
+            if monotonic_ns() >= t_end {
+                return Err(DriveError::Power(format!(
+                    "{what}: the drive at {} did not answer (last state {known:?}) within {} ms",
+                    self.settings.address,
+                    self.settings.handshake_timeout_ns / 1_000_000
+                )));
+            }
+        }
+    }
+
+    /// A cyclic state frame that is not the one awaited.
+    fn classify_stale(&mut self, f: &Frame) {
+        if f.mode != MODE_CST {
+            return;
+        }
+        let i = (f.tick % TICK_WINDOW) as usize;
+        let skipped = self.skipped[i / 64] & (1 << (i % 64)) != 0;
+        if skipped && self.next_tick.saturating_sub(f.tick) < TICK_WINDOW {
+            self.health.frames_skipped += 1;
+        } else {
+            self.health.frames_late += 1;
+        }
+    }
+
+    fn mark_skipped(&mut self, tick: u64, skipped: bool) {
+        let i = (tick % TICK_WINDOW) as usize;
+        if skipped {
+            self.skipped[i / 64] |= 1 << (i % 64);
+        } else {
+            self.skipped[i / 64] &= !(1 << (i % 64));
+        }
+    }
+}
+
+impl Drive for UdpDrive {
+    fn enable(&mut self) -> Result<(), DriveError> {
+        if matches!(
+            self.power_state(),
+            Some(PowerState::OperationEnabled | PowerState::QuickStopActive)
+        ) && self.tx_seq > 0
+            && self.last_read.is_some()
+        {
+            // During the run: the next cyclic frame carries it (transition 16).
+            self.controlword = cw::ENABLE_OPERATION;
+            return Ok(());
+        }
+        self.handshake(
+            "enable",
+            0,
+            |s| match s {
+                None | Some(PowerState::SwitchOnDisabled | PowerState::NotReadyToSwitchOn) => {
+                    Ok(cw::SHUTDOWN)
+                }
+                Some(PowerState::ReadyToSwitchOn) => Ok(cw::SWITCH_ON),
+                Some(PowerState::SwitchedOn | PowerState::QuickStopActive | PowerState::OperationEnabled) => {
+                    Ok(cw::ENABLE_OPERATION)
+                }
+                Some(s @ (PowerState::Fault | PowerState::FaultReactionActive)) => {
+                    Err(format!("enable: the drive is in {s:?}: a fault reset must come first"))
+                }
+            },
+            |s| s == Some(PowerState::OperationEnabled),
+        )
+    }
+
+    fn disable(&mut self) -> Result<(), DriveError> {
+        self.handshake(
+            "disable",
+            0,
+            |_| Ok(cw::DISABLE_VOLTAGE),
+            |s| matches!(s, Some(PowerState::SwitchOnDisabled | PowerState::Fault)),
+        )
+    }
+
+    fn fault_reset(&mut self) -> Result<(), DriveError> {
+        let mut edge = false;
+        self.handshake(
+            "fault reset",
+            0,
+            move |_| {
+                // A rising edge of bit 7 each try: low, then high.
+                edge = !edge;
+                Ok(if edge { cw::DISABLE_VOLTAGE } else { cw::FAULT_RESET })
+            },
+            |s| matches!(s, Some(PowerState::SwitchOnDisabled)),
+        )
+    }
+
+    fn safe_stop(&mut self) -> Result<(), DriveError> {
+        self.controlword = cw::QUICK_STOP;
+        Ok(())
+    }
+
+    fn read_state(&mut self, k: u64, deadline_ns: u64) -> Result<Option<[f64; 4]>, DriveError> {
+        self.last_read = Some(k);
+        self.mark_skipped(k, false);
+        if let Some((tick, x)) = self.cached.take() {
+            if tick == k {
+                self.health.frames_ok += 1;
+                return Ok(Some(x));
+            }
+        }
+        while let Some(f) = self.recv(deadline_ns)? {
+            if f.mode == MODE_CST && f.tick == k {
+                self.health.frames_ok += 1;
+                return Ok(Some(f.payload));
+            }
+            self.classify_stale(&f);
+        }
+        self.health.states_missed += 1;
+        Ok(None)
+    }
+
+    fn write_torque(&mut self, k: u64, torque: f64) -> Result<(), DriveError> {
+        if self.last_read != Some(k) {
+            // The clock skipped tick k: nobody waits for its state.
+            self.mark_skipped(k, true);
+        }
+        // Never a non-finite value on the wire (the caller limits it already).
+        let u = if torque.is_finite() { torque } else { 0.0 };
+        self.next_tick = k + 1;
+        self.send(k, self.controlword, MODE_CST, u, 0)
+    }
+
+    fn health(&self) -> DriveHealth {
+        let mut h = self.health.clone();
+        h.frames_lost = self.rx.gaps().saturating_sub(h.frames_corrupted);
+        h
+    }
+
+    fn take_round_trip_ns(&mut self) -> Option<u64> {
+        self.rtt.take()
+    }
+
+    /// Sends the end frame (disable voltage, `FLAG_END`) and drains what the drive still sends
+    /// until it answers, so that the counters are complete.
+    fn finish(&mut self) -> Result<(), DriveError> {
+        self.handshake(
+            "finish",
+            FLAG_END,
+            |_| Ok(cw::DISABLE_VOLTAGE),
+            |s| s.is_some(),
+        )
+    }
+}
