@@ -307,9 +307,11 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     (None, None, None)
                 };
                 let round_trip = lat(plant, "round_trip");
-                let fp = floor.as_ref().map(|r| pct_ref(r, false));
-                let up = udp.as_ref().map(|r| pct_ref(r, false));
-                let tp = threads.as_ref().map(|r| pct_ref(r, false));
+                // A reference that measured nothing (it failed or starved) is reported as missing.
+                let measured = |r: &&RefResult| r.round_trip_max_ns > 0;
+                let fp = floor.as_ref().filter(measured).map(|r| pct_ref(r, false));
+                let up = udp.as_ref().filter(measured).map(|r| pct_ref(r, false));
+                let tp = threads.as_ref().filter(measured).map(|r| pct_ref(r, false));
                 let ratio = |a: f64, b: f64| {
                     if b > 0.0 && a.is_finite() && b.is_finite() {
                         Some(a / b)

@@ -73,6 +73,9 @@ pub struct Point {
     pub x0: [f64; 4],
     pub choice: Choice,
     pub policy: String,
+    /// The (fault, onset, initial state) combination: runs of one group differ only in
+    /// strategy and policy, and share the random policy's seed.
+    pub group: usize,
 }
 
 /// A loaded, validated campaign.
@@ -203,12 +206,14 @@ impl Campaign {
         if raw.fault_free {
             faults.push((None, Vec::new(), 0.0));
         }
+        let mut group = 0;
         for (mode, value, onset) in faults {
             for x0 in &raw.initial_states {
+                group += 1;
                 for &choice in &choices {
                     let policies: Vec<String> = if choice == Choice::StandardFi { vec!["none".into()] } else { raw.policies.clone() };
                     for policy in policies {
-                        points.push(Point { index: points.len(), mode, value: value.clone(), onset_s: onset, x0: *x0, choice, policy });
+                        points.push(Point { index: points.len(), mode, value: value.clone(), onset_s: onset, x0: *x0, choice, policy, group });
                     }
                 }
             }
@@ -236,9 +241,10 @@ impl Campaign {
         };
         sc.choice = p.choice;
         if p.choice != Choice::StandardFi {
-            // The random policy draws from `seed + run index`: one seed for all runs would try
-            // the same order everywhere.
-            let seed = self.seed.wrapping_add(p.index as u64);
+            // The random policy draws from `seed + group`: one seed for every run would try the
+            // same order everywhere; one per group lets Algorithms 1 and 2 start from the same
+            // draws (Corollary 1 compares them on the same order).
+            let seed = self.seed.wrapping_add(p.group as u64);
             sc.supervisor.policy = parse_policy(&p.policy, seed, base_priors(&sc).as_deref(), sc.bank.len()).map_err(|(_, e)| e)?;
             sc.policy_name = p.policy.clone();
         }
@@ -405,24 +411,32 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
     let _ = writeln!(s, "Rates are over the runs of the row; delays and peaks are means over the runs where they exist. Setting delay = detection to the last supervisor decision; peak = max |x|_inf over that interval.\n");
     let _ = writeln!(s, "| fault case | strategy | policy | runs | detection rate | false alarms | detection delay | setting delay | switches | correct final | peak during setting | peak after onset | cost |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    // An alarm before the onset is a false alarm, not a detection.
+    let early = |o: &Outcome| o.point.mode.is_some() && o.detection_time_s.is_some_and(|t| t < o.point.onset_s - 1e-12);
+    let real = |o: &Outcome| o.detection_time_s.filter(|t| o.point.mode.is_none() || *t >= o.point.onset_s - 1e-12);
     let mut keys: Vec<(Option<usize>, Choice, String)> = outcomes.iter().map(|o| (o.point.mode, o.point.choice, o.point.policy.clone())).collect();
     keys.sort_by(|a, b| (a.0.unwrap_or(99), a.1 as u8, &a.2).cmp(&(b.0.unwrap_or(99), b.1 as u8, &b.2)));
     keys.dedup();
     for (mode, choice, policy) in keys {
         let rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.point.mode == mode && o.point.choice == choice && o.point.policy == policy).collect();
         let n = rows.len() as f64;
-        let detected = rows.iter().filter(|o| o.detection_time_s.is_some()).count() as f64;
+        let detected = rows.iter().filter(|o| real(o).is_some()).count() as f64;
+        let early_n = rows.iter().filter(|o| early(o)).count();
         let case = match mode {
             Some(m) => format!("{m} ({})", c.base.plant.modes[m - 1].name),
             None => "fault-free".into(),
         };
-        let (det_rate, false_alarms) = if mode.is_some() { (format!("{:.0} %", 100.0 * detected / n), "–".to_string()) } else { ("–".to_string(), format!("{:.0} %", 100.0 * detected / n)) };
+        let (det_rate, false_alarms) = if mode.is_some() {
+            (format!("{:.0} %", 100.0 * detected / n), if early_n > 0 { format!("{early_n} before onset") } else { "–".to_string() })
+        } else {
+            ("–".to_string(), format!("{:.0} %", 100.0 * detected / n))
+        };
         let _ = writeln!(
             s,
             "| {case} | {} | {policy} | {} | {det_rate} | {false_alarms} | {} | {} | {:.2} | {:.0} % | {} | {:.3} | {:.3} |",
             choice.label(),
             rows.len(),
-            fmt(mean(rows.iter().filter_map(|o| o.detection_time_s.map(|t| t - o.point.onset_s))), " s"),
+            fmt(mean(rows.iter().filter_map(|o| real(o).map(|t| t - o.point.onset_s))), " s"),
             fmt(mean(rows.iter().filter_map(|o| match (o.detection_time_s, o.setting_time_s) { (Some(a), Some(b)) => Some(b - a), _ => None })), " s"),
             mean(rows.iter().map(|o| o.switches as f64)).unwrap_or(0.0),
             100.0 * rows.iter().filter(|o| o.correct_final).count() as f64 / n,
@@ -434,8 +448,9 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
     // Corollary 1: on the same grid point, Algorithm 2 reaches the correct controller no later
     // and with |x| no larger than Algorithm 1.
     let mut pairs = 0;
-    let mut later = Vec::new();
+    let mut later: Vec<(usize, usize)> = Vec::new();
     let mut larger = Vec::new();
+    let mut by_policy: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
     for a2 in outcomes.iter().filter(|o| o.point.choice == Choice::Algorithm2) {
         let Some(a1) = outcomes.iter().find(|o| {
             o.point.choice == Choice::Algorithm1 && o.point.mode == a2.point.mode && o.point.value == a2.point.value && o.point.onset_s == a2.point.onset_s && o.point.x0 == a2.point.x0 && o.point.policy == a2.point.policy
@@ -445,15 +460,24 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
         let (Some(x1), Some(x2)) = (a1.x_at_correct, a2.x_at_correct) else { continue };
         let t_correct = |o: &Outcome| o.setting_time_s.unwrap_or(f64::INFINITY);
         pairs += 1;
+        let entry = by_policy.entry(a2.point.policy.clone()).or_default();
+        entry.0 += 1;
         if t_correct(a2) > t_correct(a1) + 1e-9 {
             later.push((a2.point.index, a1.point.index));
+            entry.1 += 1;
         }
         if x2 > x1 + 1e-9 {
             larger.push((a2.point.index, a1.point.index, x2, x1));
+            entry.2 += 1;
         }
     }
     let _ = writeln!(s, "\n## Corollary 1 (Algorithm 2 vs Algorithm 1 on the same grid point)\n");
     let _ = writeln!(s, "{pairs} pairs where both reached the correct controller. Algorithm 2 set its last controller later in {} of them; |x| at the instant the correct controller was applied was larger under Algorithm 2 in {}.", later.len(), larger.len());
+    let _ = writeln!(s, "\n| policy | pairs | Algorithm 2 later | Algorithm 2 larger abs(x) |\n|---|---|---|---|");
+    for (policy, (n, l, x)) in &by_policy {
+        let _ = writeln!(s, "| {policy} | {n} | {l} | {x} |");
+    }
+    let _ = writeln!(s);
     for (i2, i1, x2, x1) in larger.iter().take(10) {
         let _ = writeln!(s, "- run {i2} (Algorithm 2) |x| = {x2:.4} vs run {i1} (Algorithm 1) |x| = {x1:.4}");
     }
