@@ -1,0 +1,52 @@
+//! CI smoke test of `bench loop --quick`: the report is produced and complete (every cell of
+//! the quick matrix, every figure the report promises). No latency is asserted.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+#[test]
+fn quick_loop_report_is_produced_and_complete() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_bench"));
+    let bin_dir = exe.parent().unwrap().to_path_buf();
+    for peer in ["hil", "plant-emulator", "controller-bank", "supervisor"] {
+        assert!(
+            bin_dir.join(peer).is_file(),
+            "{} missing: the closed loop needs the hil binaries (cargo test --workspace builds them)",
+            bin_dir.join(peer).display()
+        );
+    }
+    let out = std::env::temp_dir().join(format!("bench-quick-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let o = Command::new(&exe)
+        .current_dir(&root)
+        .args(["loop", "--quick", "--out"])
+        .arg(&out)
+        .output()
+        .expect("bench runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "bench loop --quick failed:\n{stderr}");
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let cells = json["cells"].as_array().expect("cells");
+    // The quick matrix: 1 rate x 2 placements x 2 waits.
+    assert_eq!(cells.len(), 4, "{json}");
+    for c in cells {
+        for key in ["round_trip", "supervisor_compute", "clock_lateness", "switch_latency", "hops"] {
+            assert!(c.get(key).is_some(), "cell lacks {key}: {c}");
+        }
+        assert!(c["ticks"].as_u64().unwrap() > 0, "{c}");
+        assert!(c["round_trip"]["count"].as_u64().unwrap() > 0, "no round trip measured: {c}");
+        for r in ["floor", "udp", "threads"] {
+            assert!(c.get(r).is_some(), "cell lacks the {r} reference: {c}");
+        }
+        let dir = PathBuf::from(c["run_dir"].as_str().unwrap());
+        for f in ["plant-emulator.hlog", "controller-bank.hlog", "supervisor.hlog", "summary.json"] {
+            assert!(dir.join(f).is_file(), "{} missing", dir.join(f).display());
+        }
+    }
+    assert!(md.contains("## 1000 Hz") && md.contains("Machine:") && md.contains("**"), "{md}");
+    let plots: Vec<_> = std::fs::read_dir(out.join("plots")).unwrap().flatten().collect();
+    assert_eq!(plots.len(), 8, "one SVG and one PNG per cell");
+    let _ = std::fs::remove_dir_all(&out);
+}
