@@ -44,15 +44,13 @@ impl Recorder for Vec<Row> {
 }
 
 /// Runs `scenario` (optionally with another strategy) and returns its summary.
-pub fn run(
-    scenario: &Scenario,
-    choice: Option<Choice>,
-    recorder: &mut dyn Recorder,
-) -> Summary {
+pub fn run(scenario: &Scenario, choice: Option<Choice>, recorder: &mut dyn Recorder) -> Summary {
     let choice = choice.unwrap_or(scenario.choice);
     let bank = &scenario.bank;
     let m = bank.len();
-    let mut sup = scenario.strategy(Some(choice), None).expect("validated when the scenario was loaded");
+    let mut sup = scenario
+        .strategy(Some(choice), None)
+        .expect("validated when the scenario was loaded");
     let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
     let mut plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
     let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
@@ -62,8 +60,12 @@ pub fn run(
 
     let mut candidates = [0.0; MAX_CONTROLLERS];
     let mut tracker = Tracker::new(scenario, dt);
-    let mut estimator = scenario.observer.as_ref().map(|o| Estimator::new(o, scenario));
+    let mut estimator = scenario
+        .observer
+        .as_ref()
+        .map(|o| Estimator::new(o, scenario));
     let mut u_prev = 0.0;
+    let torque_limit = scenario.runtime.drive.torque_limit.unwrap_or(f64::INFINITY);
     for k in 0..ticks {
         let x = plant.state();
         // What the controller side sees: the state, or an observer's estimate (section 3.4).
@@ -82,7 +84,10 @@ pub fn run(
         supervisor::algorithm::candidate_torques(&gains, &seen, &mut candidates[..m]);
         let decision = sup.tick(&seen, &candidates[..m]);
         let active = decision.active;
-        let switched = decision.events.iter().any(|e| matches!(e, Event::Switched { .. }));
+        let switched = decision
+            .events
+            .iter()
+            .any(|e| matches!(e, Event::Switched { .. }));
         for e in decision.events {
             tracker.event(k, e);
         }
@@ -103,8 +108,11 @@ pub fn run(
         };
         tracker.sample(k >= onset_tick, &x, active, k);
         recorder.row(&row);
-        plant.step(torque, dt);
-        u_prev = torque;
+        // The actuator limit of the plant side (`[runtime.drive] torque_limit`), as the
+        // plant process applies it: the row keeps the commanded torque.
+        let applied = torque.clamp(-torque_limit, torque_limit);
+        plant.step(applied, dt);
+        u_prev = applied;
     }
     tracker.finish(scenario, choice, sup.active(), ticks)
 }
@@ -126,12 +134,21 @@ struct Estimator {
 
 impl Estimator {
     fn new(o: &crate::scenario::ObserverSpec, sc: &Scenario) -> Estimator {
-        let observer = Observer::new(&sc.plant, o.measured, o.design).expect("validated when the scenario was loaded");
+        let observer = Observer::new(&sc.plant, o.measured, o.design)
+            .expect("validated when the scenario was loaded");
         let mut c_h = [0.0; MAX_CONTROLLERS];
         for (c, ctrl) in c_h.iter_mut().zip(&sc.bank.controllers) {
             *c = observer.h_gain(&ctrl.h);
         }
-        Estimator { observer, noise: SensorNoise::new(o.noise, o.seed), measured: o.measured, c_h, eps_ref: 0.0, rebased: false, first: true }
+        Estimator {
+            observer,
+            noise: SensorNoise::new(o.noise, o.seed),
+            measured: o.measured,
+            c_h,
+            eps_ref: 0.0,
+            rebased: false,
+            first: true,
+        }
     }
 
     fn update(&mut self, x: &Vector4<f64>, u_prev: f64, _t: f64) -> Vector4<f64> {
@@ -176,7 +193,12 @@ impl Estimator {
         let (_, age) = sup.activation();
         let xh = self.observer.estimate();
         let eps_now = self.eps(i, bank, &xh, t);
-        threshold_margin(eps_now, self.eps_ref, bank.controllers[i].certificate.decay, age as f64 * sup.dt())
+        threshold_margin(
+            eps_now,
+            self.eps_ref,
+            bank.controllers[i].certificate.decay,
+            age as f64 * sup.dt(),
+        )
     }
 
     fn activated(&mut self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) {

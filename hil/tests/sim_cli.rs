@@ -249,9 +249,10 @@ fn algorithm_override_is_recorded() {
     for alg in ["1", "2"] {
         let out = tmp.join(&format!("alg{alg}"));
         let stdout = sim(DEMO, &out, &["--algorithm", alg]);
-        assert!(stdout.contains(&format!("algorithm {alg}")), "{stdout}");
+        assert!(stdout.contains(&format!("| algorithm-{alg} |")), "{stdout}");
         let s = summary(&out);
         assert_eq!(s["algorithm"].as_u64(), alg.parse().ok(), "{s}");
+        assert_eq!(s["strategy"], format!("algorithm-{alg}"), "{s}");
         check_switch_records(&s);
         // Algorithm 1 never prunes.
         if alg == "1" {
@@ -281,10 +282,17 @@ fn algorithm_override_is_recorded() {
 fn default_output_directory_is_runs_scenario_alg() {
     let tmp = TempDir::new("sim-default-out");
     ok(&hil_in(tmp.path(), ["sim", PAPER]));
-    assert!(tmp.join("runs/paper-case1-algorithm-1/summary.json").is_file());
-    assert!(tmp.join("runs/paper-case1-algorithm-1/trajectory.csv").is_file());
+    assert!(tmp
+        .join("runs/paper-case1-algorithm-1/summary.json")
+        .is_file());
+    assert!(tmp
+        .join("runs/paper-case1-algorithm-1/trajectory.csv")
+        .is_file());
     ok(&hil_in(tmp.path(), ["sim", PAPER, "--algorithm", "2"]));
-    assert_eq!(summary(&tmp.join("runs/paper-case1-algorithm-2"))["algorithm"], 2);
+    assert_eq!(
+        summary(&tmp.join("runs/paper-case1-algorithm-2"))["algorithm"],
+        2
+    );
 }
 
 #[test]

@@ -69,6 +69,8 @@ pub struct PlantReport {
     pub reenable_refused: u64,
     /// Grid points the clock skipped after overruns (integrated with the held torque).
     pub clock_skipped: u64,
+    /// Tick at which the drive was first seen in fault (it removed torque on its own).
+    pub drive_fault_at: Option<u64>,
     /// The run stopped early on SIGINT/SIGTERM at this tick.
     pub stopped_at: Option<u64>,
     /// Ticks whose torque came from another controller than the tick before: the switch
@@ -252,6 +254,13 @@ pub fn run(
         if let Some(r) = drive.take_round_trip_ns() {
             link.record(r);
         }
+        if drive.faulted() && !safe {
+            // The drive removed torque on its own (its watchdog): the loop is in its safe
+            // state too, flagged to the peers, until the explicit re-enable.
+            safe = true;
+            report.safe_state_at.get_or_insert(k);
+            report.drive_fault_at.get_or_insert(k);
+        }
         last_x = x;
         let flags =
             if safe { FLAG_SAFE_STATE } else { 0 } | if held { FLAG_HELD_TORQUE } else { 0 };
@@ -276,8 +285,12 @@ pub fn run(
         let u = match got {
             Some(t) if t.torque.is_finite() => {
                 let now = monotonic_ns();
-                rt.record(now.saturating_sub(t_pub));
-                hop.record(now.saturating_sub(t.t_pub_ns));
+                // Tick 0 is the start-up handshake (peers entering their loops), not a
+                // round trip of the running loop: it stays out of the histograms.
+                if k > 0 {
+                    rt.record(now.saturating_sub(t_pub));
+                    hop.record(now.saturating_sub(t.t_pub_ns));
+                }
                 report.torques_applied += 1;
                 if last_active.is_some_and(|a| a != t.active) {
                     // Latency of a switch: from the state sample that triggered it (the
@@ -326,6 +339,9 @@ pub fn run(
         if safe && signals::take_reenable() {
             if consecutive == 0 {
                 safe = false;
+                if drive.faulted() {
+                    drive.fault_reset()?;
+                }
                 drive.enable()?;
                 if n_reenabled < MAX_SWITCHES {
                     reenabled[n_reenabled] = k;
@@ -343,7 +359,13 @@ pub fn run(
         progress.store(k, Ordering::Relaxed);
         if k >= next_rotation {
             let now = monotonic_ns();
-            for r in [&mut *rt, &mut *hop, &mut *lateness, &mut *switch, &mut *link] {
+            for r in [
+                &mut *rt,
+                &mut *hop,
+                &mut *lateness,
+                &mut *switch,
+                &mut *link,
+            ] {
                 r.rotate(now);
             }
             next_rotation = k + (1_000_000_000 / period).max(1);
