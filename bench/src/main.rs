@@ -16,6 +16,7 @@ mod matrix;
 mod refloop;
 mod report;
 mod sim;
+mod soak;
 mod stats;
 
 use std::path::PathBuf;
@@ -29,6 +30,9 @@ subcommands:
   loop       the three-process closed loop over placements x waits x rates, side by side
              with the iceoryx2 floor, UDP on loopback and threads (report.md, report.json,
              .hlog files and percentile plots in DIR, default target/bench/loop)
+  soak       one long real-time run with supervisor SIGKILL + restarts: RSS at start and
+             end, deadline misses, every counter (soak.md, soak.json in DIR, default
+             target/bench/soak); its own options: bench soak --help
   help       this text
 
 options:
@@ -164,6 +168,16 @@ fn main() -> ExitCode {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("bench ref-role: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
+    // `bench soak` parses its own options (--minutes, --rate, --restart-every).
+    if args.first().map(String::as_str) == Some("soak") {
+        return match soak::main(&args[1..]) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("bench soak: {e}");
                 ExitCode::FAILURE
             }
         };

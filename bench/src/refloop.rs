@@ -631,13 +631,16 @@ pub fn run_processes(
     }
     // A reference must end: three spinning processes on one core can starve a role past the
     // plant's last sample, so every role is killed 20 s after the cell's nominal end.
-    let give_up = std::time::Instant::now() + Duration::from_secs_f64(cell.ticks as f64 / cell.rate_hz + 20.0);
+    let give_up = std::time::Instant::now()
+        + Duration::from_secs_f64(cell.ticks as f64 / cell.rate_hz + 20.0);
     let mut ok = true;
     for mut c in children {
         let status = loop {
             match c.try_wait() {
                 Ok(Some(s)) => break Some(s),
-                Ok(None) if std::time::Instant::now() < give_up => std::thread::sleep(Duration::from_millis(20)),
+                Ok(None) if std::time::Instant::now() < give_up => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
                 _ => {
                     let _ = c.kill();
                     let _ = c.wait();
@@ -653,7 +656,13 @@ pub fn run_processes(
         }
     }
     // The plant's figures count; a peer killed after the plant finished does not spoil them.
-    let text = std::fs::read_to_string(&out).map_err(|e| format!("{} reference failed (ok = {ok}): {}: {e}", transport.as_str(), out.display()))?;
+    let text = std::fs::read_to_string(&out).map_err(|e| {
+        format!(
+            "{} reference failed (ok = {ok}): {}: {e}",
+            transport.as_str(),
+            out.display()
+        )
+    })?;
     let _ = std::fs::remove_file(&out);
     serde_json::from_str(&text).map_err(|e| e.to_string())
 }

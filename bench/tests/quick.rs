@@ -27,26 +27,47 @@ fn quick_loop_report_is_produced_and_complete() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "bench loop --quick failed:\n{stderr}");
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let cells = json["cells"].as_array().expect("cells");
     // The quick matrix: 1 rate x 2 placements x 2 waits.
     assert_eq!(cells.len(), 4, "{json}");
     for c in cells {
-        for key in ["round_trip", "supervisor_compute", "clock_lateness", "switch_latency", "hops"] {
+        for key in [
+            "round_trip",
+            "supervisor_compute",
+            "clock_lateness",
+            "switch_latency",
+            "hops",
+        ] {
             assert!(c.get(key).is_some(), "cell lacks {key}: {c}");
         }
         assert!(c["ticks"].as_u64().unwrap() > 0, "{c}");
-        assert!(c["round_trip"]["count"].as_u64().unwrap() > 0, "no round trip measured: {c}");
+        assert!(
+            c["round_trip"]["count"].as_u64().unwrap() > 0,
+            "no round trip measured: {c}"
+        );
         for r in ["floor", "udp", "threads"] {
             assert!(c.get(r).is_some(), "cell lacks the {r} reference: {c}");
         }
         let dir = PathBuf::from(c["run_dir"].as_str().unwrap());
-        for f in ["plant-emulator.hlog", "controller-bank.hlog", "supervisor.hlog", "summary.json"] {
+        for f in [
+            "plant-emulator.hlog",
+            "controller-bank.hlog",
+            "supervisor.hlog",
+            "summary.json",
+        ] {
             assert!(dir.join(f).is_file(), "{} missing", dir.join(f).display());
         }
     }
-    assert!(md.contains("## 1000 Hz") && md.contains("Machine:") && md.contains("**"), "{md}");
-    let plots: Vec<_> = std::fs::read_dir(out.join("plots")).unwrap().flatten().collect();
+    assert!(
+        md.contains("## 1000 Hz") && md.contains("Machine:") && md.contains("**"),
+        "{md}"
+    );
+    let plots: Vec<_> = std::fs::read_dir(out.join("plots"))
+        .unwrap()
+        .flatten()
+        .collect();
     assert_eq!(plots.len(), 8, "one SVG and one PNG per cell");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -61,6 +61,9 @@ fn default_true() -> bool {
     true
 }
 
+/// A fault of the grid: mode (None = fault-free), parameter values, onset.
+type FaultPoint = (Option<usize>, Vec<(&'static str, f64)>, f64);
+
 /// One grid point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Point {
@@ -122,11 +125,20 @@ impl Campaign {
         let m = base.plant.modes.len();
         let healthy = base.plant.healthy_mode() + 1;
         if raw.modes.is_empty() && !raw.fault_free {
-            return Err(src.error("modes", "the grid is empty: no fault case and no fault-free run"));
+            return Err(src.error(
+                "modes",
+                "the grid is empty: no fault case and no fault-free run",
+            ));
         }
         for (i, &mode) in raw.modes.iter().enumerate() {
             if mode < 1 || mode > m || mode == healthy {
-                return Err(src.error(&format!("modes[{i}]"), format!("{mode} is not a fault case (1..={} except the fault-free {healthy})", m)));
+                return Err(src.error(
+                    &format!("modes[{i}]"),
+                    format!(
+                        "{mode} is not a fault case (1..={} except the fault-free {healthy})",
+                        m
+                    ),
+                ));
             }
         }
         let no_values = match &raw.values {
@@ -134,58 +146,85 @@ impl Campaign {
             Values::List(v) => v.is_empty(),
         };
         if no_values && !raw.modes.is_empty() {
-            return Err(src.error("values", "the grid is empty: needs at least one fault value per mode"));
+            return Err(src.error(
+                "values",
+                "the grid is empty: needs at least one fault value per mode",
+            ));
         }
         if raw.onsets.is_empty() {
             return Err(src.error("onsets", "the grid is empty: give at least one onset time"));
         }
         for (i, &t) in raw.onsets.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0 && t < base.duration_s) {
-                return Err(src.error(&format!("onsets[{i}]"), format!("{t} s is outside the run [0, {}) s", base.duration_s)));
+                return Err(src.error(
+                    &format!("onsets[{i}]"),
+                    format!("{t} s is outside the run [0, {}) s", base.duration_s),
+                ));
             }
         }
         if raw.initial_states.is_empty() {
-            return Err(src.error("initial_states", "the grid is empty: give at least one initial state"));
+            return Err(src.error(
+                "initial_states",
+                "the grid is empty: give at least one initial state",
+            ));
         }
         if raw.initial_states.iter().flatten().any(|v| !v.is_finite()) {
             return Err(src.error("initial_states", "every component must be finite"));
         }
         if raw.strategies.is_empty() {
-            return Err(src.error("strategies", "the grid is empty: give at least one strategy"));
+            return Err(src.error(
+                "strategies",
+                "the grid is empty: give at least one strategy",
+            ));
         }
         let mut choices = Vec::new();
         for (i, s) in raw.strategies.iter().enumerate() {
-            choices.push(s.parse::<Choice>().map_err(|e| src.error(&format!("strategies[{i}]"), e))?);
+            choices.push(
+                s.parse::<Choice>()
+                    .map_err(|e| src.error(&format!("strategies[{i}]"), e))?,
+            );
         }
         for (i, p) in raw.policies.iter().enumerate() {
-            parse_policy(p, raw.seed, base_priors(&base).as_deref(), base.bank.len()).map_err(|(_, e)| src.error(&format!("policies[{i}]"), e))?;
+            parse_policy(p, raw.seed, base_priors(&base).as_deref(), base.bank.len())
+                .map_err(|(_, e)| src.error(&format!("policies[{i}]"), e))?;
         }
         if raw.policies.is_empty() {
             return Err(src.error("policies", "give at least one cost policy"));
         }
         let mut points = Vec::new();
-        let mut faults: Vec<(Option<usize>, Vec<(&'static str, f64)>, f64)> = Vec::new();
+        let mut faults: Vec<FaultPoint> = Vec::new();
         for (mi, &mode) in raw.modes.iter().enumerate() {
             let spec = &base.plant.modes[mode - 1];
             let n = &base.plant.nominal;
             // The parameters this mode changes, with their intervals.
-            let changed: Vec<(&'static str, [f64; 2])> = [("b", spec.b, n.b), ("k", spec.k, n.k), ("c", spec.c, n.c)]
-                .into_iter()
-                .filter(|(_, iv, nominal)| iv[0] != iv[1] || iv[0] != *nominal)
-                .map(|(name, iv, _)| (name, iv))
-                .collect();
+            let changed: Vec<(&'static str, [f64; 2])> =
+                [("b", spec.b, n.b), ("k", spec.k, n.k), ("c", spec.c, n.c)]
+                    .into_iter()
+                    .filter(|(_, iv, nominal)| iv[0] != iv[1] || iv[0] != *nominal)
+                    .map(|(name, iv, _)| (name, iv))
+                    .collect();
             let grid: Vec<Vec<(&'static str, f64)>> = match &raw.values {
                 Values::Count(count) => (0..*count)
                     .map(|v| {
-                        let frac = if *count == 1 { 0.5 } else { v as f64 / (*count - 1) as f64 };
-                        changed.iter().map(|(name, iv)| (*name, iv[0] + (iv[1] - iv[0]) * frac)).collect()
+                        let frac = if *count == 1 {
+                            0.5
+                        } else {
+                            v as f64 / (*count - 1) as f64
+                        };
+                        changed
+                            .iter()
+                            .map(|(name, iv)| (*name, iv[0] + (iv[1] - iv[0]) * frac))
+                            .collect()
                     })
                     .collect(),
                 Values::List(list) => {
                     let mut g = Vec::new();
                     for (vi, &value) in list.iter().enumerate() {
                         for (name, iv) in &changed {
-                            if !(value.is_finite() && value >= iv[0] * (1.0 - 1e-12) && value <= iv[1] * (1.0 + 1e-12)) {
+                            if !(value.is_finite()
+                                && value >= iv[0] * (1.0 - 1e-12)
+                                && value <= iv[1] * (1.0 + 1e-12))
+                            {
                                 return Err(src.error(
                                     &format!("values[{vi}]"),
                                     format!("{value} is outside mode {mode} (`{}`, modes[{mi}]): {name} in [{}, {}]", spec.name, iv[0], iv[1]),
@@ -211,14 +250,32 @@ impl Campaign {
             for x0 in &raw.initial_states {
                 group += 1;
                 for &choice in &choices {
-                    let policies: Vec<String> = if choice == Choice::StandardFi { vec!["none".into()] } else { raw.policies.clone() };
+                    let policies: Vec<String> = if choice == Choice::StandardFi {
+                        vec!["none".into()]
+                    } else {
+                        raw.policies.clone()
+                    };
                     for policy in policies {
-                        points.push(Point { index: points.len(), mode, value: value.clone(), onset_s: onset, x0: *x0, choice, policy, group });
+                        points.push(Point {
+                            index: points.len(),
+                            mode,
+                            value: value.clone(),
+                            onset_s: onset,
+                            x0: *x0,
+                            choice,
+                            policy,
+                            group,
+                        });
                     }
                 }
             }
         }
-        Ok(Campaign { name: raw.name, base, points, seed: raw.seed })
+        Ok(Campaign {
+            name: raw.name,
+            base,
+            points,
+            seed: raw.seed,
+        })
     }
 
     /// The scenario of one grid point.
@@ -228,7 +285,11 @@ impl Campaign {
         sc.fault = match p.mode {
             None => None,
             Some(mode) => {
-                let mut spec = FaultSpec { mode, onset_s: p.onset_s, ..Default::default() };
+                let mut spec = FaultSpec {
+                    mode,
+                    onset_s: p.onset_s,
+                    ..Default::default()
+                };
                 for &(name, v) in &p.value {
                     match name {
                         "b" => spec.b = Some(v),
@@ -245,14 +306,20 @@ impl Campaign {
             // same order everywhere; one per group lets Algorithms 1 and 2 start from the same
             // draws (Corollary 1 compares them on the same order).
             let seed = self.seed.wrapping_add(p.group as u64);
-            sc.supervisor.policy = parse_policy(&p.policy, seed, base_priors(&sc).as_deref(), sc.bank.len()).map_err(|(_, e)| e)?;
+            sc.supervisor.policy =
+                parse_policy(&p.policy, seed, base_priors(&sc).as_deref(), sc.bank.len())
+                    .map_err(|(_, e)| e)?;
             sc.policy_name = p.policy.clone();
         }
         Ok(sc)
     }
 
     /// Runs every point on `threads` workers; `progress(done, total)` is called as runs end.
-    pub fn run(&self, threads: usize, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<Outcome>, String> {
+    pub fn run(
+        &self,
+        threads: usize,
+        progress: &(dyn Fn(usize, usize) + Sync),
+    ) -> Result<Vec<Outcome>, String> {
         let next = AtomicUsize::new(0);
         let done = AtomicUsize::new(0);
         let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; self.points.len()]);
@@ -275,20 +342,34 @@ impl Campaign {
         if let Some(e) = error.into_inner().expect("no panics") {
             return Err(e);
         }
-        Ok(results.into_inner().expect("no panics").into_iter().flatten().collect())
+        Ok(results
+            .into_inner()
+            .expect("no panics")
+            .into_iter()
+            .flatten()
+            .collect())
     }
 
     /// One run.
     pub fn run_point(&self, p: &Point) -> Result<Outcome, String> {
         let sc = self.scenario(p)?;
-        let mut rec = Stats { dt: 1.0 / sc.rate_hz, samples: Vec::with_capacity(sc.ticks() as usize), cost: 0.0 };
+        let mut rec = Stats {
+            dt: 1.0 / sc.rate_hz,
+            samples: Vec::with_capacity(sc.ticks() as usize),
+            cost: 0.0,
+        };
         let s = sim::run(&sc, None, &mut rec);
         let expected = sc.fault.map(|f| f.mode).unwrap_or(sc.bank.healthy);
         let expected_name = &sc.bank.controllers[expected].name;
         let setting_time_s = s.switches.last().map(|w| w.time_s);
         let (t_det, t_set) = (s.detection_time_s, setting_time_s);
         let peak_during_setting = match (t_det, t_set) {
-            (Some(a), Some(b)) => rec.samples.iter().filter(|(t, _, _)| *t >= a - 1e-12 && *t <= b + 1e-12).map(|(_, x, _)| *x).fold(0.0, f64::max),
+            (Some(a), Some(b)) => rec
+                .samples
+                .iter()
+                .filter(|(t, _, _)| *t >= a - 1e-12 && *t <= b + 1e-12)
+                .map(|(_, x, _)| *x)
+                .fold(0.0, f64::max),
             _ => 0.0,
         };
         let x_at_correct = s
@@ -299,7 +380,16 @@ impl Campaign {
         Ok(Outcome {
             point: p.clone(),
             detection_time_s: s.detection_time_s,
-            switches: s.switches.iter().filter(|w| matches!(w.why.as_str(), "detected" | "dwell-expired" | "last-candidate")).count(),
+            switches: s
+                .switches
+                .iter()
+                .filter(|w| {
+                    matches!(
+                        w.why.as_str(),
+                        "detected" | "dwell-expired" | "last-candidate"
+                    )
+                })
+                .count(),
             final_controller: s.final_controller.clone(),
             correct_final: s.final_controller_matches_fault,
             setting_time_s,
@@ -357,7 +447,9 @@ pub fn write_csv(path: &Path, outcomes: &[Outcome]) -> std::io::Result<()> {
             s,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             p.index,
-            p.mode.map(|m| m.to_string()).unwrap_or_else(|| "none".into()),
+            p.mode
+                .map(|m| m.to_string())
+                .unwrap_or_else(|| "none".into()),
             value.join(" "),
             p.onset_s,
             p.x0[0],
@@ -390,7 +482,8 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
 }
 
 fn fmt(v: Option<f64>, unit: &str) -> String {
-    v.map(|x| format!("{x:.3}{unit}")).unwrap_or_else(|| "–".into())
+    v.map(|x| format!("{x:.3}{unit}"))
+        .unwrap_or_else(|| "–".into())
 }
 
 /// `summary.md`: per fault case and strategy (and policy), and the paper's claims checked.
@@ -412,13 +505,30 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
     let _ = writeln!(s, "| fault case | strategy | policy | runs | detection rate | false alarms | detection delay | setting delay | switches | correct final | peak during setting | peak after onset | cost |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // An alarm before the onset is a false alarm, not a detection.
-    let early = |o: &Outcome| o.point.mode.is_some() && o.detection_time_s.is_some_and(|t| t < o.point.onset_s - 1e-12);
-    let real = |o: &Outcome| o.detection_time_s.filter(|t| o.point.mode.is_none() || *t >= o.point.onset_s - 1e-12);
-    let mut keys: Vec<(Option<usize>, Choice, String)> = outcomes.iter().map(|o| (o.point.mode, o.point.choice, o.point.policy.clone())).collect();
-    keys.sort_by(|a, b| (a.0.unwrap_or(99), a.1 as u8, &a.2).cmp(&(b.0.unwrap_or(99), b.1 as u8, &b.2)));
+    let early = |o: &Outcome| {
+        o.point.mode.is_some()
+            && o.detection_time_s
+                .is_some_and(|t| t < o.point.onset_s - 1e-12)
+    };
+    let real = |o: &Outcome| {
+        o.detection_time_s
+            .filter(|t| o.point.mode.is_none() || *t >= o.point.onset_s - 1e-12)
+    };
+    let mut keys: Vec<(Option<usize>, Choice, String)> = outcomes
+        .iter()
+        .map(|o| (o.point.mode, o.point.choice, o.point.policy.clone()))
+        .collect();
+    keys.sort_by(|a, b| {
+        (a.0.unwrap_or(99), a.1 as u8, &a.2).cmp(&(b.0.unwrap_or(99), b.1 as u8, &b.2))
+    });
     keys.dedup();
     for (mode, choice, policy) in keys {
-        let rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.point.mode == mode && o.point.choice == choice && o.point.policy == policy).collect();
+        let rows: Vec<&Outcome> = outcomes
+            .iter()
+            .filter(|o| {
+                o.point.mode == mode && o.point.choice == choice && o.point.policy == policy
+            })
+            .collect();
         let n = rows.len() as f64;
         let detected = rows.iter().filter(|o| real(o).is_some()).count() as f64;
         let early_n = rows.iter().filter(|o| early(o)).count();
@@ -427,7 +537,14 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
             None => "fault-free".into(),
         };
         let (det_rate, false_alarms) = if mode.is_some() {
-            (format!("{:.0} %", 100.0 * detected / n), if early_n > 0 { format!("{early_n} before onset") } else { "–".to_string() })
+            (
+                format!("{:.0} %", 100.0 * detected / n),
+                if early_n > 0 {
+                    format!("{early_n} before onset")
+                } else {
+                    "–".to_string()
+                },
+            )
         } else {
             ("–".to_string(), format!("{:.0} %", 100.0 * detected / n))
         };
@@ -450,14 +567,25 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
     let mut pairs = 0;
     let mut later: Vec<(usize, usize)> = Vec::new();
     let mut larger = Vec::new();
-    let mut by_policy: std::collections::BTreeMap<String, (usize, usize, usize)> = Default::default();
-    for a2 in outcomes.iter().filter(|o| o.point.choice == Choice::Algorithm2) {
+    let mut by_policy: std::collections::BTreeMap<String, (usize, usize, usize)> =
+        Default::default();
+    for a2 in outcomes
+        .iter()
+        .filter(|o| o.point.choice == Choice::Algorithm2)
+    {
         let Some(a1) = outcomes.iter().find(|o| {
-            o.point.choice == Choice::Algorithm1 && o.point.mode == a2.point.mode && o.point.value == a2.point.value && o.point.onset_s == a2.point.onset_s && o.point.x0 == a2.point.x0 && o.point.policy == a2.point.policy
+            o.point.choice == Choice::Algorithm1
+                && o.point.mode == a2.point.mode
+                && o.point.value == a2.point.value
+                && o.point.onset_s == a2.point.onset_s
+                && o.point.x0 == a2.point.x0
+                && o.point.policy == a2.point.policy
         }) else {
             continue;
         };
-        let (Some(x1), Some(x2)) = (a1.x_at_correct, a2.x_at_correct) else { continue };
+        let (Some(x1), Some(x2)) = (a1.x_at_correct, a2.x_at_correct) else {
+            continue;
+        };
         let t_correct = |o: &Outcome| o.setting_time_s.unwrap_or(f64::INFINITY);
         pairs += 1;
         let entry = by_policy.entry(a2.point.policy.clone()).or_default();
@@ -471,15 +599,24 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
             entry.2 += 1;
         }
     }
-    let _ = writeln!(s, "\n## Corollary 1 (Algorithm 2 vs Algorithm 1 on the same grid point)\n");
+    let _ = writeln!(
+        s,
+        "\n## Corollary 1 (Algorithm 2 vs Algorithm 1 on the same grid point)\n"
+    );
     let _ = writeln!(s, "{pairs} pairs where both reached the correct controller. Algorithm 2 set its last controller later in {} of them; |x| at the instant the correct controller was applied was larger under Algorithm 2 in {}.", later.len(), larger.len());
-    let _ = writeln!(s, "\n| policy | pairs | Algorithm 2 later | Algorithm 2 larger abs(x) |\n|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "\n| policy | pairs | Algorithm 2 later | Algorithm 2 larger abs(x) |\n|---|---|---|---|"
+    );
     for (policy, (n, l, x)) in &by_policy {
         let _ = writeln!(s, "| {policy} | {n} | {l} | {x} |");
     }
     let _ = writeln!(s);
     for (i2, i1, x2, x1) in larger.iter().take(10) {
-        let _ = writeln!(s, "- run {i2} (Algorithm 2) |x| = {x2:.4} vs run {i1} (Algorithm 1) |x| = {x1:.4}");
+        let _ = writeln!(
+            s,
+            "- run {i2} (Algorithm 2) |x| = {x2:.4} vs run {i1} (Algorithm 1) |x| = {x1:.4}"
+        );
     }
     s
 }

@@ -165,7 +165,9 @@ fn main() -> ExitCode {
             cores,
             run_id,
             keep_going,
-        } => cmd_run(scenario, mode, rate, out, wait, duration, cores, run_id, keep_going),
+        } => cmd_run(
+            scenario, mode, rate, out, wait, duration, cores, run_id, keep_going,
+        ),
     };
     match result {
         Ok(code) => code,
@@ -293,9 +295,8 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
     let choice = algorithm.map(|a| a.parse::<Choice>()).transpose()?;
     let mut rows = Vec::with_capacity(scenario.ticks() as usize);
     let summary = sim::run(&scenario, choice, &mut rows);
-    let dir = out.unwrap_or_else(|| {
-        PathBuf::from(format!("runs/{}-{}", scenario.name, summary.strategy))
-    });
+    let dir = out
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", scenario.name, summary.strategy)));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     summary
         .write(&dir.join("summary.json"))
@@ -434,8 +435,10 @@ fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
         let s = sim::run(&scenario, Some(choice), &mut rows);
         let sub = dir.join(choice.as_str());
         std::fs::create_dir_all(&sub).map_err(|e| format!("{}: {e}", sub.display()))?;
-        s.write(&sub.join("summary.json")).map_err(|e| e.to_string())?;
-        summary::write_csv(&sub.join("trajectory.csv"), &rows, scenario.bank.len()).map_err(|e| e.to_string())?;
+        s.write(&sub.join("summary.json"))
+            .map_err(|e| e.to_string())?;
+        summary::write_csv(&sub.join("trajectory.csv"), &rows, scenario.bank.len())
+            .map_err(|e| e.to_string())?;
         let seq: Vec<String> = s
             .switches
             .iter()
@@ -448,29 +451,58 @@ fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
                 format!("{}{mark}@{:.3}", w.controller, w.time_s)
             })
             .collect();
-        let peak = s.max_abs_state.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ");
+        let peak = s
+            .max_abs_state
+            .iter()
+            .map(|v| format!("{v:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ");
         println!(
             "| {} | {} | {} | {} | {} | {peak} | {} |",
             choice.label(),
-            s.detection_time_s.map_or("none".into(), |t| format!("{t:.3}")),
-            if seq.is_empty() { "—".into() } else { seq.join(" → ") },
+            s.detection_time_s
+                .map_or("none".into(), |t| format!("{t:.3}")),
+            if seq.is_empty() {
+                "—".into()
+            } else {
+                seq.join(" → ")
+            },
             s.final_controller,
-            s.switches.last().map_or("—".into(), |w| format!("{:.3}", w.time_s)),
-            s.settle_time_s.map_or("never".into(), |t| format!("{t:.2}")),
+            s.switches
+                .last()
+                .map_or("—".into(), |w| format!("{:.3}", w.time_s)),
+            s.settle_time_s
+                .map_or("never".into(), |t| format!("{t:.2}")),
         );
-        runs.push(plot::Run::load(&sub).map_err(|e| e.to_string())?.with_label(choice.label()));
+        runs.push(
+            plot::Run::load(&sub)
+                .map_err(|e| e.to_string())?
+                .with_label(choice.label()),
+        );
     }
     let files = plot::all(&runs, &dir).map_err(|e| e.to_string())?;
     println!("wrote {} figure files in {}", files.len(), dir.display());
     Ok(ExitCode::SUCCESS)
 }
 
-fn cmd_campaign(spec: &Path, out: Option<PathBuf>, threads: Option<usize>) -> Result<ExitCode, String> {
+fn cmd_campaign(
+    spec: &Path,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+) -> Result<ExitCode, String> {
     let c = hil::campaign::Campaign::load(spec).map_err(|e| e.to_string())?;
-    let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
     let dir = out.unwrap_or_else(|| hil::campaign::default_out(&c));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    eprintln!("campaign {}: {} runs on {threads} threads", c.name, c.points.len());
+    eprintln!(
+        "campaign {}: {} runs on {threads} threads",
+        c.name,
+        c.points.len()
+    );
     let t0 = std::time::Instant::now();
     let last = std::sync::atomic::AtomicUsize::new(0);
     let outcomes = c.run(threads, &|done, total| {
@@ -479,7 +511,11 @@ fn cmd_campaign(spec: &Path, out: Option<PathBuf>, threads: Option<usize>) -> Re
         if done == total || done - last.load(std::sync::atomic::Ordering::Relaxed) >= step {
             last.store(done, std::sync::atomic::Ordering::Relaxed);
             let w = 40 * done / total;
-            eprint!("\r  [{}{}] {done}/{total}", "#".repeat(w), " ".repeat(40 - w));
+            eprint!(
+                "\r  [{}{}] {done}/{total}",
+                "#".repeat(w),
+                " ".repeat(40 - w)
+            );
             let _ = std::io::stderr().flush();
         }
     })?;

@@ -244,7 +244,9 @@ impl Scenario {
                 Algorithm::One => supervisor::Choice::Algorithm1,
                 Algorithm::Two => supervisor::Choice::Algorithm2,
             },
-            Some(name) => name.parse::<supervisor::Choice>().map_err(|e| src.error("supervisor.strategy", e))?,
+            Some(name) => name
+                .parse::<supervisor::Choice>()
+                .map_err(|e| src.error("supervisor.strategy", e))?,
         };
         let policy = parse_policy(&sup.policy, sup.seed, sup.priors.as_deref(), bank.len())
             .map_err(|(key, msg)| src.error(&format!("supervisor.{key}"), msg))?;
@@ -278,6 +280,13 @@ impl Scenario {
                     return Err(src.error(
                         "detector.window_s",
                         format!("must cover at least one tick, got {w} s"),
+                    ));
+                }
+                // The window's ring is allocated up front: bounded by the run itself.
+                if w > raw.duration_s.max(0.0) {
+                    return Err(src.error(
+                        "detector.window_s",
+                        format!("{w} s is longer than the run ({} s)", raw.duration_s),
                     ));
                 }
                 Reference::Sliding {
@@ -315,7 +324,10 @@ impl Scenario {
             None => None,
             Some(o) => {
                 if !o.measured.iter().any(|m| *m) {
-                    return Err(src.error("observer.measured", "at least one component must be measured"));
+                    return Err(src.error(
+                        "observer.measured",
+                        "at least one component must be measured",
+                    ));
                 }
                 if supervisor.reference != Reference::Activation {
                     return Err(src.error(
@@ -329,21 +341,43 @@ impl Scenario {
                 let mut design = o.design;
                 design.rate_hz = raw.rate_hz;
                 let noise = o.noise.unwrap_or(design.noise_bound);
-                if noise.iter().zip(design.noise_bound).any(|(n, b)| !(n.is_finite() && *n >= 0.0 && *n <= b)) {
-                    return Err(src.error("observer.noise", format!("must be within the design's noise bound {:?}", design.noise_bound)));
+                if noise
+                    .iter()
+                    .zip(design.noise_bound)
+                    .any(|(n, b)| !(n.is_finite() && *n >= 0.0 && *n <= b))
+                {
+                    return Err(src.error(
+                        "observer.noise",
+                        format!(
+                            "must be within the design's noise bound {:?}",
+                            design.noise_bound
+                        ),
+                    ));
                 }
-                supervisor::observer::Observer::new(&plant, o.measured, design).map_err(|e| src.error("observer.design", e.to_string()))?;
+                supervisor::observer::Observer::new(&plant, o.measured, design)
+                    .map_err(|e| src.error("observer.design", e.to_string()))?;
                 // Section 3.4: under possible false alarms the current mode stays in M*.
                 supervisor.keep_current = true;
-                Some(ObserverSpec { measured: o.measured, seed: o.seed, noise, design })
+                Some(ObserverSpec {
+                    measured: o.measured,
+                    seed: o.seed,
+                    noise,
+                    design,
+                })
             }
         };
-        supervisor::Strategy::new(supervisor::Choice::StandardFi, &plant, &bank, supervisor, &raw.isolation)
-            .map_err(|e| src.error("isolation", e))?;
+        supervisor::Strategy::new(
+            supervisor::Choice::StandardFi,
+            &plant,
+            &bank,
+            supervisor,
+            &raw.isolation,
+        )
+        .map_err(|e| src.error("isolation", e))?;
         Ok(Scenario {
             observer,
             choice,
-            isolation: raw.isolation.clone(),
+            isolation: raw.isolation,
             runtime,
             budget,
             name: raw.name,
@@ -388,12 +422,22 @@ impl Scenario {
     }
 
     /// The scenario's strategy, built (validated when the scenario was loaded).
-    pub fn strategy(&self, choice: Option<supervisor::Choice>, initial: Option<usize>) -> Result<supervisor::Strategy, String> {
+    pub fn strategy(
+        &self,
+        choice: Option<supervisor::Choice>,
+        initial: Option<usize>,
+    ) -> Result<supervisor::Strategy, String> {
         let mut cfg = self.supervisor;
         if let Some(i) = initial {
             cfg.initial = i;
         }
-        supervisor::Strategy::new(choice.unwrap_or(self.choice), &self.plant, &self.bank, cfg, &self.isolation)
+        supervisor::Strategy::new(
+            choice.unwrap_or(self.choice),
+            &self.plant,
+            &self.bank,
+            cfg,
+            &self.isolation,
+        )
     }
 
     /// Number of ticks the scenario runs.

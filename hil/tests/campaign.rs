@@ -20,7 +20,15 @@ fn spec(dir: &TempDir, body: &str) -> std::path::PathBuf {
 fn rows(csv: &str) -> Vec<std::collections::HashMap<String, String>> {
     let mut lines = csv.lines();
     let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines.map(|l| header.iter().cloned().zip(l.split(',').map(String::from)).collect()).collect()
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
+        .collect()
 }
 
 #[test]
@@ -32,7 +40,14 @@ fn csv_rows_equal_single_sim_runs() {
          strategies = [\"algorithm-1\", \"algorithm-2\", \"standard-fi\"]\npolicies = [\"pessimistic\", \"probability\"]\nfault_free = true\n",
     );
     let out = dir.join("out");
-    let text = ok(&hil(["campaign", s.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]));
+    let text = ok(&hil([
+        "campaign",
+        s.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--threads",
+        "2",
+    ]));
     assert!(text.contains("runs/s"), "{text}");
     let csv = read(&out.join("runs.csv"));
     let rows = rows(&csv);
@@ -45,8 +60,14 @@ fn csv_rows_equal_single_sim_runs() {
     let bank = config("bank.toml");
     for (i, r) in rows.iter().enumerate() {
         let mut sc = base
-            .replace("plant = \"../plant.toml\"", &format!("plant = {:?}", plant.to_str().unwrap()))
-            .replace("bank = \"../bank.toml\"", &format!("bank = {:?}", bank.to_str().unwrap()))
+            .replace(
+                "plant = \"../plant.toml\"",
+                &format!("plant = {:?}", plant.to_str().unwrap()),
+            )
+            .replace(
+                "bank = \"../bank.toml\"",
+                &format!("bank = {:?}", bank.to_str().unwrap()),
+            )
             .replace("duration_s = 10.0", "duration_s = 3.0");
         // The fault: drop the base's and write the row's.
         let start = sc.find("[fault]").unwrap();
@@ -55,25 +76,59 @@ fn csv_rows_equal_single_sim_runs() {
             String::new()
         } else {
             let (name, value) = r["fault_value"].split_once('=').unwrap();
-            format!("[fault]\nmode = {}\nonset_s = {}\n{name} = {value}", r["mode"], r["onset_s"])
+            format!(
+                "[fault]\nmode = {}\nonset_s = {}\n{name} = {value}",
+                r["mode"], r["onset_s"]
+            )
         };
         sc.replace_range(start..end, &fault);
         let strategy = &r["strategy"];
-        sc = sc.replace("[supervisor]\n", &format!("[supervisor]\nstrategy = \"{strategy}\"\n"));
+        sc = sc.replace(
+            "[supervisor]\n",
+            &format!("[supervisor]\nstrategy = \"{strategy}\"\n"),
+        );
         if r["policy"] != "none" {
-            sc = sc.replace("policy = \"probability\"", &format!("policy = \"{}\"", r["policy"]));
+            sc = sc.replace(
+                "policy = \"probability\"",
+                &format!("policy = \"{}\"", r["policy"]),
+            );
         }
         let p = dir.join(&format!("row{i}.toml"));
         std::fs::write(&p, &sc).unwrap();
         let simdir = dir.join(&format!("sim{i}"));
-        ok(&hil(["sim", p.to_str().unwrap(), "--out", simdir.to_str().unwrap()]));
+        ok(&hil([
+            "sim",
+            p.to_str().unwrap(),
+            "--out",
+            simdir.to_str().unwrap(),
+        ]));
         let s: Value = serde_json::from_str(&read(&simdir.join("summary.json"))).unwrap();
-        let det = s["detection_time_s"].as_f64().map(|t| t.to_string()).unwrap_or_default();
+        let det = s["detection_time_s"]
+            .as_f64()
+            .map(|t| t.to_string())
+            .unwrap_or_default();
         assert_eq!(r["detection_time_s"], det, "row {i}: {r:?}");
-        assert_eq!(r["final_controller"], s["final_controller"].as_str().unwrap(), "row {i}");
-        let switches = s["switches"].as_array().unwrap().iter().filter(|w| matches!(w["why"].as_str(), Some("detected" | "dwell-expired" | "last-candidate"))).count();
+        assert_eq!(
+            r["final_controller"],
+            s["final_controller"].as_str().unwrap(),
+            "row {i}"
+        );
+        let switches = s["switches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| {
+                matches!(
+                    w["why"].as_str(),
+                    Some("detected" | "dwell-expired" | "last-candidate")
+                )
+            })
+            .count();
         assert_eq!(r["switches"], switches.to_string(), "row {i}");
-        let settle = s["settle_time_s"].as_f64().map(|t| t.to_string()).unwrap_or_default();
+        let settle = s["settle_time_s"]
+            .as_f64()
+            .map(|t| t.to_string())
+            .unwrap_or_default();
         assert_eq!(r["settle_time_s"], settle, "row {i}");
         assert_eq!(r["strategy"], s["strategy"].as_str().unwrap(), "row {i}");
     }
@@ -93,8 +148,16 @@ fn bad_specs_are_refused_before_any_run() {
     for (body, key, words) in cases {
         let s = spec(&dir, body);
         let out = dir.join("never");
-        let err = bad_input(&hil(["campaign", s.to_str().unwrap(), "--out", out.to_str().unwrap()]));
-        assert!(err.contains(&format!("key `{key}`")) && err.contains(words), "{body}: {err}");
+        let err = bad_input(&hil([
+            "campaign",
+            s.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        assert!(
+            err.contains(&format!("key `{key}`")) && err.contains(words),
+            "{body}: {err}"
+        );
         assert!(err.contains("spec.toml:"), "names the file and line: {err}");
         assert!(!out.exists(), "nothing ran for {body}");
     }
@@ -104,9 +167,26 @@ fn bad_specs_are_refused_before_any_run() {
 fn compare_and_plot_write_nonempty_figures() {
     let dir = TempDir::new("figures");
     let out = dir.join("cmp");
-    let text = ok(&hil(["compare", config("scenarios/demo-case2-switching.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]));
-    assert!(text.contains("standard FI") && text.contains("Algorithm 2"), "{text}");
-    for f in ["fig2.png", "fig2.svg", "fig3.png", "fig3.svg", "active.png", "active.svg"] {
+    let text = ok(&hil([
+        "compare",
+        config("scenarios/demo-case2-switching.toml")
+            .to_str()
+            .unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(
+        text.contains("standard FI") && text.contains("Algorithm 2"),
+        "{text}"
+    );
+    for f in [
+        "fig2.png",
+        "fig2.svg",
+        "fig3.png",
+        "fig3.svg",
+        "active.png",
+        "active.svg",
+    ] {
         let bytes = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(bytes.len() > 1000, "{f} is {} bytes", bytes.len());
         if f.ends_with(".png") {
@@ -117,7 +197,10 @@ fn compare_and_plot_write_nonempty_figures() {
         }
     }
     let svg = read(&out.join("fig3.svg"));
-    assert!(svg.contains("Algorithm 1") && svg.contains("standard FI"), "the legend names the strategies");
+    assert!(
+        svg.contains("Algorithm 1") && svg.contains("standard FI"),
+        "the legend names the strategies"
+    );
     // hil plot on one run directory, with a label.
     let plots = dir.join("plots");
     let one = format!("{}=my run", out.join("algorithm-2").display());

@@ -16,7 +16,8 @@ use serde_json::Value;
 
 fn run_id(tag: &str) -> RunId {
     let id = format!("t-{tag}-{}", std::process::id());
-    id.parse().unwrap_or_else(|e| panic!("test run id `{id}`: {e}"))
+    id.parse()
+        .unwrap_or_else(|e| panic!("test run id `{id}`: {e}"))
 }
 
 fn path(p: &Path) -> &str {
@@ -25,7 +26,8 @@ fn path(p: &Path) -> &str {
 
 fn json(p: &Path) -> Value {
     let text = read(p);
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
 }
 
 /// A copy of a shipped scenario with absolute plant/bank paths, `duration_s` replaced and
@@ -62,19 +64,32 @@ fn free_port() -> u16 {
         .expect("a free port")
 }
 
-fn switches(summary: &Value) -> Vec<(String, String)> {
+/// (tick, controller, why) of every switch.
+fn switches(summary: &Value) -> Vec<(u64, String, String)> {
     summary["switches"]
         .as_array()
         .expect("switches")
         .iter()
-        .map(|s| (s["t"].to_string(), s["why"].to_string() + &s["to"].to_string()))
+        .map(|s| {
+            (
+                s["tick"].as_u64().expect("tick"),
+                s["controller"].to_string(),
+                s["why"].as_str().expect("why").to_string(),
+            )
+        })
         .collect()
 }
 
 /// Runs `hil run --mode lockstep` on `udp_scenario` (through `prefix`, e.g. `ip netns exec`)
 /// and `hil sim` on `sim_scenario`; asserts the same trajectory and switching sequence, and a
 /// clean link.
-fn lockstep_udp_equals_sim(tag: &str, prefix: &[&str], udp_scenario: &Path, sim_scenario: &Path) {
+fn lockstep_udp_equals_sim(
+    tag: &str,
+    prefix: &[&str],
+    udp_scenario: &Path,
+    sim_scenario: &Path,
+    must_switch: bool,
+) {
     let tmp = TempDir::new(tag);
     let (d_run, d_sim) = (tmp.join("run"), tmp.join("sim"));
     let id = run_id(tag);
@@ -96,7 +111,10 @@ fn lockstep_udp_equals_sim(tag: &str, prefix: &[&str], udp_scenario: &Path, sim_
     ok(&out);
     ok(&hil(["sim", path(sim_scenario), "--out", path(&d_sim)]));
 
-    let (t_run, t_sim) = (read(&d_run.join("trajectory.csv")), read(&d_sim.join("trajectory.csv")));
+    let (t_run, t_sim) = (
+        read(&d_run.join("trajectory.csv")),
+        read(&d_sim.join("trajectory.csv")),
+    );
     if t_run != t_sim {
         let (i, (a, b)) = t_run
             .lines()
@@ -111,9 +129,24 @@ fn lockstep_udp_equals_sim(tag: &str, prefix: &[&str], udp_scenario: &Path, sim_
             i + 1
         );
     }
-    let (s_run, s_sim) = (json(&d_run.join("summary.json")), json(&d_sim.join("summary.json")));
-    assert_eq!(switches(&s_run), switches(&s_sim), "{tag}: switching sequence");
-    assert!(!switches(&s_sim).is_empty(), "{tag}: the scenario switched nothing");
+    let (s_run, s_sim) = (
+        json(&d_run.join("summary.json")),
+        json(&d_sim.join("summary.json")),
+    );
+    assert_eq!(
+        switches(&s_run),
+        switches(&s_sim),
+        "{tag}: switching sequence"
+    );
+    if must_switch {
+        let whys: Vec<String> = switches(&s_sim).into_iter().map(|(_, _, w)| w).collect();
+        for why in ["detected", "dwell-expired", "pruned", "accepted"] {
+            assert!(
+                whys.iter().any(|w| w == why),
+                "{tag}: no `{why}` switch: {whys:?}"
+            );
+        }
+    }
 
     let ticks = s_sim["ticks"].as_u64().expect("ticks");
     let plant = &s_run["runtime"]["plant"]["counters"];
@@ -141,12 +174,24 @@ fn lockstep_udp_equals_sim(tag: &str, prefix: &[&str], udp_scenario: &Path, sim_
     assert_eq!(c["setpoints_applied"].as_u64(), Some(ticks), "{c}");
     assert_eq!(c["ticks"].as_u64(), Some(ticks), "{c}");
     assert_eq!(c["ended_by"], "end frame", "{c}");
-    for k in ["setpoints_corrupted", "setpoints_stale", "setpoints_lost", "watchdog_trips"] {
+    for k in [
+        "setpoints_corrupted",
+        "setpoints_stale",
+        "setpoints_lost",
+        "watchdog_trips",
+    ] {
         assert_eq!(c[k].as_u64(), Some(0), "{k}: {c}");
     }
     let procs = s_run["runtime"]["processes"].as_array().expect("processes");
-    assert_eq!(procs.len(), 4, "the drive emulator is one of the run's processes");
-    assert!(procs.iter().all(|p| p["ok"] == Value::Bool(true)), "{procs:?}");
+    assert_eq!(
+        procs.len(),
+        4,
+        "the drive emulator is one of the run's processes"
+    );
+    assert!(
+        procs.iter().all(|p| p["ok"] == Value::Bool(true)),
+        "{procs:?}"
+    );
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
 }
 
@@ -164,12 +209,13 @@ fn udp_loopback_lockstep_equals_sim_paper() {
     let udp = scenario_copy(
         &tmp,
         "paper-case1.toml",
-        "3.0",
+        "6.0",
         &udp_table(&format!("127.0.0.1:{port}"), "127.0.0.1:0", None),
         "udp.toml",
     );
-    let sim = scenario_copy(&tmp, "paper-case1.toml", "3.0", "", "sim.toml");
-    lockstep_udp_equals_sim("udp-lo", &[], &udp, &sim);
+    let sim = scenario_copy(&tmp, "paper-case1.toml", "6.0", "", "sim.toml");
+    // The paper's case 1 is handled by the initial controller: the sequence is "no switch".
+    lockstep_udp_equals_sim("udp-lo", &[], &udp, &sim, false);
 }
 
 /// Two network namespaces joined by a veth pair, removed on drop.
@@ -209,9 +255,27 @@ impl Netns {
         ip(&["netns", "add", &n.a])?;
         ip(&["netns", "add", &n.b])?;
         let (va, vb) = (format!("hva{pid}"), format!("hvb{pid}"));
-        ip(&["-n", &n.a, "link", "add", &va, "type", "veth", "peer", "name", &vb, "netns", &n.b])?;
-        ip(&["-n", &n.a, "addr", "add", &format!("10.77.{}.1/24", n.subnet), "dev", &va])?;
-        ip(&["-n", &n.b, "addr", "add", &format!("10.77.{}.2/24", n.subnet), "dev", &vb])?;
+        ip(&[
+            "-n", &n.a, "link", "add", &va, "type", "veth", "peer", "name", &vb, "netns", &n.b,
+        ])?;
+        ip(&[
+            "-n",
+            &n.a,
+            "addr",
+            "add",
+            &format!("10.77.{}.1/24", n.subnet),
+            "dev",
+            &va,
+        ])?;
+        ip(&[
+            "-n",
+            &n.b,
+            "addr",
+            "add",
+            &format!("10.77.{}.2/24", n.subnet),
+            "dev",
+            &vb,
+        ])?;
         for (ns, dev) in [(&n.a, &va), (&n.b, &vb)] {
             ip(&["-n", ns, "link", "set", dev, "up"])?;
             ip(&["-n", ns, "link", "set", "lo", "up"])?;
@@ -244,13 +308,13 @@ fn udp_veth_netns_lockstep_equals_sim_paper_and_switching() {
         Some(&ns.b),
     );
     let prefix = ["ip", "netns", "exec", ns.a.as_str()];
-    for (shipped, tag) in [
-        ("paper-case1.toml", "udp-veth-paper"),
-        ("demo-case2-switching.toml", "udp-veth-demo"),
+    for (shipped, tag, must_switch) in [
+        ("paper-case1.toml", "udp-veth-paper", false),
+        ("demo-case2-switching.toml", "udp-veth-demo", true),
     ] {
         let udp = scenario_copy(&tmp, shipped, "3.0", &table, &format!("{tag}-udp.toml"));
         let sim = scenario_copy(&tmp, shipped, "3.0", "", &format!("{tag}-sim.toml"));
-        lockstep_udp_equals_sim(tag, &prefix, &udp, &sim);
+        lockstep_udp_equals_sim(tag, &prefix, &udp, &sim, must_switch);
     }
     // The demo exercised the whole switching path over the wire.
     drop(ns);
@@ -267,18 +331,47 @@ fn udp_realtime_link_faults_are_reported_as_injected() {
     let id = run_id("udp-faults");
     // Realtime: the verdict may FAIL on this machine (misses are what the faults cause); the
     // run itself must complete.
-    let out = hil(["run", path(&scn), "--out", path(&dir), "--run-id", id.as_str()]);
+    let out = hil([
+        "run",
+        path(&scn),
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+    ]);
     ok(&out);
     let s = json(&dir.join("summary.json"));
     let d = &s["runtime"]["plant"]["counters"]["drive"];
     let emu = &s["runtime"]["drive_emulator"]["counters"];
     let inj = &emu["injected"];
-    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} missing in {v}"));
-    assert!(n(inj, "dropped") + n(inj, "corrupted") + n(inj, "duplicated") > 0, "{inj}");
-    assert_eq!(n(d, "frames_lost"), n(inj, "dropped"), "runtime {d}\nemulator {emu}");
-    assert_eq!(n(d, "frames_corrupted"), n(inj, "corrupted"), "runtime {d}\nemulator {emu}");
-    assert_eq!(n(d, "frames_duplicated"), n(inj, "duplicated"), "runtime {d}\nemulator {emu}");
-    assert_eq!(n(emu, "setpoints_corrupted"), n(inj, "rx_corrupted"), "{emu}");
+    let n = |v: &Value, k: &str| {
+        v[k].as_u64()
+            .unwrap_or_else(|| panic!("{k} missing in {v}"))
+    };
+    assert!(
+        n(inj, "dropped") + n(inj, "corrupted") + n(inj, "duplicated") > 0,
+        "{inj}"
+    );
+    assert_eq!(
+        n(d, "frames_lost"),
+        n(inj, "dropped"),
+        "runtime {d}\nemulator {emu}"
+    );
+    assert_eq!(
+        n(d, "frames_corrupted"),
+        n(inj, "corrupted"),
+        "runtime {d}\nemulator {emu}"
+    );
+    assert_eq!(
+        n(d, "frames_duplicated"),
+        n(inj, "duplicated"),
+        "runtime {d}\nemulator {emu}"
+    );
+    assert_eq!(
+        n(emu, "setpoints_corrupted"),
+        n(inj, "rx_corrupted"),
+        "{emu}"
+    );
     let plant = &s["runtime"]["plant"]["counters"];
     // A missed state is a miss of the tick: published + missed + skipped = ticks.
     assert_eq!(
@@ -287,5 +380,120 @@ fn udp_realtime_link_faults_are_reported_as_injected() {
         "{plant}"
     );
     assert!(n(plant, "deadline_misses") >= n(d, "states_missed"));
+    assert!(Ports::run_files(&id).is_empty());
+}
+
+#[test]
+fn bad_drive_config_is_refused_at_its_key() {
+    let tmp = TempDir::new("udp-bad");
+    for (extra, key, what) in [
+        ("[runtime.drive]\nbackend = \"udp\"\n", "runtime.drive.backend", "address"),
+        ("[runtime.drive]\nbackend = \"can\"\n", "runtime.drive.backend", "unknown drive backend"),
+        (
+            "[runtime.drive]\nbackend = \"udp\"\naddress = \"10.77.0.2\"\n",
+            "runtime.drive.address",
+            "ip:port",
+        ),
+        ("[runtime.drive]\ntorque_limit = -1.0\n", "runtime.drive.torque_limit", "positive"),
+        ("[runtime.drive]\nwatchdog_periods = 0\n", "runtime.drive.watchdog_periods", "at least"),
+        (
+            "[runtime.drive]\nbackend = \"udp\"\naddress = \"127.0.0.1:1\"\n[runtime.drive.faults]\ndrop = 1.5\n",
+            "runtime.drive.faults.drop",
+            "[0, 1]",
+        ),
+    ] {
+        let scn = scenario_copy(&tmp, "paper-case1.toml", "1.0", extra, "bad.toml");
+        let err = common::bad_input(&hil(["sim", path(&scn)]));
+        assert!(
+            err.contains(&format!("key `{key}`")) && err.contains(what) && err.contains("bad.toml:"),
+            "{extra}: {err}"
+        );
+    }
+}
+
+#[test]
+fn torque_limit_saturates_and_counts() {
+    let tmp = TempDir::new("torque-limit");
+    let scn = scenario_copy(
+        &tmp,
+        "paper-case1.toml",
+        "1.0",
+        "[runtime.drive]\ntorque_limit = 0.5\n",
+        "limited.toml",
+    );
+    let dir = tmp.join("run");
+    let id = run_id("torque-limit");
+    ok(&hil([
+        "run",
+        path(&scn),
+        "--mode",
+        "lockstep",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+    ]));
+    let s = json(&dir.join("summary.json"));
+    let c = &s["runtime"]["plant"]["counters"];
+    assert_eq!(c["torques_applied"].as_u64(), Some(1000), "{c}");
+    assert_eq!(c["torque_limit"].as_f64(), Some(0.5), "{c}");
+    let sat = c["torques_saturated"].as_u64().expect("torques_saturated");
+    assert!(sat > 0 && sat <= 1000, "{c}");
+    // The bank's torques exceeded the limit (the first states are large).
+    let traj = read(&dir.join("trajectory.csv"));
+    assert!(traj.lines().count() > 1);
+    assert!(Ports::run_files(&id).is_empty());
+}
+
+#[test]
+fn udp_realtime_link_cut_trips_the_watchdog_and_the_runtime_reports_it() {
+    let tmp = TempDir::new("udp-cut");
+    let port = free_port();
+    // The runtime's own safe state (consecutive misses) is kept out of the way: only the
+    // drive's fault may stop the torque here.
+    let table = "[runtime]\nsafe_state_after = 1000000\n\n".to_string()
+        + &udp_table(&format!("127.0.0.1:{port}"), "127.0.0.1:0", None)
+        + "watchdog_periods = 5\n\n[runtime.drive.faults]\ncut_after_tick = 500\ncut_ms = 50.0\n";
+    let scn = scenario_copy(&tmp, "paper-case1.toml", "1.5", &table, "cut.toml");
+    let dir = tmp.join("run");
+    let id = run_id("udp-cut");
+    ok(&hil([
+        "run",
+        path(&scn),
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+    ]));
+    let s = json(&dir.join("summary.json"));
+    let plant = &s["runtime"]["plant"]["counters"];
+    let d = &plant["drive"];
+    let emu = &s["runtime"]["drive_emulator"]["counters"];
+    // The drive tripped (at the cut, or earlier if this machine stalled the loop for more than
+    // 5 periods) and applied no setpoint after it.
+    let trips = emu["watchdog_trip_ticks"].as_array().expect("trip ticks");
+    assert!(!trips.is_empty(), "no watchdog trip: {emu}");
+    let trip = trips[0].as_u64().unwrap();
+    assert!(trip <= 501, "first trip at {trip}: {emu}");
+    assert!(emu["setpoints_applied"].as_u64().unwrap() <= trip, "{emu}");
+    assert_eq!(emu["power_state"], "fault", "{emu}");
+    assert!(emu["injected"]["cut"].as_u64().unwrap() > 0, "{emu}");
+    // The runtime saw the fault, went to its safe state and says so.
+    assert!(d["fault_frames"].as_u64().unwrap() > 0, "{d}");
+    assert_eq!(d["power_state"], "fault", "{d}");
+    assert_eq!(d["error_code"].as_u64(), Some(0x8130), "{d}");
+    let at = plant["drive_fault_at"].as_u64().expect("drive_fault_at");
+    assert!(
+        at >= trip,
+        "runtime saw the fault at {at}, before the trip at {trip}"
+    );
+    assert!(
+        plant["safe_state_at"].as_u64().is_some_and(|t| t <= at),
+        "{plant}"
+    );
+    assert!(
+        d["states_missed"].as_u64().unwrap() > 0,
+        "the cut cost states: {d}"
+    );
     assert!(Ports::run_files(&id).is_empty());
 }

@@ -41,7 +41,13 @@ fn every_shipped_config_file_parses() {
     let mut checked = Vec::new();
     for f in &files {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
-        let parent = f.parent().unwrap().file_name().unwrap().to_string_lossy().into_owned();
+        let parent = f
+            .parent()
+            .unwrap()
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
         let result = match (parent.as_str(), name.as_str()) {
             ("scenarios", _) => Scenario::load(f).map(|_| ()),
             ("campaigns", _) => hil::campaign::Campaign::load(f).map(|_| ()),
@@ -79,7 +85,10 @@ fn assert_at(extra: &str, key: &str, needle: &str, message: &str) {
     assert_eq!(err.line, Some(line), "{err}");
     assert!(err.message.contains(message), "`{message}` not in: {err}");
     let shown = err.to_string();
-    assert!(shown.contains(&format!(":{line}: key `{key}`: ")), "{shown}");
+    assert!(
+        shown.contains(&format!(":{line}: key `{key}`: ")),
+        "{shown}"
+    );
 }
 
 #[test]
@@ -114,10 +123,18 @@ fn priority_must_be_a_fifo_priority() {
 
 #[test]
 fn budgets_must_be_positive() {
-    for key in ["round_trip_p99_us", "supervisor_p99_us", "round_trip_max_us"] {
+    for key in [
+        "round_trip_p99_us",
+        "supervisor_p99_us",
+        "round_trip_max_us",
+    ] {
         for v in ["0.0", "-5.0", "nan", "inf"] {
             let (err, _) = scenario_err(&format!("[budget]\n{key} = {v}\n"));
-            assert_eq!(err.key.as_deref(), Some(&*format!("budget.{key}")), "{v}: {err}");
+            assert_eq!(
+                err.key.as_deref(),
+                Some(&*format!("budget.{key}")),
+                "{v}: {err}"
+            );
             assert!(err.message.contains("positive"), "{err}");
             assert!(err.line.is_some(), "{err}");
         }
@@ -167,8 +184,18 @@ fn safe_state_peer_timeout_spin_mode_and_wait() {
         "clock_spin_us = -1.0",
         ">= 0",
     );
-    assert_at("[runtime]\nmode = \"fast\"\n", "runtime.mode", "mode = \"fast\"", "fast");
-    assert_at("[runtime]\nwait = \"nap\"\n", "runtime.wait", "wait = \"nap\"", "nap");
+    assert_at(
+        "[runtime]\nmode = \"fast\"\n",
+        "runtime.mode",
+        "mode = \"fast\"",
+        "fast",
+    );
+    assert_at(
+        "[runtime]\nwait = \"nap\"\n",
+        "runtime.wait",
+        "wait = \"nap\"",
+        "nap",
+    );
 }
 
 #[test]

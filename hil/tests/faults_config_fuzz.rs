@@ -12,17 +12,13 @@ use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
 
-/// Keys whose huge values are a known, open defect (see `huge_detector_window_is_refused`):
-/// left out of the fuzzing until it is fixed, so that CI stays green on everything else.
-const KNOWN_PANICS: [&str; 1] = ["window_s"];
+/// Keys whose huge values are a known, open defect: none (the detector window, found by this
+/// fuzzer, is now bounded by the run's duration).
+const KNOWN_PANICS: [&str; 0] = [];
 
-/// Found by this fuzzer: `detector.window_s = 1e308` overflows in `Detector::new`
-/// (`window_ticks.max(1) + 1`, a panic in debug builds) and a large finite window (1e7 s at
-/// 1 kHz: 1e10 ticks, an 80 GB ring) aborts the process on allocation, instead of a located
-/// error. The fix belongs in the scenario's check of `window_s` (bounded by `duration_s`) and a
-/// saturating length in `Detector::new`; remove `#[ignore]` and `KNOWN_PANICS` then.
+/// Found by this fuzzer: `detector.window_s = 1e308` overflowed in `Detector::new` and a large
+/// finite window aborted on allocating its ring; the scenario now bounds it by `duration_s`.
 #[test]
-#[ignore = "open defect: huge detector.window_s panics instead of a located error"]
 fn huge_detector_window_is_refused() {
     let path = common::config("scenarios/bench-switching.toml");
     let text = common::read(&path).replace("window_s = 0.25", "window_s = 1e308");
@@ -40,7 +36,11 @@ enum Loader {
 fn files() -> Vec<(Loader, PathBuf, String)> {
     let mut out = Vec::new();
     let c = common::config;
-    out.push((Loader::Plant, c("plant.toml"), common::read(&c("plant.toml"))));
+    out.push((
+        Loader::Plant,
+        c("plant.toml"),
+        common::read(&c("plant.toml")),
+    ));
     out.push((Loader::Bank, c("bank.toml"), common::read(&c("bank.toml"))));
     let dir = c("scenarios");
     let mut scenarios: Vec<PathBuf> = std::fs::read_dir(&dir)
@@ -139,7 +139,10 @@ fn apply(text: &str, at: f64, e: &Edit) -> String {
         Edit::Insert(s) => {
             let l = &lines[i];
             let mid = l.len() / 2;
-            let mid = (0..=mid).rev().find(|&m| l.is_char_boundary(m)).unwrap_or(0);
+            let mid = (0..=mid)
+                .rev()
+                .find(|&m| l.is_char_boundary(m))
+                .unwrap_or(0);
             lines[i] = format!("{}{s}{}", &l[..mid], &l[mid..]);
         }
         Edit::TruncateHere => lines.truncate(i),

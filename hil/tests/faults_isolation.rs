@@ -79,12 +79,23 @@ fn shared_memory_of_a_live_run_is_private_to_its_user() {
     );
     let uid = unsafe { libc::geteuid() };
     let mut checked = 0;
+    let mut world_writable = Vec::new();
     let mut walk = files.clone();
     while let Some(f) = walk.pop() {
         let Ok(m) = std::fs::symlink_metadata(&f) else {
             continue; // gone meanwhile
         };
         assert_eq!(m.uid(), uid, "{}: owned by uid {}", f.display(), m.uid());
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        if name.ends_with(".global_mgmt") {
+            // iceoryx2 0.10 opens its global management segment (one AtomicU32, the node
+            // counter) with `enable_global_access(true)`: mode 0666 by design upstream. It
+            // carries no sample; see docs/security.md for what another user can do with it.
+            assert!(m.len() <= 64, "{}: {} bytes", f.display(), m.len());
+            world_writable.push(name);
+            checked += 1;
+            continue;
+        }
         assert_eq!(
             m.mode() & 0o022,
             0,
@@ -93,12 +104,25 @@ fn shared_memory_of_a_live_run_is_private_to_its_user() {
             m.mode() & 0o7777
         );
         if m.is_dir() {
-            walk.extend(std::fs::read_dir(&f).into_iter().flatten().flatten().map(|e| e.path()));
+            walk.extend(
+                std::fs::read_dir(&f)
+                    .into_iter()
+                    .flatten()
+                    .flatten()
+                    .map(|e| e.path()),
+            );
         }
         checked += 1;
     }
-    eprintln!("{checked} files of a live run checked: owner uid {uid}, no group/other write bit");
-    assert_eq!(unsafe { libc::kill(run.child.id() as i32, libc::SIGINT) }, 0);
+    eprintln!(
+        "{checked} files of a live run checked: owner uid {uid}, no group/other write bit \
+         except iceoryx2's node counter {world_writable:?}"
+    );
+    assert!(world_writable.len() <= 1, "{world_writable:?}");
+    assert_eq!(
+        unsafe { libc::kill(run.child.id() as i32, libc::SIGINT) },
+        0
+    );
     let status = run.wait(Duration::from_secs(20));
     assert_eq!(status.code(), Some(130), "{}", run.log());
     assert!(Ports::run_files(&id).is_empty());

@@ -24,18 +24,31 @@ fn twenty_crash_cycles_leave_no_shared_memory_behind() {
     let before = shm_entries();
     let mut leftovers = Vec::new();
     for cycle in 0..CYCLES {
-        let mut run = Launch::start(&tmp, &format!("c{cycle}"), &id, &scenario, &["--duration", "2"]);
+        let mut run = Launch::start(
+            &tmp,
+            &format!("c{cycle}"),
+            &id,
+            &scenario,
+            &["--duration", "2"],
+        );
         run.wait_running();
         let launcher = run.child.id() as i32;
         let pids = processes_of_run(&id);
-        assert_eq!(pids.len(), 4, "cycle {cycle}: launcher + 3 processes: {pids:?}");
+        assert_eq!(
+            pids.len(),
+            4,
+            "cycle {cycle}: launcher + 3 processes: {pids:?}"
+        );
         for (pid, _) in pids.iter().filter(|(p, _)| *p != launcher) {
             kill9(*pid);
         }
         kill9(launcher);
         let _ = run.wait(Duration::from_secs(10));
         let left = Ports::run_files(&id).len();
-        assert!(left > 0, "cycle {cycle}: a SIGKILLed run leaves files (precondition)");
+        assert!(
+            left > 0,
+            "cycle {cycle}: a SIGKILLed run leaves files (precondition)"
+        );
         leftovers.push(left);
         if cycle % 2 == 0 {
             let report = Ports::cleanup_run(&id).expect("cleanup of a dead run");
@@ -61,5 +74,14 @@ fn twenty_crash_cycles_leave_no_shared_memory_behind() {
     drop(last);
     let after = shm_entries();
     eprintln!("{CYCLES} crash cycles: run files left per kill {leftovers:?}; /dev/shm + iceoryx2 root entries {before} before, {after} after");
-    assert!(after <= before, "shared memory grew: {before} -> {after} entries");
+    // Other tests run in parallel and create (and remove) their own runs' files, so the global
+    // count is informative only; what this test owns must be gone.
+    assert!(Ports::run_files(&id).is_empty(), "files of {id} left behind");
+    let own: Vec<_> = ["/dev/shm", "/tmp/iceoryx2"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
+        .filter(|e| e.file_name().to_string_lossy().contains(id.as_str()))
+        .map(|e| e.path())
+        .collect();
+    assert!(own.is_empty(), "shared memory of {id} left behind: {own:?}");
 }

@@ -67,6 +67,8 @@ pub struct PlantReport {
     /// while torque is still missing is refused and counted.
     pub reenabled_at: Vec<u64>,
     pub reenable_refused: u64,
+    /// Re-enable requests while not in the safe state: ignored.
+    pub reenable_ignored: u64,
     /// Grid points the clock skipped after overruns (integrated with the held torque).
     pub clock_skipped: u64,
     /// Tick at which the drive was first seen in fault (it removed torque on its own).
@@ -336,7 +338,13 @@ pub fn run(
         };
         // Control resumes after the safe state only on an explicit re-enable, and only while
         // torque samples arrive again.
-        if safe && signals::take_reenable() {
+        // The request is taken every tick: one sent while healthy is ignored (counted), never
+        // kept pending for a later safe state.
+        let reenable = signals::take_reenable();
+        if reenable && !safe {
+            report.reenable_ignored += 1;
+        }
+        if safe && reenable {
             if consecutive == 0 {
                 safe = false;
                 if drive.faulted() {

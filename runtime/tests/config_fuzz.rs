@@ -24,7 +24,10 @@ fn shipped() -> Vec<(PathBuf, String)> {
         }
     }
     let mut out = Vec::new();
-    walk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config"), &mut out);
+    walk(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config"),
+        &mut out,
+    );
     out.sort();
     assert!(!out.is_empty());
     out
@@ -37,7 +40,10 @@ fn key_paths(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>, las
     match v {
         toml::Value::Table(t) => {
             for (k, v) in t {
-                let quoted = if k.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-') {
+                let quoted = if k
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+                {
                     k.clone()
                 } else {
                     format!("\"{k}\"")
@@ -68,7 +74,8 @@ fn key_paths(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>, las
 fn every_key_of_every_shipped_file_is_located() {
     let mut n = 0;
     for (path, text) in shipped() {
-        let value: toml::Value = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let value: toml::Value =
+            toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let src = Source {
             path: path.clone(),
             text: text.clone(),

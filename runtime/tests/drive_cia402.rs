@@ -2,9 +2,7 @@
 //! (state, command) pair either a documented no-op or rejected with the state unchanged; the
 //! controlword decoding and status words; the setpoint watchdog's count.
 
-use runtime::drive::cia402::{
-    cw, decode, Command, PowerMachine, PowerState, Watchdog,
-};
+use runtime::drive::cia402::{cw, decode, Command, PowerMachine, PowerState, Watchdog};
 
 use Command as C;
 use PowerState as S;
@@ -49,16 +47,36 @@ const TABLE: [(PowerState, Command, PowerState, u8); 16] = [
     (S::SwitchedOn, C::EnableOperation, S::OperationEnabled, 4),
     (S::OperationEnabled, C::SwitchOn, S::SwitchedOn, 5),
     (S::SwitchedOn, C::Shutdown, S::ReadyToSwitchOn, 6),
-    (S::ReadyToSwitchOn, C::DisableVoltage, S::SwitchOnDisabled, 7),
+    (
+        S::ReadyToSwitchOn,
+        C::DisableVoltage,
+        S::SwitchOnDisabled,
+        7,
+    ),
     (S::ReadyToSwitchOn, C::QuickStop, S::SwitchOnDisabled, 7),
     (S::OperationEnabled, C::Shutdown, S::ReadyToSwitchOn, 8),
-    (S::OperationEnabled, C::DisableVoltage, S::SwitchOnDisabled, 9),
+    (
+        S::OperationEnabled,
+        C::DisableVoltage,
+        S::SwitchOnDisabled,
+        9,
+    ),
     (S::SwitchedOn, C::DisableVoltage, S::SwitchOnDisabled, 10),
     (S::SwitchedOn, C::QuickStop, S::SwitchOnDisabled, 10),
     (S::OperationEnabled, C::QuickStop, S::QuickStopActive, 11),
-    (S::QuickStopActive, C::DisableVoltage, S::SwitchOnDisabled, 12),
+    (
+        S::QuickStopActive,
+        C::DisableVoltage,
+        S::SwitchOnDisabled,
+        12,
+    ),
     (S::Fault, C::FaultReset, S::SwitchOnDisabled, 15),
-    (S::QuickStopActive, C::EnableOperation, S::OperationEnabled, 16),
+    (
+        S::QuickStopActive,
+        C::EnableOperation,
+        S::OperationEnabled,
+        16,
+    ),
 ];
 
 /// Commands that keep the state (level-triggered controlword held, or nothing to reset).
@@ -160,7 +178,10 @@ fn status_words_identify_the_states() {
     for s in STATES {
         assert_eq!(PowerState::from_status_word(s.status_word()), Some(s));
         // Manufacturer bits do not change the decoded state.
-        assert_eq!(PowerState::from_status_word(s.status_word() | 0xFF00), Some(s));
+        assert_eq!(
+            PowerState::from_status_word(s.status_word() | 0xFF00),
+            Some(s)
+        );
         assert_eq!(s.torque_enabled(), s == S::OperationEnabled);
     }
     assert_eq!(S::OperationEnabled.status_word() & 0x6F, 0x27);

@@ -17,18 +17,20 @@ fn frame_strategy() -> impl Strategy<Value = Frame> {
         any::<u16>(),
         prop::array::uniform4(any::<u64>()),
     )
-        .prop_map(|(state, word, seq, tick, ts, te, mode, flags, err, bits)| Frame {
-            kind: if state { Kind::State } else { Kind::Setpoint },
-            word,
-            seq,
-            tick,
-            t_send_ns: ts,
-            t_echo_ns: te,
-            mode,
-            flags,
-            error_code: err,
-            payload: bits.map(f64::from_bits),
-        })
+        .prop_map(
+            |(state, word, seq, tick, ts, te, mode, flags, err, bits)| Frame {
+                kind: if state { Kind::State } else { Kind::Setpoint },
+                word,
+                seq,
+                tick,
+                t_send_ns: ts,
+                t_echo_ns: te,
+                mode,
+                flags,
+                error_code: err,
+                payload: bits.map(f64::from_bits),
+            },
+        )
 }
 
 fn bits(f: &Frame) -> [u64; 4] {
@@ -44,7 +46,10 @@ fn encoded(f: &Frame) -> [u8; FRAME_LEN] {
 #[test]
 fn crc32_matches_the_ieee_check_value() {
     assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
-    assert_eq!(crc32(b"The quick brown fox jumps over the lazy dog"), 0x414F_A339);
+    assert_eq!(
+        crc32(b"The quick brown fox jumps over the lazy dog"),
+        0x414F_A339
+    );
 }
 
 #[test]

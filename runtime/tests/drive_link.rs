@@ -52,7 +52,7 @@ struct Rig {
     log: Log,
 }
 
-fn rig(faults: LinkFaults, watchdog_period_ns: u64, free_run: bool) -> Rig {
+fn rig(faults: LinkFaults, watchdog_period_ns: u64) -> Rig {
     let sock = UdpSocket::bind("127.0.0.1:0").expect("bind the drive");
     let address: SocketAddr = sock.local_addr().unwrap();
     let log: Log = Arc::default();
@@ -65,7 +65,6 @@ fn rig(faults: LinkFaults, watchdog_period_ns: u64, free_run: bool) -> Rig {
     let settings = ServerSettings {
         watchdog_period_ns,
         watchdog_periods: 5,
-        free_run,
         torque_limit: f64::INFINITY,
         faults,
         // The test's own watchdog: a drive nobody talks to for 20 s ends.
@@ -75,7 +74,8 @@ fn rig(faults: LinkFaults, watchdog_period_ns: u64, free_run: bool) -> Rig {
     let s2 = stop.clone();
     let server = std::thread::spawn(move || {
         let mut srv = DriveServer::new(sock, axis, settings);
-        srv.run(&|| s2.load(Ordering::Relaxed)).expect("server runs");
+        srv.run(&|| s2.load(Ordering::Relaxed))
+            .expect("server runs");
         srv.report.clone()
     });
     let drive = UdpDrive::open(UdpSettings {
@@ -108,7 +108,11 @@ fn cycle(rig: &mut Rig, ticks: u64, deadline_ms: u64) -> (u64, u64) {
         {
             Some(x) => {
                 got += 1;
-                assert_eq!(x[2], k as f64, "state of tick {} returned for tick {k}", x[2]);
+                assert_eq!(
+                    x[2], k as f64,
+                    "state of tick {} returned for tick {k}",
+                    x[2]
+                );
                 if k > 0 {
                     let u = x[1];
                     assert!(
@@ -177,14 +181,17 @@ fn faults(f: impl FnOnce(&mut LinkFaults)) -> LinkFaults {
 
 #[test]
 fn clean_link_every_tick_on_time() {
-    let mut r = rig(LinkFaults::default(), 1_000_000_000, false);
+    let mut r = rig(LinkFaults::default(), 1_000_000_000);
     let (got, missed) = cycle(&mut r, TICKS, 2000);
     let (h, s, log) = end(r);
     assert_eq!((got, missed), (TICKS + 1, 0));
     assert_accounted(&h, TICKS + 1, got, missed);
     assert_eq!(h.frames_duplicated + h.frames_lost + h.frames_corrupted, 0);
     assert_eq!(s.setpoints_applied, TICKS);
-    assert_eq!(s.setpoints_lost + s.setpoints_corrupted + s.setpoints_stale, 0);
+    assert_eq!(
+        s.setpoints_lost + s.setpoints_corrupted + s.setpoints_stale,
+        0
+    );
     assert_eq!(s.watchdog_trips, 0);
     assert_eq!(log.len() as u64, TICKS);
     for (i, (t, u)) in log.iter().enumerate() {
@@ -195,7 +202,7 @@ fn clean_link_every_tick_on_time() {
 
 #[test]
 fn dropped_frames_are_counted_lost() {
-    let mut r = rig(faults(|f| f.drop = 0.04), 1_000_000_000, false);
+    let mut r = rig(faults(|f| f.drop = 0.04), 1_000_000_000);
     let (got, missed) = cycle(&mut r, TICKS, 100);
     let (h, s, log) = end(r);
     assert!(s.injected.dropped > 0, "the seed injected nothing");
@@ -207,7 +214,7 @@ fn dropped_frames_are_counted_lost() {
 
 #[test]
 fn corrupted_frames_are_detected_and_never_used() {
-    let mut r = rig(faults(|f| f.corrupt = 0.05), 1_000_000_000, false);
+    let mut r = rig(faults(|f| f.corrupt = 0.05), 1_000_000_000);
     let (got, missed) = cycle(&mut r, TICKS, 100);
     let (h, s, log) = end(r);
     assert!(s.injected.corrupted > 0);
@@ -219,7 +226,7 @@ fn corrupted_frames_are_detected_and_never_used() {
 
 #[test]
 fn duplicated_frames_are_counted_and_discarded() {
-    let mut r = rig(faults(|f| f.duplicate = 0.05), 1_000_000_000, false);
+    let mut r = rig(faults(|f| f.duplicate = 0.05), 1_000_000_000);
     let (got, missed) = cycle(&mut r, TICKS, 2000);
     let (h, s, _) = end(r);
     assert!(s.injected.duplicated > 0);
@@ -230,7 +237,7 @@ fn duplicated_frames_are_counted_and_discarded() {
 
 #[test]
 fn reordered_frames_are_counted_and_never_used() {
-    let mut r = rig(faults(|f| f.reorder = 0.04), 1_000_000_000, false);
+    let mut r = rig(faults(|f| f.reorder = 0.04), 1_000_000_000);
     let (got, missed) = cycle(&mut r, TICKS, 100);
     let (h, s, log) = end(r);
     assert!(s.injected.reordered > 0);
@@ -256,7 +263,6 @@ fn delayed_frames_never_apply_stale_states() {
             f.delay_ns = 30_000_000;
         }),
         1_000_000_000,
-        false,
     );
     let (got, missed) = cycle(&mut r, TICKS, 10);
     let (h, s, log) = end(r);
@@ -278,11 +284,13 @@ fn corrupted_and_dropped_setpoints_are_never_applied() {
             f.rx_drop = 0.03;
         }),
         1_000_000_000,
-        false,
     );
     let (got, missed) = cycle(&mut r, TICKS, 100);
     let (h, s, log) = end(r);
-    assert!(s.injected.rx_corrupted > 0 && s.injected.rx_dropped > 0, "{s:#?}");
+    assert!(
+        s.injected.rx_corrupted > 0 && s.injected.rx_dropped > 0,
+        "{s:#?}"
+    );
     assert_eq!(s.setpoints_corrupted, s.injected.rx_corrupted, "{s:#?}");
     // Each lost setpoint leaves a tick the drive integrated with the held torque.
     assert_eq!(
@@ -307,7 +315,6 @@ fn watchdog_removes_torque_when_the_link_is_cut() {
             f.cut_ns = 60_000_000;
         }),
         1_000_000,
-        true,
     );
     r.drive.enable().expect("enable");
     let mut k = 0u64;
@@ -315,7 +322,10 @@ fn watchdog_removes_torque_when_the_link_is_cut() {
     let mut saw_fault_at = None;
     // Bounded: at most 200 ticks of at most 5 ms.
     while k < 200 {
-        let x = r.drive.read_state(k, monotonic_ns() + 5_000_000).expect("read");
+        let x = r
+            .drive
+            .read_state(k, monotonic_ns() + 5_000_000)
+            .expect("read");
         if x.is_some() {
             held = torque(k);
         }
@@ -334,19 +344,28 @@ fn watchdog_removes_torque_when_the_link_is_cut() {
     // Leave the fault and power up again (transitions 15, 2, 3, 4).
     r.drive.fault_reset().expect("fault reset");
     r.drive.enable().expect("re-enable");
-    assert_eq!(r.drive.health().power_state, Some(PowerState::OperationEnabled));
+    assert_eq!(
+        r.drive.health().power_state,
+        Some(PowerState::OperationEnabled)
+    );
     r.drive.finish().expect("finish");
     let (_, s, log) = end(r);
     assert_eq!(s.watchdog_trips, 1, "{s:#?}");
     assert_eq!(s.last_setpoint_before_trip, vec![20], "{s:#?}");
     let trip_tick = s.watchdog_trip_ticks[0];
-    assert_eq!(trip_tick, 21, "nothing integrated between the last setpoint and the trip");
-    // From the trip on, the drive applied zero torque (free run and every setpoint after the
-    // link came back) until the re-enable.
+    assert_eq!(
+        trip_tick, 21,
+        "nothing integrated between the last setpoint and the trip"
+    );
+    // From the trip on, the drive applied zero torque (the periods of the cut, integrated when
+    // setpoints came back, and every setpoint after) until the re-enable.
     let after: Vec<&(u64, f64)> = log.iter().filter(|(t, _)| *t >= trip_tick).collect();
-    assert!(!after.is_empty() && s.free_run_periods > 0, "{s:#?}");
+    assert!(!after.is_empty() && s.setpoints_not_enabled > 0, "{s:#?}");
     for (t, u) in after {
-        assert_eq!(*u, 0.0, "torque {u} applied at tick {t} after the watchdog tripped");
+        assert_eq!(
+            *u, 0.0,
+            "torque {u} applied at tick {t} after the watchdog tripped"
+        );
     }
     assert!(seen > 20);
 }

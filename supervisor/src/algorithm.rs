@@ -317,7 +317,10 @@ impl Supervisor {
 
     /// The controller's activation tick and the ticks since, for a margin that depends on them.
     pub fn activation(&self) -> (u64, u64) {
-        (self.activated_at, self.tick.saturating_sub(self.activated_at))
+        (
+            self.activated_at,
+            self.tick.saturating_sub(self.activated_at),
+        )
     }
 
     /// `V_i(x_k)` of every controller at the last tick.
@@ -429,7 +432,11 @@ impl Supervisor {
             self.detector.restart(self.v[self.active]);
             return self.decision();
         }
-        let alarm = self.detector.check_with_margin(self.v[self.active], &self.certs[self.active], self.margin);
+        let alarm = self.detector.check_with_margin(
+            self.v[self.active],
+            &self.certs[self.active],
+            self.margin,
+        );
         match self.phase {
             Phase::Monitoring => {
                 if let Some(a) = alarm {

@@ -46,7 +46,7 @@ impl Detector {
     pub fn new(reference: Reference, dt: f64) -> Detector {
         let len = match reference {
             Reference::Activation => 1,
-            Reference::Sliding { window_ticks } => window_ticks.max(1) + 1,
+            Reference::Sliding { window_ticks } => window_ticks.max(1).saturating_add(1),
         };
         Detector {
             reference,

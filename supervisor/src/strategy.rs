@@ -64,22 +64,36 @@ impl std::str::FromStr for Choice {
 /// A running strategy.
 #[derive(Debug, Clone)]
 pub enum Strategy {
-    Switching(Supervisor),
+    Switching(Box<Supervisor>),
     Isolation(Box<IsolationSupervisor>),
 }
 
 impl Strategy {
     /// Builds `choice`; `cfg` carries the rate, the initial controller and the policy (the
     /// algorithm field is overridden by `choice`), `isolation` the baseline's bounds.
-    pub fn new(choice: Choice, plant: &PlantConfig, bank: &Bank, cfg: SupervisorConfig, isolation: &IsolationConfig) -> Result<Strategy, String> {
+    pub fn new(
+        choice: Choice,
+        plant: &PlantConfig,
+        bank: &Bank,
+        cfg: SupervisorConfig,
+        isolation: &IsolationConfig,
+    ) -> Result<Strategy, String> {
         match choice {
             Choice::Algorithm1 | Choice::Algorithm2 => {
-                let algorithm = if choice == Choice::Algorithm1 { Algorithm::One } else { Algorithm::Two };
-                Supervisor::new(bank, SupervisorConfig { algorithm, ..cfg }).map(Strategy::Switching).map_err(|e| e.to_string())
+                let algorithm = if choice == Choice::Algorithm1 {
+                    Algorithm::One
+                } else {
+                    Algorithm::Two
+                };
+                Supervisor::new(bank, SupervisorConfig { algorithm, ..cfg })
+                    .map(|s| Strategy::Switching(Box::new(s)))
+                    .map_err(|e| e.to_string())
             }
-            Choice::StandardFi => IsolationSupervisor::new(plant, bank, isolation.clone(), cfg.rate_hz)
-                .map(|s| Strategy::Isolation(Box::new(s)))
-                .map_err(|e| e.to_string()),
+            Choice::StandardFi => {
+                IsolationSupervisor::new(plant, bank, *isolation, cfg.rate_hz)
+                    .map(|s| Strategy::Isolation(Box::new(s)))
+                    .map_err(|e| e.to_string())
+            }
         }
     }
 

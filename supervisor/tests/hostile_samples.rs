@@ -78,9 +78,7 @@ impl Drop for TestRun {
 
 fn recorders(path: &Path, streams: [&str; 3]) -> (HlogWriter, [Recorder; 3]) {
     let (w, r) = HlogWriter::start(path, &streams, monotonic_ns()).expect("hlog");
-    let r: [Recorder; 3] = r
-        .try_into()
-        .unwrap_or_else(|_| panic!("three recorders"));
+    let r: [Recorder; 3] = r.try_into().unwrap_or_else(|_| panic!("three recorders"));
     (w, r)
 }
 
@@ -236,8 +234,10 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
     // Two torque subscribers: the bank waits for the plant's and the supervisor's.
     let mut torques: Subscriber<TorqueSample> = ports.subscriber(Topic::Torque).unwrap();
     let _second: Subscriber<TorqueSample> = ports.subscriber(Topic::Torque).unwrap();
-    until("the bank subscribes", || {
-        (states.subscriber_count() >= 1).then_some(())
+    // The bank's last port is its torque publisher: once it exists, its state and command
+    // subscribers do too (a command sent before would be lost: no history).
+    until("the bank connects", || {
+        (states.subscriber_count() >= 1 && torques.publisher_count() >= 1).then_some(())
     });
 
     let (script, want) = script();
@@ -273,7 +273,9 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
             })
             .unwrap();
         let t = until("the torque of a good tick", || {
-            torques.wait(&Wait::Yield, Some(monotonic_ns() + 1_000_000)).unwrap()
+            torques
+                .wait(&Wait::Yield, Some(monotonic_ns() + 1_000_000))
+                .unwrap()
         });
         assert_eq!(t.seq, s.seq, "torques answer the good ticks in order");
         answered.push(t);
@@ -286,7 +288,11 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
 
     // Nothing published for a hostile tick, nothing non-finite, nothing extra.
     assert!(torques.try_recv().unwrap().is_none(), "an extra torque");
-    let good: Vec<u64> = script.iter().filter(|(_, g)| *g).map(|(s, _)| s.seq).collect();
+    let good: Vec<u64> = script
+        .iter()
+        .filter(|(_, g)| *g)
+        .map(|(s, _)| s.seq)
+        .collect();
     assert_eq!(answered.iter().map(|t| t.seq).collect::<Vec<_>>(), good);
     for t in &answered {
         assert!(t.torque.is_finite(), "tick {}: torque {}", t.seq, t.torque);
@@ -296,8 +302,14 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
         assert_eq!(t.torque, t.candidates[t.active as usize]);
     }
     // The unknown controller: rejected, the last active one kept and flagged stale.
-    let t13 = answered.iter().find(|t| t.seq == 13).expect("tick 13 is good");
-    let t12 = answered.iter().find(|t| t.seq == 12).expect("tick 12 is good");
+    let t13 = answered
+        .iter()
+        .find(|t| t.seq == 13)
+        .expect("tick 13 is good");
+    let t12 = answered
+        .iter()
+        .find(|t| t.seq == 12)
+        .expect("tick 12 is good");
     assert_eq!(t13.active, t12.active);
     assert_ne!(t13.flags & FLAG_STALE_COMMAND, 0);
 
@@ -382,7 +394,9 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
             continue;
         }
         let c = until("the command of a tick", || {
-            commands.wait(&Wait::Yield, Some(monotonic_ns() + 1_000_000)).unwrap()
+            commands
+                .wait(&Wait::Yield, Some(monotonic_ns() + 1_000_000))
+                .unwrap()
         });
         assert_eq!(c.seq, s.seq, "commands answer the ticks in order");
         commanded.push(c.seq);
@@ -399,10 +413,17 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
             })
             .unwrap();
     }
-    let mut last = state(script.last().unwrap().0.seq + 1, monotonic_ns() + 1_000_000_000, [0.0; 4]);
+    let mut last = state(
+        script.last().unwrap().0.seq + 1,
+        monotonic_ns() + 1_000_000_000,
+        [0.0; 4],
+    );
     last.flags = FLAG_LAST;
     states.send(&last).unwrap();
-    let report = worker.join().expect("supervisor thread").expect("supervisor run");
+    let report = worker
+        .join()
+        .expect("supervisor thread")
+        .expect("supervisor run");
     assert!(commands.try_recv().unwrap().is_none(), "an extra command");
 
     assert_eq!(report.rejections, want, "{report:#?}");
@@ -416,7 +437,12 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     assert_eq!(ticks, (0..=last_tick).collect::<Vec<_>>());
     assert_eq!(report.ticks_filled, 4);
     for r in &rows {
-        assert!(r.x.iter().all(|v| v.is_finite()), "tick {}: {:?}", r.tick, r.x);
+        assert!(
+            r.x.iter().all(|v| v.is_finite()),
+            "tick {}: {:?}",
+            r.tick,
+            r.x
+        );
     }
     assert_eq!(report.commands_published, commanded.len() as u64);
     drop((states, torques, commands, ports));

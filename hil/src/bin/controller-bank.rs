@@ -27,8 +27,7 @@ fn main() -> ExitCode {
             supervisor::process::guard::Guards::for_timing(&setup.timing),
             &ports,
             &mut recorders,
-        )
-        ;
+        );
         drop(ports);
         match result {
             Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),

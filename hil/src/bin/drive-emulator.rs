@@ -80,7 +80,6 @@ fn main() -> ExitCode {
         let settings = ServerSettings {
             watchdog_period_ns: ds.watchdog_period_ns(&timing),
             watchdog_periods: ds.watchdog_periods,
-            free_run: timing.mode == Mode::Realtime,
             torque_limit: ds.torque_limit.unwrap_or(f64::INFINITY),
             faults: ds.faults,
             idle_exit_ns: 30_000_000_000,

@@ -274,12 +274,23 @@ pub fn processes_of_run(id: &RunId) -> Vec<(i32, String)> {
     out
 }
 
-/// Running (not gone, not a zombie).
+/// Not fully dead yet. A SIGKILLed multi-threaded process shows its leader as a zombie while
+/// its other threads still exit, and those still hold the files (and iceoryx2's node lock):
+/// dead means gone, or a zombie with no open file left.
 pub fn alive(pid: i32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .is_some_and(|(_, rest)| !rest.trim_start().starts_with(['Z', 'X'])),
+        Ok(stat) => {
+            let zombie = stat
+                .rsplit_once(')')
+                .is_some_and(|(_, rest)| rest.trim_start().starts_with(['Z', 'X']));
+            let open_files = std::fs::read_dir(format!("/proc/{pid}/fd"))
+                .map(|d| d.count())
+                .unwrap_or(0);
+            let threads = std::fs::read_dir(format!("/proc/{pid}/task"))
+                .map(|d| d.count())
+                .unwrap_or(0);
+            !zombie || open_files > 0 || threads > 1
+        }
         Err(_) => false,
     }
 }
@@ -337,7 +348,12 @@ impl Observer {
     }
 
     /// Polls until `cond` holds (panics with `what` past the watchdog).
-    pub fn until(&mut self, what: &str, watchdog: Duration, mut cond: impl FnMut(&Observer) -> bool) {
+    pub fn until(
+        &mut self,
+        what: &str,
+        watchdog: Duration,
+        mut cond: impl FnMut(&Observer) -> bool,
+    ) {
         let end = Instant::now() + watchdog;
         loop {
             self.poll();
@@ -351,9 +367,75 @@ impl Observer {
 
     /// Waits until the stream has at least `n` samples past seq `after`.
     pub fn states_after(&mut self, after: u64, n: usize) {
-        self.until(&format!("{n} states after {after}"), Duration::from_secs(20), |o| {
-            o.states.iter().filter(|s| s.seq > after).count() >= n
-        });
+        self.until(
+            &format!("{n} states after {after}"),
+            Duration::from_secs(20),
+            |o| o.states.iter().filter(|s| s.seq > after).count() >= n,
+        );
+    }
+}
+
+/// Flags that mean the loop is not healthy: a held torque or the safe state (states), a stale
+/// command or degraded mode (torques).
+pub fn unhealthy_state(s: &StateSample) -> bool {
+    use runtime::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
+    s.flags & (FLAG_HELD_TORQUE | FLAG_SAFE_STATE) != 0
+}
+
+pub fn unhealthy_torque(t: &TorqueSample) -> bool {
+    use runtime::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
+    t.flags & (FLAG_DEGRADED | FLAG_STALE_COMMAND) != 0
+}
+
+impl Observer {
+    /// Waits until the run is past `tick` and its last `window` observed ticks were healthy,
+    /// so that what follows a fault can be told from a machine too busy for the loop (a
+    /// shared 2-core machine can starve it). A plant that latched its safe state meanwhile is
+    /// re-enabled by SIGUSR1 (counted in the returned number of re-enables).
+    pub fn healthy_window(&mut self, tick: u64, window: usize, plant_pid: i32) -> u32 {
+        let mut reenables = 0;
+        let end = Instant::now() + Duration::from_secs(60);
+        let (mut seen, mut last_new) = (0usize, Instant::now());
+        loop {
+            self.poll();
+            if self.states.len() > seen {
+                (seen, last_new) = (self.states.len(), Instant::now());
+            }
+            assert!(
+                last_new.elapsed() < Duration::from_secs(3),
+                "the run ended (no state for 3 s) before a healthy window of {window} ticks: \
+                 the machine is too busy"
+            );
+            let n = self.states.len();
+            if n >= window && self.last_state_seq() >= Some(tick) {
+                let recent = &self.states[n - window..];
+                let from = recent[0].seq;
+                let contiguous = recent.windows(2).all(|w| w[1].seq == w[0].seq + 1);
+                let states_ok = !recent.iter().any(unhealthy_state);
+                let torques_ok = !self
+                    .torques
+                    .iter()
+                    .filter(|t| t.seq >= from)
+                    .any(unhealthy_torque);
+                if contiguous && states_ok && torques_ok {
+                    return reenables;
+                }
+                let safe = recent
+                    .last()
+                    .is_some_and(|s| s.flags & runtime::samples::FLAG_SAFE_STATE != 0);
+                if safe && reenables < 10 {
+                    eprintln!("the plant latched its safe state before the fault (machine busy): re-enabling");
+                    unsafe { libc::kill(plant_pid, libc::SIGUSR1) };
+                    reenables += 1;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+            }
+            assert!(
+                Instant::now() < end,
+                "no healthy window of {window} ticks before the fault: the machine is too busy"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 }
 

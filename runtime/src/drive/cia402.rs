@@ -91,7 +91,9 @@ impl PowerState {
             PowerState::NotReadyToSwitchOn => 0,
             PowerState::SwitchOnDisabled => SWITCH_ON_DISABLED,
             PowerState::ReadyToSwitchOn => QUICK_STOP | READY_TO_SWITCH_ON,
-            PowerState::SwitchedOn => QUICK_STOP | VOLTAGE_ENABLED | READY_TO_SWITCH_ON | SWITCHED_ON,
+            PowerState::SwitchedOn => {
+                QUICK_STOP | VOLTAGE_ENABLED | READY_TO_SWITCH_ON | SWITCHED_ON
+            }
             PowerState::OperationEnabled => {
                 QUICK_STOP | VOLTAGE_ENABLED | READY_TO_SWITCH_ON | SWITCHED_ON | OPERATION_ENABLED
             }
@@ -119,8 +121,7 @@ impl PowerState {
             PowerState::Fault,
         ];
         let core = w & 0x006F;
-        all.into_iter()
-            .find(|s| s.status_word() & 0x006F == core)
+        all.into_iter().find(|s| s.status_word() & 0x006F == core)
     }
 
     /// Whether the drive applies torque in this state.
@@ -138,7 +139,11 @@ pub struct Illegal {
 
 impl std::fmt::Display for Illegal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "command {:?} is illegal in state {:?}", self.command, self.state)
+        write!(
+            f,
+            "command {:?} is illegal in state {:?}",
+            self.command, self.state
+        )
     }
 }
 
@@ -218,7 +223,10 @@ impl PowerMachine {
     /// then 14 to "fault" once the reaction completed, which here is at once. Returns whether
     /// the drive was not already in fault.
     pub fn fault(&mut self) -> bool {
-        if matches!(self.state, PowerState::Fault | PowerState::FaultReactionActive) {
+        if matches!(
+            self.state,
+            PowerState::Fault | PowerState::FaultReactionActive
+        ) {
             return false;
         }
         self.state = PowerState::FaultReactionActive; // 13

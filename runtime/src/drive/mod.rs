@@ -29,7 +29,10 @@ pub enum DriveError {
     /// The drive did not reach the requested power state.
     Power(String),
     /// Lockstep: no state for the tick before the timeout.
-    Timeout { tick: u64, waited_ms: u64 },
+    Timeout {
+        tick: u64,
+        waited_ms: u64,
+    },
 }
 
 impl std::fmt::Display for DriveError {
@@ -106,6 +109,11 @@ pub trait Drive {
     fn write_torque(&mut self, k: u64, torque: f64) -> Result<(), DriveError>;
     /// Counters and the last reported power state.
     fn health(&self) -> DriveHealth;
+    /// The drive reported a fault (e.g. its watchdog tripped): it applies no torque until
+    /// `fault_reset` and `enable`.
+    fn faulted(&self) -> bool {
+        false
+    }
     /// The link round trip of the last state frame received [ns], once (then `None`).
     fn take_round_trip_ns(&mut self) -> Option<u64> {
         None

@@ -8,7 +8,9 @@
 //! arrives; stale setpoints (an older tick) are never applied. When no valid setpoint arrives
 //! for `watchdog_periods` watchdog periods while operation is enabled, the watchdog trips: the
 //! drive goes to fault (CiA 402 transitions 13, 14) and applies zero torque until a fault reset
-//! and a new enable; with `free_run` the physics then goes on by wall time with zero torque.
+//! and a new enable. The periods of a cut are integrated (with zero torque once tripped) when
+//! setpoints come back, so the drive's time stays the master's tick time and the master keeps
+//! receiving cyclic state frames (with the fault in the status word) after the cut.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
@@ -51,7 +53,14 @@ pub struct LinkFaults {
 
 impl LinkFaults {
     pub fn any(&self) -> bool {
-        self.drop + self.delay + self.duplicate + self.reorder + self.corrupt + self.rx_drop + self.rx_corrupt > 0.0
+        self.drop
+            + self.delay
+            + self.duplicate
+            + self.reorder
+            + self.corrupt
+            + self.rx_drop
+            + self.rx_corrupt
+            > 0.0
             || self.cut_after_tick.is_some()
     }
 }
@@ -62,8 +71,6 @@ pub struct ServerSettings {
     /// The watchdog's period [ns] (the control period in realtime; longer in lockstep).
     pub watchdog_period_ns: u64,
     pub watchdog_periods: u32,
-    /// After a watchdog trip, integrate zero torque per watchdog period (wall time).
-    pub free_run: bool,
     /// Setpoints beyond +-limit are saturated (counted).
     pub torque_limit: f64,
     pub faults: LinkFaults,
@@ -110,8 +117,6 @@ pub struct ServerReport {
     /// The drive's tick at each trip, and the last tick a valid setpoint was applied before it.
     pub watchdog_trip_ticks: Vec<u64>,
     pub last_setpoint_before_trip: Vec<u64>,
-    /// Periods integrated by wall time with zero torque after a trip.
-    pub free_run_periods: u64,
     /// The drive re-based its tick on the master's after a re-enable.
     pub rebased: u64,
     /// The drive's tick at the end (periods integrated).
@@ -240,7 +245,9 @@ impl<A: Axis> DriveServer<A> {
             t_echo_ns,
             mode,
             flags: 0,
-            error_code: if self.machine.state() == PowerState::Fault && self.report.watchdog_trips > 0 {
+            error_code: if self.machine.state() == PowerState::Fault
+                && self.report.watchdog_trips > 0
+            {
                 cia402::ERROR_WATCHDOG
             } else {
                 0
@@ -349,14 +356,11 @@ impl<A: Axis> DriveServer<A> {
         while self.periods_counted < elapsed {
             self.periods_counted += 1;
             // Armed from the first cyclic setpoint of an enabled period on.
-            if self.machine.state().torque_enabled() && self.was_enabled {
-                if self.watchdog.period_elapsed() {
-                    self.trip();
-                }
-            } else if self.settings.free_run && self.report.watchdog_trips > 0 {
-                // The physics goes on with the torque removed.
-                self.integrate(0.0);
-                self.report.free_run_periods += 1;
+            if self.machine.state().torque_enabled()
+                && self.was_enabled
+                && self.watchdog.period_elapsed()
+            {
+                self.trip();
             }
         }
     }
@@ -385,7 +389,8 @@ impl<A: Axis> DriveServer<A> {
                 wake = wake.min(self.delayed[i].0);
             }
             let wait = wake.saturating_sub(now).max(10_000);
-            self.sock.set_read_timeout(Some(Duration::from_nanos(wait)))?;
+            self.sock
+                .set_read_timeout(Some(Duration::from_nanos(wait)))?;
             let (n, from) = match self.sock.recv_from(&mut buf) {
                 Ok(r) => r,
                 Err(e)

@@ -7,7 +7,8 @@
 //! quick stop or a re-enable during the run takes effect with the next setpoint frame.
 
 use std::io::ErrorKind;
-use std::net::{SocketAddr, UdpSocket};
+use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6, UdpSocket};
+use std::os::fd::AsRawFd;
 use std::time::Duration;
 
 use super::cia402::{cw, sw, PowerState};
@@ -51,6 +52,19 @@ impl UdpDrive {
     /// Binds the local socket; nothing is sent until [`Drive::enable`].
     pub fn open(settings: UdpSettings) -> Result<UdpDrive, DriveError> {
         let sock = UdpSocket::bind(settings.local)?;
+        // Kernel receive timestamps: the round trip ends when the frame arrived, not when the
+        // cycle got to read it. Without them the round trip is measured at the read.
+        let on: libc::c_int = 1;
+        // SAFETY: a valid fd and a c_int option value of the right size.
+        unsafe {
+            libc::setsockopt(
+                sock.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_TIMESTAMPNS,
+                (&on as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            );
+        }
         Ok(UdpDrive {
             sock,
             settings,
@@ -75,7 +89,14 @@ impl UdpDrive {
         self.sock.local_addr()
     }
 
-    fn send(&mut self, tick: u64, controlword: u16, mode: u8, torque: f64, flags: u8) -> Result<(), DriveError> {
+    fn send(
+        &mut self,
+        tick: u64,
+        controlword: u16,
+        mode: u8,
+        torque: f64,
+        flags: u8,
+    ) -> Result<(), DriveError> {
         let mut f = Frame::setpoint(self.tx_seq, tick, controlword, mode, torque);
         f.flags = flags;
         f.t_send_ns = monotonic_ns();
@@ -106,7 +127,7 @@ impl UdpDrive {
                 self.sock.set_read_timeout(Some(wait))?;
                 self.timeout_set = Some(wait);
             }
-            let (n, from) = match self.sock.recv_from(&mut buf) {
+            let (n, from, t_arrival) = match recv_stamped(&self.sock, &mut buf) {
                 Ok(r) => r,
                 Err(e)
                     if matches!(
@@ -148,7 +169,8 @@ impl UdpDrive {
                 self.health.first_fault_tick.get_or_insert(frame.tick);
             }
             if frame.t_echo_ns != 0 {
-                self.rtt = Some(monotonic_ns().saturating_sub(frame.t_echo_ns));
+                let t = t_arrival.unwrap_or_else(monotonic_ns);
+                self.rtt = Some(t.saturating_sub(frame.t_echo_ns));
             }
             return Ok(Some(frame));
         }
@@ -239,12 +261,14 @@ impl Drive for UdpDrive {
                     Ok(cw::SHUTDOWN)
                 }
                 Some(PowerState::ReadyToSwitchOn) => Ok(cw::SWITCH_ON),
-                Some(PowerState::SwitchedOn | PowerState::QuickStopActive | PowerState::OperationEnabled) => {
-                    Ok(cw::ENABLE_OPERATION)
-                }
-                Some(s @ (PowerState::Fault | PowerState::FaultReactionActive)) => {
-                    Err(format!("enable: the drive is in {s:?}: a fault reset must come first"))
-                }
+                Some(
+                    PowerState::SwitchedOn
+                    | PowerState::QuickStopActive
+                    | PowerState::OperationEnabled,
+                ) => Ok(cw::ENABLE_OPERATION),
+                Some(s @ (PowerState::Fault | PowerState::FaultReactionActive)) => Err(format!(
+                    "enable: the drive is in {s:?}: a fault reset must come first"
+                )),
             },
             |s| s == Some(PowerState::OperationEnabled),
         )
@@ -267,7 +291,11 @@ impl Drive for UdpDrive {
             move |_| {
                 // A rising edge of bit 7 each try: low, then high.
                 edge = !edge;
-                Ok(if edge { cw::DISABLE_VOLTAGE } else { cw::FAULT_RESET })
+                Ok(if edge {
+                    cw::DISABLE_VOLTAGE
+                } else {
+                    cw::FAULT_RESET
+                })
             },
             |s| matches!(s, Some(PowerState::SwitchOnDisabled)),
         )
@@ -315,6 +343,13 @@ impl Drive for UdpDrive {
         h
     }
 
+    fn faulted(&self) -> bool {
+        matches!(
+            self.health.power_state,
+            Some(PowerState::Fault | PowerState::FaultReactionActive)
+        )
+    }
+
     fn take_round_trip_ns(&mut self) -> Option<u64> {
         self.rtt.take()
     }
@@ -328,5 +363,68 @@ impl Drive for UdpDrive {
             |_| Ok(cw::DISABLE_VOLTAGE),
             |s| s.is_some(),
         )
+    }
+}
+
+/// `recvmsg` with the kernel's receive timestamp (SO_TIMESTAMPNS, CLOCK_REALTIME) converted to
+/// CLOCK_MONOTONIC. No allocation.
+fn recv_stamped(
+    sock: &UdpSocket,
+    buf: &mut [u8],
+) -> std::io::Result<(usize, SocketAddr, Option<u64>)> {
+    // SAFETY: plain C structs zero-initialized; recvmsg writes within the lengths given.
+    unsafe {
+        let mut addr: libc::sockaddr_storage = std::mem::zeroed();
+        let mut iov = libc::iovec {
+            iov_base: buf.as_mut_ptr().cast(),
+            iov_len: buf.len(),
+        };
+        let mut control = [0u64; 8];
+        let mut msg: libc::msghdr = std::mem::zeroed();
+        msg.msg_name = (&mut addr as *mut libc::sockaddr_storage).cast();
+        msg.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&control) as _;
+        let n = libc::recvmsg(sock.as_raw_fd(), &mut msg, 0);
+        if n < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let mut stamp = None;
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts: libc::timespec = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast());
+                let real = ts.tv_sec as i128 * 1_000_000_000 + ts.tv_nsec as i128;
+                let mut now_r: libc::timespec = std::mem::zeroed();
+                libc::clock_gettime(libc::CLOCK_REALTIME, &mut now_r);
+                let now_m = monotonic_ns() as i128;
+                let now_r = now_r.tv_sec as i128 * 1_000_000_000 + now_r.tv_nsec as i128;
+                let t = now_m - (now_r - real);
+                stamp = (t > 0).then_some(t as u64);
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+        let from = match i32::from(addr.ss_family) {
+            libc::AF_INET => {
+                let a = *(&addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>();
+                SocketAddr::V4(SocketAddrV4::new(
+                    Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr)),
+                    u16::from_be(a.sin_port),
+                ))
+            }
+            libc::AF_INET6 => {
+                let a = *(&addr as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>();
+                SocketAddr::V6(SocketAddrV6::new(
+                    Ipv6Addr::from(a.sin6_addr.s6_addr),
+                    u16::from_be(a.sin6_port),
+                    a.sin6_flowinfo,
+                    a.sin6_scope_id,
+                ))
+            }
+            _ => SocketAddr::from(([0, 0, 0, 0], 0)),
+        };
+        Ok((n as usize, from, stamp))
     }
 }

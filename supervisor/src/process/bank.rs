@@ -5,7 +5,9 @@
 //! `Command{seq k}` (realtime: until `t_k + command_deadline`; lockstep: up to the peer timeout);
 //! publish `TorqueSample{seq k, torque = u_active(x_k), every candidate}`. A late command: keep
 //! the last active controller and set `FLAG_STALE_COMMAND`; `degraded_after` late commands in a
-//! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again. Every
+//! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again; while
+//! degraded the bank waits only a quarter of the command deadline (the torque must not come
+//! close to the plant's deadline because a supervisor is missing). Every
 //! state sample passes the [`guard`](super::guard) first: a repeated, reordered or implausible
 //! sequence number, a clock going backwards, a NaN, infinite or out-of-range value: rejected
 //! and counted per kind; no torque is published for it (the plant holds its last torque). A
@@ -62,6 +64,19 @@ pub struct BankReport {
     pub degraded_ticks: u64,
     /// First tick with a command again after being degraded (a supervisor re-attached).
     pub recovered_at: Option<u64>,
+    /// Every degraded episode (the first [`MAX_EPISODES`]): from its first degraded tick to
+    /// the first tick with a command again (`to` null: still degraded at the end).
+    pub degraded_episodes: Vec<Episode>,
+}
+
+/// Degraded episodes a [`BankReport`] keeps.
+pub const MAX_EPISODES: usize = 64;
+
+/// One degraded episode of the bank.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Episode {
+    pub from: u64,
+    pub to: Option<u64>,
 }
 
 #[derive(Debug)]
@@ -142,7 +157,11 @@ pub fn run(
     for (g, c) in gains.iter_mut().zip(&bank.controllers) {
         *g = c.gain;
     }
-    let mut report = BankReport::default();
+    let mut report = BankReport {
+        // Preallocated: the loop pushes without allocating.
+        degraded_episodes: Vec::with_capacity(MAX_EPISODES),
+        ..BankReport::default()
+    };
     let [compute, hop_state, hop_cmd] = recorders;
 
     let t_connect = monotonic_ns() + timing.connect_timeout_ns;
@@ -227,6 +246,12 @@ pub fn run(
         let deadline = match timing.mode {
             // Tick 0 is the plant's handshake: every process answers it, however late.
             Mode::Realtime if s.seq == 0 => t_recv + timing.connect_timeout_ns,
+            // Degraded (the supervisor is gone): wait a quarter of the command deadline only,
+            // so the torque still leaves well before the plant's deadline while a machine
+            // busy with, say, a supervisor restarting on the same cores delays the bank.
+            Mode::Realtime if late_in_a_row >= timing.degraded_after => {
+                s.t_pub_ns + timing.command_deadline_ns / 4
+            }
             Mode::Realtime => s.t_pub_ns + timing.command_deadline_ns,
             Mode::Lockstep => t_recv + timing.peer_timeout_ns,
         };
@@ -245,8 +270,11 @@ pub fn run(
                 report.commands_received += 1;
                 hop_cmd.record(now.saturating_sub(c.t_pub_ns));
                 active = c.active as usize;
-                if late_in_a_row >= timing.degraded_after && report.recovered_at.is_none() {
-                    report.recovered_at = Some(s.seq);
+                if late_in_a_row >= timing.degraded_after {
+                    report.recovered_at.get_or_insert(s.seq);
+                    if let Some(e) = report.degraded_episodes.last_mut() {
+                        e.to.get_or_insert(s.seq);
+                    }
                 }
                 late_in_a_row = 0;
                 (c.t_pub_ns, now)
@@ -269,6 +297,14 @@ pub fn run(
                     flags |= FLAG_DEGRADED;
                     report.degraded_ticks += 1;
                     report.degraded_at.get_or_insert(s.seq);
+                    if late_in_a_row == timing.degraded_after
+                        && report.degraded_episodes.len() < MAX_EPISODES
+                    {
+                        report.degraded_episodes.push(Episode {
+                            from: s.seq,
+                            to: None,
+                        });
+                    }
                 }
                 (0, 0)
             }

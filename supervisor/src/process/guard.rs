@@ -167,9 +167,18 @@ mod tests {
         });
         let ok = [0.1, 0.2, 0.3, 0.4];
         assert_eq!(g.check(&s(0, 100, ok)), Verdict::Accept);
-        assert_eq!(g.check(&s(1, 200, [f64::NAN, 0.0, 0.0, 0.0])), Verdict::BadValues);
-        assert_eq!(g.check(&s(2, 300, [0.0, f64::INFINITY, 0.0, 0.0])), Verdict::BadValues);
-        assert_eq!(g.check(&s(3, 400, [0.0, 0.0, -11.0, 0.0])), Verdict::BadValues);
+        assert_eq!(
+            g.check(&s(1, 200, [f64::NAN, 0.0, 0.0, 0.0])),
+            Verdict::BadValues
+        );
+        assert_eq!(
+            g.check(&s(2, 300, [0.0, f64::INFINITY, 0.0, 0.0])),
+            Verdict::BadValues
+        );
+        assert_eq!(
+            g.check(&s(3, 400, [0.0, 0.0, -11.0, 0.0])),
+            Verdict::BadValues
+        );
         assert_eq!(g.check(&s(3, 500, ok)), Verdict::BadHeader);
         assert_eq!(g.check(&s(1, 500, ok)), Verdict::BadHeader);
         assert_eq!(g.check(&s(4, 350, ok)), Verdict::BadHeader);

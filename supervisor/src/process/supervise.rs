@@ -34,8 +34,8 @@ use serde::Serialize;
 
 use super::guard::{Guards, Rejections, StateGuard, Verdict};
 use crate::algorithm::{Event, MAX_EVENTS};
-use crate::strategy::Strategy;
 use crate::bank::{Bank, MAX_CONTROLLERS};
+use crate::strategy::Strategy;
 
 /// The supervisor's latency streams, in this order.
 pub const STREAMS: [&str; 3] = [
@@ -232,6 +232,7 @@ impl Loop<'_> {
 }
 
 /// Runs the supervisor until the plant's final sample (or a stop signal).
+#[allow(clippy::too_many_arguments)] // the process's whole context, passed once by its main
 pub fn run(
     timing: &Timing,
     bank: &Bank,
@@ -275,6 +276,12 @@ pub fn run(
         if t.seq > 0 && (t.active as usize) < bank.len() {
             initial = t.active as usize;
             reattached_to = Some(t.active + 1);
+            // Before the loop: a killed supervisor leaves no report, so say it now.
+            eprintln!(
+                "supervisor: re-attached to controller {} (bank's torque sample of tick {})",
+                t.active + 1,
+                t.seq
+            );
         }
     }
     let sup = make(initial).map_err(ProcessError::Strategy)?;
