@@ -118,6 +118,7 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
         link.send_state(&StateSample {
             seq: 0,
             t_pub_ns: monotonic_ns(),
+            t_grid_ns: 0,
             ..Default::default()
         });
         let retry = monotonic_ns() + 100_000_000;
@@ -135,6 +136,7 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
         link.send_state(&StateSample {
             seq: k,
             t_pub_ns: t_pub,
+            t_grid_ns: 0,
             x: [0.1, 0.2, 0.3, 0.4],
             ..Default::default()
         });
@@ -171,6 +173,7 @@ fn supervisor_loop(link: &mut dyn Link, wait: &Wait) {
             seq: s.seq,
             t_state_ns: s.t_pub_ns,
             t_pub_ns: monotonic_ns(),
+            x: [0.0; 4],
             active: 4,
             ..Default::default()
         });

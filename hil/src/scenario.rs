@@ -127,13 +127,7 @@ struct RawObserver {
 }
 
 /// The observer variant of a scenario (section 3.4), resolved.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObserverSpec {
-    pub measured: [bool; 4],
-    pub seed: u64,
-    pub noise: [f64; 4],
-    pub design: supervisor::observer::ObserverConfig,
-}
+pub use supervisor::node::ObserverSpec;
 
 /// A loaded, validated scenario with its plant and bank.
 #[derive(Debug, Clone)]
@@ -441,6 +435,11 @@ impl Scenario {
     }
 
     /// Number of ticks the scenario runs.
+    /// The actuator's torque limit (`f64::INFINITY`: none), as the plant side applies it.
+    pub fn torque_limit(&self) -> f64 {
+        self.runtime.drive.torque_limit.unwrap_or(f64::INFINITY)
+    }
+
     pub fn ticks(&self) -> u64 {
         (self.duration_s * self.rate_hz).round() as u64
     }

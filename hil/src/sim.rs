@@ -1,12 +1,13 @@
-//! The deterministic simulation: plant, bank and supervisor stepped on a simulated clock in
-//! one thread, no sleeping. The same tick contract as the real-time runtime: at tick k the
-//! plant's sample `x_k` goes to the bank (every candidate torque) and the supervisor, whose
-//! decision selects the torque applied over `[t_k, t_k+1)`.
+//! The in-process executor: the plant, the supervisor node and the bank node stepped on a
+//! simulated clock in one thread, no sleeping, no IPC. The nodes are the ones the processes
+//! run (see `supervisor::node`): at tick k the supervisor decides on `x_k` (or the observer's
+//! estimate), the bank answers `u_active`, the actuator applies it over `[t_k, t_k+1)`.
 
-use nalgebra::{RowVector4, Vector4};
+use nalgebra::Vector4;
+use plant_emulator::node::{Actuator, TorqueIn};
 use plant_emulator::{Disturbance, Plant};
-use supervisor::observer::{eps_from, threshold_margin, Observer, SensorNoise};
-use supervisor::{Bank, Choice, Event, Strategy, Supervisor, Why, MAX_CONTROLLERS};
+use supervisor::node::{BankNode, CommandIn, PrevTorque, SupervisorNode};
+use supervisor::{Choice, Event, Why, MAX_CONTROLLERS};
 
 use crate::scenario::Scenario;
 use crate::summary::{FaultSummary, Summary, SwitchRecord};
@@ -43,166 +44,86 @@ impl Recorder for Vec<Row> {
     }
 }
 
-/// Runs `scenario` (optionally with another strategy) and returns its summary.
+/// The in-process executor: runs `scenario` (optionally with another strategy) through the
+/// same nodes the processes run (`supervisor::node`, `plant_emulator::node`) on a simulated
+/// clock, and returns its summary.
 pub fn run(scenario: &Scenario, choice: Option<Choice>, recorder: &mut dyn Recorder) -> Summary {
     let choice = choice.unwrap_or(scenario.choice);
-    let bank = &scenario.bank;
-    let m = bank.len();
-    let mut sup = scenario
-        .strategy(Some(choice), None)
-        .expect("validated when the scenario was loaded");
-    let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
-    let mut plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
-    let gains: Vec<RowVector4<f64>> = bank.controllers.iter().map(|c| c.gain).collect();
-    let dt = sup.dt();
+    let mut nodes =
+        Nodes::new(scenario, Some(choice), None).expect("validated when the scenario was loaded");
+    let dt = 1.0 / scenario.rate_hz;
     let ticks = scenario.ticks();
     let onset_tick = onset_tick(scenario);
-
-    let mut candidates = [0.0; MAX_CONTROLLERS];
     let mut tracker = Tracker::new(scenario, dt);
-    let mut estimator = scenario
-        .observer
-        .as_ref()
-        .map(|o| Estimator::new(o, scenario));
-    let mut u_prev = 0.0;
-    let torque_limit = scenario.runtime.drive.torque_limit.unwrap_or(f64::INFINITY);
     for k in 0..ticks {
-        let x = plant.state();
-        // What the controller side sees: the state, or an observer's estimate (section 3.4).
-        let seen = match estimator.as_mut() {
-            None => x,
-            Some(est) => {
-                let t = k as f64 * dt;
-                let xh = est.update(&x, u_prev, t);
-                if let Strategy::Switching(s) = &mut sup {
-                    est.rebase_when_converged(s, bank, t);
-                    s.set_margin(est.margin(s, bank, t));
-                }
-                xh
-            }
-        };
-        supervisor::algorithm::candidate_torques(&gains, &seen, &mut candidates[..m]);
-        let decision = sup.tick(&seen, &candidates[..m]);
-        let active = decision.active;
-        let switched = decision
-            .events
-            .iter()
-            .any(|e| matches!(e, Event::Switched { .. }));
-        for e in decision.events {
+        let x = nodes.plant.state();
+        let out = nodes.supervisor.step(k, &x, PrevTorque::Commanded);
+        for e in &out.events[..out.n_events] {
             tracker.event(k, e);
         }
-        if let (Some(est), true) = (estimator.as_mut(), switched || k == 0) {
-            est.activated(active, bank, &seen, k as f64 * dt);
-        }
-        let torque = candidates[active];
-        let mut v = [0.0; MAX_CONTROLLERS];
-        v[..m].copy_from_slice(sup.lyapunov_values());
         let row = Row {
             tick: k,
             time_s: k as f64 * dt,
             x: x.into(),
-            active,
-            v,
-            threshold: sup.threshold(),
-            torque,
+            active: out.active,
+            v: out.v,
+            threshold: out.threshold,
+            torque: out.torque,
         };
-        tracker.sample(k >= onset_tick, &x, active, k);
+        let command = CommandIn {
+            active: out.active as u32,
+            x: out.seen,
+        };
+        tracker.sample(k >= onset_tick, &x, out.active, k);
         recorder.row(&row);
-        // The actuator limit of the plant side (`[runtime.drive] torque_limit`), as the
-        // plant process applies it: the row keeps the commanded torque.
-        let applied = torque.clamp(-torque_limit, torque_limit);
-        plant.step(applied, dt);
-        u_prev = applied;
+        let sel = nodes.bank.select(k, &x.into(), Some(command));
+        let input = match sel.torque {
+            Some(torque) => TorqueIn::Arrived {
+                torque,
+                active: sel.active as u32,
+            },
+            None => TorqueIn::Missing,
+        };
+        let applied = nodes.actuator.apply(k, input);
+        nodes.plant.step(applied.torque, dt);
     }
-    tracker.finish(scenario, choice, sup.active(), ticks)
+    tracker.finish(scenario, choice, nodes.supervisor.active(), ticks)
 }
 
-/// Section 3.4 in the simulator: measured components with seeded noise, an observer, and the
-/// eps margin of the detection threshold.
-struct Estimator {
-    observer: Observer,
-    noise: SensorNoise,
-    measured: [bool; 4],
-    /// `c_H` of every controller (precomputed).
-    c_h: [f64; MAX_CONTROLLERS],
-    /// eps at the active controller's activation (or the detector's last rebase).
-    eps_ref: f64,
-    /// The detector's reference was moved to the end of the observer's transient.
-    rebased: bool,
-    first: bool,
+/// The nodes of one run, built from a scenario: what both executors drive.
+pub struct Nodes {
+    pub plant: Plant,
+    pub supervisor: SupervisorNode,
+    pub bank: BankNode,
+    pub actuator: Actuator,
 }
 
-impl Estimator {
-    fn new(o: &crate::scenario::ObserverSpec, sc: &Scenario) -> Estimator {
-        let observer = Observer::new(&sc.plant, o.measured, o.design)
-            .expect("validated when the scenario was loaded");
-        let mut c_h = [0.0; MAX_CONTROLLERS];
-        for (c, ctrl) in c_h.iter_mut().zip(&sc.bank.controllers) {
-            *c = observer.h_gain(&ctrl.h);
-        }
-        Estimator {
-            observer,
-            noise: SensorNoise::new(o.noise, o.seed),
-            measured: o.measured,
-            c_h,
-            eps_ref: 0.0,
-            rebased: false,
-            first: true,
-        }
-    }
-
-    fn update(&mut self, x: &Vector4<f64>, u_prev: f64, _t: f64) -> Vector4<f64> {
-        let mut y = self.noise.apply(x);
-        for (yj, m) in y.iter_mut().zip(self.measured) {
-            if !m {
-                *yj = 0.0;
-            }
-        }
-        if self.first {
-            // Start from the measured components (unmeasured ones at 0): the design's
-            // initial_error_bound covers the rest.
-            self.first = false;
-            self.observer.set_initial(Vector4::from(y));
-        }
-        let dt = self.observer.dt();
-        self.observer.update(&y, u_prev, dt)
-    }
-
-    /// Once the observer's certified error is within twice its asymptote, restart law (6)'s
-    /// reference there: the margin from the activation instant (the transient's huge eps)
-    /// would otherwise blind the detector for seconds.
-    fn rebase_when_converged(&mut self, sup: &mut Supervisor, bank: &Bank, t: f64) {
-        if self.rebased || self.observer.x_norm_bound(t) > 2.0 * self.observer.x_norm_bound(1e6) {
-            return;
-        }
-        if sup.rebase_detector() {
-            self.rebased = true;
-            let xh = self.observer.estimate();
-            self.eps_ref = self.eps(sup.active(), bank, &xh, t);
-        }
-    }
-
-    fn eps(&self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) -> f64 {
-        let v_hat = bank.controllers[i].lyapunov(xh);
-        eps_from(self.c_h[i], self.observer.x_norm_bound(t), v_hat)
-    }
-
-    /// eps(t) + e^{-l tau} eps(t_ik) for the active controller, before the tick's decision.
-    fn margin(&self, sup: &Supervisor, bank: &Bank, t: f64) -> f64 {
-        let i = sup.active();
-        let (_, age) = sup.activation();
-        let xh = self.observer.estimate();
-        let eps_now = self.eps(i, bank, &xh, t);
-        threshold_margin(
-            eps_now,
-            self.eps_ref,
-            bank.controllers[i].certificate.decay,
-            age as f64 * sup.dt(),
-        )
-    }
-
-    fn activated(&mut self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) {
-        self.eps_ref = self.eps(i, bank, xh, t);
+impl Nodes {
+    /// `initial` overrides the scenario's initial controller (a re-attached supervisor).
+    pub fn new(
+        scenario: &Scenario,
+        choice: Option<Choice>,
+        initial: Option<usize>,
+    ) -> Result<Nodes, String> {
+        let strategy = scenario.strategy(choice, initial)?;
+        let supervisor = SupervisorNode::new(
+            strategy,
+            &scenario.bank,
+            &scenario.plant,
+            scenario.observer.as_ref(),
+            scenario.torque_limit(),
+        )?;
+        let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
+        let plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
+        let initial = initial.unwrap_or(scenario.supervisor.initial);
+        let timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
+        Ok(Nodes {
+            plant,
+            supervisor,
+            bank: BankNode::new(&scenario.bank, initial, timing.degraded_after),
+            // The simulated clock is never late: the safe state cannot latch.
+            actuator: Actuator::new(scenario.torque_limit(), u32::MAX),
+        })
     }
 }
 

@@ -5,7 +5,7 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Output;
 
 use common::{hil, ok, read, replace_once, stderr, workspace, TempDir};
@@ -242,7 +242,6 @@ fn lockstep_equals_sim(tag: &str, run_scenario: &str, extra: &[&str], sim_scenar
         (&bank, "commands_late", 0),
         (&bank, "states_skipped", 0),
         (&sup, "commands_published", ticks),
-        (&sup, "costs_missing", 0),
         (&sup, "rows_dropped", 0),
         (&sup, "ticks_filled", 0),
     ] {
@@ -260,6 +259,30 @@ fn lockstep_equals_sim(tag: &str, run_scenario: &str, extra: &[&str], sim_scenar
 #[test]
 fn lockstep_paper_case1_equals_sim() {
     lockstep_equals_sim("ls-paper", PAPER, &[], Path::new(PAPER));
+}
+
+/// One tick contract: every shipped scenario (the observer variant included) gives the same
+/// bytes through the three processes as through the in-process executor. Scenarios on a
+/// drive over UDP are covered by tests/drive_udp.rs (they need the drive emulator's port).
+#[test]
+fn lockstep_equals_sim_for_every_shipped_scenario() {
+    let dir = workspace().join("config/scenarios");
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("config/scenarios")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    names.sort();
+    let mut checked = 0;
+    for p in &names {
+        if read(p).contains("backend = \"udp\"") {
+            continue;
+        }
+        let stem = p.file_stem().unwrap().to_string_lossy().to_string();
+        lockstep_equals_sim(&format!("ls-all-{stem}"), path(p), &[], p);
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} scenarios checked");
 }
 
 #[test]

@@ -31,6 +31,7 @@ pub mod disturbance;
 pub mod drive;
 pub mod fault;
 pub mod model;
+pub mod node;
 pub mod plant;
 pub mod process;
 

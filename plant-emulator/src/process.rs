@@ -1,5 +1,6 @@
-//! The plant process's cycle: it owns the clock, reads x_k from the drive, publishes it, and
-//! writes torque k to the drive over `[t_k, t_k+1)`. The drive is any [`Drive`]: the in-process
+//! The plant process: the process executor of the plant side. It owns the clock, reads x_k
+//! from the drive, publishes it, and writes the torque the [`Actuator`] node answers for tick
+//! k to the drive over `[t_k, t_k+1)`. The drive is any [`Drive`]: the in-process
 //! emulator ([`crate::drive::EmulatorDrive`]) or a drive on the wire
 //! ([`runtime::drive::udp::UdpDrive`]); see docs/drive.md.
 //!
@@ -23,12 +24,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use runtime::clock::{monotonic_ns, CyclicClock};
 use runtime::drive::{Drive, DriveError, DriveHealth};
+use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use runtime::signals;
 use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
+
+use crate::node::{Actuator, Reenable, TorqueIn};
 
 /// The plant's latency streams, in this order (`link_round_trip`: setpoint frame out to the
 /// state frame back, drives on a link only).
@@ -82,6 +86,11 @@ pub struct PlantReport {
     pub switch_to: Vec<u32>,
     /// The drive's counters (link health for a drive on the wire).
     pub drive: DriveHealth,
+    /// CLOCK_MONOTONIC ns of tick 0 on the grid (realtime): tick k is due at
+    /// `grid_t0_ns + k * period`.
+    pub grid_t0_ns: Option<u64>,
+    /// Late ticks by kind (`torque_deadline`, `grid_skipped`), with their indices.
+    pub late: LateLog,
 }
 
 /// Errors that end the plant's loop.
@@ -190,14 +199,16 @@ pub fn run(
     let mut n_switches = 0usize;
     let mut reenabled = [0u64; MAX_SWITCHES];
     let mut n_reenabled = 0usize;
-    let mut last_active: Option<u32> = None;
-    let mut last_u = 0.0;
     let mut last_x = [0.0; 4];
-    let mut consecutive = 0u32;
-    let mut safe = false;
-    // The torque of the last tick was held (missed): flag the state it produced.
-    let mut held = false;
+    // Lockstep never latches the safe state (no clock, nothing is late).
+    let safe_after = match timing.mode {
+        Mode::Realtime => timing.safe_state_after,
+        Mode::Lockstep => u32::MAX,
+    };
+    let mut actuator = Actuator::new(torque_limit, safe_after);
+    let mut late = LateLog::with_capacity(LateLog::DEFAULT_CAPACITY);
     let mut k = 0u64;
+    let mut t_grid = 0u64;
     let mut next_rotation = 0u64;
     while k < timing.ticks {
         // Realtime: tick 0 is a handshake (waited for like lockstep, up to the connect
@@ -205,12 +216,18 @@ pub fn run(
         if let (Some(clock), true) = (clock.as_mut(), k > 0) {
             let tick = clock.wait();
             lateness.record(tick.lateness_ns);
+            t_grid = tick.deadline_ns;
             if tick.missed > 0 {
-                // The wall clock moved on: integrate the skipped periods with the held torque.
+                // The wall clock moved on: the skipped grid points are late ticks, integrated
+                // with the held torque (zero once the safe state latched).
                 for _ in 0..tick.missed.min(timing.ticks - k) {
-                    drive.write_torque(k, if safe { 0.0 } else { last_u })?;
+                    let a = actuator.skipped(k);
+                    late.record(LateKind::GridSkipped, k);
+                    if a.latched {
+                        drive.safe_stop()?;
+                    }
+                    drive.write_torque(k, a.torque)?;
                     k += 1;
-                    report.clock_skipped += 1;
                 }
                 if k >= timing.ticks {
                     break;
@@ -236,18 +253,14 @@ pub fn run(
                 }));
             }
             None => {
-                // No x_k: the tick is not published (the peers fill it); a miss like a late
+                // No x_k: the tick is not published (the peers fill it); late like a missing
                 // torque, and the held torque goes out.
-                report.deadline_misses += 1;
-                consecutive += 1;
-                report.max_consecutive_misses = report.max_consecutive_misses.max(consecutive);
-                held = true;
-                if !safe && consecutive >= timing.safe_state_after {
-                    safe = true;
-                    report.safe_state_at.get_or_insert(k);
+                let a = actuator.apply(k, TorqueIn::Missing);
+                late.record(LateKind::TorqueDeadline, k);
+                if a.latched {
                     drive.safe_stop()?;
                 }
-                drive.write_torque(k, if safe { 0.0 } else { last_u })?;
+                drive.write_torque(k, a.torque)?;
                 k += 1;
                 progress.store(k, Ordering::Relaxed);
                 continue;
@@ -256,22 +269,19 @@ pub fn run(
         if let Some(r) = drive.take_round_trip_ns() {
             link.record(r);
         }
-        if drive.faulted() && !safe {
+        if drive.faulted() && actuator.drive_faulted(k) {
             // The drive removed torque on its own (its watchdog): the loop is in its safe
             // state too, flagged to the peers, until the explicit re-enable.
-            safe = true;
-            report.safe_state_at.get_or_insert(k);
             report.drive_fault_at.get_or_insert(k);
         }
         last_x = x;
-        let flags =
-            if safe { FLAG_SAFE_STATE } else { 0 } | if held { FLAG_HELD_TORQUE } else { 0 };
         let t_pub = monotonic_ns();
         states.send(&StateSample {
             seq: k,
             t_pub_ns: t_pub,
+            t_grid_ns: t_grid,
             x,
-            flags,
+            flags: actuator.flags(),
             _pad: 0,
         })?;
         report.states_published += 1;
@@ -284,84 +294,71 @@ pub fn run(
             }
             report.torques_stale += 1;
         }
-        let u = match got {
-            Some(t) if t.torque.is_finite() => {
+        let input = match got {
+            Some(t) => {
                 let now = monotonic_ns();
                 // Tick 0 is the start-up handshake (peers entering their loops), not a
                 // round trip of the running loop: it stays out of the histograms.
-                if k > 0 {
+                if k > 0 && t.torque.is_finite() {
                     rt.record(now.saturating_sub(t_pub));
                     hop.record(now.saturating_sub(t.t_pub_ns));
                 }
-                report.torques_applied += 1;
-                if last_active.is_some_and(|a| a != t.active) {
-                    // Latency of a switch: from the state sample that triggered it (the
-                    // command for tick k answers state k) to the new controller's torque.
-                    switch.record(now.saturating_sub(t.t_state_ns));
-                    if n_switches < MAX_SWITCHES {
-                        switch_ticks[n_switches] = k;
-                        switch_to[n_switches] = t.active + 1;
-                        n_switches += 1;
-                    }
+                TorqueIn::Arrived {
+                    torque: t.torque,
+                    active: t.active,
                 }
-                last_active = Some(t.active);
-                consecutive = 0;
-                held = false;
-                let mut u = t.torque;
-                if u.abs() > torque_limit {
-                    report.torques_saturated += 1;
-                    u = u.clamp(-torque_limit, torque_limit);
-                }
-                last_u = u;
-                u
             }
-            other => {
-                if other.is_some() {
-                    report.torques_rejected += 1;
-                } else if (timing.mode == Mode::Lockstep || k == 0) && !signals::stop_requested() {
-                    return Err(PlantError::PeerTimeout {
-                        tick: k,
-                        waited_ms: timing.peer_timeout_ns / 1_000_000,
-                    });
-                }
-                report.deadline_misses += 1;
-                consecutive += 1;
-                report.max_consecutive_misses = report.max_consecutive_misses.max(consecutive);
-                held = true;
-                if !safe && consecutive >= timing.safe_state_after {
-                    safe = true;
-                    report.safe_state_at.get_or_insert(k);
-                    drive.safe_stop()?;
-                }
-                last_u
+            None if (timing.mode == Mode::Lockstep || k == 0) && !signals::stop_requested() => {
+                return Err(PlantError::PeerTimeout {
+                    tick: k,
+                    waited_ms: timing.peer_timeout_ns / 1_000_000,
+                });
             }
+            None => TorqueIn::Missing,
         };
-        // Control resumes after the safe state only on an explicit re-enable, and only while
-        // torque samples arrive again.
-        // The request is taken every tick: one sent while healthy is ignored (counted), never
-        // kept pending for a later safe state.
-        let reenable = signals::take_reenable();
-        if reenable && !safe {
-            report.reenable_ignored += 1;
+        let applied = actuator.apply(k, input);
+        if actuator.flags() & FLAG_HELD_TORQUE != 0 {
+            late.record(LateKind::TorqueDeadline, k);
         }
-        if safe && reenable {
-            if consecutive == 0 {
-                safe = false;
-                if drive.faulted() {
-                    drive.fault_reset()?;
-                }
-                drive.enable()?;
-                if n_reenabled < MAX_SWITCHES {
-                    reenabled[n_reenabled] = k;
-                    n_reenabled += 1;
-                }
-            } else {
-                report.reenable_refused += 1;
+        if applied.latched {
+            drive.safe_stop()?;
+        }
+        if let (Some(to), Some(t)) = (applied.switched_to, got) {
+            // Latency of a switch: from the state sample that triggered it (the command for
+            // tick k answers state k) to the new controller's torque.
+            switch.record(monotonic_ns().saturating_sub(t.t_state_ns));
+            if n_switches < MAX_SWITCHES {
+                switch_ticks[n_switches] = k;
+                switch_to[n_switches] = to + 1;
+                n_switches += 1;
             }
         }
-        drive.write_torque(k, if safe { 0.0 } else { u })?;
+        // Control resumes after the safe state only on an explicit re-enable, and only while
+        // torque samples arrive again. The request is taken every tick: one sent while
+        // healthy is ignored (counted), never kept pending for a later safe state.
+        let mut torque = applied.torque;
+        if signals::take_reenable() {
+            match actuator.reenable() {
+                Reenable::Ignored => report.reenable_ignored += 1,
+                Reenable::Refused => report.reenable_refused += 1,
+                Reenable::Released => {
+                    if drive.faulted() {
+                        drive.fault_reset()?;
+                    }
+                    drive.enable()?;
+                    if n_reenabled < MAX_SWITCHES {
+                        reenabled[n_reenabled] = k;
+                        n_reenabled += 1;
+                    }
+                    torque = actuator.held_torque();
+                }
+            }
+        }
+        drive.write_torque(k, torque)?;
         if let (Some(clock), 0) = (clock.as_mut(), k) {
-            clock.start_at(monotonic_ns() + period);
+            let t1 = monotonic_ns() + period;
+            clock.start_at(t1);
+            report.grid_t0_ns = Some(t1 - period);
         }
         k += 1;
         progress.store(k, Ordering::Relaxed);
@@ -379,6 +376,15 @@ pub fn run(
             next_rotation = k + (1_000_000_000 / period).max(1);
         }
     }
+    let c = actuator.counters;
+    report.torques_applied = c.applied;
+    report.torques_rejected = c.rejected;
+    report.torques_saturated = c.saturated;
+    report.deadline_misses = c.deadline_misses;
+    report.clock_skipped = c.skipped;
+    report.max_consecutive_misses = c.max_consecutive_misses;
+    report.safe_state_at = c.safe_state_at;
+    report.late = late;
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
     report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();
@@ -386,12 +392,12 @@ pub fn run(
     // last state read).
     let t_end = monotonic_ns() + timing.peer_timeout_ns.min(100_000_000);
     let x = drive.read_state(k, t_end)?.unwrap_or(last_x);
-    let flags = FLAG_LAST | if safe { FLAG_SAFE_STATE } else { 0 };
     states.send(&StateSample {
         seq: k,
         t_pub_ns: monotonic_ns(),
+        t_grid_ns: 0,
         x,
-        flags,
+        flags: FLAG_LAST | (actuator.flags() & FLAG_SAFE_STATE),
         _pad: 0,
     })?;
     drive.finish()?;

@@ -41,12 +41,15 @@ pub const EVENT_REJECTED: u32 = 16;
 /// Plant → bank and supervisor: the measured state x_k of tick `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil::StateSample.v1")]
+#[type_name("hil::StateSample.v2")]
 pub struct StateSample {
     /// The tick index k; contiguous, starting at 0.
     pub seq: u64,
     /// CLOCK_MONOTONIC ns when the plant published this sample.
     pub t_pub_ns: u64,
+    /// The tick's instant t_k on the plant's absolute grid (0 in lockstep and on the
+    /// handshake tick): peers sleep to shortly before `t_grid_ns + period` (a polling window).
+    pub t_grid_ns: u64,
     /// The state x_k.
     pub x: [f64; 4],
     /// `FLAG_*` bits.
@@ -58,7 +61,7 @@ pub struct StateSample {
 /// Supervisor → bank: which controller is active for the state `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil::Command.v1")]
+#[type_name("hil::Command.v2")]
 pub struct Command {
     /// The state seq this command answers.
     pub seq: u64,
@@ -68,6 +71,9 @@ pub struct Command {
     pub t_recv_ns: u64,
     /// When the supervisor published this command.
     pub t_pub_ns: u64,
+    /// The state the controllers act on: the sample itself, or the observer's estimate
+    /// (section 3.4) when only some components are measured.
+    pub x: [f64; 4],
     /// The index of the active controller.
     pub active: u32,
     /// `EVENT_*` bits of what the supervisor did on this tick.
@@ -131,8 +137,8 @@ mod tests {
 
     #[test]
     fn layouts_have_no_implicit_padding() {
-        assert_eq!(core::mem::size_of::<StateSample>(), 8 + 8 + 32 + 8);
-        assert_eq!(core::mem::size_of::<Command>(), 4 * 8 + 4 * 4);
+        assert_eq!(core::mem::size_of::<StateSample>(), 3 * 8 + 32 + 8);
+        assert_eq!(core::mem::size_of::<Command>(), 4 * 8 + 32 + 4 * 4);
         assert_eq!(
             core::mem::size_of::<TorqueSample>(),
             6 * 8 + 2 * 4 + MAX_CANDIDATES * 8 + 2 * 4
@@ -142,8 +148,8 @@ mod tests {
     #[test]
     fn type_names_are_stable() {
         unsafe {
-            assert_eq!(StateSample::type_name(), "hil::StateSample.v1");
-            assert_eq!(Command::type_name(), "hil::Command.v1");
+            assert_eq!(StateSample::type_name(), "hil::StateSample.v2");
+            assert_eq!(Command::type_name(), "hil::Command.v2");
             assert_eq!(TorqueSample::type_name(), "hil::TorqueSample.v1");
         }
     }

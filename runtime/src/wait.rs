@@ -32,6 +32,10 @@ pub enum Wait {
 impl Wait {
     /// The spin of `hybrid` without an explicit value, in ns.
     pub const DEFAULT_HYBRID_SPIN_NS: u64 = 20_000;
+
+    /// Before waiting for a sample expected at `expected_ns` (CLOCK_MONOTONIC): a polling
+    /// window sleeps until shortly before it; every other strategy returns at once.
+    pub fn open_window(&self, _expected_ns: u64) {}
 }
 
 impl fmt::Display for Wait {

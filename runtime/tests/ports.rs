@@ -69,6 +69,7 @@ fn state(seq: u64) -> StateSample {
     StateSample {
         seq,
         t_pub_ns: monotonic_ns(),
+        t_grid_ns: 0,
         x: [seq as f64, -1.0, 0.5, 1e-3],
         flags: 0,
         _pad: 0,
@@ -118,6 +119,7 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
             t_state_ns: x.t_pub_ns,
             t_recv_ns: 5,
             t_pub_ns: 6,
+            x: [0.0; 4],
             active: 2,
             event: EVENT_DETECTED | EVENT_SWITCHED,
             flags: 0,

@@ -37,6 +37,7 @@ pub mod detector;
 pub mod dwell;
 pub mod isolation;
 pub mod linalg;
+pub mod node;
 pub mod observer;
 pub mod policy;
 pub mod process;

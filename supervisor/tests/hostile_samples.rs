@@ -97,6 +97,7 @@ fn state(seq: u64, t_pub_ns: u64, x: [f64; 4]) -> StateSample {
     StateSample {
         seq,
         t_pub_ns,
+        t_grid_ns: 0,
         x,
         flags: 0,
         _pad: 0,
@@ -268,6 +269,7 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
                 seq: s.seq,
                 t_state_ns: s.t_pub_ns,
                 t_pub_ns: monotonic_ns(),
+                x: [0.0; 4],
                 active,
                 ..Default::default()
             })
@@ -351,13 +353,14 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
             |initial| {
                 let mut cfg = cfg;
                 cfg.initial = initial;
-                supervisor::Strategy::new(
+                let strategy = supervisor::Strategy::new(
                     Choice::Algorithm1,
                     &plant,
                     &bank,
                     cfg,
                     &supervisor::isolation::IsolationConfig::default(),
-                )
+                )?;
+                supervisor::node::SupervisorNode::new(strategy, &bank, &plant, None, f64::INFINITY)
             },
             guards(),
             &ports,
@@ -432,7 +435,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     // Every tick stepped exactly once: the rows are the ticks 0..=last, contiguous (the gap of
     // 4 filled, the repeats not stepped again), every state finite.
     let rows: Vec<supervise::Row> = rows_rx.iter().collect();
-    let ticks: Vec<u64> = rows.iter().map(|r| r.tick).collect();
+    let ticks: Vec<u64> = rows.iter().map(|r| r.node.tick).collect();
     let last_tick = script.last().unwrap().0.seq;
     assert_eq!(ticks, (0..=last_tick).collect::<Vec<_>>());
     assert_eq!(report.ticks_filled, 4);
@@ -440,7 +443,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
         assert!(
             r.x.iter().all(|v| v.is_finite()),
             "tick {}: {:?}",
-            r.tick,
+            r.node.tick,
             r.x
         );
     }

@@ -11,6 +11,7 @@ use hil::runconfig::Role;
 use hil::sim::{onset_tick, Row, Tracker};
 use hil::summary;
 use nalgebra::Vector4;
+use supervisor::node::SupervisorNode;
 use supervisor::process::supervise;
 
 fn main() -> ExitCode {
@@ -60,24 +61,25 @@ fn main() -> ExitCode {
                                 break;
                             }
                         };
-                        for e in &r.events[..r.n_events] {
-                            tracker.event(r.tick, e);
+                        let n = &r.node;
+                        for e in &n.events[..n.n_events] {
+                            tracker.event(n.tick, e);
                         }
                         let x = Vector4::from(r.x);
-                        tracker.sample(r.tick >= onset, &x, r.active, r.tick);
+                        tracker.sample(n.tick >= onset, &x, n.active, n.tick);
                         let row = Row {
-                            tick: r.tick,
-                            time_s: r.tick as f64 * dt,
+                            tick: n.tick,
+                            time_s: n.tick as f64 * dt,
                             x: r.x,
-                            active: r.active,
-                            v: r.v,
-                            threshold: r.threshold,
-                            torque: r.torque,
+                            active: n.active,
+                            v: n.v,
+                            threshold: n.threshold,
+                            torque: n.torque,
                         };
                         summary::csv_line(&row, m, &mut line);
                         writeln!(w, "{line}").map_err(|e| e.to_string())?;
                         rows += 1;
-                        last_active = r.active;
+                        last_active = n.active;
                     }
                     w.flush().map_err(|e| e.to_string())?;
                     if disconnected {
@@ -95,7 +97,16 @@ fn main() -> ExitCode {
             &setup.timing,
             &sc.bank,
             sc.supervisor.initial,
-            |initial| sc.strategy(None, Some(initial)),
+            |initial| {
+                let strategy = sc.strategy(None, Some(initial))?;
+                SupervisorNode::new(
+                    strategy,
+                    &sc.bank,
+                    &sc.plant,
+                    sc.observer.as_ref(),
+                    sc.torque_limit(),
+                )
+            },
             supervisor::process::guard::Guards::for_timing(&setup.timing),
             &ports,
             &mut recorders,

@@ -1,9 +1,9 @@
-//! The controller-bank process's cycle: every candidate torque `u_i(x_k)`, and the one the
-//! supervisor's command for tick k selects.
+//! The controller-bank process: the process executor of the [`BankNode`]: every candidate
+//! torque `u_i(x̂_k)`, and the one the supervisor's command for tick k selects.
 //!
-//! Per state sample k: compute `u_i(x_k) = -K_i x_k` for every controller; wait for
-//! `Command{seq k}` (realtime: until `t_k + command_deadline`; lockstep: up to the peer timeout);
-//! publish `TorqueSample{seq k, torque = u_active(x_k), every candidate}`. A late command: keep
+//! Per state sample k: wait for `Command{seq k, active, x̂_k}` (realtime: until
+//! `t_k + command_deadline`; lockstep: up to the peer timeout); publish
+//! `TorqueSample{seq k, torque = u_active(x̂_k), every candidate}`. A late command: keep
 //! the last active controller and set `FLAG_STALE_COMMAND`; `degraded_after` late commands in a
 //! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again; while
 //! degraded the bank waits only a quarter of the command deadline (the torque must not come
@@ -14,12 +14,11 @@
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
-use nalgebra::{RowVector4, Vector4};
 use runtime::clock::monotonic_ns;
+use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{
-    Command, StateSample, TorqueSample, FLAG_DEGRADED, FLAG_LAST, FLAG_STALE_COMMAND,
-    MAX_CANDIDATES,
+    Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
 use runtime::signals;
 use runtime::telemetry::Recorder;
@@ -28,6 +27,7 @@ use serde::Serialize;
 
 use super::guard::{Guards, Rejections, StateGuard, Verdict};
 use crate::bank::Bank;
+use crate::node::{BankNode, CommandIn};
 
 /// The bank's latency streams, in this order.
 pub const STREAMS: [&str; 3] = [
@@ -67,6 +67,8 @@ pub struct BankReport {
     /// Every degraded episode (the first [`MAX_EPISODES`]): from its first degraded tick to
     /// the first tick with a command again (`to` null: still degraded at the end).
     pub degraded_episodes: Vec<Episode>,
+    /// Ticks served on a stale command (`command_stale`).
+    pub late: LateLog,
 }
 
 /// Degraded episodes a [`BankReport`] keeps.
@@ -152,14 +154,10 @@ pub fn run(
     let mut states = ports.subscriber::<StateSample>(Topic::State)?;
     let mut commands = ports.subscriber::<Command>(Topic::Command)?;
     let mut torques = ports.publisher::<TorqueSample>(Topic::Torque)?;
-    let m = bank.len().min(MAX_CANDIDATES);
-    let mut gains = [RowVector4::zeros(); MAX_CANDIDATES];
-    for (g, c) in gains.iter_mut().zip(&bank.controllers) {
-        *g = c.gain;
-    }
     let mut report = BankReport {
         // Preallocated: the loop pushes without allocating.
         degraded_episodes: Vec::with_capacity(MAX_EPISODES),
+        late: LateLog::with_capacity(LateLog::DEFAULT_CAPACITY),
         ..BankReport::default()
     };
     let [compute, hop_state, hop_cmd] = recorders;
@@ -178,14 +176,17 @@ pub fn run(
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
 
-    let mut active = initial;
-    let mut late_in_a_row = 0u32;
+    let mut node = BankNode::new(bank, initial, timing.degraded_after);
     let mut guard = StateGuard::new(guards);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
+    let mut next_grid_ns = 0u64;
     loop {
         if signals::stop_requested() {
             break;
+        }
+        if timing.mode == Mode::Realtime && next_grid_ns > 0 {
+            timing.wait.open_window(next_grid_ns);
         }
         let Some(first) =
             states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
@@ -193,6 +194,7 @@ pub fn run(
             if signals::stop_requested() {
                 break;
             }
+            node_counters(&mut report, &node);
             return Err(BankError::PlantGone {
                 after_seq: guard.last_seq(),
                 waited_ms: timing.peer_timeout_ns / 1_000_000,
@@ -229,6 +231,9 @@ pub fn run(
         };
         let t_recv = monotonic_ns();
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
+        if s.t_grid_ns > 0 {
+            next_grid_ns = s.t_grid_ns + timing.period_ns();
+        }
         if s.flags & FLAG_LAST != 0 {
             report.saw_last = true;
             break;
@@ -236,12 +241,6 @@ pub fn run(
         if verdict != Verdict::Accept {
             continue;
         }
-        let x = Vector4::from(s.x);
-        let mut candidates = [0.0; MAX_CANDIDATES];
-        for (u, k) in candidates.iter_mut().zip(&gains).take(m) {
-            *u = -(k * x)[0];
-        }
-        compute.record(monotonic_ns().saturating_sub(t_recv));
 
         let deadline = match timing.mode {
             // Tick 0 is the plant's handshake: every process answers it, however late.
@@ -249,9 +248,7 @@ pub fn run(
             // Degraded (the supervisor is gone): wait a quarter of the command deadline only,
             // so the torque still leaves well before the plant's deadline while a machine
             // busy with, say, a supervisor restarting on the same cores delays the bank.
-            Mode::Realtime if late_in_a_row >= timing.degraded_after => {
-                s.t_pub_ns + timing.command_deadline_ns / 4
-            }
+            Mode::Realtime if node.degraded() => s.t_pub_ns + timing.command_deadline_ns / 4,
             Mode::Realtime => s.t_pub_ns + timing.command_deadline_ns,
             Mode::Lockstep => t_recv + timing.peer_timeout_ns,
         };
@@ -263,57 +260,51 @@ pub fn run(
             }
             report.commands_stale += 1;
         }
-        let mut flags = 0;
         let (t_cmd_pub, t_cmd_recv) = match cmd {
-            Some(c) if (c.active as usize) < m => {
+            Some(c) => {
                 let now = monotonic_ns();
                 report.commands_received += 1;
                 hop_cmd.record(now.saturating_sub(c.t_pub_ns));
-                active = c.active as usize;
-                if late_in_a_row >= timing.degraded_after {
-                    report.recovered_at.get_or_insert(s.seq);
-                    if let Some(e) = report.degraded_episodes.last_mut() {
-                        e.to.get_or_insert(s.seq);
-                    }
-                }
-                late_in_a_row = 0;
                 (c.t_pub_ns, now)
             }
-            other => {
-                if other.is_some() {
-                    report.commands_rejected += 1;
-                } else if (timing.mode == Mode::Lockstep || s.seq == 0)
-                    && !signals::stop_requested()
-                {
-                    return Err(BankError::SupervisorGone {
-                        seq: s.seq,
-                        waited_ms: timing.peer_timeout_ns / 1_000_000,
-                    });
-                }
-                report.commands_late += 1;
-                flags |= FLAG_STALE_COMMAND;
-                late_in_a_row += 1;
-                if late_in_a_row >= timing.degraded_after {
-                    flags |= FLAG_DEGRADED;
-                    report.degraded_ticks += 1;
-                    report.degraded_at.get_or_insert(s.seq);
-                    if late_in_a_row == timing.degraded_after
-                        && report.degraded_episodes.len() < MAX_EPISODES
-                    {
-                        report.degraded_episodes.push(Episode {
-                            from: s.seq,
-                            to: None,
-                        });
-                    }
-                }
-                (0, 0)
+            None if (timing.mode == Mode::Lockstep || s.seq == 0) && !signals::stop_requested() => {
+                return Err(BankError::SupervisorGone {
+                    seq: s.seq,
+                    waited_ms: timing.peer_timeout_ns / 1_000_000,
+                });
             }
+            None => (0, 0),
         };
-        let torque = candidates[active];
-        if !torque.is_finite() {
-            report.torques_nonfinite += 1;
-            continue;
+        let t_compute = monotonic_ns();
+        let sel = node.select(
+            s.seq,
+            &s.x,
+            cmd.map(|c| CommandIn {
+                active: c.active,
+                x: c.x,
+            }),
+        );
+        compute.record(monotonic_ns().saturating_sub(t_compute));
+        if sel.flags & FLAG_STALE_COMMAND != 0 {
+            report.late.record(LateKind::CommandStale, s.seq);
         }
+        if sel.degraded_now && report.degraded_episodes.len() < MAX_EPISODES {
+            report.degraded_episodes.push(Episode {
+                from: s.seq,
+                to: None,
+            });
+        }
+        if sel.recovered_now {
+            if let Some(e) = report.degraded_episodes.last_mut() {
+                e.to.get_or_insert(s.seq);
+            }
+        }
+        let Some(torque) = sel.torque else {
+            continue;
+        };
+        let mut candidates = [0.0; MAX_CANDIDATES];
+        let m = node.m().min(MAX_CANDIDATES);
+        candidates[..m].copy_from_slice(&sel.candidates[..m]);
         torques.send(&TorqueSample {
             seq: s.seq,
             t_state_ns: s.t_pub_ns,
@@ -321,10 +312,10 @@ pub fn run(
             t_cmd_recv_ns: t_cmd_recv,
             t_pub_ns: monotonic_ns(),
             torque,
-            active: active as u32,
+            active: sel.active as u32,
             n_candidates: m as u32,
             candidates,
-            flags,
+            flags: sel.flags,
             _pad: 0,
         })?;
         report.torques_published += 1;
@@ -336,5 +327,17 @@ pub fn run(
             next_rotation = report.torques_published + rotation_every;
         }
     }
+    node_counters(&mut report, &node);
     Ok(report)
+}
+
+/// The node's counters into the process report.
+fn node_counters(report: &mut BankReport, node: &BankNode) {
+    let c = &node.counters;
+    report.commands_late = c.commands_late;
+    report.commands_rejected = c.commands_rejected;
+    report.torques_nonfinite = c.torques_nonfinite;
+    report.degraded_at = c.degraded_at;
+    report.degraded_ticks = c.degraded_ticks;
+    report.recovered_at = c.recovered_at;
 }

@@ -153,6 +153,7 @@ mod tests {
         StateSample {
             seq,
             t_pub_ns: t,
+            t_grid_ns: 0,
             x,
             flags: 0,
             _pad: 0,

@@ -1,19 +1,19 @@
-//! The supervisor process's cycle: the supervision [`Strategy`] (Algorithm 1, 2 or the
-//! standard FI baseline) on every state sample.
+//! The supervisor process: the process executor of the [`SupervisorNode`] (Algorithm 1, 2
+//! or the standard FI baseline, with the observer of section 3.4) on every state sample.
 //!
-//! Per state sample k: `Strategy::step(x_k)` decides the controller for `[t_k, t_k+1)` and
-//! `Command{seq k}` goes to the bank, so a switch takes effect on torque k itself: zero ticks of
-//! extra delay, as in the paper. Then the bank's `TorqueSample{seq k}` (every candidate
-//! `u_i(x_k)`) goes into the costs `J_i` used from tick k+1 on (lockstep waits for it; realtime
-//! waits until the plant's torque deadline and counts a missing one).
+//! Per state sample k: `SupervisorNode::step(k, x_k)` decides the controller for
+//! `[t_k, t_k+1)` and `Command{seq k, active, x̂_k}` goes to the bank, so a switch takes effect
+//! on torque k itself: zero ticks of extra delay, as in the paper. The costs `J_i` use the
+//! candidate torques the node computes from the same gains as the bank (bit-identical to the
+//! bank's), so no tick waits for the bank and none is judged on a missing cost.
 //!
-//! Realtime gaps (state samples the supervisor never saw) advance the state machine's clock
-//! without judging stale data (`Supervisor::skip_tick`), so a dwell counted in ticks never lasts
-//! longer in time than (14) allows; each filled tick is counted. Every state sample passes the
-//! [`guard`](super::guard) first: a repeated, reordered or implausible sequence number or a clock
-//! going backwards is ignored (a repeat must not step the state machine's clock twice, which
-//! would end a dwell early); a NaN, infinite or out-of-range state is treated as a missing
-//! sample (never judged). Both are counted per kind.
+//! Realtime gaps (state samples the supervisor never saw) advance the node's clock without
+//! judging stale data (`SupervisorNode::skip`), so a dwell counted in ticks never lasts longer
+//! in time than (14) allows; each is a late tick (`state_missed`). Every state sample passes
+//! the [`guard`](super::guard) first: a repeated, reordered or implausible sequence number or
+//! a clock going backwards is ignored (a repeat must not step the state machine's clock twice,
+//! which would end a dwell early); a NaN, infinite or out-of-range state is treated as a
+//! missing sample (never judged). Both are counted per kind.
 //!
 //! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded crossbeam
 //! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
@@ -22,10 +22,11 @@
 use crossbeam_channel::Sender;
 use nalgebra::Vector4;
 use runtime::clock::monotonic_ns;
+use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_PRUNED,
-    EVENT_REJECTED, EVENT_SWITCHED, FLAG_LAST,
+    EVENT_REJECTED, EVENT_SWITCHED, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE,
 };
 use runtime::signals;
 use runtime::telemetry::Recorder;
@@ -33,9 +34,9 @@ use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
 use super::guard::{Guards, Rejections, StateGuard, Verdict};
-use crate::algorithm::{Event, MAX_EVENTS};
-use crate::bank::{Bank, MAX_CONTROLLERS};
-use crate::strategy::Strategy;
+use crate::algorithm::Event;
+use crate::bank::Bank;
+use crate::node::{PrevTorque, SupervisorNode, SupervisorTick};
 
 /// The supervisor's latency streams, in this order.
 pub const STREAMS: [&str; 3] = [
@@ -44,18 +45,13 @@ pub const STREAMS: [&str; 3] = [
     "hop_bank_to_supervisor",
 ];
 
-/// One tick as the supervisor saw it, for the trajectory and the summary.
+/// One tick as the supervisor saw it, for the trajectory and the summary: the measured
+/// sample and the node's tick.
 #[derive(Debug, Clone, Copy)]
 pub struct Row {
-    pub tick: u64,
+    /// The measured sample (the last one on a tick without a sample).
     pub x: [f64; 4],
-    pub active: usize,
-    pub v: [f64; MAX_CONTROLLERS],
-    pub threshold: f64,
-    /// The torque the bank published for this tick (NaN if it never arrived).
-    pub torque: f64,
-    pub events: [Event; MAX_EVENTS],
-    pub n_events: usize,
+    pub node: SupervisorTick,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -69,8 +65,6 @@ pub struct SupervisorReport {
     /// Ticks stepped again with the last sample because their state never arrived.
     pub ticks_filled: u64,
     pub torques_received: u64,
-    /// Torque samples that did not arrive in time for the cost (realtime).
-    pub costs_missing: u64,
     pub commands_published: u64,
     pub rows_dropped: u64,
     pub saw_last: bool,
@@ -79,6 +73,8 @@ pub struct SupervisorReport {
     pub reattached_to: Option<u32>,
     /// The first tick this supervisor saw.
     pub first_tick: Option<u64>,
+    /// Ticks whose state this supervisor never saw or rejected (`state_missed`).
+    pub late: LateLog,
 }
 
 #[derive(Debug)]
@@ -156,88 +152,35 @@ fn event_bits(events: &[Event]) -> u32 {
     })
 }
 
-struct Loop<'a> {
-    timing: &'a Timing,
-    sup: Strategy,
-    m: usize,
-    rows: &'a Sender<Row>,
-    report: SupervisorReport,
-}
-
-impl Loop<'_> {
-    fn emit(&mut self, row: Row) {
-        match self.timing.mode {
-            Mode::Lockstep => {
-                if self.rows.send(row).is_err() {
-                    self.report.rows_dropped += 1;
-                }
-            }
-            Mode::Realtime => {
-                if self.rows.try_send(row).is_err() {
-                    self.report.rows_dropped += 1;
-                }
-            }
-        }
-    }
-
-    /// A tick never seen: time advances in the state machine, nothing is judged (see
-    /// `Supervisor::skip_tick`). The row repeats the last state, flagged by a NaN torque.
-    fn skip(&mut self, tick: u64, last_x: &Vector4<f64>) -> Row {
-        let d = self.sup.skip_tick();
-        let mut events = [Event::Detected {
-            controller: 0,
-            v: 0.0,
-            threshold: 0.0,
-        }; MAX_EVENTS];
-        events[..d.events.len()].copy_from_slice(d.events);
-        let n_events = d.events.len();
-        let active = d.active;
-        let v = [f64::NAN; MAX_CONTROLLERS];
-        Row {
-            tick,
-            x: (*last_x).into(),
-            active,
-            v,
-            threshold: f64::NAN,
-            torque: f64::NAN,
-            events,
-            n_events,
-        }
-    }
-
-    /// Steps the state machine on `x` as tick `tick`; returns the row (torque pending).
-    fn step(&mut self, tick: u64, x: &Vector4<f64>) -> Row {
-        let d = self.sup.step(x);
-        let mut events = [Event::Detected {
-            controller: 0,
-            v: 0.0,
-            threshold: 0.0,
-        }; MAX_EVENTS];
-        events[..d.events.len()].copy_from_slice(d.events);
-        let n_events = d.events.len();
-        let active = d.active;
-        let mut v = [0.0; MAX_CONTROLLERS];
-        v[..self.m].copy_from_slice(self.sup.lyapunov_values());
-        Row {
-            tick,
-            x: (*x).into(),
-            active,
-            v,
-            threshold: self.sup.threshold(),
-            torque: f64::NAN,
-            events,
-            n_events,
-        }
+fn emit(timing: &Timing, rows: &Sender<Row>, report: &mut SupervisorReport, row: Row) {
+    let sent = match timing.mode {
+        Mode::Lockstep => rows.send(row).is_ok(),
+        Mode::Realtime => rows.try_send(row).is_ok(),
+    };
+    if !sent {
+        report.rows_dropped += 1;
     }
 }
 
-/// Runs the supervisor until the plant's final sample (or a stop signal).
+/// What the plant applied over the previous tick, from the state sample's flags.
+fn prev_torque(flags: u32) -> PrevTorque {
+    if flags & FLAG_SAFE_STATE != 0 {
+        PrevTorque::Zero
+    } else if flags & FLAG_HELD_TORQUE != 0 {
+        PrevTorque::Held
+    } else {
+        PrevTorque::Commanded
+    }
+}
+
+/// Runs the supervisor until the plant's final sample (or a stop signal). `make` builds the
+/// node from the initial controller (the bank's, when this supervisor re-attaches).
 #[allow(clippy::too_many_arguments)] // the process's whole context, passed once by its main
 pub fn run(
     timing: &Timing,
     bank: &Bank,
     initial: usize,
-    make: impl FnOnce(usize) -> Result<Strategy, String>,
+    make: impl FnOnce(usize) -> Result<SupervisorNode, String>,
     guards: Guards,
     ports: &Ports,
     recorders: &mut [Recorder; 3],
@@ -284,29 +227,29 @@ pub fn run(
             );
         }
     }
-    let sup = make(initial).map_err(ProcessError::Strategy)?;
-    let report = SupervisorReport {
+    let mut node = make(initial).map_err(ProcessError::Strategy)?;
+    let mut report = SupervisorReport {
         reattached_to,
+        late: LateLog::with_capacity(LateLog::DEFAULT_CAPACITY),
         ..Default::default()
-    };
-    let mut lp = Loop {
-        timing,
-        sup,
-        m: bank.len(),
-        rows,
-        report,
     };
     let [compute, hop_state, hop_torque] = recorders;
 
     // The next tick this supervisor expects (None until the first state sample).
     let mut expected: Option<u64> = None;
-    let mut last_x = Vector4::zeros();
+    let mut last_x = [0.0; 4];
     let mut guard = StateGuard::new(guards);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
+    // The grid instant of the next tick (realtime, once known): a polling window opens
+    // shortly before it.
+    let mut next_grid_ns = 0u64;
     loop {
         if signals::stop_requested() {
             break;
+        }
+        if timing.mode == Mode::Realtime && next_grid_ns > 0 {
+            timing.wait.open_window(next_grid_ns);
         }
         let Some(first) =
             states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
@@ -317,19 +260,19 @@ pub fn run(
             return Err(ProcessError::PlantGone {
                 after_seq: expected.and_then(|e| e.checked_sub(1)),
                 waited_ms: timing.peer_timeout_ns / 1_000_000,
-                report: Box::new(lp.report),
+                report: Box::new(report),
             });
         };
         // Every sample through the guard; serve the newest sound one (realtime: fell behind).
         let mut served: Option<(StateSample, Verdict)> = None;
         let mut next_sample = Some(first);
         while let Some(s) = next_sample {
-            lp.report.states_received += 1;
+            report.states_received += 1;
             match guard.check(&s) {
                 Verdict::BadHeader => {}
                 v => {
                     if served.is_some() {
-                        lp.report.states_skipped += 1;
+                        report.states_skipped += 1;
                     }
                     served = Some((s, v));
                 }
@@ -342,38 +285,40 @@ pub fn run(
                 Mode::Lockstep => None,
             };
         }
-        lp.report.states_rejected = guard.counts.rejected();
-        lp.report.rejections = guard.counts;
+        report.states_rejected = guard.counts.rejected();
+        report.rejections = guard.counts;
         let Some((s, verdict)) = served else {
             continue;
         };
         let t_recv = monotonic_ns();
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
+        if s.t_grid_ns > 0 {
+            next_grid_ns = s.t_grid_ns + timing.period_ns();
+        }
 
         if s.flags & FLAG_LAST != 0 {
-            lp.report.saw_last = true;
+            report.saw_last = true;
             break;
         }
 
-        // Ticks never seen: step the last sample again so dwells keep their length in time
-        // (at most the guard's `max_gap`).
+        // Ticks never seen: time advances in the node, nothing is judged (at most the
+        // guard's `max_gap`).
         let first = *expected.get_or_insert(s.seq);
-        lp.report.first_tick.get_or_insert(first);
-        let mut next = first;
-        while next < s.seq {
-            let row = lp.skip(next, &last_x);
-            lp.report.ticks_filled += 1;
-            lp.emit(row);
-            next += 1;
+        report.first_tick.get_or_insert(first);
+        for missed in first..s.seq {
+            let t = *node.skip(missed);
+            report.ticks_filled += 1;
+            report.late.record(LateKind::StateMissed, missed);
+            emit(timing, rows, &mut report, Row { x: last_x, node: t });
         }
         let finite = verdict == Verdict::Accept;
-        let x = if finite { Vector4::from(s.x) } else { last_x };
         let t0 = monotonic_ns();
-        let row = if finite {
-            lp.step(s.seq, &x)
+        let tick = if finite {
+            *node.step(s.seq, &Vector4::from(s.x), prev_torque(s.flags))
         } else {
             // Rejected (counted by the guard) and treated as a missing sample: never judged.
-            lp.skip(s.seq, &last_x)
+            report.late.record(LateKind::StateMissed, s.seq);
+            *node.skip(s.seq)
         };
         let t1 = monotonic_ns();
         compute.record(t1.saturating_sub(t0));
@@ -382,52 +327,38 @@ pub fn run(
             t_state_ns: s.t_pub_ns,
             t_recv_ns: t_recv,
             t_pub_ns: monotonic_ns(),
-            active: row.active as u32,
-            event: event_bits(&row.events[..row.n_events]),
+            x: tick.seen,
+            active: tick.active as u32,
+            event: event_bits(&tick.events[..tick.n_events]),
             flags: 0,
             _pad: 0,
         })?;
-        lp.report.commands_published += 1;
-
-        // The bank's answer for this tick: every candidate u_i(x_k) into the costs J_i, and
-        // the torque into the row. Realtime waits no longer than the plant does.
-        let deadline = match timing.mode {
-            Mode::Lockstep => monotonic_ns() + timing.peer_timeout_ns,
-            Mode::Realtime => s.t_pub_ns + timing.torque_deadline_ns,
-        };
-        let mut row = row;
-        let mut found = None;
-        while let Some(t) = torques.wait(&timing.wait, Some(deadline))? {
-            lp.report.torques_received += 1;
-            if t.seq == row.tick {
-                hop_torque.record(monotonic_ns().saturating_sub(t.t_pub_ns));
-                found = Some(t);
-                break;
-            }
+        report.commands_published += 1;
+        // The bank's torque samples: only their transport is measured here (the costs use
+        // the node's own candidates).
+        while let Some(t) = torques.try_recv()? {
+            report.torques_received += 1;
+            hop_torque.record(monotonic_ns().saturating_sub(t.t_pub_ns));
         }
-        match found {
-            Some(t) => {
-                lp.sup
-                    .add_cost_sample(x.norm_squared(), &t.candidates[..lp.m]);
-                row.torque = t.torque;
-            }
-            None if timing.mode == Mode::Lockstep && !signals::stop_requested() => {
-                return Err(ProcessError::BankGone {
-                    seq: row.tick,
-                    waited_ms: timing.peer_timeout_ns / 1_000_000,
-                });
-            }
-            None => lp.report.costs_missing += 1,
+        if finite {
+            last_x = s.x;
         }
-        lp.emit(row);
-        last_x = x;
+        emit(
+            timing,
+            rows,
+            &mut report,
+            Row {
+                x: last_x,
+                node: tick,
+            },
+        );
         expected = Some(s.seq + 1);
-        if lp.report.commands_published >= next_rotation {
+        if report.commands_published >= next_rotation {
             for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
                 r.rotate(t1);
             }
-            next_rotation = lp.report.commands_published + rotation_every;
+            next_rotation = report.commands_published + rotation_every;
         }
     }
-    Ok(lp.report)
+    Ok(report)
 }
