@@ -234,6 +234,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     progress: false,
                     run_id: None,
                     keep_going: false,
+                    ..RunRequest::default()
                 };
                 let t0 = Instant::now();
                 let outcome = hil::launch::run(&req)?;

@@ -9,13 +9,17 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
+use runtime::late::LateLog;
 use runtime::ports::{Ports, RunId};
 use runtime::telemetry::Percentiles;
 use runtime::timing::Mode;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::runconfig::{Backend, Budget, Role};
+use crate::runconfig::{Backend, Role, Sched};
+use crate::shadow::{self, Shadow};
+use crate::summary::Summary;
+use crate::verdict::{self, Cause, LateTicks, Verdict};
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
@@ -29,6 +33,9 @@ pub struct RunRequest {
     pub rate: Option<f64>,
     pub out: Option<PathBuf>,
     pub wait: Option<String>,
+    /// `fifo` or `other` (`--sched`), and the SCHED_FIFO priority (`--priority`).
+    pub sched: Option<String>,
+    pub priority: Option<i32>,
     pub duration: Option<f64>,
     /// Cores of plant, bank, supervisor.
     pub cores: Option<[usize; 3]>,
@@ -40,6 +47,8 @@ pub struct RunRequest {
     /// Keep the other processes running when one dies (crash drills: each side's own
     /// fault handling decides), instead of stopping the run.
     pub keep_going: bool,
+    /// Replay a real-time run through the in-process executor and compare (`runtime.shadow`).
+    pub shadow: bool,
 }
 
 /// How one process ended.
@@ -92,6 +101,7 @@ pub struct RunOutcome {
     pub dir: PathBuf,
     pub processes: Vec<ProcessOutcome>,
     pub verdict: Option<Verdict>,
+    pub shadow: Option<Shadow>,
     pub interrupted: bool,
 }
 
@@ -99,34 +109,6 @@ impl RunOutcome {
     pub fn ok(&self) -> bool {
         self.processes.iter().all(|p| p.ok)
     }
-}
-
-/// One budget check.
-#[derive(Debug, Clone, Serialize)]
-pub struct Check {
-    pub name: String,
-    pub value: f64,
-    pub budget: f64,
-    pub pass: bool,
-}
-
-/// The budget verdict of a realtime run.
-#[derive(Debug, Clone, Serialize)]
-pub struct Verdict {
-    pub mode: &'static str,
-    pub period_us: f64,
-    pub round_trip: Percentiles,
-    pub supervisor_compute: Percentiles,
-    pub deadline_misses: u64,
-    pub ticks: u64,
-    /// The shortest dwell the supervisor granted in this run, and how many periods it spans.
-    pub shortest_dwell_s: Option<f64>,
-    pub shortest_dwell_periods: Option<f64>,
-    pub budget: Budget,
-    pub checks: Vec<Check>,
-    /// PASS, FAIL or "n/a (lockstep)".
-    pub verdict: String,
-    pub reasons: Vec<String>,
 }
 
 /// Loads and checks the scenario with the request's overrides (everything that can be wrong
@@ -146,6 +128,16 @@ pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
         sc.runtime.wait = w
             .parse()
             .map_err(|e: runtime::wait::ParseWaitError| format!("--wait: {e}"))?;
+    }
+    if req.sched.is_some() || req.priority.is_some() {
+        let name = req.sched.as_deref().unwrap_or(if req.priority.is_some() {
+            "fifo"
+        } else {
+            "other"
+        });
+        let sched =
+            Sched::parse(name, req.priority).map_err(|e| format!("--sched/--priority: {e}"))?;
+        sc.runtime.set_sched(sched);
     }
     if let Some(d) = req.duration {
         if !(d.is_finite() && d > 0.0) {
@@ -259,6 +251,10 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         cmd.arg("--mode").arg(sc.runtime.mode.as_str());
         cmd.arg("--rate").arg(sc.rate_hz.to_string());
         cmd.arg("--wait").arg(sc.runtime.wait.to_string());
+        match sc.runtime.priorities[role as usize] {
+            Some(p) => cmd.arg("--priority").arg(p.to_string()),
+            None => cmd.arg("--sched").arg("other"),
+        };
         cmd.arg("--duration").arg(sc.duration_s.to_string());
         if let Some(c) = sc.runtime.cores[role as usize] {
             cmd.arg("--core").arg(c.to_string());
@@ -323,12 +319,19 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         Ok(_) => {}
         Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
     }
-    let verdict = merge(&dir, &sc, &run_id, &processes).ok();
+    let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow) {
+        Ok((v, s)) => (Some(v), s),
+        Err(e) => {
+            eprintln!("hil run: warning: {e}");
+            (None, None)
+        }
+    };
     Ok(RunOutcome {
         run_id,
         dir,
         processes,
         verdict,
+        shadow,
         interrupted,
     })
 }
@@ -362,13 +365,15 @@ fn percentiles(report: &Value, stream: &str) -> Percentiles {
         .unwrap_or_default()
 }
 
-/// Merges the process reports into `summary.json` and computes the verdict.
+/// Merges the process reports into `summary.json`, computes the verdict and (realtime) runs
+/// the shadow simulation.
 fn merge(
     dir: &Path,
     sc: &Scenario,
     run_id: &RunId,
     processes: &[ProcessOutcome],
-) -> Result<Verdict, String> {
+    shadow: bool,
+) -> Result<(Verdict, Option<Shadow>), String> {
     let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
     let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
     let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
@@ -380,6 +385,9 @@ fn merge(
         .as_deref()
         .and_then(|t| serde_json::from_str::<Value>(t).ok())
         .unwrap_or_else(|| serde_json::json!({"scenario": sc.name}));
+    let run_summary: Option<Summary> = summary_text
+        .as_deref()
+        .and_then(|t| serde_json::from_str(t).ok());
 
     let period_us = 1e6 / sc.rate_hz;
     let round_trip = percentiles(&plant, "round_trip");
@@ -392,6 +400,18 @@ fn merge(
     };
     let deadline_misses = counters(&plant, "deadline_misses");
     let ticks = counters(&plant, "states_published") + counters(&plant, "clock_skipped");
+    // Every process's late ticks, joined (a tick late in two ways is one late tick).
+    let mut late = LateLog::default();
+    for report in [&plant, &bank, &sup] {
+        if let Some(log) = report
+            .get("counters")
+            .and_then(|c| c.get("late"))
+            .and_then(|l| serde_json::from_value::<LateLog>(l.clone()).ok())
+        {
+            late.merge(&log);
+        }
+    }
+    let late_ticks = LateTicks::of(&late, ticks, |_| Cause::Unexplained);
     let shortest_dwell_s = summary
         .get("switches")
         .and_then(Value::as_array)
@@ -405,45 +425,9 @@ fn merge(
         })
         .filter_map(|s| s.get("dwell_s").and_then(Value::as_f64))
         .reduce(f64::min);
-    let b = sc.budget;
-    let mut checks = vec![
-        Check {
-            name: "round_trip_p99_us".into(),
-            value: round_trip.p99_us,
-            budget: b.round_trip_p99_us,
-            pass: round_trip.p99_us <= b.round_trip_p99_us,
-        },
-        Check {
-            name: "supervisor_p99_us".into(),
-            value: supervisor_compute.p99_us,
-            budget: b.supervisor_p99_us,
-            pass: supervisor_compute.p99_us <= b.supervisor_p99_us,
-        },
-        Check {
-            name: "deadline_misses".into(),
-            value: deadline_misses as f64,
-            budget: b.max_deadline_misses as f64,
-            pass: deadline_misses <= b.max_deadline_misses,
-        },
-    ];
-    if let Some(max) = b.round_trip_max_us {
-        checks.push(Check {
-            name: "round_trip_max_us".into(),
-            value: round_trip.max_us,
-            budget: max,
-            pass: round_trip.max_us <= max,
-        });
-    }
-    let mut reasons: Vec<String> = checks
-        .iter()
-        .filter(|c| !c.pass)
-        .map(|c| {
-            format!(
-                "{} = {:.3} exceeds the budget {:.3}",
-                c.name, c.value, c.budget
-            )
-        })
-        .collect();
+    let limits = sc.budget.resolve(period_us);
+    let checks = verdict::checks(&limits, &round_trip, &supervisor_compute, &late_ticks);
+    let mut reasons = verdict::reasons(&checks);
     for p in processes.iter().filter(|p| !p.ok) {
         reasons.push(p.describe());
     }
@@ -457,19 +441,32 @@ fn merge(
         period_us,
         round_trip,
         supervisor_compute,
+        late_ticks,
         deadline_misses,
         ticks,
         shortest_dwell_s,
         shortest_dwell_periods: shortest_dwell_s.map(|d| d * sc.rate_hz),
-        budget: b,
+        budget: sc.budget,
+        limits,
         checks,
         verdict,
         reasons,
+    };
+    // The shadow: the same scenario through the in-process executor, tick by tick.
+    let (shadow, detections) = match (&run_summary, sc.runtime.mode, shadow) {
+        (Some(run), Mode::Realtime, true) => (
+            shadow::compare(sc, dir, &late, run).ok(),
+            shadow::label_detections(sc, run, &late),
+        ),
+        (Some(run), _, _) => (None, shadow::label_detections(sc, run, &late)),
+        _ => (None, Vec::new()),
     };
     let runtime_section = serde_json::json!({
         "run_id": run_id.as_str(),
         "mode": sc.runtime.mode.as_str(),
         "wait": sc.runtime.wait.to_string(),
+        "sched": sc.runtime.sched.as_str(),
+        "priorities": sc.runtime.priorities,
         "cores": sc.runtime.cores,
         "processes": processes,
         "plant": plant,
@@ -478,6 +475,8 @@ fn merge(
         "drive_backend": sc.runtime.drive.backend.as_str(),
         "drive_emulator": drive_emulator,
         "verdict": v,
+        "shadow": shadow,
+        "detections": detections,
     });
     let spliced = summary_text
         .filter(|_| summary.is_object() && summary.get("runtime").is_none())
@@ -494,7 +493,7 @@ fn merge(
             crate::process::write_json(&path, &summary)?;
         }
     }
-    Ok(v)
+    Ok((v, shadow))
 }
 
 /// `text` (a pretty-printed JSON object) with `"key": value` appended as its last member,
@@ -506,27 +505,4 @@ fn append_key(text: &str, key: &str, value: &Value) -> Option<String> {
         .replace('\n', "\n  ");
     let sep = if body.ends_with('{') { "" } else { "," };
     Some(format!("{body}{sep}\n  \"{key}\": {value}\n}}\n"))
-}
-
-/// The verdict as a few lines for the terminal.
-pub fn print_verdict(v: &Verdict) {
-    let p = |x: &Percentiles| {
-        format!(
-            "p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} us",
-            x.p50_us, x.p99_us, x.p999_us, x.max_us
-        )
-    };
-    println!(
-        "period {:.1} us, {} ticks, {} deadline misses",
-        v.period_us, v.ticks, v.deadline_misses
-    );
-    println!("round trip          {}", p(&v.round_trip));
-    println!("supervisor compute  {}", p(&v.supervisor_compute));
-    if let (Some(d), Some(n)) = (v.shortest_dwell_s, v.shortest_dwell_periods) {
-        println!("shortest dwell used {:.4} s = {n:.0} periods", d);
-    }
-    println!("verdict: {}", v.verdict);
-    for r in &v.reasons {
-        println!("  - {r}");
-    }
 }

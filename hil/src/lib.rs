@@ -10,5 +10,7 @@ pub mod launch;
 pub mod process;
 pub mod runconfig;
 pub mod scenario;
+pub mod shadow;
 pub mod sim;
 pub mod summary;
+pub mod verdict;

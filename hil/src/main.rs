@@ -1,8 +1,9 @@
 //! `hil`: design the bank, compute dwell schedules, run scenarios.
 //!
 //! Exit codes: 0 success; 1 the command ran and found a failure (`design --check` differs, a
-//! process of `hil run` failed); 2 bad input (arguments, configuration files); 130 `hil run`
-//! was interrupted (SIGINT/SIGTERM) and stopped cleanly.
+//! process of `hil run` failed); 2 bad input (arguments, configuration files); 3 `hil run`
+//! finished but its budget verdict is FAIL (late ticks, latency; `--allow-fail` keeps 0);
+//! 130 `hil run` was interrupted (SIGINT/SIGTERM) and stopped cleanly.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -62,33 +63,7 @@ enum Command {
     /// Run a scenario through the three processes (plant emulator, controller bank,
     /// supervisor) over iceoryx2; writes the run directory (summary.json with the budget
     /// verdict, trajectory.csv, one .hlog and .json per process).
-    Run {
-        scenario: PathBuf,
-        /// lockstep (deterministic, no wall clock) or realtime (the scenario's default).
-        #[arg(long)]
-        mode: Option<String>,
-        /// Loop rate [Hz], 100..=20000.
-        #[arg(long)]
-        rate: Option<f64>,
-        /// Output directory (default runs/<scenario>-<mode>-<run id>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// How processes wait for peers: spin, yield, event, hybrid[:ns].
-        #[arg(long)]
-        wait: Option<String>,
-        /// Override the scenario's duration [s].
-        #[arg(long)]
-        duration: Option<f64>,
-        /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
-        #[arg(long, value_delimiter = ',')]
-        cores: Option<Vec<usize>>,
-        /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
-        #[arg(long)]
-        run_id: Option<String>,
-        /// When a process dies, keep the others running (their own fault handling decides).
-        #[arg(long)]
-        keep_going: bool,
-    },
+    Run(RunArgs),
     /// Render a run directory (or several, DIR or DIR=LABEL) as the paper's Fig. 2 (V of the
     /// active controller and the threshold), Fig. 3 (the four states, every run on one set of
     /// axes) and the active controller over time, in SVG and PNG.
@@ -130,6 +105,49 @@ enum Command {
     },
 }
 
+/// `hil run`.
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    scenario: PathBuf,
+    /// lockstep (deterministic, no wall clock) or realtime (the scenario's default).
+    #[arg(long)]
+    mode: Option<String>,
+    /// Loop rate [Hz], 100..=20000.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Output directory (default runs/<scenario>-<mode>-<run id>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// How processes wait for peers: spin, yield, event, hybrid[:ns], window[:lead ns].
+    #[arg(long)]
+    wait: Option<String>,
+    /// Scheduling of the three cyclic threads: fifo (SCHED_FIFO at --priority) or other.
+    #[arg(long, value_parser = ["fifo", "other"])]
+    sched: Option<String>,
+    /// SCHED_FIFO priority of the three cyclic threads (1..=99) with --sched fifo.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// Override the scenario's duration [s].
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
+    #[arg(long, value_delimiter = ',')]
+    cores: Option<Vec<usize>>,
+    /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
+    #[arg(long)]
+    run_id: Option<String>,
+    /// When a process dies, keep the others running (their own fault handling decides).
+    #[arg(long)]
+    keep_going: bool,
+    /// Exit 0 even when the budget verdict FAILs (exploratory runs); the verdict is still
+    /// printed and recorded.
+    #[arg(long)]
+    allow_fail: bool,
+    /// Skip the shadow simulation after a real-time run.
+    #[arg(long)]
+    no_shadow: bool,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -155,19 +173,7 @@ fn main() -> ExitCode {
         Command::Plot { runs, out } => cmd_plot(&runs, out),
         Command::Compare { scenario, out } => cmd_compare(&scenario, out),
         Command::Campaign { spec, out, threads } => cmd_campaign(&spec, out, threads),
-        Command::Run {
-            scenario,
-            mode,
-            rate,
-            out,
-            wait,
-            duration,
-            cores,
-            run_id,
-            keep_going,
-        } => cmd_run(
-            scenario, mode, rate, out, wait, duration, cores, run_id, keep_going,
-        ),
+        Command::Run(args) => cmd_run(args),
     };
     match result {
         Ok(code) => code,
@@ -344,19 +350,8 @@ fn print_summary(s: &summary::Summary) {
     );
 }
 
-#[allow(clippy::too_many_arguments)]
-fn cmd_run(
-    scenario: PathBuf,
-    mode: Option<String>,
-    rate: Option<f64>,
-    out: Option<PathBuf>,
-    wait: Option<String>,
-    duration: Option<f64>,
-    cores: Option<Vec<usize>>,
-    run_id: Option<String>,
-    keep_going: bool,
-) -> Result<ExitCode, String> {
-    let cores = match cores {
+fn cmd_run(a: RunArgs) -> Result<ExitCode, String> {
+    let cores = match a.cores {
         None => None,
         Some(c) if c.len() == 3 => Some([c[0], c[1], c[2]]),
         Some(c) => {
@@ -367,26 +362,42 @@ fn cmd_run(
         }
     };
     let req = hil::launch::RunRequest {
-        scenario,
-        mode,
-        rate,
-        out,
-        wait,
-        duration,
+        scenario: a.scenario,
+        mode: a.mode,
+        rate: a.rate,
+        out: a.out,
+        wait: a.wait,
+        sched: a.sched,
+        priority: a.priority,
+        duration: a.duration,
         cores,
         bin_dir: None,
         progress: true,
-        run_id,
-        keep_going,
+        run_id: a.run_id,
+        keep_going: a.keep_going,
+        shadow: !a.no_shadow,
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());
     if let Some(v) = &outcome.verdict {
-        hil::launch::print_verdict(v);
+        hil::verdict::print(v);
     }
     if let Ok(text) = std::fs::read_to_string(outcome.dir.join("summary.json")) {
         if let Ok(s) = serde_json::from_str::<summary::Summary>(&text) {
             print_summary(&s);
+        }
+    }
+    if let Some(sh) = &outcome.shadow {
+        match (&sh.first_divergence_tick, &sh.cause) {
+            (None, _) => println!(
+                "shadow simulation: equivalent ({} rows compared)",
+                sh.rows_compared
+            ),
+            (Some(k), Some(c)) => println!(
+                "shadow simulation: diverges at tick {k} ({c}); the replay ends on {}",
+                sh.replay_final_controller
+            ),
+            (Some(k), None) => println!("shadow simulation: diverges at tick {k}"),
         }
     }
     if outcome.interrupted {
@@ -396,10 +407,17 @@ fn cmd_run(
         );
         return Ok(ExitCode::from(130));
     }
-    Ok(if outcome.ok() {
-        ExitCode::SUCCESS
+    if !outcome.ok() {
+        return Ok(ExitCode::from(1));
+    }
+    let failed = outcome
+        .verdict
+        .as_ref()
+        .is_some_and(|v| v.verdict == "FAIL");
+    Ok(if failed && !a.allow_fail {
+        ExitCode::from(3)
     } else {
-        ExitCode::from(1)
+        ExitCode::SUCCESS
     })
 }
 

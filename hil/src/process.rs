@@ -34,6 +34,12 @@ pub struct ProcessArgs {
     pub rate: Option<f64>,
     #[arg(long)]
     pub wait: Option<String>,
+    /// Scheduling of this process's cyclic thread: fifo or other.
+    #[arg(long, value_parser = ["fifo", "other"])]
+    pub sched: Option<String>,
+    /// SCHED_FIFO priority of this process's cyclic thread (implies --sched fifo).
+    #[arg(long)]
+    pub priority: Option<i32>,
     /// Override the scenario's duration [s].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -71,6 +77,16 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
     }
     if let Some(wait) = &args.wait {
         scenario.runtime.wait = wait.parse::<Wait>().map_err(|e| format!("--wait: {e}"))?;
+    }
+    if args.sched.is_some() || args.priority.is_some() {
+        let name = args.sched.as_deref().unwrap_or(if args.priority.is_some() {
+            "fifo"
+        } else {
+            "other"
+        });
+        let sched = crate::runconfig::Sched::parse(name, args.priority)
+            .map_err(|e| format!("--sched/--priority: {e}"))?;
+        scenario.runtime.set_sched(sched);
     }
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
@@ -211,6 +227,27 @@ pub fn finish_with<R: Serialize, const N: usize>(
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+/// A process's own end-of-run line (for hand-started processes: the launcher's verdict joins
+/// all three): what it counted, its late ticks by kind, and its verdict on them.
+pub fn print_end(setup: &Setup, what: &str, late: &runtime::late::LateLog) {
+    let limits = setup.scenario.budget.resolve(1e6 / setup.timing.rate_hz);
+    let verdict = match setup.timing.mode {
+        Mode::Lockstep => "n/a (lockstep)".to_string(),
+        Mode::Realtime if late.total() <= limits.max_late_ticks => "PASS".to_string(),
+        Mode::Realtime => format!(
+            "FAIL ({} late ticks > budget {})",
+            late.total(),
+            limits.max_late_ticks
+        ),
+    };
+    eprintln!(
+        "{}: run {}: {what}; {}; verdict {verdict}",
+        setup.role.binary(),
+        setup.run,
+        crate::verdict::late_line(late)
+    );
 }
 
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {

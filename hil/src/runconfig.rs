@@ -39,6 +39,10 @@ pub(crate) struct RawRuntime {
     pub lock_memory: bool,
     #[serde(default = "d_slack")]
     pub timer_slack_ns: u64,
+    /// Scheduling of the three cyclic threads: `fifo` (SCHED_FIFO at `priority`) or `other`.
+    pub sched: Option<String>,
+    /// SCHED_FIFO priority of the three cyclic threads (a role's own `priority` wins).
+    pub priority: Option<i32>,
     #[serde(default)]
     pub plant: RawRole,
     #[serde(default)]
@@ -130,6 +134,8 @@ impl Default for RawRuntime {
         RawRuntime {
             mode: d_mode(),
             wait: d_wait(),
+            sched: None,
+            priority: None,
             clock_spin_us: 0.0,
             torque_deadline: d_torque_deadline(),
             command_deadline: d_command_deadline(),
@@ -144,6 +150,9 @@ impl Default for RawRuntime {
         }
     }
 }
+
+/// The shipped scheduling of the cyclic threads (see README, "Performance").
+pub const DEFAULT_SCHED: &str = "other";
 
 fn d_mode() -> String {
     "realtime".into()
@@ -170,34 +179,18 @@ fn d_slack() -> u64 {
     1
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// `[budget]`: every key optional; what is not given follows from the period (see
+/// [`Budget::resolve`]).
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawBudget {
-    #[serde(default = "d_rt_p99")]
-    pub round_trip_p99_us: f64,
+    pub round_trip_p99_us: Option<f64>,
+    pub round_trip_p999_us: Option<f64>,
     pub round_trip_max_us: Option<f64>,
-    #[serde(default = "d_sup_p99")]
-    pub supervisor_p99_us: f64,
-    #[serde(default)]
-    pub max_deadline_misses: u64,
-}
-
-impl Default for RawBudget {
-    fn default() -> Self {
-        RawBudget {
-            round_trip_p99_us: d_rt_p99(),
-            round_trip_max_us: None,
-            supervisor_p99_us: d_sup_p99(),
-            max_deadline_misses: 0,
-        }
-    }
-}
-
-fn d_rt_p99() -> f64 {
-    50.0
-}
-fn d_sup_p99() -> f64 {
-    1.0
+    pub supervisor_p99_us: Option<f64>,
+    /// Late ticks of every kind the run may have (default 0).
+    #[serde(alias = "max_deadline_misses")]
+    pub max_late_ticks: Option<u64>,
 }
 
 /// Which of the three processes.
@@ -280,9 +273,48 @@ impl DriveSettings {
     }
 }
 
+/// How the cyclic threads are scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sched {
+    /// SCHED_FIFO at this priority (a role's own `priority` wins).
+    Fifo(i32),
+    /// SCHED_OTHER (a role's own `priority` still makes that role SCHED_FIFO).
+    Other,
+}
+
+impl Sched {
+    /// The SCHED_FIFO priority of `sched = "fifo"` without `priority`.
+    pub const DEFAULT_PRIORITY: i32 = 80;
+
+    /// Parses `fifo` or `other`; `priority` applies to `fifo`.
+    pub fn parse(s: &str, priority: Option<i32>) -> Result<Sched, String> {
+        let p = priority.unwrap_or(Sched::DEFAULT_PRIORITY);
+        if !(1..=99).contains(&p) {
+            return Err(format!("SCHED_FIFO priority must be in 1..=99, got {p}"));
+        }
+        match s {
+            "fifo" => Ok(Sched::Fifo(p)),
+            "other" => Ok(Sched::Other),
+            other => Err(format!(
+                "unknown scheduling `{other}`; expected fifo or other"
+            )),
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Sched::Fifo(_) => "fifo",
+            Sched::Other => "other",
+        }
+    }
+}
+
 /// Resolved `[runtime]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RuntimeSettings {
+    pub sched: Sched,
+    /// Priorities set per role (`[runtime.<role>] priority`).
+    pub role_priorities: [Option<i32>; 3],
     pub mode: Mode,
     pub wait: Wait,
     pub clock_spin_ns: u64,
@@ -317,6 +349,18 @@ impl RuntimeSettings {
         }
     }
 
+    /// Applies a scheduling override (`--sched`, `--priority`): the per-role priorities
+    /// follow it, a role's own priority still wins.
+    pub fn set_sched(&mut self, sched: Sched) {
+        self.sched = sched;
+        for (p, own) in self.priorities.iter_mut().zip(self.role_priorities) {
+            *p = own.or(match sched {
+                Sched::Fifo(p) => Some(p),
+                Sched::Other => None,
+            });
+        }
+    }
+
     pub fn rt(&self, role: Role) -> RtSettings {
         let i = role as usize;
         RtSettings {
@@ -328,13 +372,43 @@ impl RuntimeSettings {
     }
 }
 
-/// Resolved `[budget]`.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// Resolved `[budget]`: what the scenario set; [`Budget::resolve`] fills the rest from the
+/// period.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Budget {
-    pub round_trip_p99_us: f64,
+    pub round_trip_p99_us: Option<f64>,
+    pub round_trip_p999_us: Option<f64>,
     pub round_trip_max_us: Option<f64>,
+    pub supervisor_p99_us: Option<f64>,
+    pub max_late_ticks: Option<u64>,
+}
+
+/// The budget a verdict checks, for one period.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Limits {
+    /// Round trip p99.9 (default: a quarter of the period: the torque still lands in the
+    /// first quarter of its tick in all but one tick in a thousand).
+    pub round_trip_p999_us: f64,
+    /// Round trip p99 (no default).
+    pub round_trip_p99_us: Option<f64>,
+    pub round_trip_max_us: Option<f64>,
+    /// Supervisor compute p99 (default: 1 % of the period).
     pub supervisor_p99_us: f64,
-    pub max_deadline_misses: u64,
+    /// Late ticks of every kind (default 0: every tick on time).
+    pub max_late_ticks: u64,
+}
+
+impl Budget {
+    /// The limits for a period of `period_us`: the scenario's values, else the defaults.
+    pub fn resolve(&self, period_us: f64) -> Limits {
+        Limits {
+            round_trip_p999_us: self.round_trip_p999_us.unwrap_or(period_us / 4.0),
+            round_trip_p99_us: self.round_trip_p99_us,
+            round_trip_max_us: self.round_trip_max_us,
+            supervisor_p99_us: self.supervisor_p99_us.unwrap_or(period_us / 100.0),
+            max_late_ticks: self.max_late_ticks.unwrap_or(0),
+        }
+    }
 }
 
 pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'static str, String)> {
@@ -407,7 +481,20 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         cores[i] = role.core;
         priorities[i] = role.priority;
     }
-    Ok(RuntimeSettings {
+    let sched =
+        Sched::parse(raw.sched.as_deref().unwrap_or(DEFAULT_SCHED), raw.priority).map_err(|e| {
+            (
+                if raw.sched.is_some() && e.starts_with("unknown") {
+                    "runtime.sched"
+                } else {
+                    "runtime.priority"
+                },
+                e,
+            )
+        })?;
+    let mut settings = RuntimeSettings {
+        sched,
+        role_priorities: priorities,
         mode,
         wait,
         clock_spin_ns: (raw.clock_spin_us * 1e3) as u64,
@@ -420,7 +507,9 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         cores,
         priorities,
         drive: resolve_drive(&raw.drive)?,
-    })
+    };
+    settings.set_sched(sched);
+    Ok(settings)
 }
 
 fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)> {
@@ -533,24 +622,21 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
 pub(crate) fn resolve_budget(raw: &RawBudget) -> Result<Budget, (&'static str, String)> {
     for (key, v) in [
         ("budget.round_trip_p99_us", raw.round_trip_p99_us),
+        ("budget.round_trip_p999_us", raw.round_trip_p999_us),
+        ("budget.round_trip_max_us", raw.round_trip_max_us),
         ("budget.supervisor_p99_us", raw.supervisor_p99_us),
     ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err((key, format!("a budget must be positive, got {v}")));
-        }
-    }
-    if let Some(v) = raw.round_trip_max_us {
-        if !(v.is_finite() && v > 0.0) {
-            return Err((
-                "budget.round_trip_max_us",
-                format!("a budget must be positive, got {v}"),
-            ));
+        if let Some(v) = v {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((key, format!("a budget must be positive, got {v}")));
+            }
         }
     }
     Ok(Budget {
         round_trip_p99_us: raw.round_trip_p99_us,
+        round_trip_p999_us: raw.round_trip_p999_us,
         round_trip_max_us: raw.round_trip_max_us,
         supervisor_p99_us: raw.supervisor_p99_us,
-        max_deadline_misses: raw.max_deadline_misses,
+        max_late_ticks: raw.max_late_ticks,
     })
 }

@@ -143,6 +143,7 @@ pub struct Tracker {
     names: Vec<String>,
     detection_tick: Option<u64>,
     detections: u32,
+    detection_ticks: Vec<u64>,
     switches: Vec<SwitchRecord>,
     max_abs: [f64; 4],
     /// First tick of the current run of samples inside the settle band.
@@ -163,6 +164,7 @@ impl Tracker {
                 .collect(),
             detection_tick: None,
             detections: 0,
+            detection_ticks: Vec::new(),
             switches: Vec::new(),
             max_abs: [0.0; 4],
             settled_since: None,
@@ -184,6 +186,7 @@ impl Tracker {
             Event::Detected { .. } => {
                 self.detections += 1;
                 self.detection_tick.get_or_insert(k);
+                self.detection_ticks.push(k);
             }
             Event::Switched {
                 to,
@@ -264,6 +267,7 @@ impl Tracker {
             fault,
             detection_time_s: self.detection_tick.map(|k| k as f64 * self.dt),
             detections: self.detections,
+            detection_ticks: self.detection_ticks,
             switches: self.switches,
             final_controller: self.names[final_active].clone(),
             final_controller_matches_fault: final_active == expected,

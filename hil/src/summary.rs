@@ -49,6 +49,9 @@ pub struct Summary {
     /// First detection, null if none.
     pub detection_time_s: Option<f64>,
     pub detections: u32,
+    /// The tick of every detection (law (6) fired), in order.
+    #[serde(default)]
+    pub detection_ticks: Vec<u64>,
     pub switches: Vec<SwitchRecord>,
     pub final_controller: String,
     /// Telemetry only (the supervisor never sees the ground truth).

@@ -333,6 +333,7 @@ fn udp_realtime_link_faults_are_reported_as_injected() {
     // run itself must complete.
     let out = hil([
         "run",
+        "--allow-fail",
         path(&scn),
         "--out",
         path(&dir),
@@ -459,6 +460,7 @@ fn udp_realtime_link_cut_trips_the_watchdog_and_the_runtime_reports_it() {
     let id = run_id("udp-cut");
     ok(&hil([
         "run",
+        "--allow-fail",
         path(&scn),
         "--out",
         path(&dir),

@@ -337,6 +337,7 @@ fn realtime_accounting_at_1khz() {
         path(&dir),
         "--run-id",
         id.as_str(),
+        "--allow-fail",
     ]);
     ok(&out);
     let ticks = 3000u64;
@@ -417,15 +418,49 @@ fn realtime_accounting_at_1khz() {
     let checks = v["checks"].as_array().expect("checks");
     let mut names: Vec<&str> = checks.iter().filter_map(|c| c["name"].as_str()).collect();
     names.sort_unstable();
-    let mut want = vec!["deadline_misses", "round_trip_p99_us", "supervisor_p99_us"];
-    if !v["budget"]["round_trip_max_us"].is_null() {
-        want.push("round_trip_max_us");
+    let mut want = vec!["late_ticks", "round_trip_p999_us", "supervisor_p99_us"];
+    for optional in ["round_trip_p99_us", "round_trip_max_us"] {
+        if !v["limits"][optional].is_null() {
+            want.push(optional);
+        }
     }
     want.sort_unstable();
     assert_eq!(names, want, "checks: {checks:?}");
     let all_pass = checks.iter().all(|c| c["pass"] == Value::Bool(true));
     assert_eq!(verdict == "PASS", all_pass, "verdict vs checks: {v}");
     assert_eq!(v["reasons"].as_array().map(Vec::is_empty), Some(all_pass));
+
+    // Every late tick counted by the process that saw it, by kind.
+    let late = &v["late_ticks"];
+    let kind = |k: &str| late[k].as_u64().unwrap_or_else(|| panic!("late_ticks.{k}"));
+    assert_eq!(kind("grid_skipped"), c(&plant, "clock_skipped"), "{late}");
+    assert_eq!(
+        kind("torque_deadline"),
+        c(&plant, "deadline_misses"),
+        "{late}"
+    );
+    assert_eq!(kind("command_stale"), c(&bank, "commands_late"), "{late}");
+    assert_eq!(
+        kind("state_missed"),
+        c(&sup, "ticks_filled") + c(&sup, "states_rejected"),
+        "{late}"
+    );
+    let total = kind("total");
+    assert!(total <= ticks);
+    assert!(total >= kind("grid_skipped").max(kind("torque_deadline")));
+    assert_eq!(
+        kind("steal") + kind("throttling") + kind("unexplained"),
+        total
+    );
+    // The bank's stale commands are also in the trajectory: its rows never record NaN
+    // torque for a tick the supervisor judged.
+    for row in &rows {
+        let torque = row.rsplit(',').next().unwrap();
+        let v1 = row.split(',').nth(6).unwrap();
+        if v1 != "NaN" {
+            assert_ne!(torque, "NaN", "{row}");
+        }
+    }
     assert_no_run_files(&id);
 }
 

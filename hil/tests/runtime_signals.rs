@@ -56,6 +56,10 @@ struct Launch {
 
 impl Launch {
     fn start(tmp: &TempDir, name: &str, id: &RunId, duration: &str) -> Launch {
+        Launch::start_with(tmp, name, id, duration, &["--allow-fail"])
+    }
+
+    fn start_with(tmp: &TempDir, name: &str, id: &RunId, duration: &str, extra: &[&str]) -> Launch {
         let dir = tmp.join(name);
         let log = tmp.join(&format!("{name}.log"));
         let file = std::fs::File::create(&log).expect("log file");
@@ -68,6 +72,7 @@ impl Launch {
                 "--run-id",
                 id.as_str(),
             ])
+            .args(extra)
             .arg("--out")
             .arg(&dir)
             .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -196,6 +201,7 @@ fn ctrl_c_stops_cleanly() {
     let second = tmp.join("second");
     let o = Command::new(env!("CARGO_BIN_EXE_hil"))
         .args(["run", PAPER, "--duration", "1", "--run-id", id.as_str()])
+        .arg("--allow-fail")
         .arg("--out")
         .arg(&second)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -308,5 +314,101 @@ fn run_id_reusable_after_sigkill() {
         1000,
         "{c}"
     );
+    assert_no_run_files(&id);
+}
+
+/// The pid of `binary` among the run's processes.
+fn pid_of(id: &RunId, binary: &str) -> Option<i32> {
+    processes_of_run(id).into_iter().find(|pid| {
+        std::fs::read(format!("/proc/{pid}/cmdline"))
+            .ok()
+            .and_then(|c| {
+                c.split(|b| *b == 0)
+                    .next()
+                    .map(|a| a.ends_with(binary.as_bytes()))
+            })
+            .unwrap_or(false)
+    })
+}
+
+/// A plant stopped for 50 ms mid-run: at least 45 ticks are counted late (skipped grid
+/// points at 1 kHz), the verdict FAILs with exit code 3, and the shadow simulation puts the
+/// divergence on a late tick.
+#[test]
+fn sigstop_of_the_plant_is_counted_late_and_fails() {
+    let tmp = TempDir::new("sigstop");
+    let id = run_id("sigstop");
+    let mut run = Launch::start_with(&tmp, "run", &id, "3", &[]);
+    run.wait_running();
+    let pid = pid_of(&id, "plant-emulator").expect("the plant's pid");
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(50));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let status = run.wait(Duration::from_secs(60));
+    assert_eq!(status.code(), Some(3), "exit code:\n{}", run.log());
+    let s = json(&run.dir.join("summary.json"));
+    let v = &s["runtime"]["verdict"];
+    assert_eq!(v["verdict"], "FAIL", "{v:#}");
+    let late = v["late_ticks"]["total"].as_u64().expect("late_ticks.total");
+    assert!(late >= 45, "only {late} late ticks: {:#}", v["late_ticks"]);
+    let skipped = v["late_ticks"]["grid_skipped"].as_u64().unwrap();
+    assert!(skipped >= 45, "{:#}", v["late_ticks"]);
+    // The plant reports the same skipped ticks it integrated.
+    let plant = &s["runtime"]["plant"]["counters"];
+    assert_eq!(plant["clock_skipped"].as_u64(), Some(skipped));
+    assert_eq!(
+        plant["late"]["grid_skipped"]["count"].as_u64(),
+        Some(skipped)
+    );
+    let shadow = &s["runtime"]["shadow"];
+    assert_eq!(shadow["equivalent"], false, "{shadow:#}");
+    assert_eq!(shadow["equivalent_before_first_late"], true, "{shadow:#}");
+    let cause = shadow["cause"].as_str().expect("a cause");
+    assert!(cause.starts_with("late tick"), "{cause}");
+    let first_late = v["late_ticks"]["first"].as_u64().unwrap();
+    let divergence = shadow["first_divergence_tick"].as_u64().unwrap();
+    assert!(divergence >= first_late, "{divergence} < {first_late}");
+    assert!(run.log().contains("verdict: FAIL"), "{}", run.log());
+    assert_no_run_files(&id);
+}
+
+/// A short real-time run: its shadow simulation is equivalent up to the first late tick
+/// (and wholly equivalent when no tick was late), and every late tick is counted by kind.
+#[test]
+fn realtime_shadow_is_equivalent_up_to_the_first_late_tick() {
+    let tmp = TempDir::new("shadow");
+    let id = run_id("shadow");
+    let mut run = Launch::start_with(&tmp, "run", &id, "1", &[]);
+    let status = run.wait(Duration::from_secs(60));
+    let s = json(&run.dir.join("summary.json"));
+    let v = &s["runtime"]["verdict"];
+    let late = &v["late_ticks"];
+    let total = late["total"].as_u64().expect("late_ticks.total");
+    let by_kind: u64 = [
+        "torque_deadline",
+        "grid_skipped",
+        "command_stale",
+        "state_missed",
+    ]
+    .iter()
+    .map(|k| late[*k].as_u64().expect(k))
+    .sum();
+    assert!(by_kind >= total, "{late:#}");
+    assert_eq!(
+        late["steal"].as_u64().unwrap()
+            + late["throttling"].as_u64().unwrap()
+            + late["unexplained"].as_u64().unwrap(),
+        total,
+        "{late:#}"
+    );
+    // Exit 0 only with PASS, 3 with FAIL.
+    let want = if v["verdict"] == "PASS" { 0 } else { 3 };
+    assert_eq!(status.code(), Some(want), "{}", run.log());
+    let shadow = &s["runtime"]["shadow"];
+    assert_eq!(shadow["equivalent_before_first_late"], true, "{shadow:#}");
+    if total == 0 {
+        assert_eq!(shadow["equivalent"], true, "{shadow:#}");
+        assert_eq!(shadow["rows_compared"].as_u64(), Some(1000));
+    }
     assert_no_run_files(&id);
 }

@@ -29,6 +29,13 @@ fn main() -> ExitCode {
             &mut recorders,
         );
         drop(ports);
+        if let Ok(r) = &result {
+            let what = format!(
+                "{} torques published, {} commands late",
+                r.torques_published, r.commands_late
+            );
+            process::print_end(&setup, &what, &r.late);
+        }
         match result {
             Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
             // A peer gone: the counters up to then stay in the report.

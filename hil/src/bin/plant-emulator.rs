@@ -73,6 +73,16 @@ fn main() -> ExitCode {
             let _ = p.join();
         }
         drop(ports);
+        if let Ok(r) = &result {
+            let what = format!(
+                "{} ticks ({} published), {} deadline misses, {} grid points skipped",
+                r.states_published + r.clock_skipped,
+                r.states_published,
+                r.deadline_misses,
+                r.clock_skipped
+            );
+            process::print_end(&setup, &what, &r.late);
+        }
         process::finish(&setup, writer, recorders, result)
     };
     match run() {

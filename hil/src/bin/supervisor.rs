@@ -120,6 +120,13 @@ fn main() -> ExitCode {
             .write(&setup.out.join("summary.json"))
             .map_err(|e| e.to_string())?;
         drop(ports);
+        if let Ok(r) = &result {
+            let what = format!(
+                "{} commands published, {} ticks filled, {} states rejected",
+                r.commands_published, r.ticks_filled, r.states_rejected
+            );
+            process::print_end(&setup, &what, &r.late);
+        }
         match result {
             Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
             // A peer gone: the counters up to then stay in the report.

@@ -88,6 +88,8 @@ impl Launch {
             .arg("run")
             .arg(scenario)
             .args(["--run-id", id.as_str()])
+            // Crash drills are judged on their counters, not on the budget verdict.
+            .arg("--allow-fail")
             .args(extra)
             .arg("--out")
             .arg(&dir)

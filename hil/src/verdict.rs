@@ -1,0 +1,276 @@
+//! The budget verdict of a real-time run: every late tick counted by kind and attributed,
+//! the latency percentiles against the budget, PASS or FAIL.
+//!
+//! A late tick is one that did not run on time, of any kind (`runtime::late::LateKind`): the
+//! plant's torque deadline missed, a grid point its clock skipped, a command the bank served
+//! stale, a state the supervisor never saw. A tick late in two ways counts once in `total`.
+//! Each is attributed to the machine when the host explains it (CPU time stolen by the
+//! hypervisor around the tick, or the kernel's RT throttling), else it is `unexplained`: the
+//! loop's own cause.
+
+use runtime::late::{LateKind, LateLog};
+use runtime::telemetry::Percentiles;
+use serde::Serialize;
+
+use crate::runconfig::{Budget, Limits};
+
+/// One budget check.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub name: String,
+    pub value: f64,
+    pub budget: f64,
+    pub pass: bool,
+}
+
+/// Late ticks of a run, by kind and by cause.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LateTicks {
+    /// Distinct ticks that did not run on time.
+    pub total: u64,
+    pub torque_deadline: u64,
+    pub grid_skipped: u64,
+    pub command_stale: u64,
+    pub state_missed: u64,
+    /// Late ticks the host explains: vCPU time stolen around them.
+    pub steal: u64,
+    /// Late ticks the kernel's RT throttling explains.
+    pub throttling: u64,
+    /// Late ticks nothing on the machine explains: the loop's own cause.
+    pub unexplained: u64,
+    /// The first late tick (the shadow's divergence is attributed to the last one before it).
+    pub first: Option<u64>,
+    /// Share of the run's ticks.
+    pub fraction: f64,
+}
+
+/// Why a late tick happened, as far as the host can tell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cause {
+    Steal,
+    Throttling,
+    Unexplained,
+}
+
+impl LateTicks {
+    /// Joins the processes' logs; `cause` attributes one late tick (by index).
+    pub fn of(log: &LateLog, ticks: u64, mut cause: impl FnMut(u64) -> Cause) -> LateTicks {
+        let distinct = log.distinct_ticks();
+        // Indices past a log's capacity are counted but unknown: count them as unexplained.
+        let dropped: u64 = LateKind::ALL.iter().map(|&k| log.kind(k).dropped).sum();
+        let mut late = LateTicks {
+            total: distinct.len() as u64 + dropped,
+            torque_deadline: log.torque_deadline.count,
+            grid_skipped: log.grid_skipped.count,
+            command_stale: log.command_stale.count,
+            state_missed: log.state_missed.count,
+            unexplained: dropped,
+            first: distinct.first().copied(),
+            ..LateTicks::default()
+        };
+        for &k in &distinct {
+            match cause(k) {
+                Cause::Steal => late.steal += 1,
+                Cause::Throttling => late.throttling += 1,
+                Cause::Unexplained => late.unexplained += 1,
+            }
+        }
+        late.fraction = if ticks > 0 {
+            late.total as f64 / ticks as f64
+        } else {
+            0.0
+        };
+        late
+    }
+}
+
+/// The budget verdict of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    pub mode: &'static str,
+    pub period_us: f64,
+    pub round_trip: Percentiles,
+    pub supervisor_compute: Percentiles,
+    pub late_ticks: LateTicks,
+    /// The plant's torque deadline misses (a kind of late tick; kept for older readers).
+    pub deadline_misses: u64,
+    pub ticks: u64,
+    /// The shortest dwell the supervisor granted in this run, and how many periods it spans.
+    pub shortest_dwell_s: Option<f64>,
+    pub shortest_dwell_periods: Option<f64>,
+    /// What the scenario set, and the limits checked (defaults from the period).
+    pub budget: Budget,
+    pub limits: Limits,
+    pub checks: Vec<Check>,
+    /// PASS, FAIL or "n/a (lockstep)".
+    pub verdict: String,
+    pub reasons: Vec<String>,
+}
+
+/// The checks of a run against its limits.
+pub fn checks(
+    limits: &Limits,
+    round_trip: &Percentiles,
+    compute: &Percentiles,
+    late: &LateTicks,
+) -> Vec<Check> {
+    let check = |name: &str, value: f64, budget: f64| Check {
+        name: name.into(),
+        value,
+        budget,
+        pass: value <= budget,
+    };
+    let mut checks = vec![
+        check(
+            "late_ticks",
+            late.total as f64,
+            limits.max_late_ticks as f64,
+        ),
+        check(
+            "round_trip_p999_us",
+            round_trip.p999_us,
+            limits.round_trip_p999_us,
+        ),
+        check(
+            "supervisor_p99_us",
+            compute.p99_us,
+            limits.supervisor_p99_us,
+        ),
+    ];
+    if let Some(b) = limits.round_trip_p99_us {
+        checks.push(check("round_trip_p99_us", round_trip.p99_us, b));
+    }
+    if let Some(b) = limits.round_trip_max_us {
+        checks.push(check("round_trip_max_us", round_trip.max_us, b));
+    }
+    checks
+}
+
+/// The failed checks as sentences.
+pub fn reasons(checks: &[Check]) -> Vec<String> {
+    checks
+        .iter()
+        .filter(|c| !c.pass)
+        .map(|c| {
+            format!(
+                "{} = {} exceeds the budget {}",
+                c.name,
+                trim(c.value),
+                trim(c.budget)
+            )
+        })
+        .collect()
+}
+
+fn trim(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+/// One line per late-tick kind, for a process's own end-of-run line.
+pub fn late_line(log: &LateLog) -> String {
+    let parts: Vec<String> = LateKind::ALL
+        .iter()
+        .filter(|&&k| log.kind(k).count > 0)
+        .map(|&k| format!("{} {}", log.kind(k).count, k.as_str().replace('_', " ")))
+        .collect();
+    if parts.is_empty() {
+        "0 late ticks".into()
+    } else {
+        format!("late ticks: {}", parts.join(", "))
+    }
+}
+
+/// The verdict as a few lines for the terminal.
+pub fn print(v: &Verdict) {
+    let p = |x: &Percentiles| {
+        format!(
+            "p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} us",
+            x.p50_us, x.p99_us, x.p999_us, x.max_us
+        )
+    };
+    let l = &v.late_ticks;
+    println!(
+        "period {:.1} us, {} ticks, {} late ticks ({:.3} %): {} torque deadline, {} grid skipped, {} command stale, {} state missed",
+        v.period_us,
+        v.ticks,
+        l.total,
+        100.0 * l.fraction,
+        l.torque_deadline,
+        l.grid_skipped,
+        l.command_stale,
+        l.state_missed
+    );
+    if l.total > 0 {
+        println!(
+            "late ticks by cause: {} steal, {} RT throttling, {} unexplained",
+            l.steal, l.throttling, l.unexplained
+        );
+    }
+    println!("round trip          {}", p(&v.round_trip));
+    println!("supervisor compute  {}", p(&v.supervisor_compute));
+    if let (Some(d), Some(n)) = (v.shortest_dwell_s, v.shortest_dwell_periods) {
+        println!("shortest dwell used {:.4} s = {n:.0} periods", d);
+    }
+    println!("verdict: {}", v.verdict);
+    for r in &v.reasons {
+        println!("  - {r}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tick_late_twice_counts_once_and_causes_add_up() {
+        let mut log = LateLog::with_capacity(16);
+        log.record(LateKind::TorqueDeadline, 5);
+        log.record(LateKind::CommandStale, 5);
+        log.record(LateKind::GridSkipped, 9);
+        log.record(LateKind::StateMissed, 9);
+        log.record(LateKind::StateMissed, 12);
+        let late = LateTicks::of(&log, 100, |k| {
+            if k == 9 {
+                Cause::Steal
+            } else {
+                Cause::Unexplained
+            }
+        });
+        assert_eq!(late.total, 3);
+        assert_eq!(
+            (
+                late.torque_deadline,
+                late.grid_skipped,
+                late.command_stale,
+                late.state_missed
+            ),
+            (1, 1, 1, 2)
+        );
+        assert_eq!((late.steal, late.throttling, late.unexplained), (1, 0, 2));
+        assert_eq!(late.first, Some(5));
+        assert!((late.fraction - 0.03).abs() < 1e-12);
+    }
+
+    #[test]
+    fn defaults_follow_the_period() {
+        let limits = Budget::default().resolve(1000.0);
+        assert_eq!(limits.round_trip_p999_us, 250.0);
+        assert_eq!(limits.supervisor_p99_us, 10.0);
+        assert_eq!(limits.max_late_ticks, 0);
+        let late = LateTicks {
+            total: 1,
+            ..LateTicks::default()
+        };
+        let c = checks(
+            &limits,
+            &Percentiles::default(),
+            &Percentiles::default(),
+            &late,
+        );
+        assert_eq!(reasons(&c), vec!["late_ticks = 1 exceeds the budget 0"]);
+    }
+}
