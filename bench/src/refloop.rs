@@ -453,7 +453,7 @@ fn chan_wait<T>(rx: &Receiver<T>, wait: &Wait, deadline: u64) -> Option<T> {
         }
         match wait {
             Wait::Spin => std::hint::spin_loop(),
-            Wait::Yield => unsafe {
+            Wait::Yield | Wait::Window { .. } => unsafe {
                 libc::sched_yield();
             },
             Wait::Event => return rx.recv_timeout(Duration::from_nanos(deadline - now)).ok(),

@@ -338,7 +338,8 @@ impl RuntimeSettings {
             mode: self.mode,
             rate_hz,
             ticks,
-            wait: self.wait,
+            // A polling window never opens more than half a period early.
+            wait: self.wait.clamped_to_period(period as u64),
             clock_spin_ns: self.clock_spin_ns,
             torque_deadline_ns: (self.torque_deadline * period) as u64,
             command_deadline_ns: (self.command_deadline * period) as u64,

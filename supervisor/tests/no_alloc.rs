@@ -261,3 +261,87 @@ fn step_allocates_nothing_on_the_full_path() {
         "Supervisor::step allocated {allocations} times over 1500 ticks"
     );
 }
+
+/// The nodes of the tick contract allocate nothing per tick either: the supervisor node with
+/// the observer of section 3.4, the bank node (fresh and stale commands), the actuator and
+/// the plant, driven as the executors drive them, through a fault, detection and switching.
+#[test]
+fn the_nodes_allocate_nothing_per_tick() {
+    use plant_emulator::node::{Actuator, TorqueIn};
+    use plant_emulator::{Disturbance, DisturbanceSpec, FaultSpec, Plant, PlantConfig};
+    use supervisor::node::{BankNode, CommandIn, ObserverSpec, PrevTorque, SupervisorNode};
+    use supervisor::observer::ObserverConfig;
+
+    let bank = bank();
+    let plant_cfg = PlantConfig::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/plant.toml"
+    )))
+    .expect("config/plant.toml loads");
+    let mut cfg = config(&bank);
+    cfg.reference = Reference::Activation;
+    let strategy = supervisor::Strategy::new(
+        supervisor::Choice::Algorithm1,
+        &plant_cfg,
+        &bank,
+        cfg,
+        &supervisor::isolation::IsolationConfig::default(),
+    )
+    .unwrap();
+    let observer = ObserverSpec {
+        measured: [true, false, true, false],
+        seed: 7,
+        noise: [1e-4, 0.0, 1e-4, 0.0],
+        design: ObserverConfig::default(),
+    };
+    let mut sup =
+        SupervisorNode::new(strategy, &bank, &plant_cfg, Some(&observer), 20.0).unwrap();
+    let mut bank_node = BankNode::new(&bank, bank.healthy, 3);
+    let mut actuator = Actuator::new(20.0, 5);
+    // The stiffness fault of case 2 at 0.5 s: the detector fires and the supervisor switches.
+    let fault = FaultSpec {
+        mode: 2,
+        onset_s: 0.5,
+        k_scale: Some(0.3),
+        ..FaultSpec::default()
+    }
+    .resolve(&plant_cfg)
+    .expect("case 2");
+    let disturbance = Disturbance::new(
+        &DisturbanceSpec::LinkMassError { fraction: 0.1 },
+        &plant_cfg.nominal,
+    );
+    let x0 = Vector4::new(1.0, 0.4, 0.5, 0.1);
+    let mut plant = Plant::new(&plant_cfg, x0, Some(fault), disturbance);
+    let mut events = 0usize;
+
+    let ((), allocations) = counted(|| {
+        for k in 0..4000u64 {
+            let x = plant.state();
+            let out = sup.step(k, &x, PrevTorque::Commanded);
+            events += out.n_events;
+            let command = (k % 97 != 0).then_some(CommandIn {
+                active: out.active as u32,
+                x: out.seen,
+            });
+            let sel = bank_node.select(k, &x.into(), command);
+            let input = match sel.torque {
+                Some(torque) => TorqueIn::Arrived {
+                    torque,
+                    active: sel.active as u32,
+                },
+                None => TorqueIn::Missing,
+            };
+            let applied = actuator.apply(k, input);
+            plant.step(applied.torque, 1e-3);
+        }
+        sup.skip(4000);
+        actuator.skipped(4000);
+    });
+    assert!(events > 0, "the run exercised no supervisor event");
+    assert!(bank_node.counters.commands_late > 0);
+    assert_eq!(
+        allocations, 0,
+        "the nodes allocated {allocations} times over 4000 ticks"
+    );
+}
