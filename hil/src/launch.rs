@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use runtime::late::LateLog;
+use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
+use runtime::late::{LateKind, LateLog};
 use runtime::ports::{Ports, RunId};
 use runtime::telemetry::Percentiles;
 use runtime::timing::Mode;
@@ -208,6 +209,14 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let scenario_path = std::fs::canonicalize(&req.scenario).map_err(|e| e.to_string())?;
     runtime::signals::install();
+    // The machine's facts, read once before the run (off every cyclic path).
+    let facts = HostFacts::read();
+    if let Some(p) = sc.runtime.priorities.iter().flatten().max() {
+        if let Some(w) = facts.fifo.warning(*p) {
+            eprintln!("hil run: warning: {w}");
+            eprintln!("hil run: warning: {}", facts.fifo.consequence());
+        }
+    }
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();
     let ds = &sc.runtime.drive;
@@ -269,6 +278,19 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         children.push((role.binary(), child));
     }
 
+    // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
+    // thread of this (non-real-time) launcher while the run lasts.
+    let tasks = children
+        .iter()
+        .filter(|(b, _)| Role::ALL.iter().any(|r| r.binary() == *b))
+        .map(|(b, c)| TaskId::process(b, c.id() as i32))
+        .collect();
+    let sampler = HostSampler::start(SamplerConfig {
+        tasks,
+        ..SamplerConfig::default()
+    })
+    .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
+    .ok();
     let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
@@ -319,7 +341,12 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         Ok(_) => {}
         Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
     }
-    let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow) {
+    let series = sampler.map(HostSampler::stop);
+    let host = Host {
+        facts: &facts,
+        series: series.as_ref(),
+    };
+    let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow, &host) {
         Ok((v, s)) => (Some(v), s),
         Err(e) => {
             eprintln!("hil run: warning: {e}");
@@ -373,6 +400,7 @@ fn merge(
     run_id: &RunId,
     processes: &[ProcessOutcome],
     shadow: bool,
+    host: &Host,
 ) -> Result<(Verdict, Option<Shadow>), String> {
     let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
     let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
@@ -411,7 +439,11 @@ fn merge(
             late.merge(&log);
         }
     }
-    let late_ticks = LateTicks::of(&late, ticks, |_| Cause::Unexplained);
+    let grid_t0_ns = plant
+        .get("counters")
+        .and_then(|c| c.get("grid_t0_ns"))
+        .and_then(Value::as_u64);
+    let late_ticks = attribute(&late, ticks, sc, grid_t0_ns, host);
     let shortest_dwell_s = summary
         .get("switches")
         .and_then(Value::as_array)
@@ -475,6 +507,10 @@ fn merge(
         "drive_backend": sc.runtime.drive.backend.as_str(),
         "drive_emulator": drive_emulator,
         "verdict": v,
+        "host": {
+            "facts": host.facts,
+            "sampled": host.series.map(|s| s.summary()),
+        },
         "shadow": shadow,
         "detections": detections,
     });
@@ -494,6 +530,64 @@ fn merge(
         }
     }
     Ok((v, shadow))
+}
+
+/// What the machine tells about a run.
+struct Host<'a> {
+    facts: &'a HostFacts,
+    series: Option<&'a HostSeries>,
+}
+
+/// Counts the late ticks and attributes each burst of consecutive late ticks (one stall)
+/// with the host's counters: steal, RT throttling, or preemption by another task, which at
+/// SCHED_FIFO only the kernel's non-preemptible sections can do (the machine's preemption
+/// model) and at SCHED_OTHER is the loop's own exposure to load (unexplained).
+fn attribute(
+    late: &LateLog,
+    ticks: u64,
+    sc: &Scenario,
+    grid_t0_ns: Option<u64>,
+    host: &Host,
+) -> LateTicks {
+    let period = (1e9 / sc.rate_hz).round() as u64;
+    let (Some(series), Some(t0)) = (host.series, grid_t0_ns) else {
+        return LateTicks::of(late, ticks, |_| Cause::Unexplained);
+    };
+    let fifo = |role: Role| sc.runtime.priorities[role as usize].is_some();
+    // The bursts: runs of consecutive late ticks, attributed once each.
+    let distinct = late.distinct_ticks();
+    let mut causes = std::collections::BTreeMap::new();
+    let mut i = 0;
+    while i < distinct.len() {
+        let mut j = i;
+        while j + 1 < distinct.len() && distinct[j + 1] == distinct[j] + 1 {
+            j += 1;
+        }
+        let (a, b) = (distinct[i], distinct[j]);
+        // Which process ran late: the plant for its own kinds, else the one that saw it.
+        let kinds = late.kinds_of(a);
+        let role = if kinds.contains(&LateKind::GridSkipped) || kinds.contains(&LateKind::TorqueDeadline) {
+            Role::Plant
+        } else if kinds.contains(&LateKind::StateMissed) {
+            Role::Supervisor
+        } else {
+            Role::Bank
+        };
+        let due = t0 + a * period;
+        let ran = t0 + (b + 1) * period;
+        let cause = series.attribute(due, ran, Some(role as usize), fifo(role), &host.facts.rt_throttle);
+        let cause = match cause {
+            LateCause::Throttling { .. } => Cause::Throttling,
+            LateCause::Steal { .. } => Cause::Steal,
+            LateCause::Preempted { .. } if fifo(role) => Cause::Preempted,
+            _ => Cause::Unexplained,
+        };
+        for &k in &distinct[i..=j] {
+            causes.insert(k, cause);
+        }
+        i = j + 1;
+    }
+    LateTicks::of(late, ticks, |k| causes.get(&k).copied().unwrap_or(Cause::Unexplained))
 }
 
 /// `text` (a pretty-printed JSON object) with `"key": value` appended as its last member,

@@ -257,7 +257,7 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
 
 /// A progress line on stderr, from a thread that only reads an atomic.
 pub fn progress_thread(total: u64, progress: &'static AtomicU64) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
+    runtime::rt::spawn_other("progress", move || {
         use std::io::Write;
         use std::sync::atomic::Ordering;
         let t0 = std::time::Instant::now();
@@ -280,4 +280,5 @@ pub fn progress_thread(total: u64, progress: &'static AtomicU64) -> std::thread:
             std::thread::sleep(std::time::Duration::from_millis(250));
         }
     })
+    .expect("spawn the progress thread")
 }

@@ -4,9 +4,10 @@
 //! A late tick is one that did not run on time, of any kind (`runtime::late::LateKind`): the
 //! plant's torque deadline missed, a grid point its clock skipped, a command the bank served
 //! stale, a state the supervisor never saw. A tick late in two ways counts once in `total`.
-//! Each is attributed to the machine when the host explains it (CPU time stolen by the
-//! hypervisor around the tick, or the kernel's RT throttling), else it is `unexplained`: the
-//! loop's own cause.
+//! Each burst of consecutive late ticks (one stall) is attributed to the machine when the host
+//! explains it (CPU time stolen by the hypervisor around it, the kernel's RT throttling, or a
+//! SCHED_FIFO thread kept off the CPU by a non-preemptible kernel), else it is `unexplained`:
+//! the loop's own cause (at SCHED_OTHER, preemption by other load is the loop's exposure).
 
 use runtime::late::{LateKind, LateLog};
 use runtime::telemetry::Percentiles;
@@ -36,6 +37,9 @@ pub struct LateTicks {
     pub steal: u64,
     /// Late ticks the kernel's RT throttling explains.
     pub throttling: u64,
+    /// Late ticks of a SCHED_FIFO thread that was runnable while another task ran: only the
+    /// kernel's non-preemptible sections can do that (the machine's preemption model).
+    pub preempted: u64,
     /// Late ticks nothing on the machine explains: the loop's own cause.
     pub unexplained: u64,
     /// The first late tick (the shadow's divergence is attributed to the last one before it).
@@ -49,6 +53,7 @@ pub struct LateTicks {
 pub enum Cause {
     Steal,
     Throttling,
+    Preempted,
     Unexplained,
 }
 
@@ -72,6 +77,7 @@ impl LateTicks {
             match cause(k) {
                 Cause::Steal => late.steal += 1,
                 Cause::Throttling => late.throttling += 1,
+                Cause::Preempted => late.preempted += 1,
                 Cause::Unexplained => late.unexplained += 1,
             }
         }
@@ -206,8 +212,8 @@ pub fn print(v: &Verdict) {
     );
     if l.total > 0 {
         println!(
-            "late ticks by cause: {} steal, {} RT throttling, {} unexplained",
-            l.steal, l.throttling, l.unexplained
+            "late ticks by cause: {} steal, {} RT throttling, {} kernel preemption, {} unexplained",
+            l.steal, l.throttling, l.preempted, l.unexplained
         );
     }
     println!("round trip          {}", p(&v.round_trip));

@@ -397,6 +397,7 @@ fn realtime_shadow_is_equivalent_up_to_the_first_late_tick() {
     assert_eq!(
         late["steal"].as_u64().unwrap()
             + late["throttling"].as_u64().unwrap()
+            + late["preempted"].as_u64().unwrap()
             + late["unexplained"].as_u64().unwrap(),
         total,
         "{late:#}"

@@ -177,9 +177,8 @@ impl HlogWriter {
         let names: Vec<String> = tags.iter().map(|s| s.to_string()).collect();
         let thread_names = names.clone();
         let thread_spares = spare_txs.clone();
-        let thread = std::thread::Builder::new()
-            .name("hlog-writer".into())
-            .spawn(move || {
+        // SCHED_OTHER whatever the cyclic thread runs at: telemetry never competes with it.
+        let thread = crate::rt::spawn_other("hlog-writer", move || {
                 // Unbuffered: every interval is on disk as soon as it is written, so a process
                 // killed mid-run keeps its histograms up to the last rotation (one a second).
                 let mut out = file;

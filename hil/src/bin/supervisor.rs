@@ -35,7 +35,8 @@ fn main() -> ExitCode {
         let scw = sc.clone();
         // The writer: trajectory.csv row by row, and the summary's tracker.
         let writer_thread =
-            std::thread::spawn(move || -> Result<(summary::Summary, u64), String> {
+            // SCHED_OTHER (the loop may be SCHED_FIFO) and sleeping between drains.
+            runtime::rt::spawn_other("trajectory-writer", move || -> Result<(summary::Summary, u64), String> {
                 let path = out.join("trajectory.csv");
                 let file =
                     std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -114,6 +115,7 @@ fn main() -> ExitCode {
         );
         drop(tx);
         let (summary, _rows) = writer_thread
+            .map_err(|e| format!("trajectory writer: {e}"))?
             .join()
             .map_err(|_| "writer thread panicked".to_string())??;
         summary

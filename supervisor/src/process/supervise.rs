@@ -248,11 +248,19 @@ pub fn run(
         if signals::stop_requested() {
             break;
         }
-        if timing.mode == Mode::Realtime && next_grid_ns > 0 {
+        // A polling window (realtime, once the grid is known): sleep to shortly before
+        // the state is due, poll until the torque would be due, then block.
+        let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             timing.wait.open_window(next_grid_ns);
-        }
-        let Some(first) =
-            states.wait(&timing.wait, Some(monotonic_ns() + timing.peer_timeout_ns))?
+            next_grid_ns + timing.torque_deadline_ns
+        } else {
+            u64::MAX
+        };
+        let Some(first) = states.wait_windowed(
+            &timing.wait,
+            window_end,
+            monotonic_ns() + timing.peer_timeout_ns,
+        )?
         else {
             if signals::stop_requested() {
                 break;
