@@ -566,7 +566,9 @@ fn attribute(
         let (a, b) = (distinct[i], distinct[j]);
         // Which process ran late: the plant for its own kinds, else the one that saw it.
         let kinds = late.kinds_of(a);
-        let role = if kinds.contains(&LateKind::GridSkipped) || kinds.contains(&LateKind::TorqueDeadline) {
+        let role = if kinds.contains(&LateKind::GridSkipped)
+            || kinds.contains(&LateKind::TorqueDeadline)
+        {
             Role::Plant
         } else if kinds.contains(&LateKind::StateMissed) {
             Role::Supervisor
@@ -575,7 +577,13 @@ fn attribute(
         };
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
-        let cause = series.attribute(due, ran, Some(role as usize), fifo(role), &host.facts.rt_throttle);
+        let cause = series.attribute(
+            due,
+            ran,
+            Some(role as usize),
+            fifo(role),
+            &host.facts.rt_throttle,
+        );
         let cause = match cause {
             LateCause::Throttling { .. } => Cause::Throttling,
             LateCause::Steal { .. } => Cause::Steal,
@@ -587,7 +595,9 @@ fn attribute(
         }
         i = j + 1;
     }
-    LateTicks::of(late, ticks, |k| causes.get(&k).copied().unwrap_or(Cause::Unexplained))
+    LateTicks::of(late, ticks, |k| {
+        causes.get(&k).copied().unwrap_or(Cause::Unexplained)
+    })
 }
 
 /// `text` (a pretty-printed JSON object) with `"key": value` appended as its last member,

@@ -1,7 +1,7 @@
 //! The scenario's `[runtime]` and `[budget]` tables: how the three processes run, and the
 //! budget the run summary's verdict checks. Both are optional; the defaults are the
-//! configuration measured best on a 2-core machine (all three processes polling with
-//! `sched_yield`; see docs/performance.md).
+//! configuration measured best under load on a 2-core machine (SCHED_FIFO, time-triggered
+//! polling windows; see README, "Performance").
 
 use std::net::SocketAddr;
 
@@ -152,13 +152,13 @@ impl Default for RawRuntime {
 }
 
 /// The shipped scheduling of the cyclic threads (see README, "Performance").
-pub const DEFAULT_SCHED: &str = "other";
+pub const DEFAULT_SCHED: &str = "fifo";
 
 fn d_mode() -> String {
     "realtime".into()
 }
 fn d_wait() -> String {
-    "yield".into()
+    "window".into()
 }
 fn d_torque_deadline() -> f64 {
     0.5
@@ -366,7 +366,11 @@ impl RuntimeSettings {
         let i = role as usize;
         RtSettings {
             core: self.cores[i],
-            fifo_priority: self.priorities[i],
+            // Lockstep has no deadline: it runs time-shared, whatever the scheduling asks.
+            fifo_priority: match self.mode {
+                Mode::Realtime => self.priorities[i],
+                Mode::Lockstep => None,
+            },
             lock_memory: self.lock_memory,
             timer_slack_ns: Some(self.timer_slack_ns),
         }

@@ -179,36 +179,36 @@ impl HlogWriter {
         let thread_spares = spare_txs.clone();
         // SCHED_OTHER whatever the cyclic thread runs at: telemetry never competes with it.
         let thread = crate::rt::spawn_other("hlog-writer", move || {
-                // Unbuffered: every interval is on disk as soon as it is written, so a process
-                // killed mid-run keeps its histograms up to the last rotation (one a second).
-                let mut out = file;
-                let mut serializer = V2DeflateSerializer::new();
-                let mut totals: Vec<Histogram<u64>> =
-                    thread_names.iter().map(|_| *histogram()).collect();
-                let mut builder = IntervalLogWriterBuilder::new();
-                builder.add_comment("hil telemetry: latencies in ns; tags name the stream");
-                builder.with_start_time(SystemTime::now());
-                let mut log = builder
-                    .begin_log_with(&mut out, &mut serializer)
-                    .map_err(io::Error::other)?;
-                for msg in full_rx.iter() {
-                    let start = Duration::from_nanos(msg.start_ns.saturating_sub(start_ns));
-                    let dur = Duration::from_nanos(msg.end_ns.saturating_sub(msg.start_ns));
-                    let tag = Tag::new(&thread_names[msg.tag]);
-                    if !msg.hist.is_empty() {
-                        log.write_histogram(&msg.hist, start, dur, tag)
-                            .map_err(io::Error::other)?;
-                        totals[msg.tag]
-                            .add(&*msg.hist)
-                            .map_err(|e| io::Error::other(format!("{e:?}")))?;
-                    }
-                    let mut hist = msg.hist;
-                    hist.reset();
-                    let _ = thread_spares[msg.tag].try_send(hist);
+            // Unbuffered: every interval is on disk as soon as it is written, so a process
+            // killed mid-run keeps its histograms up to the last rotation (one a second).
+            let mut out = file;
+            let mut serializer = V2DeflateSerializer::new();
+            let mut totals: Vec<Histogram<u64>> =
+                thread_names.iter().map(|_| *histogram()).collect();
+            let mut builder = IntervalLogWriterBuilder::new();
+            builder.add_comment("hil telemetry: latencies in ns; tags name the stream");
+            builder.with_start_time(SystemTime::now());
+            let mut log = builder
+                .begin_log_with(&mut out, &mut serializer)
+                .map_err(io::Error::other)?;
+            for msg in full_rx.iter() {
+                let start = Duration::from_nanos(msg.start_ns.saturating_sub(start_ns));
+                let dur = Duration::from_nanos(msg.end_ns.saturating_sub(msg.start_ns));
+                let tag = Tag::new(&thread_names[msg.tag]);
+                if !msg.hist.is_empty() {
+                    log.write_histogram(&msg.hist, start, dur, tag)
+                        .map_err(io::Error::other)?;
+                    totals[msg.tag]
+                        .add(&*msg.hist)
+                        .map_err(|e| io::Error::other(format!("{e:?}")))?;
                 }
-                drop(log);
-                Ok(totals)
-            })?;
+                let mut hist = msg.hist;
+                hist.reset();
+                let _ = thread_spares[msg.tag].try_send(hist);
+            }
+            drop(log);
+            Ok(totals)
+        })?;
         Ok((
             HlogWriter {
                 tags: names,

@@ -294,8 +294,7 @@ fn the_nodes_allocate_nothing_per_tick() {
         noise: [1e-4, 0.0, 1e-4, 0.0],
         design: ObserverConfig::default(),
     };
-    let mut sup =
-        SupervisorNode::new(strategy, &bank, &plant_cfg, Some(&observer), 20.0).unwrap();
+    let mut sup = SupervisorNode::new(strategy, &bank, &plant_cfg, Some(&observer), 20.0).unwrap();
     let mut bank_node = BankNode::new(&bank, bank.healthy, 3);
     let mut actuator = Actuator::new(20.0, 5);
     // The stiffness fault of case 2 at 0.5 s: the detector fires and the supervisor switches.
