@@ -280,9 +280,10 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
 
     // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
     // thread of this (non-real-time) launcher while the run lasts.
-    let tasks = children
+    // In `Role` order: the attribution indexes the tasks by role.
+    let tasks = Role::ALL
         .iter()
-        .filter(|(b, _)| Role::ALL.iter().any(|r| r.binary() == *b))
+        .filter_map(|r| children.iter().find(|(b, _)| *b == r.binary()))
         .map(|(b, c)| TaskId::process(b, c.id() as i32))
         .collect();
     let sampler = HostSampler::start(SamplerConfig {
@@ -564,32 +565,45 @@ fn attribute(
             j += 1;
         }
         let (a, b) = (distinct[i], distinct[j]);
-        // Which process ran late: the plant for its own kinds, else the one that saw it.
+        // Which processes could have made it late: the plant for its own wake-up; the chain
+        // (bank, supervisor) for a torque or a command that came late.
         let kinds = late.kinds_of(a);
-        let role = if kinds.contains(&LateKind::GridSkipped)
-            || kinds.contains(&LateKind::TorqueDeadline)
-        {
-            Role::Plant
-        } else if kinds.contains(&LateKind::StateMissed) {
-            Role::Supervisor
-        } else {
-            Role::Bank
-        };
+        let mut suspects = Vec::with_capacity(3);
+        if kinds.contains(&LateKind::GridSkipped) {
+            suspects.push(Role::Plant);
+        }
+        if kinds.contains(&LateKind::TorqueDeadline) || kinds.contains(&LateKind::CommandStale) {
+            suspects.extend([Role::Supervisor, Role::Bank]);
+        }
+        if kinds.contains(&LateKind::StateMissed) {
+            suspects.extend([Role::Plant, Role::Supervisor]);
+        }
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
-        let cause = series.attribute(
-            due,
-            ran,
-            Some(role as usize),
-            fifo(role),
-            &host.facts.rt_throttle,
-        );
-        let cause = match cause {
-            LateCause::Throttling { .. } => Cause::Throttling,
-            LateCause::Steal { .. } => Cause::Steal,
-            LateCause::Preempted { .. } if fifo(role) => Cause::Preempted,
-            _ => Cause::Unexplained,
-        };
+        let cause = suspects
+            .iter()
+            .map(|&role| {
+                let c = series.attribute(
+                    due,
+                    ran,
+                    Some(role as usize),
+                    fifo(role),
+                    &host.facts.rt_throttle,
+                );
+                match c {
+                    LateCause::Throttling { .. } => Cause::Throttling,
+                    LateCause::Steal { .. } => Cause::Steal,
+                    LateCause::Preempted { .. } if fifo(role) => Cause::Preempted,
+                    _ => Cause::Unexplained,
+                }
+            })
+            .min_by_key(|c| match c {
+                Cause::Throttling => 0,
+                Cause::Steal => 1,
+                Cause::Preempted => 2,
+                Cause::Unexplained => 3,
+            })
+            .unwrap_or(Cause::Unexplained);
         for &k in &distinct[i..=j] {
             causes.insert(k, cause);
         }
