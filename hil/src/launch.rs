@@ -555,6 +555,7 @@ fn attribute(
         return LateTicks::of(late, ticks, |_| Cause::Unexplained);
     };
     let fifo = |role: Role| sc.runtime.priorities[role as usize].is_some();
+    let steal_margin = 1_000_000_000 / runtime::host::clock_ticks_per_s();
     // The bursts: runs of consecutive late ticks, attributed once each.
     let distinct = late.distinct_ticks();
     let mut causes = std::collections::BTreeMap::new();
@@ -593,6 +594,16 @@ fn attribute(
                 match c {
                     LateCause::Throttling { .. } => Cause::Throttling,
                     LateCause::Steal { .. } => Cause::Steal,
+                    // The kernel counts steal in USER_HZ ticks: a stall of a few ms shows in
+                    // the counter up to one tick later, so steal is looked for at the
+                    // counter's resolution around the stall.
+                    _ if series
+                        .steal_between(due.saturating_sub(steal_margin), ran + steal_margin)
+                        .total_ns
+                        > 0 =>
+                    {
+                        Cause::Steal
+                    }
                     LateCause::Preempted { .. } if fifo(role) => Cause::Preempted,
                     _ => Cause::Unexplained,
                 }

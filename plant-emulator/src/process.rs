@@ -287,7 +287,9 @@ pub fn run(
         report.states_published += 1;
 
         let mut got = None;
-        while let Some(t) = torques.wait(&timing.wait, Some(deadline))? {
+        // Realtime, after the handshake: polled inside the tick (the deadline bounds it).
+        let window = (timing.mode == Mode::Realtime && k > 0).then_some(deadline);
+        while let Some(t) = torques.wait_windowed(&timing.wait, window, deadline)? {
             if t.seq == k {
                 got = Some(t);
                 break;

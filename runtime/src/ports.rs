@@ -865,21 +865,23 @@ impl<T: TopicSample> Subscriber<T> {
     /// [`wait`](Self::wait), with a polling window that ends at `window_end_ns`: a
     /// [`Wait::Window`] polls only until then (a peer that is late by more than the window
     /// must not keep this thread spinning at SCHED_FIFO, which the kernel would throttle)
-    /// and then blocks on the topic's event until `deadline_ns`. Other strategies ignore
+    /// and then blocks on the topic's event until `deadline_ns`. Without a window (`None`:
+    /// the handshake, lockstep, a probe) it blocks at once. Other strategies ignore
     /// `window_end_ns`.
     pub fn wait_windowed(
         &mut self,
         strategy: &Wait,
-        window_end_ns: u64,
+        window_end_ns: Option<u64>,
         deadline_ns: u64,
     ) -> Result<Option<T>, PortError> {
-        match strategy {
-            Wait::Window { .. } => {
-                if let Some(s) = self.wait(strategy, Some(window_end_ns.min(deadline_ns)))? {
+        match (strategy, window_end_ns) {
+            (Wait::Window { .. }, Some(end)) => {
+                if let Some(s) = self.wait(strategy, Some(end.min(deadline_ns)))? {
                     return Ok(Some(s));
                 }
                 self.wait_event(Some(deadline_ns))
             }
+            (Wait::Window { .. }, None) => self.wait_event(Some(deadline_ns)),
             _ => self.wait(strategy, Some(deadline_ns)),
         }
     }

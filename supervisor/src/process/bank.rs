@@ -189,9 +189,9 @@ pub fn run(
         // the state is due, poll until the torque would be due, then block.
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             timing.wait.open_window(next_grid_ns);
-            next_grid_ns + timing.torque_deadline_ns
+            Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
-            u64::MAX
+            None
         };
         let Some(first) = states.wait_windowed(
             &timing.wait,
@@ -261,7 +261,9 @@ pub fn run(
             Mode::Lockstep => t_recv + timing.peer_timeout_ns,
         };
         let mut cmd = None;
-        while let Some(c) = commands.wait(&timing.wait, Some(deadline))? {
+        // Realtime, after the handshake: polled inside the tick (the deadline bounds it).
+        let window = (timing.mode == Mode::Realtime && s.seq > 0).then_some(deadline);
+        while let Some(c) = commands.wait_windowed(&timing.wait, window, deadline)? {
             if c.seq == s.seq {
                 cmd = Some(c);
                 break;

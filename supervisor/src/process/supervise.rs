@@ -208,7 +208,7 @@ pub fn run(
     let mut reattached_to = None;
     let probe_until = monotonic_ns() + 20 * timing.period_ns();
     let mut latest = None;
-    while let Some(t) = torques.wait(&timing.wait, Some(probe_until))? {
+    while let Some(t) = torques.wait_windowed(&timing.wait, None, probe_until)? {
         latest = Some(t);
         if let Some(newer) = torques.latest()? {
             latest = Some(newer);
@@ -252,9 +252,9 @@ pub fn run(
         // the state is due, poll until the torque would be due, then block.
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             timing.wait.open_window(next_grid_ns);
-            next_grid_ns + timing.torque_deadline_ns
+            Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
-            u64::MAX
+            None
         };
         let Some(first) = states.wait_windowed(
             &timing.wait,
