@@ -449,7 +449,7 @@ fn realtime_accounting_at_1khz() {
     assert!(total <= ticks);
     assert!(total >= kind("grid_skipped").max(kind("torque_deadline")));
     assert_eq!(
-        kind("steal") + kind("throttling") + kind("unexplained"),
+        kind("steal") + kind("throttling") + kind("preempted") + kind("unexplained"),
         total
     );
     // The bank's stale commands are also in the trajectory: its rows never record NaN
