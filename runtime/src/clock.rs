@@ -51,6 +51,30 @@ pub fn sleep_until_ns(t_ns: u64) {
     }
 }
 
+/// Sleeps until the time-triggered window for a sample expected at `expected_ns` opens
+/// (`expected_ns - lead_ns`, absolute CLOCK_MONOTONIC, see [`Wait::Window`]); returns at once
+/// if it is already open. The caller then polls until the sample or its deadline. No
+/// allocation, no lock: one `clock_nanosleep(TIMER_ABSTIME)` and two clock reads.
+///
+/// [`Wait::Window`]: crate::wait::Wait::Window
+pub fn sleep_until_window(expected_ns: u64, lead_ns: u64) -> crate::wait::WindowOpen {
+    let open_ns = expected_ns.saturating_sub(lead_ns);
+    let now = monotonic_ns();
+    if now >= open_ns {
+        return crate::wait::WindowOpen {
+            open_ns,
+            woke_ns: now,
+            slept: false,
+        };
+    }
+    sleep_until_ns(open_ns);
+    crate::wait::WindowOpen {
+        open_ns,
+        woke_ns: monotonic_ns(),
+        slept: true,
+    }
+}
+
 /// The first grid point strictly after `t_ns` on the grid `t0_ns + n * period_ns`, n >= 0:
 /// returns `(n, t0_ns + n * period_ns)`. For `t_ns < t0_ns` that is `(0, t0_ns)`.
 ///

@@ -813,13 +813,15 @@ impl<T: TopicSample> Subscriber<T> {
     /// (`None`: forever). `Ok(None)` means the deadline passed with nothing received (a sample
     /// that is already there is returned even after the deadline). With [`Wait::Event`] and
     /// [`Wait::Hybrid`] pending notifications are drained, so notifications never pile up and a
-    /// stale one costs at most one extra poll.
+    /// stale one costs at most one extra poll. [`Wait::Window`] polls like [`Wait::Yield`]: the
+    /// sleep before the window is the caller's ([`Wait::open_window`] with the expected
+    /// arrival), since only the caller knows the grid instant.
     pub fn wait(
         &mut self,
         strategy: &Wait,
         deadline_ns: Option<u64>,
     ) -> Result<Option<T>, PortError> {
-        let uses_events = matches!(strategy, Wait::Event | Wait::Hybrid { .. });
+        let uses_events = strategy.uses_events();
         if let Some(s) = self.try_recv()? {
             if uses_events {
                 self.drain_events()?;
@@ -828,17 +830,17 @@ impl<T: TopicSample> Subscriber<T> {
         }
         let expired = |now: u64| deadline_ns.is_some_and(|d| now >= d);
         match *strategy {
-            Wait::Spin | Wait::Yield => loop {
+            Wait::Spin | Wait::Yield | Wait::Window { .. } => loop {
                 if let Some(s) = self.try_recv()? {
                     return Ok(Some(s));
                 }
                 if expired(monotonic_ns()) {
                     return Ok(None);
                 }
-                if *strategy == Wait::Yield {
-                    yield_now();
-                } else {
+                if *strategy == Wait::Spin {
                     core::hint::spin_loop();
+                } else {
+                    yield_now();
                 }
             },
             Wait::Event => self.wait_event(deadline_ns),

@@ -85,12 +85,16 @@ fn tick_operations_do_not_allocate() {
             Wait::Yield,
             Wait::Event,
             Wait::Hybrid { spin_ns: 1_000 },
+            Wait::Window { lead_ns: 50_000 },
         ];
         let sends = 2_000u64;
         let mut send_allocs = 0;
         let mut other_allocs = 0;
         for k in 1..=sends / 2 {
-            let w = &strategies[(k % 4) as usize];
+            let w = &strategies[(k % strategies.len() as u64) as usize];
+            // The window's sleep (here: already open, and a short one) allocates nothing.
+            let (_, n) = counted(|| w.open_window(monotonic_ns() + 60_000));
+            other_allocs += n;
             let s = StateSample {
                 seq: k,
                 ..Default::default()

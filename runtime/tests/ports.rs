@@ -6,6 +6,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Barrier};
 
 use runtime::clock::monotonic_ns;
@@ -282,6 +283,7 @@ fn wait_returns_none_after_the_deadline() {
             Wait::Hybrid { spin_ns: 100_000 },
             Wait::Yield,
             Wait::Spin,
+            Wait::Window { lead_ns: 200_000 },
         ] {
             let deadline = monotonic_ns() + 10_000_000;
             assert_eq!(sub.wait(&w, Some(deadline)).unwrap(), None, "{w}");
@@ -432,5 +434,83 @@ fn cleanup_after_a_killed_process() {
         publ.send(&state(5)).unwrap();
         assert_eq!(sub.try_recv().unwrap().map(|s| s.seq), Some(5));
     }
+    run.finish();
+}
+
+/// The time-triggered window on a shared grid: the publisher sends sample k at grid instant
+/// `t0 + k * period`; the subscriber sleeps to `grid_k - lead` (`open_window`), then polls
+/// (`wait` with the window) until `grid_k + period / 2`. Accounting only: every sample arrives
+/// once, in order, on its own tick; a window that slept never returned before it opened.
+#[test]
+fn window_wait_on_a_shared_grid() {
+    let run = TestRun::new();
+    let id = run.id.clone();
+    let n = 200u64;
+    let period = 1_000_000u64;
+    let wait = Wait::Window { lead_ns: 200_000 };
+    let ready = Arc::new(Barrier::new(2));
+    let t0 = Arc::new(AtomicU64::new(0));
+    let publisher = {
+        let (id, ready, t0) = (id.clone(), ready.clone(), t0.clone());
+        std::thread::spawn(move || {
+            let ports = Ports::open(&id, "plant").unwrap();
+            let mut p = ports.publisher::<StateSample>(Topic::State).unwrap();
+            ready.wait();
+            let start = monotonic_ns() + 5 * period;
+            t0.store(start, Ordering::SeqCst);
+            ready.wait();
+            for k in 0..n {
+                runtime::clock::sleep_until_ns(start + k * period);
+                p.send(&state(k)).unwrap();
+            }
+            // Keep the publisher alive until the subscriber is done.
+            ready.wait();
+        })
+    };
+    let ports = Ports::open(&id, "bank").unwrap();
+    let mut sub = ports.subscriber::<StateSample>(Topic::State).unwrap();
+    ready.wait();
+    ready.wait();
+    let start = t0.load(Ordering::SeqCst);
+    let (mut got, mut slept, mut on_own_tick) = (0u64, 0u64, 0u64);
+    let mut next_seq = 0u64;
+    for k in 0..n {
+        let expected = start + k * period;
+        let o = wait.open_window(expected);
+        assert_eq!(o.open_ns, expected - 200_000);
+        if o.slept {
+            slept += 1;
+            assert!(o.woke_ns >= o.open_ns);
+        }
+        // Drain whatever is due (a late window may find more than one sample).
+        while let Some(s) = sub.wait(&wait, Some(expected + period / 2)).unwrap() {
+            assert_eq!(s.seq, next_seq, "samples in order, none lost or repeated");
+            if s.seq == k {
+                on_own_tick += 1;
+            }
+            next_seq += 1;
+            got += 1;
+            if s.seq >= k {
+                break;
+            }
+        }
+    }
+    // Whatever a very late window left behind is still there.
+    while let Some(s) = sub.try_recv().unwrap() {
+        assert_eq!(s.seq, next_seq);
+        next_seq += 1;
+        got += 1;
+    }
+    ready.wait();
+    publisher.join().unwrap();
+    assert_eq!(got, n);
+    assert_eq!(sub.received(), n);
+    // Windows open before the samples are due: most ticks slept and got their own sample
+    // (counts, not times: a loaded machine may delay some).
+    assert!(
+        slept > 0 && on_own_tick > 0,
+        "slept {slept}, own tick {on_own_tick}"
+    );
+    drop((sub, ports));
     run.finish();
 }
