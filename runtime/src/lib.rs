@@ -1,8 +1,11 @@
 //! What every HIL process shares and nothing control-specific.
 //!
 //! **For:** loading configuration files with errors that name the file, line and key
-//! ([`config::load`], [`config::Source`], [`config::ConfigError`]). Later: sample types, ports,
-//! the cyclic clock and telemetry.
+//! ([`config::load`], [`config::Source`], [`config::ConfigError`]); sample types, ports, the
+//! cyclic clock and wait strategies ([`wait::Wait`], with the time-triggered
+//! [`wait::Wait::Window`]); real-time setup and SCHED_FIFO permission ([`rt`]); telemetry; the
+//! machine's facts a run records, sampled off the cyclic path ([`host`]: steal time, run-queue
+//! wait, preemption model, RT throttling).
 //!
 //! **Not for:** anything about the plant, the controllers or the supervisor; this crate knows
 //! no paper symbol. Crates define their own `#[serde(deny_unknown_fields)]` schemas and use
@@ -23,6 +26,7 @@
 pub mod clock;
 pub mod config;
 pub mod drive;
+pub mod host;
 pub mod ports;
 pub mod rt;
 pub mod samples;

@@ -1,0 +1,1203 @@
+//! Facts of the machine a real-time run must record, sampled off the cyclic path.
+//!
+//! A late tick on this project's 2-vCPU VM is not always the loop's fault: the host steals CPU
+//! time (`/proc/stat` steal, in ms-long chunks), the kernel may run without preemption
+//! (`Dynamic Preempt: none`), and SCHED_FIFO threads are throttled once they use
+//! `sched_rt_runtime_us` of every `sched_rt_period_us`. This module records those facts so a
+//! run can say which late tick the machine explains:
+//!
+//! * [`HostSampler`]: a background thread (SCHED_OTHER, blocking sleeps, never polling) that
+//!   reads every CPU's steal/iowait/irq counters from `/proc/stat` and the run-queue wait of the
+//!   watched tasks (`/proc/<pid>/task/<tid>/schedstat`) every few ms into a preallocated ring.
+//!   After the run, [`HostSeries::steal_between`] and [`HostSeries::runqueue_wait_between`]
+//!   say what happened around a late tick, and [`HostSeries::attribute`] names the cause.
+//! * [`preemption`]: the kernel's preemption model and where it was read.
+//! * [`RtThrottle::read`]: the RT throttling budget, and whether the kernel logged throttling.
+//!
+//! **Not for:** anything the loop does; this module knows no plant, controller or topic. It
+//! never runs on the cyclic path: the sampler allocates its ring up front and the cyclic
+//! threads never touch it.
+//!
+//! ```no_run
+//! use runtime::host::{HostSampler, SamplerConfig, TaskId};
+//! let sampler = HostSampler::start(SamplerConfig {
+//!     tasks: vec![TaskId::current("plant")],
+//!     ..SamplerConfig::default()
+//! })
+//! .unwrap();
+//! // ... the run ...
+//! let series = sampler.stop();
+//! let (t0, t1) = (0, u64::MAX);
+//! println!("steal during the run: {} ns", series.steal_between(t0, t1).total_ns);
+//! ```
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use serde::{Deserialize, Serialize};
+
+use crate::clock::{monotonic_ns, sleep_until_ns};
+
+/// The most CPUs a [`HostSample`] records (the rest are summed into none: counted in
+/// [`HostSeries::cpus`] only up to this).
+pub const MAX_CPUS: usize = 16;
+/// The most tasks a [`HostSampler`] watches.
+pub const MAX_TASKS: usize = 8;
+/// The default sampling interval: 5 ms (half the 10 ms resolution of `/proc/stat` at
+/// USER_HZ 100; short enough to place a late tick within a sample or two).
+pub const DEFAULT_INTERVAL_NS: u64 = 5_000_000;
+/// The default ring capacity: 2^16 samples, 5.5 minutes at 5 ms (then the oldest are
+/// overwritten and counted in [`HostSeries::overwritten`]).
+pub const DEFAULT_CAPACITY: usize = 1 << 16;
+
+/// `sysconf(_SC_CLK_TCK)`: the unit of `/proc/stat` (USER_HZ, 100 on Linux).
+pub fn clock_ticks_per_s() -> u64 {
+    // SAFETY: plain query.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as u64
+    } else {
+        100
+    }
+}
+
+/// The calling thread's kernel id (`gettid()`).
+pub fn current_tid() -> i32 {
+    // SAFETY: no arguments.
+    unsafe { libc::syscall(libc::SYS_gettid) as i32 }
+}
+
+/// A task (thread) whose run-queue wait the sampler records.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TaskId {
+    /// A name for the report (`plant`, `bank`, ...).
+    pub label: String,
+    /// The process id.
+    pub pid: i32,
+    /// The thread id (equal to `pid` for a process's main thread).
+    pub tid: i32,
+}
+
+impl TaskId {
+    /// The calling thread.
+    pub fn current(label: &str) -> TaskId {
+        TaskId {
+            label: label.to_string(),
+            pid: std::process::id() as i32,
+            tid: current_tid(),
+        }
+    }
+
+    /// The main thread of process `pid` (a child started by a launcher).
+    pub fn process(label: &str, pid: i32) -> TaskId {
+        TaskId {
+            label: label.to_string(),
+            pid,
+            tid: pid,
+        }
+    }
+
+    fn schedstat_path(&self) -> String {
+        format!("/proc/{}/task/{}/schedstat", self.pid, self.tid)
+    }
+}
+
+/// What a [`HostSampler`] reads and how often.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SamplerConfig {
+    /// Between two samples, ns (absolute grid on CLOCK_MONOTONIC).
+    pub interval_ns: u64,
+    /// Ring capacity in samples, allocated at start.
+    pub capacity: usize,
+    /// Tasks whose run-queue wait is recorded (at most [`MAX_TASKS`]).
+    pub tasks: Vec<TaskId>,
+}
+
+impl Default for SamplerConfig {
+    fn default() -> Self {
+        SamplerConfig {
+            interval_ns: DEFAULT_INTERVAL_NS,
+            capacity: DEFAULT_CAPACITY,
+            tasks: Vec::new(),
+        }
+    }
+}
+
+/// Per-CPU counters of one `/proc/stat` line, in USER_HZ ticks (cumulative since boot).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CpuCounters {
+    /// Time the hypervisor ran something else while this vCPU wanted to run.
+    pub steal: u64,
+    /// Idle with I/O outstanding.
+    pub iowait: u64,
+    /// Hard and soft interrupt time.
+    pub irq: u64,
+}
+
+/// One task's `/proc/<pid>/task/<tid>/schedstat`: time on the CPU, time runnable but waiting
+/// on the run queue (preempted, throttled, or not yet picked), in ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TaskCounters {
+    /// Time on the CPU, ns.
+    pub run_ns: u64,
+    /// Time runnable but not running, ns.
+    pub wait_ns: u64,
+    /// Whether the file could be read (the task exists).
+    pub valid: bool,
+}
+
+/// One sample: CLOCK_MONOTONIC time and the cumulative counters at that time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HostSample {
+    /// When the sample was read, CLOCK_MONOTONIC ns.
+    pub t_ns: u64,
+    /// `cpu0`, `cpu1`, ... in order (first [`MAX_CPUS`]).
+    pub cpus: [CpuCounters; MAX_CPUS],
+    /// The watched tasks, in the order of [`SamplerConfig::tasks`].
+    pub tasks: [TaskCounters; MAX_TASKS],
+}
+
+impl Default for HostSample {
+    fn default() -> Self {
+        HostSample {
+            t_ns: 0,
+            cpus: [CpuCounters::default(); MAX_CPUS],
+            tasks: [TaskCounters::default(); MAX_TASKS],
+        }
+    }
+}
+
+/// Parses the `cpuN` lines of `/proc/stat` into `out`; returns how many CPUs were found
+/// (possibly more than `out.len()`; only the first `out.len()` are stored). Pure, for tests.
+///
+/// ```
+/// use runtime::host::{parse_proc_stat, CpuCounters};
+/// let text = "cpu  1 2 3 4 5 6 7 8 0 0\ncpu0 1 0 1 2 3 4 5 6 0 0\ncpu1 0 2 2 2 2 2 2 9 0 0\nintr 1\n";
+/// let mut out = [CpuCounters::default(); 4];
+/// assert_eq!(parse_proc_stat(text, &mut out), 2);
+/// assert_eq!(out[0], CpuCounters { steal: 6, iowait: 3, irq: 9 });
+/// assert_eq!(out[1].steal, 9);
+/// ```
+pub fn parse_proc_stat(text: &str, out: &mut [CpuCounters]) -> usize {
+    let mut n = 0;
+    for line in text.lines() {
+        let Some(rest) = line.strip_prefix("cpu") else {
+            continue;
+        };
+        // The aggregate line is `cpu  ...`; per-CPU lines are `cpuN ...`.
+        let mut fields = rest.split_ascii_whitespace();
+        let Some(id) = fields.next() else { continue };
+        let Ok(id) = id.parse::<usize>() else {
+            continue;
+        };
+        // user nice system idle iowait irq softirq steal guest guest_nice
+        let mut v = [0u64; 8];
+        for slot in v.iter_mut() {
+            *slot = fields.next().and_then(|f| f.parse().ok()).unwrap_or(0);
+        }
+        if id < out.len() {
+            out[id] = CpuCounters {
+                steal: v[7],
+                iowait: v[4],
+                irq: v[5] + v[6],
+            };
+        }
+        n = n.max(id + 1);
+    }
+    n
+}
+
+/// Parses `/proc/.../schedstat` (`run_ns wait_ns timeslices`). Pure, for tests.
+///
+/// ```
+/// use runtime::host::parse_schedstat;
+/// let t = parse_schedstat("95040 2642240 2\n");
+/// assert_eq!((t.run_ns, t.wait_ns, t.valid), (95040, 2642240, true));
+/// assert!(!parse_schedstat("").valid);
+/// ```
+pub fn parse_schedstat(text: &str) -> TaskCounters {
+    let mut f = text.split_ascii_whitespace().map(|x| x.parse::<u64>());
+    match (f.next(), f.next()) {
+        (Some(Ok(run_ns)), Some(Ok(wait_ns))) => TaskCounters {
+            run_ns,
+            wait_ns,
+            valid: true,
+        },
+        _ => TaskCounters::default(),
+    }
+}
+
+/// The samples of a run, oldest first, and how to read them.
+#[derive(Debug, Clone)]
+pub struct HostSeries {
+    samples: Vec<HostSample>,
+    /// Ring slot of the oldest sample once the ring has wrapped.
+    head: usize,
+    overwritten: u64,
+    capacity: usize,
+    cpus: usize,
+    tasks: Vec<TaskId>,
+    ns_per_tick: u64,
+    interval_ns: u64,
+    read_errors: u64,
+}
+
+/// Steal time over an interval, from the samples that cover it.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StealBetween {
+    /// Sum over the CPUs, ns.
+    pub total_ns: u64,
+    /// Per CPU, ns.
+    pub per_cpu_ns: Vec<u64>,
+    /// The interval actually covered by samples, CLOCK_MONOTONIC ns (the last sample at or
+    /// before the start to the first at or after the end). `(0, 0)`: no sample covers it.
+    pub covered_ns: (u64, u64),
+}
+
+/// Why a tick was late, as far as the machine's counters tell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "cause")]
+pub enum LateCause {
+    /// The task was runnable but not running for most of a throttled period, at SCHED_FIFO:
+    /// RT throttling (see [`RtThrottle::stall_ns`]).
+    Throttling {
+        /// Run-queue wait of the task over the covered interval, ns.
+        wait_ns: u64,
+    },
+    /// The hypervisor stole CPU time in the covered interval.
+    Steal {
+        /// Steal over all CPUs in the covered interval, ns.
+        steal_ns: u64,
+    },
+    /// The task was runnable but another task ran (CPU load at its priority or above).
+    Preempted {
+        /// Run-queue wait of the task over the covered interval, ns.
+        wait_ns: u64,
+    },
+    /// None of the above: the loop's own cause (a late timer, a slow peer, the loop's work).
+    Unexplained,
+}
+
+impl LateCause {
+    /// `throttling`, `steal`, `preempted` or `unexplained`.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            LateCause::Throttling { .. } => "throttling",
+            LateCause::Steal { .. } => "steal",
+            LateCause::Preempted { .. } => "preempted",
+            LateCause::Unexplained => "unexplained",
+        }
+    }
+
+    /// Whether the machine explains the late tick (everything but [`LateCause::Unexplained`]).
+    pub fn explained(&self) -> bool {
+        !matches!(self, LateCause::Unexplained)
+    }
+}
+
+/// Totals of a series, for a run's summary (`runtime.host` in summary.json).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SeriesSummary {
+    /// First to last sample, CLOCK_MONOTONIC ns.
+    pub span_ns: (u64, u64),
+    /// Samples kept.
+    pub samples: usize,
+    /// Samples lost to the ring wrapping.
+    pub overwritten: u64,
+    /// Steal over the span, per CPU and in total.
+    pub steal: StealBetween,
+    /// iowait over the span, all CPUs, ns.
+    pub iowait_ns: u64,
+    /// irq + softirq over the span, all CPUs, ns.
+    pub irq_ns: u64,
+    /// Run-queue wait of every watched task over the span, ns.
+    pub runqueue_wait_ns: Vec<(String, u64)>,
+    /// Failed reads of /proc files.
+    pub read_errors: u64,
+}
+
+impl HostSeries {
+    /// An empty series (nothing recorded); for callers that sample nothing.
+    pub fn empty() -> HostSeries {
+        HostSeries {
+            samples: Vec::new(),
+            head: 0,
+            overwritten: 0,
+            capacity: 0,
+            cpus: 0,
+            tasks: Vec::new(),
+            ns_per_tick: 1_000_000_000 / clock_ticks_per_s(),
+            interval_ns: DEFAULT_INTERVAL_NS,
+            read_errors: 0,
+        }
+    }
+
+    /// Builds a series from samples in time order (tests, replays).
+    pub fn from_samples(
+        samples: Vec<HostSample>,
+        cpus: usize,
+        tasks: Vec<TaskId>,
+        ns_per_tick: u64,
+    ) -> HostSeries {
+        let capacity = samples.len();
+        HostSeries {
+            samples,
+            head: 0,
+            overwritten: 0,
+            capacity,
+            cpus: cpus.min(MAX_CPUS),
+            tasks,
+            ns_per_tick,
+            interval_ns: DEFAULT_INTERVAL_NS,
+            read_errors: 0,
+        }
+    }
+
+    fn push(&mut self, s: HostSample) {
+        if self.capacity == 0 {
+            return;
+        }
+        if self.samples.len() < self.capacity {
+            self.samples.push(s);
+        } else {
+            self.samples[self.head] = s;
+            self.head = (self.head + 1) % self.capacity;
+            self.overwritten += 1;
+        }
+    }
+
+    /// The `i`-th oldest sample.
+    pub fn get(&self, i: usize) -> Option<&HostSample> {
+        if i >= self.samples.len() {
+            return None;
+        }
+        self.samples.get((self.head + i) % self.samples.len())
+    }
+
+    /// Samples kept.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether nothing was sampled.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// CPUs found in `/proc/stat` (at most [`MAX_CPUS`]).
+    pub fn cpus(&self) -> usize {
+        self.cpus
+    }
+
+    /// The watched tasks.
+    pub fn tasks(&self) -> &[TaskId] {
+        &self.tasks
+    }
+
+    /// Samples lost to the ring wrapping.
+    pub fn overwritten(&self) -> u64 {
+        self.overwritten
+    }
+
+    /// The sampling interval, ns.
+    pub fn interval_ns(&self) -> u64 {
+        self.interval_ns
+    }
+
+    /// Indices (oldest = 0) of the last sample at or before `t0` and the first at or after
+    /// `t1` (clamped to the series). `None` if the series has fewer than two samples or does
+    /// not overlap the interval.
+    fn cover(&self, t0_ns: u64, t1_ns: u64) -> Option<(usize, usize)> {
+        let n = self.samples.len();
+        if n < 2 || t1_ns < t0_ns {
+            return None;
+        }
+        let t = |i: usize| self.get(i).map_or(0, |s| s.t_ns);
+        if t(n - 1) < t0_ns || t(0) > t1_ns {
+            return None;
+        }
+        // Binary searches on a time-ordered ring.
+        let (mut lo, mut hi) = (0usize, n - 1);
+        while lo < hi {
+            let mid = (lo + hi).div_ceil(2);
+            if t(mid) <= t0_ns {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        let a = lo;
+        let (mut lo, mut hi) = (a, n - 1);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if t(mid) >= t1_ns {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        let b = lo.max(a + 1).min(n - 1);
+        Some((a.min(b - 1), b))
+    }
+
+    /// Steal time (per CPU and in total) between the CLOCK_MONOTONIC instants `t0_ns` and
+    /// `t1_ns`, from the last sample at or before `t0_ns` to the first at or after `t1_ns`.
+    ///
+    /// Resolution: the kernel reports steal in USER_HZ ticks (10 ms at USER_HZ 100), so an
+    /// interval shorter than that shows either 0 or a whole tick; read a non-zero value as
+    /// "the host stole CPU time around this instant", not as an exact duration.
+    pub fn steal_between(&self, t0_ns: u64, t1_ns: u64) -> StealBetween {
+        let Some((a, b)) = self.cover(t0_ns, t1_ns) else {
+            return StealBetween {
+                per_cpu_ns: vec![0; self.cpus],
+                ..Default::default()
+            };
+        };
+        let (sa, sb) = (self.get(a).unwrap(), self.get(b).unwrap());
+        let per_cpu_ns: Vec<u64> = (0..self.cpus)
+            .map(|c| sb.cpus[c].steal.saturating_sub(sa.cpus[c].steal) * self.ns_per_tick)
+            .collect();
+        StealBetween {
+            total_ns: per_cpu_ns.iter().sum(),
+            per_cpu_ns,
+            covered_ns: (sa.t_ns, sb.t_ns),
+        }
+    }
+
+    /// Run-queue wait (runnable, not running) of watched task `task` (index into
+    /// [`tasks`](Self::tasks)) over the samples covering `t0_ns..t1_ns`, ns. `None` when the
+    /// task is not watched, was not readable, or no sample covers the interval. Nanosecond
+    /// resolution (the scheduler's own clock).
+    pub fn runqueue_wait_between(&self, task: usize, t0_ns: u64, t1_ns: u64) -> Option<u64> {
+        if task >= self.tasks.len().min(MAX_TASKS) {
+            return None;
+        }
+        let (a, b) = self.cover(t0_ns, t1_ns)?;
+        let (sa, sb) = (self.get(a)?.tasks[task], self.get(b)?.tasks[task]);
+        (sa.valid && sb.valid).then(|| sb.wait_ns.saturating_sub(sa.wait_ns))
+    }
+
+    /// The cause of a tick that was due at `due_ns` and ran (or gave up) at `ran_ns`, as far as
+    /// the counters tell. The rule (a heuristic, documented in docs/performance-matrix.md):
+    ///
+    /// 1. `fifo` and the task's run-queue wait over the covered interval is at least half the
+    ///    throttling stall (`throttle.stall_ns()`, 50 ms by default): [`LateCause::Throttling`].
+    ///    A SCHED_FIFO task that is runnable for tens of ms is either throttled or preempted by
+    ///    a higher RT priority; the bench and the runtime run nothing above their own loop.
+    /// 2. Any steal in the covered interval: [`LateCause::Steal`].
+    /// 3. The task's run-queue wait is at least half the lateness: [`LateCause::Preempted`]
+    ///    (another task of its priority or above ran).
+    /// 4. Otherwise [`LateCause::Unexplained`].
+    ///
+    /// `task`: index of the late task in [`tasks`](Self::tasks), if watched.
+    pub fn attribute(
+        &self,
+        due_ns: u64,
+        ran_ns: u64,
+        task: Option<usize>,
+        fifo: bool,
+        throttle: &RtThrottle,
+    ) -> LateCause {
+        let late_ns = ran_ns.saturating_sub(due_ns);
+        let wait = task.and_then(|t| self.runqueue_wait_between(t, due_ns, ran_ns));
+        if let (true, Some(w), Some(stall)) = (fifo, wait, throttle.stall_ns()) {
+            if w >= stall / 2 {
+                return LateCause::Throttling { wait_ns: w };
+            }
+        }
+        let steal = self.steal_between(due_ns, ran_ns).total_ns;
+        if steal > 0 {
+            return LateCause::Steal { steal_ns: steal };
+        }
+        if let Some(w) = wait {
+            if late_ns > 0 && w >= late_ns / 2 {
+                return LateCause::Preempted { wait_ns: w };
+            }
+        }
+        LateCause::Unexplained
+    }
+
+    /// Totals over the whole series.
+    pub fn summary(&self) -> SeriesSummary {
+        let n = self.samples.len();
+        if n < 2 {
+            return SeriesSummary {
+                samples: n,
+                overwritten: self.overwritten,
+                read_errors: self.read_errors,
+                ..Default::default()
+            };
+        }
+        let (first, last) = (self.get(0).unwrap(), self.get(n - 1).unwrap());
+        let sum = |f: fn(&CpuCounters) -> u64| -> u64 {
+            (0..self.cpus)
+                .map(|c| f(&last.cpus[c]).saturating_sub(f(&first.cpus[c])) * self.ns_per_tick)
+                .sum()
+        };
+        SeriesSummary {
+            span_ns: (first.t_ns, last.t_ns),
+            samples: n,
+            overwritten: self.overwritten,
+            steal: self.steal_between(first.t_ns, last.t_ns),
+            iowait_ns: sum(|c| c.iowait),
+            irq_ns: sum(|c| c.irq),
+            runqueue_wait_ns: self
+                .tasks
+                .iter()
+                .enumerate()
+                .take(MAX_TASKS)
+                .map(|(i, t)| {
+                    let w = if first.tasks[i].valid && last.tasks[i].valid {
+                        last.tasks[i].wait_ns.saturating_sub(first.tasks[i].wait_ns)
+                    } else {
+                        0
+                    };
+                    (t.label.clone(), w)
+                })
+                .collect(),
+            read_errors: self.read_errors,
+        }
+    }
+}
+
+/// Why a [`HostSampler`] did not start.
+#[derive(Debug)]
+pub enum SamplerError {
+    /// More tasks than [`MAX_TASKS`].
+    TooManyTasks(usize),
+    /// A zero interval or capacity.
+    Invalid(&'static str),
+    /// `/proc/stat` cannot be opened.
+    ProcStat(std::io::Error),
+    /// The thread could not be spawned.
+    Spawn(std::io::Error),
+}
+
+impl std::fmt::Display for SamplerError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SamplerError::TooManyTasks(n) => {
+                write!(
+                    f,
+                    "{n} tasks to watch; the sampler watches at most {MAX_TASKS}"
+                )
+            }
+            SamplerError::Invalid(what) => write!(f, "host sampler: {what}"),
+            SamplerError::ProcStat(e) => write!(f, "cannot open /proc/stat: {e}"),
+            SamplerError::Spawn(e) => write!(f, "cannot spawn the host sampler thread: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for SamplerError {}
+
+/// The background sampler. See the module documentation; [`stop`](Self::stop) returns the
+/// series.
+pub struct HostSampler {
+    stop: Arc<AtomicBool>,
+    series: Arc<Mutex<HostSeries>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for HostSampler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HostSampler").finish_non_exhaustive()
+    }
+}
+
+fn read_into(f: &mut File, buf: &mut Vec<u8>) -> std::io::Result<()> {
+    buf.clear();
+    f.seek(SeekFrom::Start(0))?;
+    f.read_to_end(buf)?;
+    Ok(())
+}
+
+impl HostSampler {
+    /// Starts the sampler thread (named `host-sampler`, SCHED_OTHER even when started from a
+    /// SCHED_FIFO thread, sleeping on an absolute grid between samples). Takes one sample
+    /// before returning, so a series always starts before the caller's run.
+    pub fn start(config: SamplerConfig) -> Result<HostSampler, SamplerError> {
+        if config.tasks.len() > MAX_TASKS {
+            return Err(SamplerError::TooManyTasks(config.tasks.len()));
+        }
+        if config.interval_ns == 0 {
+            return Err(SamplerError::Invalid("interval must be positive"));
+        }
+        if config.capacity < 2 {
+            return Err(SamplerError::Invalid("capacity must be at least 2"));
+        }
+        let mut stat = File::open("/proc/stat").map_err(SamplerError::ProcStat)?;
+        let mut series = HostSeries {
+            samples: Vec::with_capacity(config.capacity),
+            head: 0,
+            overwritten: 0,
+            capacity: config.capacity,
+            cpus: 0,
+            tasks: config.tasks.clone(),
+            ns_per_tick: 1_000_000_000 / clock_ticks_per_s(),
+            interval_ns: config.interval_ns,
+            read_errors: 0,
+        };
+        let mut task_files: Vec<Option<File>> = config
+            .tasks
+            .iter()
+            .map(|t| File::open(t.schedstat_path()).ok())
+            .collect();
+        let mut buf = Vec::with_capacity(8192);
+        let mut sample_once = move |series: &mut HostSeries| {
+            let mut s = HostSample {
+                t_ns: monotonic_ns(),
+                ..Default::default()
+            };
+            match read_into(&mut stat, &mut buf) {
+                Ok(()) => {
+                    let n = parse_proc_stat(&String::from_utf8_lossy(&buf), &mut s.cpus);
+                    series.cpus = n.min(MAX_CPUS);
+                }
+                Err(_) => series.read_errors += 1,
+            }
+            for (i, f) in task_files.iter_mut().enumerate() {
+                if let Some(f) = f {
+                    match read_into(f, &mut buf) {
+                        Ok(()) => s.tasks[i] = parse_schedstat(&String::from_utf8_lossy(&buf)),
+                        Err(_) => series.read_errors += 1,
+                    }
+                }
+            }
+            series.push(s);
+        };
+        sample_once(&mut series);
+        let series = Arc::new(Mutex::new(series));
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (series, stop) = (series.clone(), stop.clone());
+            let interval = config.interval_ns;
+            std::thread::Builder::new()
+                .name("host-sampler".into())
+                .spawn(move || {
+                    let _ = crate::rt::demote_current_thread();
+                    let mut next = monotonic_ns() + interval;
+                    while !stop.load(Ordering::Relaxed) {
+                        sleep_until_ns(next);
+                        next += interval;
+                        let now = monotonic_ns();
+                        if next < now {
+                            // Fell behind (suspended): keep the grid, skip the lost slots.
+                            next = now + interval - (now - next) % interval;
+                        }
+                        let mut g = series.lock().unwrap_or_else(|e| e.into_inner());
+                        sample_once(&mut g);
+                    }
+                })
+                .map_err(SamplerError::Spawn)?
+        };
+        Ok(HostSampler {
+            stop,
+            series,
+            thread: Some(thread),
+        })
+    }
+
+    /// A copy of the series so far (the sampler keeps running).
+    pub fn snapshot(&self) -> HostSeries {
+        self.series
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// Stops the thread (within one interval) and returns the series, with one last sample.
+    pub fn stop(mut self) -> HostSeries {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        let g = self.series.lock().unwrap_or_else(|e| e.into_inner());
+        g.clone()
+    }
+}
+
+impl Drop for HostSampler {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+// ---- preemption model ---------------------------------------------------------------------
+
+/// The kernel's preemption model.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Preemption {
+    /// `none`, `voluntary`, `full`, `lazy`, `rt` or `unknown`.
+    pub model: String,
+    /// Whether the model can be changed at boot or run time (`PREEMPT_DYNAMIC`).
+    pub dynamic: bool,
+    /// Where the model was read: `debugfs`, `kmsg`, `boot-config`, `uname` or `none`.
+    pub source: String,
+    /// `uname -v` (the kernel's build string).
+    pub version: String,
+}
+
+impl Preemption {
+    /// What the model means for the figures, in one sentence.
+    pub fn meaning(&self) -> &'static str {
+        match self.model.as_str() {
+            "none" => {
+                "no kernel preemption: a SCHED_FIFO task waits until the running task leaves the \
+                 kernel, so millisecond kernel paths (page faults, I/O) delay the loop"
+            }
+            "voluntary" => {
+                "kernel preemption only at explicit points: ms-long kernel paths delay the loop"
+            }
+            "full" | "lazy" => {
+                "preemptible kernel: a SCHED_FIFO task preempts kernel code of other tasks"
+            }
+            "rt" => "PREEMPT_RT: fully preemptible kernel with threaded interrupts",
+            _ => "unknown preemption model",
+        }
+    }
+}
+
+/// Parses the active mode of `/sys/kernel/debug/sched/preempt` (`none (voluntary) full`).
+///
+/// ```
+/// use runtime::host::parse_debugfs_preempt;
+/// assert_eq!(parse_debugfs_preempt("none voluntary (full) lazy\n"), Some("full".into()));
+/// assert_eq!(parse_debugfs_preempt("(none) voluntary full"), Some("none".into()));
+/// assert_eq!(parse_debugfs_preempt("full"), None);
+/// ```
+pub fn parse_debugfs_preempt(text: &str) -> Option<String> {
+    let a = text.find('(')?;
+    let b = text[a..].find(')')? + a;
+    Some(text[a + 1..b].trim().to_string()).filter(|s| !s.is_empty())
+}
+
+/// The mode of a `Dynamic Preempt: <mode>` kernel log line.
+///
+/// ```
+/// use runtime::host::parse_kmsg_preempt;
+/// assert_eq!(parse_kmsg_preempt("6,60,255059,-;Dynamic Preempt: none"), Some("none".into()));
+/// assert_eq!(parse_kmsg_preempt("[    0.255] Dynamic Preempt: voluntary"), Some("voluntary".into()));
+/// assert_eq!(parse_kmsg_preempt("rcu: Preemptible hierarchical RCU"), None);
+/// ```
+pub fn parse_kmsg_preempt(line: &str) -> Option<String> {
+    let i = line.find("Dynamic Preempt:")?;
+    line[i + "Dynamic Preempt:".len()..]
+        .split_whitespace()
+        .next()
+        .map(str::to_string)
+}
+
+/// The model from `uname -v`: `(model, dynamic)`. Without PREEMPT_DYNAMIC, `PREEMPT_RT` means
+/// rt and `PREEMPT` full; a dynamic kernel's active mode is not in the string (`unknown`).
+///
+/// ```
+/// use runtime::host::parse_uname_preempt;
+/// assert_eq!(parse_uname_preempt("#1 SMP PREEMPT_DYNAMIC @0"), ("unknown".into(), true));
+/// assert_eq!(parse_uname_preempt("#1 SMP PREEMPT_RT Tue"), ("rt".into(), false));
+/// assert_eq!(parse_uname_preempt("#1 SMP PREEMPT Debian"), ("full".into(), false));
+/// assert_eq!(parse_uname_preempt("#1 SMP Debian 6.1"), ("unknown".into(), false));
+/// ```
+pub fn parse_uname_preempt(version: &str) -> (String, bool) {
+    let words: Vec<&str> = version.split_whitespace().collect();
+    let dynamic = words.contains(&"PREEMPT_DYNAMIC");
+    let model = if words.contains(&"PREEMPT_RT") {
+        "rt"
+    } else if dynamic {
+        "unknown"
+    } else if words.contains(&"PREEMPT") {
+        "full"
+    } else {
+        // Neither string: none or voluntary, the build does not say which.
+        "unknown"
+    };
+    (model.to_string(), dynamic)
+}
+
+/// The model from a kernel build configuration (`/boot/config-<release>`).
+///
+/// ```
+/// use runtime::host::parse_kconfig_preempt;
+/// let c = "CONFIG_PREEMPT_NONE=y\n# CONFIG_PREEMPT is not set\nCONFIG_PREEMPT_DYNAMIC=y\n";
+/// assert_eq!(parse_kconfig_preempt(c), Some(("none".into(), true)));
+/// assert_eq!(parse_kconfig_preempt("CONFIG_PREEMPT_RT=y\n"), Some(("rt".into(), false)));
+/// assert_eq!(parse_kconfig_preempt("CONFIG_X=y\n"), None);
+/// ```
+pub fn parse_kconfig_preempt(config: &str) -> Option<(String, bool)> {
+    let set = |k: &str| config.lines().any(|l| l.trim() == format!("{k}=y"));
+    let dynamic = set("CONFIG_PREEMPT_DYNAMIC");
+    let model = if set("CONFIG_PREEMPT_RT") {
+        "rt"
+    } else if set("CONFIG_PREEMPT_LAZY") {
+        "lazy"
+    } else if set("CONFIG_PREEMPT") {
+        "full"
+    } else if set("CONFIG_PREEMPT_VOLUNTARY") {
+        "voluntary"
+    } else if set("CONFIG_PREEMPT_NONE") {
+        "none"
+    } else {
+        return None;
+    };
+    Some((model.to_string(), dynamic))
+}
+
+fn uname_version() -> String {
+    // SAFETY: utsname is plain data; uname fills it.
+    let mut u: libc::utsname = unsafe { core::mem::zeroed() };
+    if unsafe { libc::uname(&mut u) } != 0 {
+        return String::new();
+    }
+    let field = |f: &[libc::c_char]| {
+        let bytes: Vec<u8> = f
+            .iter()
+            .take_while(|&&c| c != 0)
+            .map(|&c| c as u8)
+            .collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    };
+    field(&u.version)
+}
+
+fn uname_release() -> String {
+    // SAFETY: as above.
+    let mut u: libc::utsname = unsafe { core::mem::zeroed() };
+    if unsafe { libc::uname(&mut u) } != 0 {
+        return String::new();
+    }
+    let bytes: Vec<u8> = u
+        .release
+        .iter()
+        .take_while(|&&c| c != 0)
+        .map(|&c| c as u8)
+        .collect();
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
+/// Kernel log lines containing `needle`, read from `/dev/kmsg` without blocking (needs root or
+/// `CAP_SYSLOG` when `dmesg_restrict` is set; empty when unreadable). Only the log still in
+/// the kernel's ring buffer is seen.
+pub fn kmsg_lines_containing(needle: &str) -> Vec<String> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let Ok(mut f) = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open("/dev/kmsg")
+    else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let mut buf = vec![0u8; 8192];
+    // Each read returns one record; EAGAIN at the end, EPIPE when a record was overwritten.
+    for _ in 0..100_000 {
+        match f.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => {
+                let line = String::from_utf8_lossy(&buf[..n]);
+                if line.contains(needle) {
+                    out.push(line.trim_end().to_string());
+                }
+            }
+            Err(e) if e.raw_os_error() == Some(libc::EPIPE) => continue,
+            Err(_) => break,
+        }
+    }
+    out
+}
+
+/// The kernel's preemption model: `/sys/kernel/debug/sched/preempt` (debugfs mounted), else
+/// the boot log's `Dynamic Preempt:` line (`/dev/kmsg`), else `/boot/config-<release>`, else
+/// `uname -v`, else `unknown`.
+pub fn preemption() -> Preemption {
+    let version = uname_version();
+    let (uname_model, uname_dynamic) = parse_uname_preempt(&version);
+    let mk = |model: String, dynamic: bool, source: &str| Preemption {
+        model,
+        dynamic,
+        source: source.to_string(),
+        version: version.clone(),
+    };
+    if let Some(m) = std::fs::read_to_string("/sys/kernel/debug/sched/preempt")
+        .ok()
+        .and_then(|t| parse_debugfs_preempt(&t))
+    {
+        return mk(m, true, "debugfs");
+    }
+    if let Some(m) = kmsg_lines_containing("Dynamic Preempt:")
+        .last()
+        .and_then(|l| parse_kmsg_preempt(l))
+    {
+        return mk(m, true, "kmsg");
+    }
+    if let Some((m, d)) = std::fs::read_to_string(format!("/boot/config-{}", uname_release()))
+        .ok()
+        .and_then(|t| parse_kconfig_preempt(&t))
+    {
+        return mk(m, d, "boot-config");
+    }
+    if uname_model != "unknown" || uname_dynamic {
+        return mk(uname_model, uname_dynamic, "uname");
+    }
+    mk("unknown".into(), false, "none")
+}
+
+// ---- RT throttling ------------------------------------------------------------------------
+
+/// The kernel's RT throttling budget: SCHED_FIFO/RR tasks of a CPU may run `rt_runtime_us` of
+/// every `rt_period_us`; then they are not run for the rest of the period (a stall of
+/// `period - runtime`, 50 ms by default).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RtThrottle {
+    /// `/proc/sys/kernel/sched_rt_runtime_us` (-1: throttling disabled; `None`: unreadable).
+    pub rt_runtime_us: Option<i64>,
+    /// `/proc/sys/kernel/sched_rt_period_us`.
+    pub rt_period_us: Option<i64>,
+    /// Whether the kernel log holds `sched: RT throttling activated` (printed once per boot,
+    /// the first time it throttles); `None` when the log is unreadable.
+    pub throttled_since_boot: Option<bool>,
+}
+
+impl RtThrottle {
+    /// Reads the sysctls and the kernel log.
+    pub fn read() -> RtThrottle {
+        let num = |p: &str| {
+            std::fs::read_to_string(p)
+                .ok()
+                .and_then(|t| t.trim().parse::<i64>().ok())
+        };
+        let readable = std::fs::File::open("/dev/kmsg").is_ok();
+        RtThrottle {
+            rt_runtime_us: num("/proc/sys/kernel/sched_rt_runtime_us"),
+            rt_period_us: num("/proc/sys/kernel/sched_rt_period_us"),
+            throttled_since_boot: readable
+                .then(|| !kmsg_lines_containing("RT throttling activated").is_empty()),
+        }
+    }
+
+    /// Whether RT throttling is on (runtime not -1 and below the period).
+    pub fn enabled(&self) -> bool {
+        match (self.rt_runtime_us, self.rt_period_us) {
+            (Some(r), Some(p)) => r >= 0 && r < p,
+            _ => false,
+        }
+    }
+
+    /// The stall a throttled CPU's RT tasks see once per period: `period - runtime`, ns.
+    pub fn stall_ns(&self) -> Option<u64> {
+        match (self.rt_runtime_us, self.rt_period_us) {
+            (Some(r), Some(p)) if r >= 0 && r < p => Some((p - r) as u64 * 1_000),
+            _ => None,
+        }
+    }
+
+    /// The share of each period RT tasks may use (0.95 by default; 1.0 when disabled).
+    pub fn budget_fraction(&self) -> f64 {
+        match (self.rt_runtime_us, self.rt_period_us) {
+            (Some(r), Some(p)) if r >= 0 && p > 0 => r as f64 / p as f64,
+            _ => 1.0,
+        }
+    }
+}
+
+/// Everything a run records about the machine (`runtime.host` in summary.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostFacts {
+    /// The kernel's preemption model.
+    pub preempt: Preemption,
+    /// The RT throttling budget.
+    pub rt_throttle: RtThrottle,
+    /// Whether this process may use SCHED_FIFO, and why.
+    pub fifo: crate::rt::FifoPermission,
+    /// Online CPUs.
+    pub cpus: usize,
+}
+
+impl HostFacts {
+    /// Reads every fact (a few ms: run it before or after the cyclic part, never in it).
+    pub fn read() -> HostFacts {
+        HostFacts {
+            preempt: preemption(),
+            rt_throttle: RtThrottle::read(),
+            fifo: crate::rt::fifo_permission(),
+            cpus: crate::rt::core_count(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t_ns: u64, steal: [u64; 2], wait_ns: u64) -> HostSample {
+        let mut s = HostSample {
+            t_ns,
+            ..Default::default()
+        };
+        s.cpus[0].steal = steal[0];
+        s.cpus[1].steal = steal[1];
+        s.tasks[0] = TaskCounters {
+            run_ns: 0,
+            wait_ns,
+            valid: true,
+        };
+        s
+    }
+
+    fn series() -> HostSeries {
+        // Samples every 5 ms; steal: cpu1 +1 tick between 10 and 15 ms; task wait +30 ms
+        // between 20 and 25 ms (a throttled FIFO task), +1 ms between 30 and 35 ms.
+        let ms = 1_000_000;
+        HostSeries::from_samples(
+            vec![
+                sample(0, [5, 7], 0),
+                sample(5 * ms, [5, 7], 0),
+                sample(10 * ms, [5, 7], 10),
+                sample(15 * ms, [5, 8], 10),
+                sample(20 * ms, [5, 8], 20),
+                sample(25 * ms, [5, 8], 30 * ms),
+                sample(30 * ms, [5, 8], 30 * ms),
+                sample(35 * ms, [5, 8], 31 * ms),
+            ],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        )
+    }
+
+    #[test]
+    fn steal_between_uses_the_covering_samples() {
+        let s = series();
+        let ms = 1_000_000;
+        let st = s.steal_between(11 * ms, 12 * ms);
+        assert_eq!(st.covered_ns, (10 * ms, 15 * ms));
+        assert_eq!(st.per_cpu_ns, vec![0, 10 * ms]);
+        assert_eq!(st.total_ns, 10 * ms);
+        assert_eq!(s.steal_between(16 * ms, 19 * ms).total_ns, 0);
+        // Exactly on samples.
+        assert_eq!(s.steal_between(10 * ms, 15 * ms).total_ns, 10 * ms);
+        assert_eq!(s.steal_between(15 * ms, 20 * ms).total_ns, 0);
+        // The whole series and beyond it.
+        assert_eq!(s.steal_between(0, u64::MAX).total_ns, 10 * ms);
+        assert_eq!(s.steal_between(40 * ms, 50 * ms).covered_ns, (0, 0));
+        assert_eq!(s.summary().steal.total_ns, 10 * ms);
+        assert_eq!(
+            s.summary().runqueue_wait_ns,
+            vec![("plant".into(), 31 * ms)]
+        );
+    }
+
+    #[test]
+    fn late_ticks_are_attributed() {
+        let s = series();
+        let ms = 1_000_000;
+        let throttle = RtThrottle {
+            rt_runtime_us: Some(950_000),
+            rt_period_us: Some(1_000_000),
+            throttled_since_boot: None,
+        };
+        assert_eq!(throttle.stall_ns(), Some(50 * ms));
+        assert!(throttle.enabled());
+        let c = s.attribute(21 * ms, 24 * ms, Some(0), true, &throttle);
+        assert_eq!(c.as_str(), "throttling");
+        // Same wait at SCHED_OTHER: preempted, not throttled.
+        let c = s.attribute(21 * ms, 24 * ms, Some(0), false, &throttle);
+        assert_eq!(c.as_str(), "preempted");
+        // Steal, and nothing.
+        assert_eq!(
+            s.attribute(11 * ms, 12 * ms, Some(0), true, &throttle),
+            LateCause::Steal { steal_ns: 10 * ms }
+        );
+        assert_eq!(
+            s.attribute(16 * ms, 17 * ms, Some(0), false, &throttle),
+            LateCause::Unexplained
+        );
+        // 1 ms of wait for a 3 ms late tick: not enough to blame preemption.
+        assert_eq!(
+            s.attribute(31 * ms, 34 * ms, Some(0), false, &throttle),
+            LateCause::Unexplained
+        );
+        assert!(!LateCause::Unexplained.explained());
+        let disabled = RtThrottle {
+            rt_runtime_us: Some(-1),
+            ..throttle
+        };
+        assert!(!disabled.enabled() && disabled.stall_ns().is_none());
+        assert_eq!(disabled.budget_fraction(), 1.0);
+    }
+
+    #[test]
+    fn ring_overwrites_the_oldest() {
+        let mut s = HostSeries::from_samples(Vec::new(), 1, Vec::new(), 1);
+        s.capacity = 3;
+        for t in 1..=5u64 {
+            s.push(HostSample {
+                t_ns: t,
+                ..Default::default()
+            });
+        }
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.overwritten(), 2);
+        let ts: Vec<u64> = (0..3).map(|i| s.get(i).unwrap().t_ns).collect();
+        assert_eq!(ts, [3, 4, 5]);
+        assert_eq!(s.cover(3, 5), Some((0, 2)));
+        assert_eq!(s.cover(4, 4), Some((1, 2)));
+    }
+
+    #[test]
+    fn sampler_records_this_machine() {
+        let sampler = HostSampler::start(SamplerConfig {
+            interval_ns: 1_000_000,
+            capacity: 1000,
+            tasks: vec![TaskId::current("test")],
+        })
+        .unwrap();
+        let t0 = monotonic_ns();
+        // Some CPU work and a sleep.
+        let mut x = 0u64;
+        while monotonic_ns() < t0 + 20_000_000 {
+            x = x.wrapping_add(1);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        let series = sampler.stop();
+        assert!(x > 0);
+        assert!(series.len() >= 2, "{}", series.len());
+        assert!(series.cpus() >= 1);
+        assert_eq!(series.overwritten(), 0);
+        for i in 1..series.len() {
+            assert!(series.get(i).unwrap().t_ns > series.get(i - 1).unwrap().t_ns);
+        }
+        assert!(series.get(0).unwrap().tasks[0].valid);
+        let sum = series.summary();
+        assert_eq!(sum.samples, series.len());
+        assert_eq!(sum.steal.per_cpu_ns.len(), series.cpus());
+        assert!(series
+            .runqueue_wait_between(0, t0, monotonic_ns())
+            .is_some());
+        assert!(series
+            .runqueue_wait_between(1, t0, monotonic_ns())
+            .is_none());
+        assert!(HostSampler::start(SamplerConfig {
+            tasks: vec![TaskId::current("x"); MAX_TASKS + 1],
+            ..Default::default()
+        })
+        .is_err());
+    }
+
+    #[test]
+    fn facts_of_this_machine_serialize() {
+        let f = HostFacts::read();
+        assert!(!f.preempt.model.is_empty() && !f.preempt.source.is_empty());
+        assert!(!f.preempt.meaning().is_empty());
+        let j = serde_json::to_string(&f).unwrap();
+        assert!(
+            j.contains("\"preempt\"") && j.contains("rt_runtime_us"),
+            "{j}"
+        );
+    }
+}
