@@ -11,10 +11,12 @@
 //!
 //! No argument parser crate: the options are few and shared by every subcommand.
 
+mod load;
 mod machine;
 mod matrix;
 mod refloop;
 mod report;
+mod sched;
 mod sim;
 mod soak;
 mod stats;
@@ -48,8 +50,23 @@ loop options:
   --rates R,R,...          loop rates in Hz (default 1000,5000,10000)
   --placements P;P;...     core placements plant,bank,supervisor (default 0,0,0;0,1,1;0,0,1;0,1,0)
   --waits W,W,...          spin, yield, event, hybrid[:ns] (default all four)
-  --duration S             seconds per cell (default 3)
-  --no-refs                skip the reference loops";
+  --duration S             seconds per cell (default 3; 10 at 1 kHz = 10 000 ticks)
+  --no-refs                skip the reference loops of the real-loop cells
+  --no-real                skip the real `hil run` cells (references and bare matrix only)
+  --load L,L,...           quiet, hogs (two CPU-bound processes at nice 0 that the bench
+                           starts and kills itself), hogs:<n> (default quiet)
+  --variants V,V,...       scheduling variants <other|fifo>+<wait>, e.g. other+yield,
+                           fifo+event, fifo+window, fifo+window:150000 (default: --waits at
+                           SCHED_OTHER for the real loop; the three above for the bare loop)
+  --priority N             SCHED_FIFO priority of the fifo variants (default 80)
+  --hops H,H,...           critical paths of the bare loop: 3 (plant -> supervisor -> bank ->
+                           plant), 2 (plant -> {supervisor, bank} -> plant) (default 3,2)
+  --bare                   also run the bare-loop scheduling matrix (loads x variants x hops
+                           at each rate and placement); implied by --load, --variants, --hops
+  --bare-duration S        seconds per bare-loop cell (default --duration)
+
+FIFO variants of the real loop need `hil run --sched`; without it those cells are skipped
+(listed in the report).";
 
 /// Options every subcommand understands.
 #[derive(Debug, Clone)]
@@ -63,6 +80,13 @@ pub struct Opts {
     pub waits: Option<Vec<runtime::wait::Wait>>,
     pub duration: Option<f64>,
     pub no_refs: bool,
+    pub no_real: bool,
+    pub loads: Option<Vec<load::Load>>,
+    pub variants: Option<Vec<sched::Variant>>,
+    pub priority: Option<i32>,
+    pub hops: Option<Vec<refloop::Hops>>,
+    pub bare: bool,
+    pub bare_duration: Option<f64>,
     /// The command line, for the report.
     pub command: String,
 }
@@ -79,6 +103,13 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
         waits: None,
         duration: None,
         no_refs: false,
+        no_real: false,
+        loads: None,
+        variants: None,
+        priority: None,
+        hops: None,
+        bare: false,
+        bare_duration: None,
         command: std::iter::once("bench".to_string())
             .chain(args.iter().cloned())
             .collect::<Vec<_>>()
@@ -151,6 +182,46 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
                 );
             }
             "--no-refs" => opts.no_refs = true,
+            "--no-real" => opts.no_real = true,
+            "--bare" => opts.bare = true,
+            "--load" => {
+                let v = value("--load")?;
+                opts.loads = Some(
+                    v.split(',')
+                        .map(|l| load::Load::parse(l).map_err(|e| format!("--load: {e}")))
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--variants" => {
+                let v = value("--variants")?;
+                opts.variants = Some(
+                    v.split(',')
+                        .map(|x| sched::Variant::parse(x).map_err(|e| format!("--variants: {e}")))
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--hops" => {
+                let v = value("--hops")?;
+                opts.hops = Some(
+                    v.split(',')
+                        .map(|h| refloop::Hops::parse_arg(h).map_err(|e| format!("--hops: {e}")))
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--priority" => {
+                let v = value("--priority")?;
+                opts.priority = Some(
+                    v.parse()
+                        .map_err(|_| format!("--priority: not a priority: `{v}`"))?,
+                );
+            }
+            "--bare-duration" => {
+                let v = value("--bare-duration")?;
+                opts.bare_duration = Some(
+                    v.parse()
+                        .map_err(|_| format!("--bare-duration: not a number: `{v}`"))?,
+                );
+            }
             "-h" | "--help" => cmd = Some("help".to_string()),
             s if s.starts_with('-') => return Err(format!("unknown option `{s}`")),
             s if cmd.is_none() => cmd = Some(s.to_string()),
@@ -162,6 +233,10 @@ fn parse(args: &[String]) -> Result<(String, Opts), String> {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    // A CPU hog of `--load hogs`, started by `bench loop` itself.
+    if args.first().map(String::as_str) == Some("hog") {
+        load::hog_main();
+    }
     // A role of a reference loop, started by `bench loop` itself.
     if args.first().map(String::as_str) == Some("ref-role") {
         return match refloop::parse_role(&args[1..]).and_then(|a| refloop::role_main(&a)) {
@@ -239,7 +314,53 @@ fn loop_main(opts: &Opts) -> Result<(), String> {
         spec.duration_s = d;
     }
     spec.references = !opts.no_refs;
+    spec.real = !opts.no_real;
+    if let Some(l) = &opts.loads {
+        spec.loads = l.clone();
+    }
+    if let Some(p) = opts.priority {
+        spec.priority = p;
+    }
+    spec.variants = opts.variants.clone().or(spec.variants.take());
+    let wants_bare = opts.bare
+        || opts.loads.is_some()
+        || opts.variants.is_some()
+        || opts.hops.is_some()
+        || opts.bare_duration.is_some();
+    if wants_bare {
+        let base = spec.bare.take();
+        spec.bare = Some(matrix::BareSpec {
+            variants: opts
+                .variants
+                .clone()
+                .unwrap_or_else(sched::Variant::defaults),
+            hops: opts
+                .hops
+                .clone()
+                .unwrap_or_else(|| vec![refloop::Hops::Three, refloop::Hops::Two]),
+            duration_s: opts
+                .bare_duration
+                .or(opts.duration)
+                .or(base.as_ref().and_then(|b| b.duration_s)),
+            placements: if opts.placements.is_some() {
+                None
+            } else {
+                base.and_then(|b| b.placements)
+            },
+        });
+    }
     spec.validate()?;
+    let perm = runtime::rt::fifo_permission();
+    let any_fifo = spec.real_variants().iter().any(|v| v.fifo)
+        || spec
+            .bare
+            .as_ref()
+            .is_some_and(|b| b.variants.iter().any(|v| v.fifo));
+    if any_fifo {
+        if let Some(w) = perm.warning(spec.priority) {
+            eprintln!("bench loop: warning: {w}");
+        }
+    }
     let t0 = std::time::Instant::now();
     let report = matrix::run(&spec, |i, n, label| {
         let elapsed = t0.elapsed().as_secs_f64();

@@ -1,6 +1,11 @@
 //! `bench loop`: the real closed loop (three processes over iceoryx2, a scenario whose fault
-//! exercises the switching path) over a matrix of core placements x wait strategies x rates,
-//! with the references of `refloop` measured in the same run on the same placement and wait.
+//! exercises the switching path) over a matrix of loads x core placements x scheduling variants
+//! x rates, with the references of `refloop` measured in the same run on the same placement,
+//! scheduling and wait; then the scheduling matrix of the bare loop (`sched`).
+//!
+//! A variant at SCHED_FIFO needs `hil run --sched fifo --priority N`; when the `hil` binary does
+//! not accept `--sched` yet, its real-loop cell is skipped (listed in `real_skipped`) and only
+//! the references run.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,8 +15,10 @@ use runtime::wait::Wait;
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::load::Load;
 use crate::machine;
-use crate::refloop::{self, Cell, RefResult, Transport};
+use crate::refloop::{self, Cell, Hops, RefResult, Transport};
+use crate::sched::{self, SchedCell, SchedSpec, Variant};
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -20,11 +27,36 @@ pub struct Spec {
     pub rates: Vec<f64>,
     /// Cores of plant, bank, supervisor.
     pub placements: Vec<[usize; 3]>,
+    /// Waits of the real-loop matrix at SCHED_OTHER (used when `variants` is `None`).
     pub waits: Vec<Wait>,
+    /// Scheduling variants of the real loop (default: `waits` at SCHED_OTHER).
+    pub variants: Option<Vec<Variant>>,
+    pub loads: Vec<Load>,
     pub duration_s: f64,
     pub references: bool,
+    /// Run the real `hil run` cells (`--no-real`: only the references and the bare matrix).
+    pub real: bool,
+    /// The bare-loop scheduling matrix (`None`: not run).
+    pub bare: Option<BareSpec>,
+    /// SCHED_FIFO priority of every FIFO variant.
+    pub priority: i32,
     pub out: PathBuf,
 }
+
+/// The dimensions of the bare-loop scheduling matrix that are its own (loads, rates and
+/// placements are the run's).
+#[derive(Debug, Clone)]
+pub struct BareSpec {
+    pub variants: Vec<Variant>,
+    pub hops: Vec<Hops>,
+    /// Seconds per cell (default: the run's duration).
+    pub duration_s: Option<f64>,
+    /// Placements (default: the run's).
+    pub placements: Option<Vec<[usize; 3]>>,
+}
+
+/// The SCHED_FIFO priority of the FIFO variants unless `--priority` says otherwise.
+pub const DEFAULT_PRIORITY: i32 = 80;
 
 impl Spec {
     /// The full matrix: placements on 2 cores, every wait, 1/5/10 kHz.
@@ -41,23 +73,52 @@ impl Spec {
                     spin_ns: Wait::DEFAULT_HYBRID_SPIN_NS,
                 },
             ],
+            variants: None,
+            loads: vec![Load::Quiet],
             duration_s: 3.0,
             references: true,
+            real: true,
+            bare: None,
+            priority: DEFAULT_PRIORITY,
             out,
         }
     }
 
-    /// A few seconds: one placement per kind, two waits, one rate.
+    /// A few seconds: one placement per kind, two waits, one rate; a four-cell bare matrix
+    /// (quiet, OTHER + yield and FIFO + window, three and two hops).
     pub fn quick(scenario: PathBuf, out: PathBuf) -> Spec {
         Spec {
             scenario,
             rates: vec![1000.0],
             placements: vec![[0, 0, 0], [0, 1, 1]],
             waits: vec![Wait::Yield, Wait::Event],
+            variants: None,
+            loads: vec![Load::Quiet],
             duration_s: 0.6,
             references: true,
+            real: true,
+            bare: Some(BareSpec {
+                variants: vec![
+                    Variant::parse("other+yield").expect("valid"),
+                    Variant::parse("fifo+window").expect("valid"),
+                ],
+                hops: vec![Hops::Three, Hops::Two],
+                duration_s: Some(0.3),
+                placements: Some(vec![[0, 0, 0]]),
+            }),
+            priority: DEFAULT_PRIORITY,
             out,
         }
+    }
+
+    /// The real loop's variants.
+    pub fn real_variants(&self) -> Vec<Variant> {
+        self.variants.clone().unwrap_or_else(|| {
+            self.waits
+                .iter()
+                .map(|&wait| Variant { fifo: false, wait })
+                .collect()
+        })
     }
 
     /// Rejects what cannot run here, before anything starts.
@@ -82,8 +143,28 @@ impl Spec {
                 self.duration_s
             ));
         }
-        if self.rates.is_empty() || self.placements.is_empty() || self.waits.is_empty() {
+        if self.rates.is_empty()
+            || self.placements.is_empty()
+            || self.real_variants().is_empty()
+            || self.loads.is_empty()
+        {
             return Err("empty matrix".into());
+        }
+        if let Some(b) = &self.bare {
+            if b.variants.is_empty() || b.hops.is_empty() {
+                return Err("empty bare-loop matrix".into());
+            }
+            if let Some(d) = b.duration_s {
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(format!("bare-loop duration must be positive, got {d}"));
+                }
+            }
+        }
+        if !(1..=99).contains(&self.priority) {
+            return Err(format!("priority {} is outside 1..=99", self.priority));
+        }
+        if !self.real && self.bare.is_none() && !self.references {
+            return Err("nothing to measure (--no-real without the bare matrix)".into());
         }
         Ok(())
     }
@@ -114,7 +195,7 @@ fn pct_of(v: &Value) -> Pct {
     }
 }
 
-fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
+pub(crate) fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
     let qs = if lateness {
         &r.lateness_ns
     } else {
@@ -145,11 +226,16 @@ fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
 /// One cell of the matrix.
 #[derive(Debug, Clone, Serialize)]
 pub struct CellResult {
+    pub load: String,
     pub rate_hz: f64,
     pub cores: [usize; 3],
+    /// `other` or `fifo`.
+    pub sched: String,
     pub wait: String,
     pub ticks: u64,
     pub deadline_misses: u64,
+    /// Grid points the plant's clock skipped (`clock_skipped`).
+    pub clock_skipped: u64,
     pub miss_rate: f64,
     pub round_trip: Pct,
     pub hops: std::collections::BTreeMap<String, Pct>,
@@ -164,6 +250,7 @@ pub struct CellResult {
     pub rt_warnings: Vec<String>,
     pub floor: Option<Pct>,
     pub floor_misses: Option<u64>,
+    pub floor_skipped: Option<u64>,
     pub udp: Option<Pct>,
     pub udp_misses: Option<u64>,
     pub threads: Option<Pct>,
@@ -183,9 +270,74 @@ pub struct Report {
     /// Whether this process may use SCHED_FIFO (the runs themselves use SCHED_OTHER unless
     /// the scenario asks for a priority).
     pub fifo_permitted: bool,
+    /// The machine's facts (preemption model, RT throttling, SCHED_FIFO permission).
+    pub host: runtime::host::HostFacts,
     pub scenario: String,
     pub duration_s: f64,
     pub cells: Vec<CellResult>,
+    /// Real-loop cells not run, and why.
+    pub real_skipped: Vec<String>,
+    /// The bare-loop scheduling matrix.
+    pub sched_cells: Vec<SchedCell>,
+}
+
+/// Whether the `hil` binary next to this one accepts `hil run --sched` (the lead's flags of
+/// issue 10).
+pub fn hil_accepts_sched() -> bool {
+    let Some(hil) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(|d| d.join("hil")))
+    else {
+        return false;
+    };
+    std::process::Command::new(hil)
+        .args(["run", "--help"])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).contains("--sched"))
+        .unwrap_or(false)
+}
+
+/// A real-loop cell through the `hil` binary, for the flags the library request does not have
+/// (`--sched fifo --priority N`).
+fn run_hil_cli(
+    spec: &Spec,
+    rate: f64,
+    cores: [usize; 3],
+    v: &Variant,
+    dir: &Path,
+) -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let hil = exe.parent().ok_or("no binary directory")?.join("hil");
+    let mut c = std::process::Command::new(hil);
+    c.arg("run")
+        .arg(&spec.scenario)
+        .args(["--mode", "realtime"])
+        .arg("--rate")
+        .arg(rate.to_string())
+        .arg("--out")
+        .arg(dir)
+        .arg("--wait")
+        .arg(v.wait.to_string())
+        .arg("--duration")
+        .arg(spec.duration_s.to_string())
+        .arg("--cores")
+        .arg(format!("{},{},{}", cores[0], cores[1], cores[2]));
+    if v.fifo {
+        c.args(["--sched", "fifo", "--priority"])
+            .arg(spec.priority.to_string());
+    } else {
+        c.args(["--sched", "other"]);
+    }
+    let o = c.output().map_err(|e| e.to_string())?;
+    // A FAIL verdict (exit 3) still wrote the run directory.
+    if !dir.join("summary.json").is_file() {
+        return Err(format!(
+            "hil run failed ({}): {}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr)
+        ));
+    }
+    Ok(dir.to_path_buf())
 }
 
 fn read_json(p: &Path) -> Value {
@@ -201,176 +353,233 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
     std::fs::create_dir_all(&spec.out).map_err(|e| format!("{}: {e}", spec.out.display()))?;
     let scratch = spec.out.join("scratch");
     std::fs::create_dir_all(&scratch).map_err(|e| e.to_string())?;
-    let total = spec.rates.len() * spec.placements.len() * spec.waits.len();
+    let variants = spec.real_variants();
+    let real_cells = if spec.real {
+        spec.loads.len() * spec.rates.len() * spec.placements.len() * variants.len()
+    } else {
+        0
+    };
+    let bare_spec = spec.bare.as_ref().map(|b| SchedSpec {
+        loads: spec.loads.clone(),
+        rates: spec.rates.clone(),
+        placements: b
+            .placements
+            .clone()
+            .unwrap_or_else(|| spec.placements.clone()),
+        variants: b.variants.clone(),
+        hops: b.hops.clone(),
+        duration_s: b.duration_s.unwrap_or(spec.duration_s),
+        priority: spec.priority,
+    });
+    let total = real_cells + bare_spec.as_ref().map_or(0, SchedSpec::cells);
+    let sched_ok = variants.iter().any(|v| v.fifo) && spec.real && hil_accepts_sched();
     let mut cells = Vec::new();
+    let mut real_skipped = Vec::new();
     let mut i = 0;
-    for &rate in &spec.rates {
-        for &cores in &spec.placements {
-            for &wait in &spec.waits {
-                let label = format!(
-                    "{:.0}Hz cores {}{}{} {}",
-                    rate, cores[0], cores[1], cores[2], wait
-                );
-                progress(i, total, &label);
-                i += 1;
-                let dir = spec.out.join("cells").join(format!(
-                    "{:.0}hz-{}{}{}-{}",
-                    rate,
-                    cores[0],
-                    cores[1],
-                    cores[2],
-                    wait.to_string().replace(':', "-")
-                ));
-                let _ = std::fs::remove_dir_all(&dir);
-                let req = RunRequest {
-                    scenario: spec.scenario.clone(),
-                    mode: Some("realtime".into()),
-                    rate: Some(rate),
-                    out: Some(dir.clone()),
-                    wait: Some(wait.to_string()),
-                    duration: Some(spec.duration_s),
-                    cores: Some(cores),
-                    bin_dir: None,
-                    progress: false,
-                    run_id: None,
-                    keep_going: false,
-                };
-                let t0 = Instant::now();
-                let outcome = hil::launch::run(&req)?;
-                let _ = t0;
-                let summary = read_json(&dir.join("summary.json"));
-                let rtm = &summary["runtime"];
-                let plant = &rtm["plant"];
-                let lat = |proc_: &Value, k: &str| pct_of(&proc_["latency"][k]);
-                let ticks = plant["counters"]["states_published"].as_u64().unwrap_or(0)
-                    + plant["counters"]["clock_skipped"].as_u64().unwrap_or(0);
-                let misses = plant["counters"]["deadline_misses"].as_u64().unwrap_or(0);
-                let mut hops = std::collections::BTreeMap::new();
-                hops.insert(
-                    "plant_to_supervisor".into(),
-                    lat(&rtm["supervisor"], "hop_plant_to_supervisor"),
-                );
-                hops.insert(
-                    "plant_to_bank".into(),
-                    lat(&rtm["controller_bank"], "hop_plant_to_bank"),
-                );
-                hops.insert(
-                    "supervisor_to_bank".into(),
-                    lat(&rtm["controller_bank"], "hop_supervisor_to_bank"),
-                );
-                hops.insert("bank_to_plant".into(), lat(plant, "hop_bank_to_plant"));
-                let plant_switches: Vec<u64> = plant["counters"]["switch_ticks"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .filter_map(Value::as_u64)
-                    .collect();
-                let sup_switches: Vec<u64> = summary["switches"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .filter(|s| {
-                        matches!(
-                            s["why"].as_str(),
-                            Some("detected" | "dwell-expired" | "last-candidate")
-                        )
-                    })
-                    .filter_map(|s| s["tick"].as_u64())
-                    .collect();
-                let ref_cell = Cell {
-                    rate_hz: rate,
-                    ticks: (spec.duration_s * rate) as u64,
-                    wait,
-                    cores,
-                    torque_deadline: 0.5,
-                };
-                let tag = format!("{i}");
-                let (floor, udp, threads) = if spec.references {
-                    (
-                        refloop::run_processes(
-                            Transport::Iox,
-                            &ref_cell,
-                            &scratch,
-                            &format!("i{tag}"),
-                        )
-                        .ok(),
-                        refloop::run_processes(
-                            Transport::Udp,
-                            &ref_cell,
-                            &scratch,
-                            &format!("u{tag}"),
-                        )
-                        .ok(),
-                        Some(refloop::run_threads(&ref_cell)),
-                    )
-                } else {
-                    (None, None, None)
-                };
-                let round_trip = lat(plant, "round_trip");
-                // A reference that measured nothing (it failed or starved) is reported as missing.
-                let measured = |r: &&RefResult| r.round_trip_max_ns > 0;
-                let fp = floor.as_ref().filter(measured).map(|r| pct_ref(r, false));
-                let up = udp.as_ref().filter(measured).map(|r| pct_ref(r, false));
-                let tp = threads.as_ref().filter(measured).map(|r| pct_ref(r, false));
-                let ratio = |a: f64, b: f64| {
-                    if b > 0.0 && a.is_finite() && b.is_finite() {
-                        Some(a / b)
+    for load in spec.loads.iter().filter(|_| spec.real) {
+        let mut hogs = load.start()?;
+        for &rate in &spec.rates {
+            for &cores in &spec.placements {
+                for v in &variants {
+                    let wait = v.wait.clamped_to_period((1e9 / rate).round() as u64);
+                    let v = Variant { wait, ..*v };
+                    let label = format!(
+                        "{} {:.0}Hz cores {}{}{} {}",
+                        load.name(),
+                        rate,
+                        cores[0],
+                        cores[1],
+                        cores[2],
+                        v.name()
+                    );
+                    progress(i, total, &label);
+                    i += 1;
+                    let dir = spec.out.join("cells").join(format!(
+                        "{}-{:.0}hz-{}{}{}-{}",
+                        load.name().replace(':', "-"),
+                        rate,
+                        cores[0],
+                        cores[1],
+                        cores[2],
+                        v.name().replace([':', '+'], "-")
+                    ));
+                    let _ = std::fs::remove_dir_all(&dir);
+                    let run_dir = if v.fifo {
+                        if !sched_ok {
+                            real_skipped
+                                .push(format!("{label}: `hil run` does not accept --sched yet"));
+                            continue;
+                        }
+                        run_hil_cli(spec, rate, cores, &v, &dir)?
                     } else {
-                        None
-                    }
-                };
-                cells.push(CellResult {
-                    rate_hz: rate,
-                    cores,
-                    wait: wait.to_string(),
-                    ticks,
-                    deadline_misses: misses,
-                    miss_rate: if ticks > 0 {
-                        misses as f64 / ticks as f64
-                    } else {
-                        f64::NAN
-                    },
-                    overhead_p50: fp.as_ref().and_then(|f| ratio(round_trip.p50, f.p50)),
-                    overhead_p99: fp.as_ref().and_then(|f| ratio(round_trip.p99, f.p99)),
-                    speedup_udp_p99: up.as_ref().and_then(|u| ratio(u.p99, round_trip.p99)),
-                    speedup_threads_p99: tp.as_ref().and_then(|t| ratio(t.p99, round_trip.p99)),
-                    round_trip,
-                    hops,
-                    supervisor_compute: lat(&rtm["supervisor"], "supervisor_compute"),
-                    bank_compute: lat(&rtm["controller_bank"], "bank_compute"),
-                    clock_lateness: lat(plant, "clock_lateness"),
-                    switch_latency: lat(plant, "switch_latency"),
-                    switches_at_plant: plant_switches.len(),
-                    switch_ticks_match: !plant_switches.is_empty()
-                        && plant_switches == sup_switches,
-                    verdict: rtm["verdict"]["verdict"]
-                        .as_str()
-                        .unwrap_or("?")
-                        .to_string(),
-                    rt_warnings: plant["rt_warnings"]
+                        let req = RunRequest {
+                            scenario: spec.scenario.clone(),
+                            mode: Some("realtime".into()),
+                            rate: Some(rate),
+                            out: Some(dir.clone()),
+                            wait: Some(wait.to_string()),
+                            duration: Some(spec.duration_s),
+                            cores: Some(cores),
+                            ..Default::default()
+                        };
+                        let t0 = Instant::now();
+                        let outcome = hil::launch::run(&req)?;
+                        let _ = t0;
+                        outcome.dir
+                    };
+                    let summary = read_json(&dir.join("summary.json"));
+                    let rtm = &summary["runtime"];
+                    let plant = &rtm["plant"];
+                    let lat = |proc_: &Value, k: &str| pct_of(&proc_["latency"][k]);
+                    let ticks = plant["counters"]["states_published"].as_u64().unwrap_or(0)
+                        + plant["counters"]["clock_skipped"].as_u64().unwrap_or(0);
+                    let misses = plant["counters"]["deadline_misses"].as_u64().unwrap_or(0);
+                    let mut hops = std::collections::BTreeMap::new();
+                    hops.insert(
+                        "plant_to_supervisor".into(),
+                        lat(&rtm["supervisor"], "hop_plant_to_supervisor"),
+                    );
+                    hops.insert(
+                        "plant_to_bank".into(),
+                        lat(&rtm["controller_bank"], "hop_plant_to_bank"),
+                    );
+                    hops.insert(
+                        "supervisor_to_bank".into(),
+                        lat(&rtm["controller_bank"], "hop_supervisor_to_bank"),
+                    );
+                    hops.insert("bank_to_plant".into(), lat(plant, "hop_bank_to_plant"));
+                    let plant_switches: Vec<u64> = plant["counters"]["switch_ticks"]
                         .as_array()
                         .into_iter()
                         .flatten()
-                        .filter_map(|w| w.as_str().map(String::from))
-                        .collect(),
-                    floor: fp,
-                    floor_misses: floor.as_ref().map(|r| r.deadline_misses),
-                    udp: up,
-                    udp_misses: udp.as_ref().map(|r| r.deadline_misses),
-                    threads: tp,
-                    threads_misses: threads.as_ref().map(|r| r.deadline_misses),
-                    run_dir: outcome.dir.clone(),
-                });
+                        .filter_map(Value::as_u64)
+                        .collect();
+                    let sup_switches: Vec<u64> = summary["switches"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter(|s| {
+                            matches!(
+                                s["why"].as_str(),
+                                Some("detected" | "dwell-expired" | "last-candidate")
+                            )
+                        })
+                        .filter_map(|s| s["tick"].as_u64())
+                        .collect();
+                    let ref_cell = Cell {
+                        rate_hz: rate,
+                        ticks: (spec.duration_s * rate) as u64,
+                        wait,
+                        cores,
+                        torque_deadline: 0.5,
+                        sched: v.sched(spec.priority),
+                        hops: Hops::Three,
+                    };
+                    let tag = format!("{i}");
+                    let (floor, udp, threads) = if spec.references {
+                        (
+                            refloop::run_processes(
+                                Transport::Iox,
+                                &ref_cell,
+                                &scratch,
+                                &format!("i{tag}"),
+                            )
+                            .ok(),
+                            refloop::run_processes(
+                                Transport::Udp,
+                                &ref_cell,
+                                &scratch,
+                                &format!("u{tag}"),
+                            )
+                            .ok(),
+                            Some(refloop::run_threads(&ref_cell)),
+                        )
+                    } else {
+                        (None, None, None)
+                    };
+                    let round_trip = lat(plant, "round_trip");
+                    // A reference that measured nothing (it failed or starved) is reported as missing.
+                    let measured = |r: &&RefResult| r.round_trip_max_ns > 0;
+                    let fp = floor.as_ref().filter(measured).map(|r| pct_ref(r, false));
+                    let up = udp.as_ref().filter(measured).map(|r| pct_ref(r, false));
+                    let tp = threads.as_ref().filter(measured).map(|r| pct_ref(r, false));
+                    let ratio = |a: f64, b: f64| {
+                        if b > 0.0 && a.is_finite() && b.is_finite() {
+                            Some(a / b)
+                        } else {
+                            None
+                        }
+                    };
+                    cells.push(CellResult {
+                        load: load.name(),
+                        rate_hz: rate,
+                        cores,
+                        sched: if v.fifo { "fifo" } else { "other" }.into(),
+                        wait: wait.to_string(),
+                        ticks,
+                        deadline_misses: misses,
+                        clock_skipped: plant["counters"]["clock_skipped"].as_u64().unwrap_or(0),
+                        miss_rate: if ticks > 0 {
+                            misses as f64 / ticks as f64
+                        } else {
+                            f64::NAN
+                        },
+                        overhead_p50: fp.as_ref().and_then(|f| ratio(round_trip.p50, f.p50)),
+                        overhead_p99: fp.as_ref().and_then(|f| ratio(round_trip.p99, f.p99)),
+                        speedup_udp_p99: up.as_ref().and_then(|u| ratio(u.p99, round_trip.p99)),
+                        speedup_threads_p99: tp.as_ref().and_then(|t| ratio(t.p99, round_trip.p99)),
+                        round_trip,
+                        hops,
+                        supervisor_compute: lat(&rtm["supervisor"], "supervisor_compute"),
+                        bank_compute: lat(&rtm["controller_bank"], "bank_compute"),
+                        clock_lateness: lat(plant, "clock_lateness"),
+                        switch_latency: lat(plant, "switch_latency"),
+                        switches_at_plant: plant_switches.len(),
+                        switch_ticks_match: !plant_switches.is_empty()
+                            && plant_switches == sup_switches,
+                        verdict: rtm["verdict"]["verdict"]
+                            .as_str()
+                            .unwrap_or("?")
+                            .to_string(),
+                        rt_warnings: plant["rt_warnings"]
+                            .as_array()
+                            .into_iter()
+                            .flatten()
+                            .filter_map(|w| w.as_str().map(String::from))
+                            .collect(),
+                        floor: fp,
+                        floor_misses: floor.as_ref().map(|r| r.deadline_misses),
+                        floor_skipped: floor.as_ref().map(|r| r.skipped),
+                        udp: up,
+                        udp_misses: udp.as_ref().map(|r| r.deadline_misses),
+                        threads: tp,
+                        threads_misses: threads.as_ref().map(|r| r.deadline_misses),
+                        run_dir: run_dir.clone(),
+                    });
+                    if !hogs.all_running() {
+                        return Err(format!("a hog of load {} died", load.name()));
+                    }
+                }
             }
         }
+        drop(hogs);
     }
+    let sched_cells = match &bare_spec {
+        Some(b) => sched::run(b, &scratch, |j, _, label| {
+            progress(real_cells + j, total, label)
+        })?,
+        None => Vec::new(),
+    };
     let _ = std::fs::remove_dir_all(&scratch);
     Ok(Report {
         machine: machine::Machine::detect(None).json(),
         fifo_permitted: fifo_permitted(),
+        host: runtime::host::HostFacts::read(),
         scenario: spec.scenario.display().to_string(),
         duration_s: spec.duration_s,
         cells,
+        real_skipped,
+        sched_cells,
     })
 }
 

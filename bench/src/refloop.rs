@@ -8,7 +8,23 @@
 //! * `threads`: the three roles as threads of one process over crossbeam channels (no IPC).
 //!
 //! Each writes the plant's round trip (state published → torque received) and the clock's
-//! wake-up lateness into a histogram; the plant side counts deadline misses like the real one.
+//! wake-up lateness into a histogram; the plant side counts late ticks by kind like the real
+//! one: a *missed* deadline (the answer did not arrive within `torque_deadline` of the period)
+//! and a *skipped* grid point (the plant's own wake-up came after a later grid instant, so the
+//! tick never ran), and keeps the instants of each so the parent can attribute them with the
+//! host's counters (`runtime::host`).
+//!
+//! Two critical paths ([`Hops`]):
+//! * three hops (today's chain): plant → supervisor (state) → bank (command) → plant (torque);
+//! * two hops: plant → {supervisor, bank} → plant. The bank publishes every candidate torque
+//!   for the state at once, the supervisor publishes its command for the same tick to the
+//!   plant, and the plant applies `candidates[command.active]`: same contract, no extra tick of
+//!   switch delay, one hop less on the critical path.
+//!
+//! Scheduling ([`Sched`]): SCHED_OTHER or SCHED_FIFO at a priority for all three roles, with
+//! any [`Wait`]; with [`Wait::Window`] the supervisor and bank sleep on the plant's grid (the
+//! plant writes its grid instant into `x[3]` of the state) until shortly before the next state
+//! is due and poll only inside that window.
 
 use std::net::UdpSocket;
 use std::path::Path;
@@ -41,6 +57,75 @@ impl Transport {
     }
 }
 
+/// The scheduling policy of all three roles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sched {
+    /// SCHED_OTHER, nice 0.
+    Other,
+    /// SCHED_FIFO at this priority.
+    Fifo(i32),
+}
+
+impl Sched {
+    /// `other` or `fifo:<priority>`.
+    pub fn arg(self) -> String {
+        match self {
+            Sched::Other => "other".into(),
+            Sched::Fifo(p) => format!("fifo:{p}"),
+        }
+    }
+
+    pub fn parse_arg(s: &str) -> Result<Sched, String> {
+        match s {
+            "other" => Ok(Sched::Other),
+            _ => s
+                .strip_prefix("fifo:")
+                .and_then(|p| p.parse().ok())
+                .map(Sched::Fifo)
+                .ok_or_else(|| format!("bad sched `{s}` (other or fifo:<priority>)")),
+        }
+    }
+
+    /// `other` or `fifo`, for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Sched::Other => "other",
+            Sched::Fifo(_) => "fifo",
+        }
+    }
+
+    pub fn is_fifo(self) -> bool {
+        matches!(self, Sched::Fifo(_))
+    }
+}
+
+/// The critical path of the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Hops {
+    /// plant → supervisor → bank → plant.
+    Three,
+    /// plant → {supervisor, bank} → plant.
+    Two,
+}
+
+impl Hops {
+    pub fn count(self) -> u8 {
+        match self {
+            Hops::Three => 3,
+            Hops::Two => 2,
+        }
+    }
+
+    pub fn parse_arg(s: &str) -> Result<Hops, String> {
+        match s {
+            "3" => Ok(Hops::Three),
+            "2" => Ok(Hops::Two),
+            _ => Err(format!("bad hop count `{s}` (2 or 3)")),
+        }
+    }
+}
+
 /// One reference cell.
 #[derive(Debug, Clone, Copy)]
 pub struct Cell {
@@ -51,17 +136,81 @@ pub struct Cell {
     pub cores: [usize; 3],
     /// Fraction of the period the plant waits for the torque.
     pub torque_deadline: f64,
+    pub sched: Sched,
+    pub hops: Hops,
+}
+
+/// The kind of a late tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LateKind {
+    /// The answer (torque, and command on two hops) did not arrive by the deadline.
+    Missed,
+    /// Grid points the plant's clock skipped (its wake-up came after them).
+    Skipped,
+}
+
+/// One late tick (or run of skipped grid points): the interval in which it should have run.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct LateEvent {
+    pub kind: LateKind,
+    /// Ticks: 1 for a miss, the grid points skipped for a skip.
+    pub ticks: u64,
+    /// When the tick was due (state published, or the first skipped grid instant), ns.
+    pub due_ns: u64,
+    /// When the plant gave up (miss) or woke (skip), ns.
+    pub ran_ns: u64,
+}
+
+/// Late-tick events a plant keeps (preallocated; later ones are only counted).
+pub const MAX_LATE_EVENTS: usize = 4096;
+
+/// Late ticks attributed with the host's counters (`runtime::host::HostSeries::attribute`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, Default, PartialEq, Eq)]
+pub struct Attribution {
+    pub steal: u64,
+    pub throttling: u64,
+    pub preempted: u64,
+    pub unexplained: u64,
 }
 
 /// What the plant side measured.
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct RefResult {
     pub ticks: u64,
+    /// Ticks whose answer missed the deadline.
     pub deadline_misses: u64,
+    /// Grid points skipped by the plant's clock.
+    #[serde(default)]
+    pub skipped: u64,
+    /// Ticks answered in time (the round-trip histogram's count).
+    #[serde(default)]
+    pub served: u64,
     pub round_trip_ns: Vec<(f64, u64)>,
     pub lateness_ns: Vec<(f64, u64)>,
     pub round_trip_max_ns: u64,
     pub lateness_max_ns: u64,
+    #[serde(default)]
+    pub late_events: Vec<LateEvent>,
+    /// Late events past [`MAX_LATE_EVENTS`], not kept.
+    #[serde(default)]
+    pub late_events_dropped: u64,
+    /// Filled by the parent (multi-process references) from the host's counters.
+    #[serde(default)]
+    pub attribution: Option<Attribution>,
+    /// Steal over the cell, all CPUs, ns (parent).
+    #[serde(default)]
+    pub steal_ns: Option<u64>,
+    /// Warnings of the roles' real-time setup (SCHED_FIFO refused...).
+    #[serde(default)]
+    pub rt_warnings: Vec<String>,
+}
+
+impl RefResult {
+    /// Late ticks of both kinds.
+    pub fn late_ticks(&self) -> u64 {
+        self.deadline_misses + self.skipped
+    }
 }
 
 pub const QUANTILES: [f64; 7] = [0.5, 0.9, 0.99, 0.999, 0.9999, 0.99999, 1.0];
@@ -70,7 +219,13 @@ fn hist() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("bounds")
 }
 
-fn summarize(ticks: u64, misses: u64, rt: &Histogram<u64>, late: &Histogram<u64>) -> RefResult {
+fn summarize(
+    ticks: u64,
+    misses: u64,
+    skipped: u64,
+    rt: &Histogram<u64>,
+    late: &Histogram<u64>,
+) -> RefResult {
     let q = |h: &Histogram<u64>| {
         QUANTILES
             .iter()
@@ -80,10 +235,13 @@ fn summarize(ticks: u64, misses: u64, rt: &Histogram<u64>, late: &Histogram<u64>
     RefResult {
         ticks,
         deadline_misses: misses,
+        skipped,
+        served: rt.len(),
         round_trip_ns: q(rt),
         lateness_ns: q(late),
         round_trip_max_ns: rt.max(),
         lateness_max_ns: late.max(),
+        ..Default::default()
     }
 }
 
@@ -94,6 +252,66 @@ fn pin(core: usize) {
         core_affinity::set_for_current(id);
     }
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) };
+}
+
+/// Pins the calling thread and applies the cell's scheduling; returns the warnings.
+fn setup_role(core: usize, sched: Sched) -> Vec<String> {
+    pin(core);
+    match sched {
+        Sched::Other => Vec::new(),
+        Sched::Fifo(p) => match runtime::rt::apply(&runtime::rt::RtSettings {
+            fifo_priority: Some(p),
+            ..Default::default()
+        }) {
+            Ok(w) => w.iter().map(ToString::to_string).collect(),
+            Err(e) => vec![e.to_string()],
+        },
+    }
+}
+
+/// The wait of the start-up handshake: a window has no grid yet, so it blocks on events
+/// instead of polling (a SCHED_FIFO poll of 100 ms would be throttled).
+fn handshake_wait(wait: &Wait) -> Wait {
+    match wait {
+        Wait::Window { .. } => Wait::Event,
+        w => *w,
+    }
+}
+
+/// The grid instant the plant wrote into a state (`x[3]`; 0 in the handshake).
+fn grid_of(s: &StateSample) -> u64 {
+    s.x[3] as u64
+}
+
+/// The next state for a supervisor or bank. With a window and a known grid: sleep until the
+/// window of the next grid instant opens, poll until the sample or one period later (then the
+/// next window, already open); otherwise wait by `wait` (the handshake by `handshake_wait`).
+fn next_state(
+    link: &mut dyn Link,
+    wait: &Wait,
+    period_ns: u64,
+    last_grid: u64,
+) -> Option<StateSample> {
+    let give_up = monotonic_ns() + 10_000_000_000;
+    if matches!(wait, Wait::Window { .. }) && last_grid > 0 {
+        let mut expected = last_grid + period_ns;
+        loop {
+            wait.open_window(expected);
+            if let Some(s) = link.recv_state(wait, expected + period_ns) {
+                return Some(s);
+            }
+            if monotonic_ns() >= give_up {
+                return None;
+            }
+            expected += period_ns;
+        }
+    }
+    let w = if last_grid == 0 {
+        handshake_wait(wait)
+    } else {
+        *wait
+    };
+    link.recv_state(&w, give_up)
 }
 
 /// A role's view of the three topics, whatever the transport.
@@ -111,6 +329,17 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
     let period = clock.period_ns();
     let (mut rt, mut late) = (hist(), hist());
     let mut misses = 0;
+    let mut skipped = 0;
+    let mut events: Vec<LateEvent> = Vec::with_capacity(MAX_LATE_EVENTS);
+    let mut dropped = 0u64;
+    let mut note = |events: &mut Vec<LateEvent>, e: LateEvent| {
+        if events.len() < MAX_LATE_EVENTS {
+            events.push(e);
+        } else {
+            dropped += 1;
+        }
+    };
+    let hs_wait = handshake_wait(&cell.wait);
     // Handshake tick, as the real plant: round 0 without a deadline (re-sent until answered,
     // so a peer that binds late does not lose it).
     let t_give_up = monotonic_ns() + 10_000_000_000;
@@ -121,52 +350,111 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
             ..Default::default()
         });
         let retry = monotonic_ns() + 100_000_000;
-        while let Some(t) = link.recv_torque(&cell.wait, retry) {
+        while let Some(t) = link.recv_torque(&hs_wait, retry) {
             if t.seq == 0 {
                 break 'handshake;
             }
         }
     }
     clock.start_at(monotonic_ns() + period);
-    for k in 1..cell.ticks {
+    let mut applied = 0.0f64;
+    // Grid index i serves seq k = i + 1; the run is the grid points 0..ticks-1 (seq
+    // 1..ticks), skipped ones included, so served + missed + skipped = ticks - 1.
+    let last = cell.ticks.saturating_sub(1);
+    loop {
         let tick = clock.wait();
+        let k = tick.index + 1;
+        // Skipped grid points of the run (those past its end do not count).
+        let first_skipped = tick.index - tick.missed;
+        let in_run = tick.missed.min(last.saturating_sub(first_skipped));
+        if in_run > 0 {
+            skipped += in_run;
+            note(
+                &mut events,
+                LateEvent {
+                    kind: LateKind::Skipped,
+                    ticks: in_run,
+                    due_ns: tick.deadline_ns - tick.missed * period,
+                    ran_ns: tick.woke_ns,
+                },
+            );
+        }
+        if k > last {
+            break;
+        }
         late.saturating_record(tick.lateness_ns.max(1));
         let t_pub = monotonic_ns();
         link.send_state(&StateSample {
             seq: k,
             t_pub_ns: t_pub,
-            x: [0.1, 0.2, 0.3, 0.4],
+            x: [0.1, 0.2, 0.3, tick.deadline_ns as f64],
             ..Default::default()
         });
         let deadline = t_pub + (cell.torque_deadline * period as f64) as u64;
-        let mut got = false;
+        let mut torque = None;
         while let Some(t) = link.recv_torque(&cell.wait, deadline) {
             if t.seq == k {
-                rt.saturating_record((monotonic_ns() - t_pub).max(1));
-                got = true;
+                torque = Some(t);
                 break;
             }
         }
-        if !got {
+        let got = match (cell.hops, torque) {
+            (Hops::Three, Some(_)) => true,
+            (Hops::Two, Some(t)) => {
+                let mut command = None;
+                while let Some(c) = link.recv_command(&cell.wait, deadline) {
+                    if c.seq == k {
+                        command = Some(c);
+                        break;
+                    }
+                }
+                if let Some(c) = command {
+                    applied += t.candidates[(c.active as usize).min(t.candidates.len() - 1)];
+                }
+                command.is_some()
+            }
+            (_, None) => false,
+        };
+        let now = monotonic_ns();
+        if got {
+            rt.saturating_record((now - t_pub).max(1));
+        } else {
             misses += 1;
+            note(
+                &mut events,
+                LateEvent {
+                    kind: LateKind::Missed,
+                    ticks: 1,
+                    due_ns: t_pub,
+                    ran_ns: now,
+                },
+            );
         }
     }
+    std::hint::black_box(applied);
     link.send_state(&StateSample {
         seq: cell.ticks,
         flags: FLAG_LAST,
         ..Default::default()
     });
-    summarize(cell.ticks, misses, &rt, &late)
+    let mut r = summarize(last, misses, skipped, &rt, &late);
+    r.late_events = events;
+    r.late_events_dropped = dropped;
+    r
 }
 
-fn supervisor_loop(link: &mut dyn Link, wait: &Wait) {
+fn supervisor_loop(link: &mut dyn Link, cell: &Cell) {
+    let period = (1e9 / cell.rate_hz).round() as u64;
+    let mut grid = 0;
     loop {
-        let Some(s) = link.recv_state(wait, monotonic_ns() + 10_000_000_000) else {
+        let Some(s) = next_state(link, &cell.wait, period, grid) else {
             return;
         };
         if s.flags & FLAG_LAST != 0 {
             return;
         }
+        grid = grid_of(&s);
+        // Two hops: the command goes to the plant (the link knows where), for the same tick.
         link.send_command(&Command {
             seq: s.seq,
             t_state_ns: s.t_pub_ns,
@@ -177,9 +465,12 @@ fn supervisor_loop(link: &mut dyn Link, wait: &Wait) {
     }
 }
 
-fn bank_loop(link: &mut dyn Link, wait: &Wait) {
+fn bank_loop(link: &mut dyn Link, cell: &Cell) {
+    let period = (1e9 / cell.rate_hz).round() as u64;
+    let wait = &cell.wait;
+    let mut grid = 0;
     loop {
-        let Some(mut s) = link.recv_state(wait, monotonic_ns() + 10_000_000_000) else {
+        let Some(mut s) = next_state(link, wait, period, grid) else {
             return;
         };
         // Fallen behind (a starved role): serve the newest state, as the real bank does.
@@ -192,18 +483,32 @@ fn bank_loop(link: &mut dyn Link, wait: &Wait) {
         if s.flags & FLAG_LAST != 0 {
             return;
         }
-        // A command later than this is no answer to this state (the supervisor may be gone).
-        let deadline = monotonic_ns() + 100_000_000;
-        while let Some(c) = link.recv_command(wait, deadline) {
-            if c.seq == s.seq {
-                break;
+        grid = grid_of(&s);
+        let mut candidates = [0.0; runtime::samples::MAX_CANDIDATES];
+        for (i, c) in candidates.iter_mut().enumerate().take(5) {
+            *c = i as f64 * 0.1 + s.x[0];
+        }
+        let mut active = 4;
+        if cell.hops == Hops::Three {
+            // A command later than this is no answer to this state (the supervisor may be gone).
+            let w = handshake_wait(wait);
+            let w = if s.seq == 0 { &w } else { wait };
+            let deadline = monotonic_ns() + 100_000_000;
+            while let Some(c) = link.recv_command(w, deadline) {
+                if c.seq == s.seq {
+                    active = c.active;
+                    break;
+                }
             }
         }
         link.send_torque(&TorqueSample {
             seq: s.seq,
             t_state_ns: s.t_pub_ns,
             t_pub_ns: monotonic_ns(),
+            torque: candidates[active as usize],
+            active,
             n_candidates: 5,
+            candidates,
             ..Default::default()
         });
     }
@@ -257,7 +562,7 @@ impl Link for IoxLink {
     }
 }
 
-fn iox_link(run: &RunId, role: &str) -> Result<IoxLink, String> {
+fn iox_link(run: &RunId, role: &str, hops: Hops) -> Result<IoxLink, String> {
     let ports = Ports::open(run, role).map_err(|e| e.to_string())?;
     let e = |e: runtime::ports::PortError| e.to_string();
     let mut l = IoxLink {
@@ -270,10 +575,14 @@ fn iox_link(run: &RunId, role: &str) -> Result<IoxLink, String> {
         torque_sub: None,
     };
     let p = &l._ports;
+    let two = hops == Hops::Two;
     match role {
         "plant" => {
             l.state_pub = Some(p.publisher(Topic::State).map_err(e)?);
             l.torque_sub = Some(p.subscriber(Topic::Torque).map_err(e)?);
+            if two {
+                l.cmd_sub = Some(p.subscriber(Topic::Command).map_err(e)?);
+            }
         }
         "supervisor" => {
             l.state_sub = Some(p.subscriber(Topic::State).map_err(e)?);
@@ -281,17 +590,23 @@ fn iox_link(run: &RunId, role: &str) -> Result<IoxLink, String> {
         }
         _ => {
             l.state_sub = Some(p.subscriber(Topic::State).map_err(e)?);
-            l.cmd_sub = Some(p.subscriber(Topic::Command).map_err(e)?);
+            if !two {
+                l.cmd_sub = Some(p.subscriber(Topic::Command).map_err(e)?);
+            }
             l.torque_pub = Some(p.publisher(Topic::Torque).map_err(e)?);
         }
     }
     // Wait for the peers (the real processes do the same before their first tick).
     let t0 = monotonic_ns();
     loop {
+        let has_pub = |s: &Option<runtime::ports::Subscriber<Command>>| {
+            s.as_ref().is_none_or(|s| s.publisher_count() >= 1)
+        };
         let ready = match role {
             "plant" => {
                 l.state_pub.as_ref().unwrap().subscriber_count() >= 2
                     && l.torque_sub.as_ref().unwrap().publisher_count() >= 1
+                    && has_pub(&l.cmd_sub)
             }
             "supervisor" => {
                 l.state_sub.as_ref().unwrap().publisher_count() >= 1
@@ -299,7 +614,7 @@ fn iox_link(run: &RunId, role: &str) -> Result<IoxLink, String> {
             }
             _ => {
                 l.state_sub.as_ref().unwrap().publisher_count() >= 1
-                    && l.cmd_sub.as_ref().unwrap().publisher_count() >= 1
+                    && has_pub(&l.cmd_sub)
                     && l.torque_pub.as_ref().unwrap().subscriber_count() >= 1
             }
         };
@@ -334,6 +649,8 @@ struct UdpLink {
     sock: UdpSocket,
     /// Plant, supervisor, bank addresses.
     peers: [std::net::SocketAddr; 3],
+    /// Where commands go: 2 (bank) on three hops, 0 (plant) on two.
+    cmd_to: usize,
     buf: [u8; 512],
     /// A sample of another kind read while waiting for one kind (the bank gets both).
     stash_state: Option<StateSample>,
@@ -346,6 +663,7 @@ impl UdpLink {
             Wait::Hybrid { spin_ns } => monotonic_ns() + spin_ns,
             _ => 0,
         };
+        let mut nonblocking = None;
         loop {
             let now = monotonic_ns();
             let blocking = matches!(wait, Wait::Event)
@@ -354,18 +672,22 @@ impl UdpLink {
                 if now >= deadline {
                     return None;
                 }
-                let _ = self.sock.set_nonblocking(false);
+                if nonblocking != Some(false) {
+                    let _ = self.sock.set_nonblocking(false);
+                    nonblocking = Some(false);
+                }
                 let _ = self
                     .sock
                     .set_read_timeout(Some(Duration::from_nanos((deadline - now).max(1000))));
-            } else {
+            } else if nonblocking != Some(true) {
                 let _ = self.sock.set_nonblocking(true);
+                nonblocking = Some(true);
             }
             match self.sock.recv(&mut self.buf) {
                 Ok(n) => return Some(n),
                 Err(_) if monotonic_ns() >= deadline => return None,
                 Err(_) => {
-                    if matches!(wait, Wait::Yield) {
+                    if matches!(wait, Wait::Yield | Wait::Window { .. }) {
                         unsafe { libc::sched_yield() };
                     }
                 }
@@ -402,7 +724,7 @@ impl Link for UdpLink {
         let _ = self.sock.send_to(as_bytes(s), self.peers[2]);
     }
     fn send_command(&mut self, c: &Command) {
-        let _ = self.sock.send_to(as_bytes(c), self.peers[2]);
+        let _ = self.sock.send_to(as_bytes(c), self.peers[self.cmd_to]);
     }
     fn send_torque(&mut self, t: &TorqueSample) {
         let _ = self.sock.send_to(as_bytes(t), self.peers[0]);
@@ -450,7 +772,7 @@ fn chan_wait<T>(rx: &Receiver<T>, wait: &Wait, deadline: u64) -> Option<T> {
         }
         match wait {
             Wait::Spin => std::hint::spin_loop(),
-            Wait::Yield => unsafe {
+            Wait::Yield | Wait::Window { .. } => unsafe {
                 libc::sched_yield();
             },
             Wait::Event => return rx.recv_timeout(Duration::from_nanos(deadline - now)).ok(),
@@ -491,10 +813,15 @@ pub fn run_threads(cell: &Cell) -> RefResult {
     let (ts_b, rs_b) = bounded(64);
     let (tc, rc) = bounded(64);
     let (tt, rt) = bounded(64);
-    let wait = cell.wait;
-    let cores = cell.cores;
+    let two = cell.hops == Hops::Two;
+    let c = *cell;
+    let (rc_bank, rc_plant) = if two {
+        (None, Some(rc))
+    } else {
+        (Some(rc), None)
+    };
     let sup = std::thread::spawn(move || {
-        pin(cores[2]);
+        setup_role(c.cores[2], c.sched);
         let mut l = ChanLink {
             tx_state: vec![],
             tx_cmd: Some(tc),
@@ -503,32 +830,33 @@ pub fn run_threads(cell: &Cell) -> RefResult {
             rx_cmd: None,
             rx_torque: None,
         };
-        supervisor_loop(&mut l, &wait);
+        supervisor_loop(&mut l, &c);
     });
     let bank = std::thread::spawn(move || {
-        pin(cores[1]);
+        setup_role(c.cores[1], c.sched);
         let mut l = ChanLink {
             tx_state: vec![],
             tx_cmd: None,
             tx_torque: Some(tt),
             rx_state: Some(rs_b),
-            rx_cmd: Some(rc),
+            rx_cmd: rc_bank,
             rx_torque: None,
         };
-        bank_loop(&mut l, &wait);
+        bank_loop(&mut l, &c);
     });
-    let c = *cell;
     let plant = std::thread::spawn(move || {
-        pin(c.cores[0]);
+        let warnings = setup_role(c.cores[0], c.sched);
         let mut l = ChanLink {
             tx_state: vec![ts_s, ts_b],
             tx_cmd: None,
             tx_torque: None,
             rx_state: None,
-            rx_cmd: None,
+            rx_cmd: rc_plant,
             rx_torque: Some(rt),
         };
-        plant_loop(&mut l, &c)
+        let mut r = plant_loop(&mut l, &c);
+        r.rt_warnings = warnings;
+        r
     });
     let r = plant.join().expect("plant thread");
     let _ = sup.join();
@@ -548,16 +876,28 @@ pub struct RoleArgs {
 
 /// The body of a reference role process.
 pub fn role_main(a: &RoleArgs) -> Result<(), String> {
+    // Die with the bench (Ctrl-C, kill -9): a polling role must never outlive its cell.
+    // SAFETY: plain prctl.
+    unsafe {
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGKILL as libc::c_ulong,
+            0,
+            0,
+            0,
+        );
+    }
     let core = match a.role.as_str() {
         "plant" => a.cell.cores[0],
         "bank" => a.cell.cores[1],
         _ => a.cell.cores[2],
     };
-    pin(core);
+    let warnings = setup_role(core, a.cell.sched);
     let mut link: Box<dyn Link> = match a.transport {
         Transport::Iox => Box::new(iox_link(
             &a.run_id.parse::<RunId>().map_err(|e| e.to_string())?,
             &a.role,
+            a.cell.hops,
         )?),
         Transport::Udp => {
             let idx = match a.role.as_str() {
@@ -571,6 +911,7 @@ pub fn role_main(a: &RoleArgs) -> Result<(), String> {
             Box::new(UdpLink {
                 sock,
                 peers: [addr(a.ports[0]), addr(a.ports[1]), addr(a.ports[2])],
+                cmd_to: if a.cell.hops == Hops::Two { 0 } else { 2 },
                 buf: [0; 512],
                 stash_state: None,
                 stash_cmd: None,
@@ -580,15 +921,16 @@ pub fn role_main(a: &RoleArgs) -> Result<(), String> {
     };
     match a.role.as_str() {
         "plant" => {
-            let r = plant_loop(link.as_mut(), &a.cell);
+            let mut r = plant_loop(link.as_mut(), &a.cell);
+            r.rt_warnings = warnings;
             std::fs::write(
                 &a.out,
                 serde_json::to_string(&r).map_err(|e| e.to_string())?,
             )
             .map_err(|e| e.to_string())?;
         }
-        "supervisor" => supervisor_loop(link.as_mut(), &a.cell.wait),
-        _ => bank_loop(link.as_mut(), &a.cell.wait),
+        "supervisor" => supervisor_loop(link.as_mut(), &a.cell),
+        _ => bank_loop(link.as_mut(), &a.cell),
     }
     Ok(())
 }
@@ -613,7 +955,8 @@ pub fn run_processes(
     let mut children = Vec::new();
     for role in ["bank", "supervisor", "plant"] {
         let mut c = std::process::Command::new(&exe);
-        c.arg("ref-role")
+        c.env(crate::load::PARENT_ENV, std::process::id().to_string())
+            .arg("ref-role")
             .arg(transport.as_str())
             .arg(role)
             .arg(&run_id)
@@ -626,9 +969,22 @@ pub fn run_processes(
                 cell.cores[0], cell.cores[1], cell.cores[2]
             ))
             .arg(cell.torque_deadline.to_string())
+            .arg(cell.sched.arg())
+            .arg(cell.hops.count().to_string())
             .arg(&out);
         children.push(c.spawn().map_err(|e| e.to_string())?);
     }
+    // The host's counters while the cell runs (this thread sleeps; the sampler is SCHED_OTHER).
+    let tasks = ["bank", "supervisor", "plant"]
+        .iter()
+        .zip(&children)
+        .map(|(r, c)| runtime::host::TaskId::process(r, c.id() as i32))
+        .collect();
+    let sampler = runtime::host::HostSampler::start(runtime::host::SamplerConfig {
+        tasks,
+        ..Default::default()
+    })
+    .ok();
     // A reference must end: three spinning processes on one core can starve a role past the
     // plant's last sample, so every role is killed 20 s after the cell's nominal end.
     let give_up = std::time::Instant::now()
@@ -664,13 +1020,50 @@ pub fn run_processes(
         )
     })?;
     let _ = std::fs::remove_file(&out);
-    serde_json::from_str(&text).map_err(|e| e.to_string())
+    let mut r: RefResult = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    if let Some(series) = sampler.map(|s| s.stop()) {
+        attribute(&mut r, &series, cell.sched.is_fifo());
+    }
+    Ok(r)
 }
 
-/// Parses `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE OUT`.
+/// Attributes every late event of `r` with the host's counters: for each event the most
+/// specific cause over the three roles (throttling, then steal, then preempted), else
+/// unexplained. Skipped ticks count with their number of grid points.
+pub fn attribute(r: &mut RefResult, series: &runtime::host::HostSeries, fifo: bool) {
+    use runtime::host::LateCause;
+    let throttle = runtime::host::RtThrottle::read();
+    let mut a = Attribution::default();
+    let rank = |c: &LateCause| match c {
+        LateCause::Throttling { .. } => 3,
+        LateCause::Steal { .. } => 2,
+        LateCause::Preempted { .. } => 1,
+        LateCause::Unexplained => 0,
+    };
+    for e in &r.late_events {
+        let cause = (0..series.tasks().len())
+            .map(|t| series.attribute(e.due_ns, e.ran_ns, Some(t), fifo, &throttle))
+            .max_by_key(rank)
+            .unwrap_or(LateCause::Unexplained);
+        let slot = match cause {
+            LateCause::Throttling { .. } => &mut a.throttling,
+            LateCause::Steal { .. } => &mut a.steal,
+            LateCause::Preempted { .. } => &mut a.preempted,
+            LateCause::Unexplained => &mut a.unexplained,
+        };
+        *slot += e.ticks;
+    }
+    // Events past the preallocated list are not attributed: count them unexplained.
+    a.unexplained += r.late_events_dropped;
+    r.attribution = Some(a);
+    r.steal_ns = Some(series.summary().steal.total_ns);
+}
+
+/// Parses `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE SCHED HOPS
+/// OUT`.
 pub fn parse_role(args: &[String]) -> Result<RoleArgs, String> {
-    if args.len() != 10 {
-        return Err(format!("ref-role needs 10 arguments, got {}", args.len()));
+    if args.len() != 12 {
+        return Err(format!("ref-role needs 12 arguments, got {}", args.len()));
     }
     let transport = match args[0].as_str() {
         "iox" => Transport::Iox,
@@ -698,7 +1091,82 @@ pub fn parse_role(args: &[String]) -> Result<RoleArgs, String> {
                 .map_err(|e: runtime::wait::ParseWaitError| e.to_string())?,
             cores: triple(&args[7])?,
             torque_deadline: args[8].parse().map_err(|_| "deadline")?,
+            sched: Sched::parse_arg(&args[9])?,
+            hops: Hops::parse_arg(&args[10])?,
         },
-        out: args[9].clone().into(),
+        out: args[11].clone().into(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cell(wait: Wait, hops: Hops) -> Cell {
+        Cell {
+            rate_hz: 1000.0,
+            ticks: 150,
+            wait,
+            cores: [0, 0, 0],
+            torque_deadline: 0.5,
+            sched: Sched::Other,
+            hops,
+        }
+    }
+
+    /// Every grid point of the run is served, missed or skipped, exactly once (counts only).
+    #[test]
+    fn threads_reference_accounts_for_every_grid_point() {
+        for hops in [Hops::Three, Hops::Two] {
+            for wait in [Wait::Yield, Wait::Event, Wait::Window { lead_ns: 200_000 }] {
+                let r = run_threads(&cell(wait, hops));
+                assert_eq!(r.ticks, 149, "{wait} {hops:?}");
+                assert_eq!(
+                    r.served + r.deadline_misses + r.skipped,
+                    r.ticks,
+                    "{wait} {hops:?}: {r:?}"
+                );
+                let late: u64 = r.late_events.iter().map(|e| e.ticks).sum();
+                assert_eq!(late, r.late_ticks(), "{wait} {hops:?}");
+                assert!(r.late_ticks() <= r.ticks);
+                for e in &r.late_events {
+                    assert!(e.ran_ns >= e.due_ns);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn role_arguments_round_trip() {
+        assert_eq!(
+            Sched::parse_arg(&Sched::Fifo(80).arg()).unwrap(),
+            Sched::Fifo(80)
+        );
+        assert_eq!(Sched::parse_arg("other").unwrap(), Sched::Other);
+        assert!(Sched::parse_arg("fifo").is_err());
+        assert_eq!(Hops::parse_arg("2").unwrap(), Hops::Two);
+        assert!(Hops::parse_arg("4").is_err());
+        let args: Vec<String> = [
+            "iox",
+            "plant",
+            "run",
+            "1,2,3",
+            "1000",
+            "10",
+            "window:5000",
+            "0,0,0",
+            "0.5",
+            "fifo:70",
+            "2",
+            "/tmp/x.json",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let a = parse_role(&args).unwrap();
+        assert_eq!(a.cell.sched, Sched::Fifo(70));
+        assert_eq!(a.cell.hops, Hops::Two);
+        assert_eq!(a.cell.wait, Wait::Window { lead_ns: 5000 });
+        assert!(parse_role(&args[..11]).is_err());
+    }
 }

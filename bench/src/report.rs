@@ -30,8 +30,8 @@ fn p4(p: &Pct) -> String {
 pub fn best(cells: &[&CellResult]) -> Option<usize> {
     (0..cells.len()).min_by(|&a, &b| {
         let (x, y) = (cells[a], cells[b]);
-        x.deadline_misses
-            .cmp(&y.deadline_misses)
+        (x.deadline_misses + x.clock_skipped)
+            .cmp(&(y.deadline_misses + y.clock_skipped))
             .then(x.round_trip.p99.total_cmp(&y.round_trip.p99))
     })
 }
@@ -42,14 +42,36 @@ pub fn markdown(r: &Report, command: &str) -> String {
     let _ = writeln!(s, "# Closed-loop latency on this machine\n");
     let _ = writeln!(
         s,
-        "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (the runs use SCHED_OTHER, \
-         timer slack 1 ns, mlockall). Scenario `{}`, {} s per cell.\n",
+        "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (each cell runs at the \
+         scheduling it names, SCHED_OTHER unless `fifo`; timer slack 1 ns). Scenario `{}`, {} s \
+         per cell.\n",
         m["cpu"].as_str().unwrap_or("?"),
         m["logical_cpus"],
         m["kernel"].as_str().unwrap_or("?"),
         if r.fifo_permitted { "yes" } else { "no" },
         r.scenario,
         r.duration_s
+    );
+    let h = &r.host;
+    let _ =
+        writeln!(
+        s,
+        "Kernel preemption: {} (read from {}{}): {}. RT throttling: {} us of every {} us{}. {}.\n",
+        h.preempt.model,
+        h.preempt.source,
+        if h.preempt.dynamic { ", PREEMPT_DYNAMIC" } else { "" },
+        h.preempt.meaning(),
+        h.rt_throttle
+            .rt_runtime_us
+            .map_or("?".into(), |v| v.to_string()),
+        h.rt_throttle
+            .rt_period_us
+            .map_or("?".into(), |v| v.to_string()),
+        match h.rt_throttle.throttled_since_boot {
+            Some(true) => " (the kernel has throttled since boot)",
+            _ => "",
+        },
+        h.fifo
     );
     let _ = writeln!(s, "Command: `{command}`\n");
     let _ = writeln!(
@@ -59,28 +81,45 @@ pub fn markdown(r: &Report, command: &str) -> String {
          the same topology and payloads over iceoryx2 with no control work; udp = over UDP on \
          loopback; threads = three threads over crossbeam channels. overhead = real / floor; \
          ×udp, ×thr = reference p99 / real p99 (> 1: the real loop is faster). **Bold**: the best \
-         cell of the rate (fewest misses, then lowest p99).\n"
+         cell of the rate and load (fewest late ticks, missed + skipped, then lowest p99).\n"
     );
-    let mut rates: Vec<f64> = r.cells.iter().map(|c| c.rate_hz).collect();
-    rates.dedup();
-    for rate in rates {
-        let cells: Vec<&CellResult> = r.cells.iter().filter(|c| c.rate_hz == rate).collect();
+    let mut groups: Vec<(String, f64)> = r
+        .cells
+        .iter()
+        .map(|c| (c.load.clone(), c.rate_hz))
+        .collect();
+    groups.dedup();
+    for (load, rate) in groups {
+        let cells: Vec<&CellResult> = r
+            .cells
+            .iter()
+            .filter(|c| c.rate_hz == rate && c.load == load)
+            .collect();
         let b = best(&cells);
-        let _ = writeln!(s, "## {rate:.0} Hz (period {:.0} us)\n", 1e6 / rate);
         let _ = writeln!(
             s,
-            "| cores | wait | round trip | misses (rate) | sup. compute p50/p99 | clock late p50/p99 | switch latency p50/max (n, tick ok) | floor | overhead p50/p99 | udp | ×udp | threads | ×thr |"
+            "## {rate:.0} Hz (period {:.0} us), load: {load}\n",
+            1e6 / rate
+        );
+        let _ = writeln!(
+            s,
+            "| cores | wait | round trip | missed / skipped (miss rate) | sup. compute p50/p99 | clock late p50/p99 | switch latency p50/max (n, tick ok) | floor | overhead p50/p99 | udp | ×udp | threads | ×thr |"
         );
         let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for (i, c) in cells.iter().enumerate() {
             let bold = |t: String| if Some(i) == b { format!("**{t}**") } else { t };
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} ({:.2e}) | {} / {} | {} / {} | {} / {} ({}, {}) | {} | {} / {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} / {} ({:.2e}) | {} / {} | {} / {} | {} / {} ({}, {}) | {} | {} / {} | {} | {} | {} | {} |",
                 bold(format!("{},{},{}", c.cores[0], c.cores[1], c.cores[2])),
-                bold(c.wait.clone()),
+                bold(if c.sched == "fifo" {
+                    format!("fifo + {}", c.wait)
+                } else {
+                    c.wait.clone()
+                }),
                 bold(p4(&c.round_trip)),
                 c.deadline_misses,
+                c.clock_skipped,
                 c.miss_rate,
                 f(c.supervisor_compute.p50),
                 f(c.supervisor_compute.p99),
@@ -126,6 +165,14 @@ pub fn markdown(r: &Report, command: &str) -> String {
         }
         let _ = writeln!(s);
     }
+    if !r.real_skipped.is_empty() {
+        let _ = writeln!(s, "Real-loop cells not run:\n");
+        for k in &r.real_skipped {
+            let _ = writeln!(s, "- {k}");
+        }
+        let _ = writeln!(s);
+    }
+    s.push_str(&crate::sched::markdown(&r.sched_cells));
     s
 }
 

@@ -64,6 +64,32 @@ fn quick_loop_report_is_produced_and_complete() {
         md.contains("## 1000 Hz") && md.contains("Machine:") && md.contains("**"),
         "{md}"
     );
+    // The bare-loop scheduling matrix: quiet x {other+yield, fifo+window} x {3, 2 hops}.
+    let bare = json["sched_cells"].as_array().expect("sched_cells");
+    assert_eq!(bare.len(), 4, "{json}");
+    for c in bare {
+        assert!(c["error"].is_null(), "{c}");
+        for key in [
+            "missed",
+            "skipped",
+            "late_ticks",
+            "round_trip",
+            "attribution",
+        ] {
+            assert!(c.get(key).is_some(), "bare cell lacks {key}: {c}");
+        }
+        assert!(c["round_trip"]["count"].as_u64().unwrap() > 0, "{c}");
+        let a = &c["attribution"];
+        let attributed: u64 = ["steal", "throttling", "preempted", "unexplained"]
+            .iter()
+            .map(|k| a[k].as_u64().unwrap())
+            .sum();
+        assert_eq!(attributed, c["late_ticks"].as_u64().unwrap(), "{c}");
+    }
+    let hops: Vec<u64> = bare.iter().map(|c| c["hops"].as_u64().unwrap()).collect();
+    assert_eq!(hops, [3, 2, 3, 2]);
+    assert!(json["host"]["preempt"]["model"].is_string(), "{json}");
+    assert!(md.contains("## Scheduling under load"), "{md}");
     let plots: Vec<_> = std::fs::read_dir(out.join("plots"))
         .unwrap()
         .flatten()
