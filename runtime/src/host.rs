@@ -483,8 +483,9 @@ impl HostSeries {
     /// The cause of a tick that was due at `due_ns` and ran (or gave up) at `ran_ns`, as far as
     /// the counters tell. The rule (a heuristic, documented in docs/performance-matrix.md):
     ///
-    /// 1. `fifo` and the task's run-queue wait over the covered interval is at least half the
-    ///    throttling stall (`throttle.stall_ns()`, 50 ms by default): [`LateCause::Throttling`].
+    /// 1. `fifo`, the tick late by at least half the throttling stall (`throttle.stall_ns()`,
+    ///    50 ms by default) and the task's run-queue wait over the covered interval at least as
+    ///    long: [`LateCause::Throttling`].
     ///    A SCHED_FIFO task that is runnable for tens of ms is either throttled or preempted by
     ///    a higher RT priority; the bench and the runtime run nothing above their own loop.
     /// 2. Any steal in the covered interval: [`LateCause::Steal`].
@@ -504,7 +505,10 @@ impl HostSeries {
         let late_ns = ran_ns.saturating_sub(due_ns);
         let wait = task.and_then(|t| self.runqueue_wait_between(t, due_ns, ran_ns));
         if let (true, Some(w), Some(stall)) = (fifo, wait, throttle.stall_ns()) {
-            if w >= stall / 2 {
+            // A throttling stall is long: the tick itself is late by a good part of it, and
+            // the task spent it runnable. (The wait alone is not enough: when the sampler is
+            // delayed the covering samples span more than the late tick.)
+            if late_ns >= stall / 2 && w >= stall / 2 {
                 return LateCause::Throttling { wait_ns: w };
             }
         }
@@ -617,7 +621,8 @@ fn read_into(f: &mut File, buf: &mut Vec<u8>) -> std::io::Result<()> {
 
 impl HostSampler {
     /// Starts the sampler thread (named `host-sampler`, SCHED_OTHER even when started from a
-    /// SCHED_FIFO thread, sleeping on an absolute grid between samples). Takes one sample
+    /// SCHED_FIFO thread, nice -10 when permitted, sleeping on an absolute grid between
+    /// samples). Takes one sample
     /// before returning, so a series always starts before the caller's run.
     pub fn start(config: SamplerConfig) -> Result<HostSampler, SamplerError> {
         if config.tasks.len() > MAX_TASKS {
@@ -679,6 +684,12 @@ impl HostSampler {
                 .name("host-sampler".into())
                 .spawn(move || {
                     let _ = crate::rt::demote_current_thread();
+                    // SCHED_OTHER but favoured over nice-0 load (root only; ignored otherwise),
+                    // so the samples stay close to their grid beside CPU hogs.
+                    // SAFETY: plain syscall on this thread.
+                    unsafe {
+                        libc::setpriority(libc::PRIO_PROCESS, current_tid() as libc::id_t, -10);
+                    }
                     let mut next = monotonic_ns() + interval;
                     while !stop.load(Ordering::Relaxed) {
                         sleep_until_ns(next);
@@ -1103,10 +1114,26 @@ mod tests {
         };
         assert_eq!(throttle.stall_ns(), Some(50 * ms));
         assert!(throttle.enabled());
-        let c = s.attribute(21 * ms, 24 * ms, Some(0), true, &throttle);
+        let c = s.attribute(20 * ms + 1, 25 * ms, Some(0), true, &throttle);
+        assert_eq!(
+            c.as_str(),
+            "preempted",
+            "wait 30 ms, but the tick is 5 ms late: not a stall"
+        );
+        // A stall: 30 ms of run-queue wait in a tick 30 ms late, at SCHED_FIFO.
+        let throttled = HostSeries::from_samples(
+            vec![sample(0, [0, 0], 0), sample(40 * ms, [0, 0], 30 * ms)],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        let c = throttled.attribute(5 * ms, 35 * ms, Some(0), true, &throttle);
         assert_eq!(c.as_str(), "throttling");
         // Same wait at SCHED_OTHER: preempted, not throttled.
-        let c = s.attribute(21 * ms, 24 * ms, Some(0), false, &throttle);
+        let c = throttled.attribute(5 * ms, 35 * ms, Some(0), false, &throttle);
+        assert_eq!(c.as_str(), "preempted");
+        // A short late tick inside a long covering interval is not throttling.
+        let c = throttled.attribute(20 * ms, 21 * ms, Some(0), true, &throttle);
         assert_eq!(c.as_str(), "preempted");
         // Steal, and nothing.
         assert_eq!(
