@@ -483,15 +483,19 @@ impl HostSeries {
     /// The cause of a tick that was due at `due_ns` and ran (or gave up) at `ran_ns`, as far as
     /// the counters tell. The rule (a heuristic, documented in docs/performance-matrix.md):
     ///
-    /// 1. `fifo`, the tick late by at least half the throttling stall (`throttle.stall_ns()`,
-    ///    50 ms by default) and the task's run-queue wait over the covered interval at least as
-    ///    long: [`LateCause::Throttling`].
-    ///    A SCHED_FIFO task that is runnable for tens of ms is either throttled or preempted by
-    ///    a higher RT priority; the bench and the runtime run nothing above their own loop.
-    /// 2. Any steal in the covered interval: [`LateCause::Steal`].
-    /// 3. The task's run-queue wait is at least half the lateness: [`LateCause::Preempted`]
-    ///    (another task of its priority or above ran).
-    /// 4. Otherwise [`LateCause::Unexplained`].
+    /// 1. Steal in the covered interval of at least half the lateness: [`LateCause::Steal`]
+    ///    (a vCPU the host did not run; its tasks look runnable to the guest, so this comes
+    ///    before the run-queue rules).
+    /// 2. `fifo`, the tick late by at least half the throttling stall (`throttle.stall_ns()`,
+    ///    50 ms by default), the task's run-queue wait over the covered interval at least as
+    ///    long, and the kernel log not known to be free of throttling
+    ///    (`throttle.throttled_since_boot != Some(false)`; read it after the run):
+    ///    [`LateCause::Throttling`].
+    /// 3. Any steal in the covered interval: [`LateCause::Steal`].
+    /// 4. The task's run-queue wait is at least half the lateness: [`LateCause::Preempted`]
+    ///    (another task of its priority or above ran; at SCHED_FIFO on a `Dynamic Preempt:
+    ///    none` kernel, mostly another task's non-preemptible kernel path).
+    /// 5. Otherwise [`LateCause::Unexplained`].
     ///
     /// `task`: index of the late task in [`tasks`](Self::tasks), if watched.
     pub fn attribute(
@@ -504,15 +508,19 @@ impl HostSeries {
     ) -> LateCause {
         let late_ns = ran_ns.saturating_sub(due_ns);
         let wait = task.and_then(|t| self.runqueue_wait_between(t, due_ns, ran_ns));
+        let steal = self.steal_between(due_ns, ran_ns).total_ns;
+        if steal > 0 && steal >= late_ns / 2 {
+            return LateCause::Steal { steal_ns: steal };
+        }
         if let (true, Some(w), Some(stall)) = (fifo, wait, throttle.stall_ns()) {
             // A throttling stall is long: the tick itself is late by a good part of it, and
             // the task spent it runnable. (The wait alone is not enough: when the sampler is
             // delayed the covering samples span more than the late tick.)
-            if late_ns >= stall / 2 && w >= stall / 2 {
+            let possible = throttle.throttled_since_boot != Some(false);
+            if possible && late_ns >= stall / 2 && w >= stall / 2 {
                 return LateCause::Throttling { wait_ns: w };
             }
         }
-        let steal = self.steal_between(due_ns, ran_ns).total_ns;
         if steal > 0 {
             return LateCause::Steal { steal_ns: steal };
         }
@@ -1135,6 +1143,22 @@ mod tests {
         // A short late tick inside a long covering interval is not throttling.
         let c = throttled.attribute(20 * ms, 21 * ms, Some(0), true, &throttle);
         assert_eq!(c.as_str(), "preempted");
+        // The kernel log has no throttling since boot: it was not throttling.
+        let never = RtThrottle {
+            throttled_since_boot: Some(false),
+            ..throttle.clone()
+        };
+        let c = throttled.attribute(5 * ms, 35 * ms, Some(0), true, &never);
+        assert_eq!(c.as_str(), "preempted");
+        // A stall covered by as much steal: the host, even at SCHED_FIFO.
+        let stolen = HostSeries::from_samples(
+            vec![sample(0, [0, 0], 0), sample(40 * ms, [3, 0], 30 * ms)],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        let c = stolen.attribute(5 * ms, 35 * ms, Some(0), true, &throttle);
+        assert_eq!(c, LateCause::Steal { steal_ns: 30 * ms });
         // Steal, and nothing.
         assert_eq!(
             s.attribute(11 * ms, 12 * ms, Some(0), true, &throttle),
