@@ -96,6 +96,8 @@ pub struct SchedCell {
     pub attribution: Option<Attribution>,
     /// Steal over the cell, all CPUs, ms.
     pub steal_ms: Option<f64>,
+    /// The longest late event (due to ran), ms.
+    pub longest_late_ms: Option<f64>,
     pub rt_warnings: Vec<String>,
     /// Why the cell has no figures.
     pub error: Option<String>,
@@ -191,6 +193,7 @@ pub fn run(
                             late_fraction: f64::NAN,
                             attribution: None,
                             steal_ms: None,
+                            longest_late_ms: None,
                             rt_warnings: Vec::new(),
                             error: None,
                         };
@@ -205,6 +208,11 @@ pub fn run(
                                 c.late_fraction = r.late_ticks() as f64 / r.ticks.max(1) as f64;
                                 c.attribution = r.attribution;
                                 c.steal_ms = r.steal_ns.map(|n| n as f64 / 1e6);
+                                c.longest_late_ms = r
+                                    .late_events
+                                    .iter()
+                                    .map(|e| (e.ran_ns - e.due_ns) as f64 / 1e6)
+                                    .reduce(f64::max);
                                 c.rt_warnings = r.rt_warnings;
                             }
                             Err(e) => c.error = Some(e),
@@ -254,9 +262,9 @@ pub fn markdown(cells: &[SchedCell]) -> String {
     );
     let _ = writeln!(
         s,
-        "| load | rate | cores | sched + wait | hops | round trip | missed | skipped | late (%) | steal / throttling / preempted / unexplained | steal in cell (ms) | clock late p99 / max |"
+        "| load | rate | cores | sched + wait | hops | round trip | missed | skipped | late (%) | steal / throttling / preempted / unexplained | steal in cell (ms) | longest late (ms) | clock late p99 / max |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // Best per (load, rate, cores).
     let key = |c: &SchedCell| (c.load.clone(), c.rate_hz.to_bits(), c.cores);
     let mut best = std::collections::BTreeMap::new();
@@ -285,7 +293,7 @@ pub fn markdown(cells: &[SchedCell]) -> String {
         if let Some(e) = &c.error {
             let _ = writeln!(
                 s,
-                "| {} | {:.0} | {},{},{} | {variant} | {} | failed: {e} | | | | | | |",
+                "| {} | {:.0} | {},{},{} | {variant} | {} | failed: {e} | | | | | | | |",
                 c.load, c.rate_hz, c.cores[0], c.cores[1], c.cores[2], c.hops
             );
             continue;
@@ -303,7 +311,7 @@ pub fn markdown(cells: &[SchedCell]) -> String {
         let _ =
             writeln!(
             s,
-            "| {} | {:.0} | {},{},{} | {} | {} | {} | {} | {} | {} ({:.2}) | {a} | {} | {} / {} |",
+            "| {} | {:.0} | {},{},{} | {} | {} | {} | {} | {} | {} ({:.2}) | {a} | {} | {} | {} / {} |",
             c.load,
             c.rate_hz,
             c.cores[0],
@@ -323,6 +331,9 @@ pub fn markdown(cells: &[SchedCell]) -> String {
             c.late_ticks,
             c.late_fraction * 100.0,
             c.steal_ms.map(|m| format!("{m:.0}")).unwrap_or_else(|| "–".into()),
+            c.longest_late_ms
+                .map(|m| format!("{m:.1}"))
+                .unwrap_or_else(|| "–".into()),
             f(c.clock_lateness.p99),
             f(c.clock_lateness.max),
         );
@@ -389,6 +400,7 @@ mod tests {
                 unexplained: missed + skipped - 3,
             }),
             steal_ms: Some(20.0),
+            longest_late_ms: Some(1.5),
             rt_warnings: vec![],
             error: None,
         };
