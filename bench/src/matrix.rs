@@ -219,7 +219,12 @@ pub(crate) fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
             r.round_trip_max_ns
         } as f64
             / 1e3,
-        count: r.ticks,
+        // Round trips: the ticks answered in time (older results without `served`: all).
+        count: if lateness || r.served == 0 {
+            r.ticks
+        } else {
+            r.served
+        },
     }
 }
 
