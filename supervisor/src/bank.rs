@@ -32,6 +32,44 @@ pub struct Controller {
     pub rates: Vec<f64>,
     /// Rate of `V_i` in mode i under each controller j (for `n_i`; entry i is the matched rate).
     pub prune_rates: Vec<f64>,
+    /// The certificate of the same `V_i` on the global sector: what the supervisor falls back to
+    /// when the premise of [`Controller::certificate`] fails (equal to it without a premise).
+    pub global: GlobalCertificate,
+}
+
+/// A controller's certificate valid everywhere (the global sector of sin), with its rate tables.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalCertificate {
+    pub certificate: Certificate,
+    pub rates: Vec<f64>,
+    pub prune_rates: Vec<f64>,
+}
+
+/// The premise of the regional certificates: `|theta_l| <= theta_l_max`, checked by the
+/// supervisor on every sample with a guard band (`|theta_l| <= theta_l_max - guard`) that
+/// covers the motion between two samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Premise {
+    /// [rad]
+    pub theta_l_max: f64,
+    /// [rad]
+    pub guard: f64,
+}
+
+impl Premise {
+    /// Index of theta_l in the state.
+    pub const STATE_INDEX: usize = 2;
+
+    /// Whether the sample `theta_l` lies inside the region, guard band included.
+    #[inline]
+    pub fn holds(&self, theta_l: f64) -> bool {
+        theta_l.abs() <= self.theta_l_max - self.guard
+    }
+
+    /// The limit the sample is compared with.
+    pub fn limit(&self) -> f64 {
+        self.theta_l_max - self.guard
+    }
 }
 
 impl Controller {
@@ -58,6 +96,8 @@ pub struct Bank {
     pub chi: f64,
     /// beta of Theorem 1, admissible for this M and chi.
     pub beta: f64,
+    /// The region on which [`Controller::certificate`] holds; `None`: it holds everywhere.
+    pub premise: Option<Premise>,
     /// The disturbance bound the certificates were computed for.
     pub dbar: f64,
     /// What produced this bank.
@@ -83,6 +123,23 @@ struct BankHeader {
     chi: f64,
     beta: f64,
     dbar: f64,
+    #[serde(default)]
+    premise_theta_l_max: Option<f64>,
+    #[serde(default)]
+    premise_guard: Option<f64>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GlobalFile {
+    decay: f64,
+    growth: f64,
+    prune: f64,
+    gamma: f64,
+    gamma_growth: f64,
+    gamma_prune: f64,
+    rates: Vec<f64>,
+    prune_rates: Vec<f64>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -100,6 +157,32 @@ struct ControllerFile {
     gamma_prune: f64,
     rates: Vec<f64>,
     prune_rates: Vec<f64>,
+    /// Required with a premise; without one the global certificate is the certificate above.
+    #[serde(default)]
+    global: Option<GlobalFile>,
+}
+
+/// Checks the six numbers of a certificate; `Err((key, message))`.
+fn check_certificate(c: &Certificate) -> Result<(), (&'static str, String)> {
+    for (name, v, positive) in [
+        ("decay", c.decay, true),
+        ("growth", c.growth, true),
+        ("prune", c.prune, true),
+        ("gamma", c.gamma, false),
+        ("gamma_growth", c.gamma_growth, false),
+        ("gamma_prune", c.gamma_prune, false),
+    ] {
+        let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
+        if !ok {
+            let want = if positive {
+                "a positive"
+            } else {
+                "a non-negative"
+            };
+            return Err((name, format!("must be {want} finite number, got {v}")));
+        }
+    }
+    Ok(())
 }
 
 impl Bank {
@@ -148,49 +231,65 @@ impl Bank {
             if Cholesky::new(h).is_none() {
                 return Err(src.error(&key("h"), "H must be positive definite (Cholesky failed)"));
             }
-            for (name, v, positive) in [
-                ("decay", c.decay, true),
-                ("growth", c.growth, true),
-                ("prune", c.prune, true),
-                ("gamma", c.gamma, false),
-                ("gamma_growth", c.gamma_growth, false),
-                ("gamma_prune", c.gamma_prune, false),
-            ] {
-                let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
-                if !ok {
-                    let want = if positive {
-                        "a positive"
-                    } else {
-                        "a non-negative"
+            let certificate = Certificate {
+                decay: c.decay,
+                growth: c.growth,
+                prune: c.prune,
+                gamma: c.gamma,
+                gamma_growth: c.gamma_growth,
+                gamma_prune: c.gamma_prune,
+            };
+            check_certificate(&certificate).map_err(|(k, msg)| src.error(&key(k), msg))?;
+            let global = match &c.global {
+                Some(g) => {
+                    let gc = Certificate {
+                        decay: g.decay,
+                        growth: g.growth,
+                        prune: g.prune,
+                        gamma: g.gamma,
+                        gamma_growth: g.gamma_growth,
+                        gamma_prune: g.gamma_prune,
                     };
-                    return Err(
-                        src.error(&key(name), format!("must be {want} finite number, got {v}"))
-                    );
+                    check_certificate(&gc)
+                        .map_err(|(k, msg)| src.error(&key(&format!("global.{k}")), msg))?;
+                    for (name, v) in [
+                        ("global.rates", &g.rates),
+                        ("global.prune_rates", &g.prune_rates),
+                    ] {
+                        if v.len() != m {
+                            return Err(src.error(
+                                &key(name),
+                                format!("needs one entry per controller ({m}), found {}", v.len()),
+                            ));
+                        }
+                    }
+                    GlobalCertificate {
+                        certificate: gc,
+                        rates: g.rates.clone(),
+                        prune_rates: g.prune_rates.clone(),
+                    }
                 }
-            }
-            for (name, v) in [("rates", &c.rates), ("prune_rates", &c.prune_rates)] {
-                if v.len() != m {
+                None if file.bank.premise_theta_l_max.is_some() => {
                     return Err(src.error(
-                        &key(name),
-                        format!("needs one entry per controller ({m}), found {}", v.len()),
-                    ));
+                        &key("global"),
+                        "a bank with a premise needs every controller's global certificate",
+                    ))
                 }
-            }
+                None => GlobalCertificate {
+                    certificate,
+                    rates: c.rates.clone(),
+                    prune_rates: c.prune_rates.clone(),
+                },
+            };
             controllers.push(Controller {
                 name: c.name,
                 mode: c.mode,
                 gain: RowVector4::from_row_slice(&c.k),
                 h,
-                certificate: Certificate {
-                    decay: c.decay,
-                    growth: c.growth,
-                    prune: c.prune,
-                    gamma: c.gamma,
-                    gamma_growth: c.gamma_growth,
-                    gamma_prune: c.gamma_prune,
-                },
+                certificate,
                 rates: c.rates,
                 prune_rates: c.prune_rates,
+                global,
             });
         }
         let healthy = controllers
@@ -219,9 +318,38 @@ impl Bank {
                 ),
             ));
         }
+        let premise = match (file.bank.premise_theta_l_max, file.bank.premise_guard) {
+            (None, None) => None,
+            (Some(t), g) => {
+                let guard = g.unwrap_or(0.0);
+                if !(t > 0.0 && t < std::f64::consts::PI) {
+                    return Err(src.error(
+                        "bank.premise_theta_l_max",
+                        format!("must be in (0, pi) rad, got {t}"),
+                    ));
+                }
+                if !(guard >= 0.0 && guard < t) {
+                    return Err(src.error(
+                        "bank.premise_guard",
+                        format!("must be in [0, premise_theta_l_max), got {guard}"),
+                    ));
+                }
+                Some(Premise {
+                    theta_l_max: t,
+                    guard,
+                })
+            }
+            (None, Some(_)) => {
+                return Err(src.error(
+                    "bank.premise_guard",
+                    "given without bank.premise_theta_l_max",
+                ))
+            }
+        };
         Ok(Bank {
             controllers,
             healthy,
+            premise,
             chi: file.bank.chi,
             beta: file.bank.beta,
             dbar: file.bank.dbar,
@@ -261,6 +389,18 @@ impl Bank {
         let _ = writeln!(w, "chi = {:?}", self.chi);
         let _ = writeln!(w, "beta = {:?}", self.beta);
         let _ = writeln!(w, "dbar = {:?}", self.dbar);
+        if let Some(p) = &self.premise {
+            let _ = writeln!(
+                w,
+                "# The certificates below hold while |theta_l| <= premise_theta_l_max (checked on every"
+            );
+            let _ = writeln!(
+                w,
+                "# sample with the guard); each controller's [controller.global] holds everywhere."
+            );
+            let _ = writeln!(w, "premise_theta_l_max = {:?}", p.theta_l_max);
+            let _ = writeln!(w, "premise_guard = {:?}", p.guard);
+        }
         let _ = writeln!(w);
         let _ = writeln!(w, "[design]");
         let _ = w.write_str(&self.design.to_toml_body());
@@ -284,6 +424,19 @@ impl Bank {
             let _ = writeln!(w, "gamma_prune = {:?}", cert.gamma_prune);
             let _ = writeln!(w, "rates = {}", fmt_row(c.rates.iter()));
             let _ = writeln!(w, "prune_rates = {}", fmt_row(c.prune_rates.iter()));
+            if self.premise.is_some() {
+                let g = &c.global.certificate;
+                let _ = writeln!(w);
+                let _ = writeln!(w, "[controller.global]");
+                let _ = writeln!(w, "decay = {:?}", g.decay);
+                let _ = writeln!(w, "growth = {:?}", g.growth);
+                let _ = writeln!(w, "prune = {:?}", g.prune);
+                let _ = writeln!(w, "gamma = {:?}", g.gamma);
+                let _ = writeln!(w, "gamma_growth = {:?}", g.gamma_growth);
+                let _ = writeln!(w, "gamma_prune = {:?}", g.gamma_prune);
+                let _ = writeln!(w, "rates = {}", fmt_row(c.global.rates.iter()));
+                let _ = writeln!(w, "prune_rates = {}", fmt_row(c.global.prune_rates.iter()));
+            }
         }
         out
     }

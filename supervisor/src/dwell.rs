@@ -11,6 +11,14 @@
 //! longest admissible dwell of step s is `tau_s = ln(B_s / (1 + S_{s-1})) / m`. At
 //! `s = M - 2` the right side is unbounded: the last candidate needs no dwell limit.
 //! Algorithm 2 uses the same budget (17); a pruned candidate does not advance s.
+//!
+//! The size of M*: the paper's M* starts with the M - 1 controllers other than sigma(t_f), so
+//! `M - 2 - s` in (14) is "candidates left after this one". Section 3.4 keeps sigma(t_f) in M*
+//! under possible false alarms: M* then starts with all M controllers and every `M` above
+//! becomes `M + 1` (up to M - 1 wrong candidates before the right one). The `*_for` functions
+//! take the number of candidates `n = |M*|` at the start of the search (`n = M - 1` in the
+//! paper), so (14) reads `B_s = beta / ((n - 1 - s) chi^(n-1-s)) - 1` and Theorem 1 needs
+//! `beta > max[(n-1)(1+chi)chi^(n-1), (n-1)(n-2)chi^(n-2)]`.
 
 use std::fmt;
 
@@ -23,6 +31,13 @@ pub enum DwellError {
     ChiBelowOne(f64),
     /// beta must exceed `max[(M-2)(1+chi)chi^(M-2), (M-2)(M-3)chi^(M-3)]`.
     BetaInadmissible { beta: f64, bound: f64 },
+    /// With the current controller kept in M* (section 3.4) there are `candidates = M`
+    /// candidates: beta must exceed `max[(M-1)(1+chi)chi^(M-1), (M-1)(M-2)chi^(M-2)]`.
+    BetaInadmissibleKeepCurrent {
+        beta: f64,
+        bound: f64,
+        candidates: usize,
+    },
     /// A growth rate that is not a positive finite number.
     BadRate { index: usize, rate: f64 },
     /// More candidates than `M - 1` (the bank minus the faulty controller).
@@ -43,6 +58,13 @@ impl fmt::Display for DwellError {
                 "beta = {beta} is not admissible: it must exceed \
                  max[(M-2)(1+chi)chi^(M-2), (M-2)(M-3)chi^(M-3)] = {bound}"
             ),
+            DwellError::BetaInadmissibleKeepCurrent { beta, bound, candidates } => write!(
+                f,
+                "beta = {beta} is not admissible with keep_current (section 3.4): M* holds all \
+                 M = {candidates} controllers, up to M - 1 = {} wrong candidates, so Theorem 1 needs \
+                 beta > max[(M-1)(1+chi)chi^(M-1), (M-1)(M-2)chi^(M-2)] = {bound}",
+                candidates - 1
+            ),
             DwellError::BadRate { index, rate } => write!(
                 f,
                 "growth rate #{} must be a positive finite number, got {rate}",
@@ -61,34 +83,66 @@ impl std::error::Error for DwellError {}
 
 /// `max[(M-2)(1+chi)chi^(M-2), (M-2)(M-3)chi^(M-3)]`: beta must exceed it (Theorem 1).
 pub fn beta_lower_bound(m: usize, chi: f64) -> f64 {
-    let m = m as f64;
-    let a = (m - 2.0) * (1.0 + chi) * chi.powf(m - 2.0);
-    let b = (m - 2.0) * (m - 3.0) * chi.powf(m - 3.0);
+    beta_lower_bound_for(m.saturating_sub(1), chi)
+}
+
+/// Theorem 1's bound for `n` candidates in M* at the start of the search:
+/// `max[(n-1)(1+chi)chi^(n-1), (n-1)(n-2)chi^(n-2)]` (`n = M - 1` gives the paper's).
+pub fn beta_lower_bound_for(n: usize, chi: f64) -> f64 {
+    let e = n as f64 - 1.0;
+    let a = e * (1.0 + chi) * chi.powf(e);
+    let b = e * (e - 1.0) * chi.powf(e - 1.0);
     a.max(b)
 }
 
-/// Checks M, chi and beta together.
-pub fn check_parameters(m: usize, beta: f64, chi: f64) -> Result<(), DwellError> {
+/// [`check_parameters`] for a search over `n` candidates (`n = M - 1`, or `M` with the current
+/// controller kept in M*); the error names the bound that beta must exceed.
+pub fn check_parameters_for(m: usize, n: usize, beta: f64, chi: f64) -> Result<(), DwellError> {
+    check_parameters_chi(m, chi)?;
+    let bound = beta_lower_bound_for(n, chi);
+    if !beta.is_finite() || beta <= bound {
+        return Err(if n + 1 == m {
+            DwellError::BetaInadmissible { beta, bound }
+        } else {
+            DwellError::BetaInadmissibleKeepCurrent {
+                beta,
+                bound,
+                candidates: n,
+            }
+        });
+    }
+    Ok(())
+}
+
+fn check_parameters_chi(m: usize, chi: f64) -> Result<(), DwellError> {
     if m < 3 {
         return Err(DwellError::TooFewControllers(m));
     }
     if chi.is_nan() || chi < 1.0 {
         return Err(DwellError::ChiBelowOne(chi));
     }
-    let bound = beta_lower_bound(m, chi);
-    if !beta.is_finite() || beta <= bound {
-        return Err(DwellError::BetaInadmissible { beta, bound });
-    }
     Ok(())
+}
+
+/// Checks M, chi and beta together (the paper's M* of M - 1 candidates).
+pub fn check_parameters(m: usize, beta: f64, chi: f64) -> Result<(), DwellError> {
+    check_parameters_for(m, m.saturating_sub(1), beta, chi)
 }
 
 /// Right side `B_s` of (14)/(17); `None` for `s >= M - 2` (unbounded: last candidate).
 #[inline]
 pub fn budget(m: usize, beta: f64, chi: f64, s: usize) -> Option<f64> {
-    if s + 2 >= m {
+    budget_for(m.saturating_sub(1), beta, chi, s)
+}
+
+/// `B_s` for a search over `n` candidates: `beta / ((n-1-s) chi^(n-1-s)) - 1`; `None` for
+/// `s >= n - 1` (the last candidate, no dwell limit).
+#[inline]
+pub fn budget_for(n: usize, beta: f64, chi: f64, s: usize) -> Option<f64> {
+    if s + 1 >= n {
         return None;
     }
-    let e = (m - 2 - s) as f64;
+    let e = (n - 1 - s) as f64;
     Some(beta / (e * chi.powf(e)) - 1.0)
 }
 
@@ -103,10 +157,15 @@ pub fn longest_dwell(budget: f64, sum_prev: f64, rate: f64) -> f64 {
 /// growth rate: the budget with every earlier dwell used in full, `S_{s-1} = B_{s-1}` (a
 /// rounded-down earlier dwell only lengthens later ones). Returns `(dwell_s, step)`.
 pub fn shortest_dwell(m: usize, beta: f64, chi: f64, max_rate: f64) -> Option<(f64, usize)> {
+    shortest_dwell_for(m.saturating_sub(1), beta, chi, max_rate)
+}
+
+/// [`shortest_dwell`] for a search over `n` candidates.
+pub fn shortest_dwell_for(n: usize, beta: f64, chi: f64, max_rate: f64) -> Option<(f64, usize)> {
     let mut prev = 0.0;
     let mut best: Option<(f64, usize)> = None;
-    for s in 0..m.saturating_sub(2) {
-        let b = budget(m, beta, chi, s)?;
+    for s in 0..n.saturating_sub(1) {
+        let b = budget_for(n, beta, chi, s)?;
         let tau = longest_dwell(b, prev, max_rate);
         if best.is_none_or(|(t, _)| tau < t) {
             best = Some((tau, s));
@@ -260,6 +319,36 @@ mod tests {
             plan(5, 6.5, 1.0, &[1.0; 5], 0.0),
             Err(DwellError::TooManyCandidates { .. })
         ));
+    }
+
+    /// Section 3.4 with M = 5: M* holds 5 candidates, so beta = 6.5 is refused and the bound
+    /// is max[4 x 2, 4 x 3] = 12; the last-candidate rule comes at s = 4, not s = 3.
+    #[test]
+    fn keep_current_needs_the_bound_of_m_candidates() {
+        assert_eq!(beta_lower_bound_for(5, 1.0), 12.0);
+        assert_eq!(beta_lower_bound_for(4, 1.0), beta_lower_bound(5, 1.0));
+        assert_eq!(
+            check_parameters_for(5, 5, 6.5, 1.0),
+            Err(DwellError::BetaInadmissibleKeepCurrent {
+                beta: 6.5,
+                bound: 12.0,
+                candidates: 5
+            })
+        );
+        let msg = check_parameters_for(5, 5, 12.0, 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("= 12") && msg.contains("keep_current"),
+            "{msg}"
+        );
+        assert!(check_parameters_for(5, 5, 12.5, 1.0).is_ok());
+        assert!(budget_for(5, 12.5, 1.0, 3).is_some());
+        assert_eq!(budget_for(5, 12.5, 1.0, 4), None);
+        assert_eq!(budget(5, 6.5, 1.0, 3), None);
+        // Every dwell of the 5-candidate search is positive with beta = 12.5.
+        let (tau, _) = shortest_dwell_for(5, 12.5, 1.0, 1.0).unwrap();
+        assert!(tau > 0.0);
     }
 
     #[test]

@@ -37,13 +37,14 @@ pub mod detector;
 pub mod dwell;
 pub mod isolation;
 pub mod linalg;
+pub mod lmi;
 pub mod observer;
 pub mod policy;
 pub mod process;
 pub mod strategy;
 
 pub use algorithm::{Algorithm, Decision, Event, Supervisor, SupervisorConfig, Why};
-pub use bank::{Bank, Controller, MAX_CONTROLLERS};
+pub use bank::{Bank, Controller, GlobalCertificate, Premise, MAX_CONTROLLERS};
 pub use certificate::Certificate;
 pub use detector::Reference;
 pub use policy::Policy;

@@ -52,10 +52,31 @@ fn trajectory(
     d: &DisturbanceSpec,
     ticks: usize,
 ) -> Vec<f64> {
+    trajectory_in_region(cfg, bank, p, ctrl, lyap, x0, d, ticks).0
+}
+
+#[allow(clippy::too_many_arguments)]
+/// [`trajectory`], and how many of its samples lie in the region of the regional
+/// certificates (a prefix: up to the first sample with |theta_l| > theta_max; all of them
+/// without a premise).
+fn trajectory_in_region(
+    cfg: &PlantConfig,
+    bank: &Bank,
+    p: &Params,
+    ctrl: usize,
+    lyap: usize,
+    x0: Vector4<f64>,
+    d: &DisturbanceSpec,
+    ticks: usize,
+) -> (Vec<f64>, usize) {
     let mut dist = Disturbance::new(d, &cfg.nominal);
     let mut x = x0;
     let mut vs = Vec::with_capacity(ticks + 1);
+    let mut inside = None;
     for k in 0..=ticks {
+        if inside.is_none() && bank.premise.is_some_and(|p| x[2].abs() > p.theta_l_max) {
+            inside = Some(k);
+        }
         vs.push(bank.controllers[lyap].lyapunov(&x));
         let u = bank.controllers[ctrl].torque(&x);
         x = rk4_step(
@@ -68,7 +89,8 @@ fn trajectory(
             k as f64 * DT,
         );
     }
-    vs
+    let n = inside.unwrap_or(vs.len());
+    (vs, n)
 }
 
 fn case() -> impl Strategy<Value = (usize, usize, [f64; 3], [f64; 4], u64, f64)> {
@@ -85,7 +107,9 @@ fn case() -> impl Strategy<Value = (usize, usize, [f64; 3], [f64; 4], u64, f64)>
 proptest! {
     #![proptest_config(ProptestConfig { cases: 600, ..ProptestConfig::default() })]
 
-    /// Controller i on a plant of mode j: (4) when i == j, (5) when i != j.
+    /// Controller i on a plant of mode j: (4) when i == j, (5) when i != j. The regional
+    /// certificate is checked while the trajectory stays in its region (its premise), the
+    /// global one on the whole horizon.
     #[test]
     fn lyapunov_bounds_hold_on_the_nonlinear_plant((i, j, f, x0, seed, hold) in case()) {
         let cfg = plant();
@@ -93,14 +117,17 @@ proptest! {
         let p = params_in(&cfg, j, f);
         let d = DisturbanceSpec::Random { bound: cfg.dbar, seed, hold_s: hold };
         let x0 = Vector4::from(x0);
-        let cert = bank.controllers[i].certificate;
-        // Mismatched bounds are used over a dwell; check them while their gain stays <= beta.
-        let horizon = if i == j { 3000 } else { ((bank.beta.ln() / cert.growth) / DT) as usize };
-        let vs = trajectory(&cfg, &bank, &p, i, i, x0, &d, horizon);
-        for (k, v) in vs.iter().enumerate() {
-            let t = k as f64 * DT;
-            let bound = if i == j { cert.matched_bound(vs[0], t) } else { cert.growth_bound(vs[0], t) };
-            prop_assert!(*v <= bound * (1.0 + 1e-9), "u{} mode {} tick {k}: V {v} > bound {bound}", i + 1, j + 1);
+        let c = &bank.controllers[i];
+        for (cert, regional) in [(c.certificate, true), (c.global.certificate, false)] {
+            // Mismatched bounds are used over a dwell; check them while their gain stays <= beta.
+            let horizon = if i == j { 3000 } else { ((bank.beta.ln() / cert.growth) / DT) as usize };
+            let (vs, inside) = trajectory_in_region(&cfg, &bank, &p, i, i, x0, &d, horizon);
+            let n = if regional { inside } else { vs.len() };
+            for (k, v) in vs.iter().enumerate().take(n) {
+                let t = k as f64 * DT;
+                let bound = if i == j { cert.matched_bound(vs[0], t) } else { cert.growth_bound(vs[0], t) };
+                prop_assert!(*v <= bound * (1.0 + 1e-9), "u{} mode {} tick {k} (regional {regional}): V {v} > bound {bound}", i + 1, j + 1);
+            }
         }
     }
 
@@ -112,12 +139,15 @@ proptest! {
         let bank = bank();
         let p = params_in(&cfg, i, f);
         let d = DisturbanceSpec::Random { bound: cfg.dbar, seed, hold_s: hold };
-        let cert = bank.controllers[i].certificate;
-        let horizon = ((bank.beta.ln() / cert.prune) / DT) as usize;
-        let vs = trajectory(&cfg, &bank, &p, j, i, Vector4::from(x0), &d, horizon);
-        for (k, v) in vs.iter().enumerate() {
-            let bound = cert.prune_bound(vs[0], k as f64 * DT);
-            prop_assert!(*v <= bound * (1.0 + 1e-9), "V{} under u{} tick {k}: {v} > {bound}", i + 1, j + 1);
+        let c = &bank.controllers[i];
+        for (cert, regional) in [(c.certificate, true), (c.global.certificate, false)] {
+            let horizon = ((bank.beta.ln() / cert.prune) / DT) as usize;
+            let (vs, inside) = trajectory_in_region(&cfg, &bank, &p, j, i, Vector4::from(x0), &d, horizon);
+            let n = if regional { inside } else { vs.len() };
+            for (k, v) in vs.iter().enumerate().take(n) {
+                let bound = cert.prune_bound(vs[0], k as f64 * DT);
+                prop_assert!(*v <= bound * (1.0 + 1e-9), "V{} under u{} tick {k} (regional {regional}): {v} > {bound}", i + 1, j + 1);
+            }
         }
     }
 }
@@ -166,6 +196,8 @@ fn no_alarm_in_fault_free_runs() {
                 cost_input_weight: 0.1,
                 initial: healthy,
                 keep_current: false,
+                beta: None,
+                quiet_s: 2.0,
             };
             let mut sup = Supervisor::new(&bank, sc).unwrap();
             let mut dist = Disturbance::new(&d, &cfg.nominal);
@@ -199,8 +231,8 @@ fn no_alarm_in_fault_free_runs() {
     assert_eq!(runs, 400);
 }
 
-/// The check above has teeth: a certificate claiming three times the certified decay, or a
-/// tenth of the certified growth, is violated on the paper's initial state.
+/// The check above has teeth: a certificate claiming three times the certified decay is
+/// violated on the paper's initial state, half the certified growth from the worst direction.
 #[test]
 fn overstated_certificates_are_caught() {
     let cfg = plant();
@@ -215,25 +247,37 @@ fn overstated_certificates_are_caught() {
         .iter()
         .enumerate()
         .any(|(k, v)| *v > cert.matched_bound(vs[0], k as f64 * DT)));
-    // u5 on the severe stiffness loss (mode 2), against a growth rate cut tenfold.
+    // u5 on the severe stiffness loss (mode 2), against half its certified growth rate, from
+    // the direction where V5 grows fastest (the top generalized eigenvector of (A'H + HA, H)
+    // at the worst vertex, small enough for sin(theta_l) ~ theta_l).
     let mut cert = bank.controllers[h].certificate;
-    cert.growth *= 0.1;
+    cert.growth *= 0.5;
     cert.gamma_growth = 0.0;
-    let p = params_in(&cfg, 1, [0.0, 0.0, 0.0]);
-    let worst = (0..50)
-        .map(|n| {
-            let x0 = Vector4::new(
-                (n as f64 * 0.7).sin(),
-                (n as f64 * 1.3).cos(),
-                (n as f64 * 0.4).sin(),
-                (n as f64 * 2.1).cos(),
-            );
-            let vs = trajectory(&cfg, &bank, &p, h, h, x0, &d, 200);
-            vs.iter()
-                .enumerate()
-                .map(|(k, v)| v / cert.growth_bound(vs[0], k as f64 * DT))
-                .fold(0.0, f64::max)
+    let hm = bank.controllers[h].h;
+    let gain = bank.controllers[h].gain;
+    let l = nalgebra::Cholesky::new(hm).unwrap().l();
+    let linv = l.try_inverse().unwrap();
+    let (p, x0) = [0.0, 1.0]
+        .into_iter()
+        .map(|f| {
+            let p = params_in(&cfg, 1, [0.0, f, 0.0]);
+            let (a, b) = plant_emulator::model::linear(&p, cfg.spring_sign, 1.0);
+            let acl = a - b * gain;
+            let m = acl.transpose() * hm + hm * acl;
+            let sm = linv * m * linv.transpose();
+            let e = nalgebra::SymmetricEigen::new((sm + sm.transpose()) * 0.5);
+            let top = e.eigenvalues.imax();
+            let x = linv.transpose() * e.eigenvectors.column(top);
+            (e.eigenvalues[top], p, x.normalize() * 0.01)
         })
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, p, x)| (p, x))
+        .unwrap();
+    let vs = trajectory(&cfg, &bank, &p, h, h, x0, &d, 20);
+    let worst = vs
+        .iter()
+        .enumerate()
+        .map(|(k, v)| v / cert.growth_bound(vs[0], k as f64 * DT))
         .fold(0.0, f64::max);
     assert!(worst > 1.0, "worst ratio {worst}");
 }
