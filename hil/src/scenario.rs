@@ -63,6 +63,15 @@ struct RawSupervisor {
     initial: Option<String>,
     #[serde(default)]
     keep_current: bool,
+    /// beta of Theorem 1 for this run (default: the bank's).
+    beta: Option<f64>,
+    /// Quiet time [s] that closes a fault episode after its held candidate passed its test.
+    #[serde(default = "default_quiet")]
+    quiet_s: f64,
+}
+
+fn default_quiet() -> f64 {
+    SupervisorConfig::DEFAULT_QUIET_S
 }
 
 impl Default for RawSupervisor {
@@ -76,6 +85,8 @@ impl Default for RawSupervisor {
             cost_input_weight: default_weight(),
             initial: None,
             keep_current: false,
+            beta: None,
+            quiet_s: default_quiet(),
         }
     }
 }
@@ -311,10 +322,22 @@ impl Scenario {
             cost_input_weight: sup.cost_input_weight,
             initial,
             keep_current: sup.keep_current,
+            beta: sup.beta,
+            quiet_s: sup.quiet_s,
         };
-        // The dwell check (a dwell shorter than one tick) runs here, before anything starts.
-        supervisor::Supervisor::new(&bank, supervisor)
-            .map_err(|e| src.error("rate_hz", e.to_string()))?;
+        // The dwell check (a dwell shorter than one tick) and Theorem 1's admissibility of
+        // beta (with the size of M*) run here, before anything starts.
+        let check = |supervisor: SupervisorConfig| {
+            supervisor::Supervisor::new(&bank, supervisor).map_err(|e| {
+                let key = match e {
+                    supervisor::algorithm::SupervisorError::Parameters(_) => "supervisor.beta",
+                    supervisor::algorithm::SupervisorError::BadQuiet(_) => "supervisor.quiet_s",
+                    _ => "rate_hz",
+                };
+                src.error(key, e.to_string())
+            })
+        };
+        check(supervisor)?;
         let runtime = crate::runconfig::resolve_runtime(&raw.runtime)
             .map_err(|(key, msg)| src.error(key, msg))?;
         let budget = crate::runconfig::resolve_budget(&raw.budget)
@@ -358,6 +381,7 @@ impl Scenario {
                     .map_err(|e| src.error("observer.design", e.to_string()))?;
                 // Section 3.4: under possible false alarms the current mode stays in M*.
                 supervisor.keep_current = true;
+                check(supervisor)?;
                 Some(ObserverSpec {
                     measured: o.measured,
                     seed: o.seed,

@@ -283,7 +283,7 @@ impl Tracker {
             } => self
                 .switches
                 .push(record(controller, Why::Accepted, Some(held_ticks))),
-            Event::Rejected { .. } => {}
+            Event::Rejected { .. } | Event::Premise { .. } | Event::Exhausted { .. } => {}
         }
     }
 

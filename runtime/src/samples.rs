@@ -37,6 +37,10 @@ pub const EVENT_PRUNED: u32 = 4;
 pub const EVENT_ACCEPTED: u32 = 8;
 /// [`Command::event`]: a candidate was rejected on this tick.
 pub const EVENT_REJECTED: u32 = 16;
+/// [`Command::event`]: the premise of the regional certificates changed (left or re-entered).
+pub const EVENT_PREMISE: u32 = 32;
+/// [`Command::event`]: the fault episode ran out of candidates; the fallback is held.
+pub const EVENT_EXHAUSTED: u32 = 64;
 
 /// Plant → bank and supervisor: the measured state x_k of tick `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -163,6 +167,8 @@ mod tests {
             EVENT_PRUNED,
             EVENT_ACCEPTED,
             EVENT_REJECTED,
+            EVENT_PREMISE,
+            EVENT_EXHAUSTED,
         ];
         for set in [&flags[..], &events[..]] {
             let mut all = 0;

@@ -4,8 +4,8 @@
 use nalgebra::{Matrix4, RowVector4};
 use supervisor::design::DesignSettings;
 use supervisor::{
-    dwell, Algorithm, Bank, Certificate, Controller, Event, Policy, Reference, Supervisor,
-    SupervisorConfig, Why,
+    dwell, Algorithm, Bank, Certificate, Controller, Event, GlobalCertificate, Policy, Reference,
+    Supervisor, SupervisorConfig, Why,
 };
 
 const RATE: f64 = 1000.0;
@@ -15,21 +15,29 @@ const DT: f64 = 1.0 / RATE;
 fn paper_bank() -> Bank {
     let growth = [1.0, 6.2893, 18.8439, 1.4031, 2.0];
     let controllers = (0..5)
-        .map(|i| Controller {
-            name: format!("u{}", i + 1),
-            mode: format!("mode{}", i + 1),
-            gain: RowVector4::zeros(),
-            h: Matrix4::identity(),
-            certificate: Certificate {
+        .map(|i| {
+            let certificate = Certificate {
                 decay: 1.0,
                 growth: growth[i],
                 prune: 2.0,
                 gamma: 0.0,
                 gamma_growth: 0.0,
                 gamma_prune: 0.0,
-            },
-            rates: vec![0.0; 5],
-            prune_rates: vec![0.0; 5],
+            };
+            Controller {
+                name: format!("u{}", i + 1),
+                mode: format!("mode{}", i + 1),
+                gain: RowVector4::zeros(),
+                h: Matrix4::identity(),
+                certificate,
+                rates: vec![0.0; 5],
+                prune_rates: vec![0.0; 5],
+                global: GlobalCertificate {
+                    certificate,
+                    rates: vec![0.0; 5],
+                    prune_rates: vec![0.0; 5],
+                },
+            }
         })
         .collect();
     Bank {
@@ -38,6 +46,7 @@ fn paper_bank() -> Bank {
         chi: 1.0,
         beta: 6.5,
         dbar: 0.0,
+        premise: None,
         design: DesignSettings {
             method: DesignSettings::METHOD.into(),
             alpha: 1.0,
@@ -46,6 +55,11 @@ fn paper_bank() -> Bank {
             disturbance_split: 0.1,
             growth_floor: 0.1,
             beta: 6.5,
+            region_theta_l_max: None,
+            premise_guard: 0.0,
+            global_decay_fraction: 0.5,
+            growth_cap: 20.0,
+            prune_cap: 100.0,
         },
         plant: "test".into(),
     }
@@ -60,6 +74,8 @@ fn config(algorithm: Algorithm) -> SupervisorConfig {
         cost_input_weight: 1.0,
         initial: 4,
         keep_current: false,
+        beta: None,
+        quiet_s: 2.0,
     }
 }
 
@@ -362,12 +378,291 @@ fn keep_current_puts_the_active_controller_back_into_mstar() {
     let cfg = SupervisorConfig {
         keep_current: true,
         policy: Policy::Optimistic,
+        beta: Some(14.0),
         ..config(Algorithm::One)
     };
     let mut sup = Supervisor::new(&bank, cfg).unwrap();
     let log = drive(&mut sup, 2100, |k, _, v| fault_at_1000(k, v));
     // Optimistic = argmin J: u5 (zero torque) is the cheapest, so it is tried first again.
     assert_eq!(switches(&log)[0].1, 4);
+}
+
+/// With sigma(t_f) kept in M*, M* holds all M controllers, so Theorem 1 needs beta > max[(M-1)
+/// (1+chi)chi^(M-1), (M-1)(M-2)chi^(M-2)] = 12 for M = 5: the paper's 6.5 is refused, naming the
+/// bound; without keep_current 6.5 is admissible.
+#[test]
+fn keep_current_refuses_a_beta_theorem1_does_not_admit() {
+    let bank = paper_bank();
+    for beta in [None, Some(12.0)] {
+        let err = Supervisor::new(
+            &bank,
+            SupervisorConfig {
+                keep_current: true,
+                beta,
+                ..config(Algorithm::One)
+            },
+        )
+        .unwrap_err();
+        assert_eq!(
+            err,
+            supervisor::algorithm::SupervisorError::Parameters(
+                dwell::DwellError::BetaInadmissibleKeepCurrent {
+                    beta: beta.unwrap_or(6.5),
+                    bound: 12.0,
+                    candidates: 5
+                }
+            )
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains("= 12") && msg.contains("keep_current"),
+            "{msg}"
+        );
+    }
+    assert!(Supervisor::new(&bank, config(Algorithm::One)).is_ok());
+    assert!(Supervisor::new(
+        &bank,
+        SupervisorConfig {
+            keep_current: true,
+            beta: Some(14.0),
+            ..config(Algorithm::One)
+        }
+    )
+    .is_ok());
+    // A beta override below the paper's bound is refused too.
+    assert!(matches!(
+        Supervisor::new(
+            &bank,
+            SupervisorConfig {
+                beta: Some(6.0),
+                ..config(Algorithm::One)
+            }
+        ),
+        Err(supervisor::algorithm::SupervisorError::Parameters(
+            dwell::DwellError::BetaInadmissible { bound, .. }
+        )) if bound == 6.0
+    ));
+}
+
+/// keep_current with every candidate failing its acceptance test: all five controllers are
+/// reached, each once, the first four with the dwell of (14) for n = 5 candidates, and only the
+/// fifth by the last-candidate rule (the bug: the fourth was "last" while u2 was untried).
+#[test]
+fn keep_current_reaches_every_candidate_before_the_last_candidate_rule() {
+    for algorithm in [Algorithm::One, Algorithm::Two] {
+        let cfg = SupervisorConfig {
+            keep_current: true,
+            policy: Policy::Optimistic,
+            beta: Some(14.0),
+            ..config(algorithm)
+        };
+        let mut sup = Supervisor::new(&paper_bank(), cfg).unwrap();
+        // V stalls at 1 for every candidate: each dwell ends above e^{-t} V(t_s).
+        let log = drive(&mut sup, 4000, |k, _, v| fault_at_1000(k, v));
+        // The search (the exhausted fallback after the last candidate failed is not part of it).
+        let sw: Vec<_> = switches(&log)
+            .into_iter()
+            .filter(|s| s.2 != Why::Exhausted)
+            .collect();
+        let order: Vec<usize> = sw.iter().map(|s| s.1).collect();
+        let mut sorted = order.clone();
+        sorted.sort();
+        assert_eq!(sorted, vec![0, 1, 2, 3, 4], "{algorithm:?}: {order:?}");
+        for (n, s) in sw.iter().enumerate() {
+            if n < 4 {
+                assert_ne!(s.2, Why::LastCandidate, "{algorithm:?} switch {n}: {sw:?}");
+                let steps = log
+                    .iter()
+                    .filter_map(|a| match a.event {
+                        Event::Switched { step, .. } if a.tick == s.0 => Some(step),
+                        _ => None,
+                    })
+                    .next()
+                    .unwrap();
+                assert_eq!(steps, n);
+                let b = dwell::budget_for(5, 14.0, 1.0, n).unwrap();
+                assert!(s.3.is_some() && b > 0.0);
+            } else {
+                assert_eq!((s.2, s.3), (Why::LastCandidate, None), "{sw:?}");
+            }
+        }
+        // u5 first (optimistic, zero torque), with the n = 5 budget: B_0 = 14/4 - 1.
+        let b0 = dwell::budget_for(5, 14.0, 1.0, 0).unwrap();
+        assert_eq!(
+            sw[0].3,
+            Some((dwell::longest_dwell(b0, 0.0, 2.0) / DT).floor() as u64)
+        );
+    }
+}
+
+/// The V of the active candidate: decays at 2/s (faster than certified) for `good` seconds
+/// after its activation, then stalls; the others stay at 1.
+fn accepted_then_failing(good: f64) -> impl FnMut(u64, usize, &mut [f64; 5]) {
+    let mut last = usize::MAX;
+    let mut since = 0u64;
+    move |k, active, v| {
+        if k < 1000 {
+            v[4] = (-2.0 * k as f64 * DT).exp();
+            return;
+        }
+        if active != last {
+            last = active;
+            since = k;
+            return; // the activation tick: V = 1, as the supervisor saw it
+        }
+        let tau = ((k - since) as f64 * DT).min(good);
+        v[active] = (-2.0 * tau).exp();
+    }
+}
+
+/// The fault episode: candidates pass their acceptance test and are caught again by (6); the
+/// search continues over the untried ones, never tries one twice, makes at most M - 1 switches,
+/// and ends in the documented outcome (Exhausted, the candidate of smallest J held, no more
+/// switches while its alarms go on).
+#[test]
+fn an_episode_never_tries_a_candidate_twice_and_switches_at_most_m_minus_1_times() {
+    for algorithm in [Algorithm::One, Algorithm::Two] {
+        for policy in [
+            Policy::Pessimistic,
+            Policy::Optimistic,
+            Policy::Random { seed: 3 },
+        ] {
+            let cfg = SupervisorConfig {
+                policy,
+                ..config(algorithm)
+            };
+            let mut sup = Supervisor::new(&paper_bank(), cfg).unwrap();
+            let log = drive(&mut sup, 8000, accepted_then_failing(0.03));
+            let sw = switches(&log);
+            let search: Vec<usize> = sw
+                .iter()
+                .filter(|s| s.2 != Why::Exhausted)
+                .map(|s| s.1)
+                .collect();
+            let mut uniq = search.clone();
+            uniq.sort();
+            uniq.dedup();
+            assert_eq!(
+                uniq.len(),
+                search.len(),
+                "{policy:?}: tried twice: {search:?}"
+            );
+            assert!(search.len() <= 4, "{policy:?}: {search:?}");
+            assert!(!search.contains(&4), "sigma(t_f) = u5 never comes back");
+            let pruned = log
+                .iter()
+                .filter(|a| matches!(a.event, Event::Pruned { .. }))
+                .count();
+            assert_eq!(
+                search.len() + pruned,
+                4,
+                "{policy:?}: every candidate reached"
+            );
+            assert!(
+                log.iter()
+                    .any(|a| matches!(a.event, Event::Accepted { .. })),
+                "{policy:?}: candidates pass their test and fail later"
+            );
+            // Out of candidates: the event, then the cheapest candidate other than u5 (J1).
+            let ex: Vec<&At> = log
+                .iter()
+                .filter(|a| matches!(a.event, Event::Exhausted { .. }))
+                .collect();
+            assert_eq!(ex.len(), 1, "{policy:?}");
+            assert!(matches!(
+                ex[0].event,
+                Event::Exhausted {
+                    sigma_f: 4,
+                    held: 0,
+                    ..
+                }
+            ));
+            assert!(
+                sw.iter().all(|s| s.0 <= ex[0].tick),
+                "no switch after exhaustion"
+            );
+            assert_eq!(sup.active(), 0);
+            assert!(
+                sup.in_episode(),
+                "the held candidate keeps failing: the episode stays open"
+            );
+        }
+    }
+}
+
+/// A new episode starts only after the held candidate passed its acceptance test and the quiet
+/// time went by without an alarm; a detection inside the quiet time continues the episode.
+#[test]
+fn a_new_episode_starts_only_after_acceptance_and_the_quiet_time() {
+    // u2 (first, pessimistic) holds after its acceptance; a second fault at tick 3500, 2.5 s
+    // later, is a new episode with sigma(t_f) = u2.
+    let cfg = SupervisorConfig {
+        quiet_s: 1.0,
+        ..config(Algorithm::One)
+    };
+    let mut sup = Supervisor::new(&paper_bank(), cfg).unwrap();
+    let mut since = 0;
+    let log = drive(&mut sup, 6000, |k, active, v| {
+        if k < 1000 {
+            v[4] = (-2.0 * k as f64 * DT).exp();
+        } else if active == 1 {
+            if since == 0 {
+                since = k;
+                return;
+            }
+            // A second fault at tick 3500 kicks V2 back to 1.
+            let tau = ((k - since) as f64) * DT;
+            v[1] = if k >= 3500 { 1.0 } else { (-2.0 * tau).exp() };
+        }
+    });
+    let acc = log
+        .iter()
+        .find(|a| matches!(a.event, Event::Accepted { controller: 1, .. }))
+        .unwrap()
+        .tick;
+    let det: Vec<u64> = log
+        .iter()
+        .filter(|a| matches!(a.event, Event::Detected { .. }))
+        .map(|a| a.tick)
+        .collect();
+    assert!(det.len() >= 2, "{log:?}");
+    assert_eq!(det[1], 3500);
+    assert!(det[1] > acc + 1000);
+    // The second detection opened a new episode: u2 is sigma(t_f), so every other controller,
+    // u5 included, is a candidate again; the pessimistic order starts over at u3 (J3 > J4 > J1 > J5).
+    let sw = switches(&log);
+    let after: Vec<usize> = sw.iter().filter(|s| s.0 >= det[1]).map(|s| s.1).collect();
+    assert_eq!(after[0], 2, "{sw:?}");
+    assert!(!after.contains(&1));
+    assert_eq!(sup.episode().unwrap().0, 1);
+
+    // The same fault, but the quiet time is 5 s: the second detection continues the first
+    // episode, so u5 (its sigma(t_f)) and u2 (accepted, then failed) are both excluded.
+    let cfg = SupervisorConfig {
+        quiet_s: 5.0,
+        ..config(Algorithm::One)
+    };
+    let mut sup = Supervisor::new(&paper_bank(), cfg).unwrap();
+    let mut since = 0;
+    let log = drive(&mut sup, 6000, |k, active, v| {
+        if k < 1000 {
+            v[4] = (-2.0 * k as f64 * DT).exp();
+        } else if active == 1 {
+            if since == 0 {
+                since = k;
+                return;
+            }
+            // A second fault at tick 3500 kicks V2 back to 1.
+            let tau = ((k - since) as f64) * DT;
+            v[1] = if k >= 3500 { 1.0 } else { (-2.0 * tau).exp() };
+        }
+    });
+    let (sigma_f, tried, _) = sup.episode().unwrap();
+    assert_eq!(sigma_f, 4);
+    assert!(tried & (1 << 1) != 0 && tried & (1 << 4) != 0);
+    let sw = switches(&log);
+    assert!(sw.iter().filter(|s| s.1 == 1).count() == 1, "{sw:?}");
+    assert!(!sw.iter().any(|s| s.1 == 4), "{sw:?}");
 }
 
 #[test]

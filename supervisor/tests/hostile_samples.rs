@@ -341,6 +341,8 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
             cost_input_weight: 0.1,
             initial: 0,
             keep_current: false,
+            beta: None,
+            quiet_s: 2.0,
         };
         let ports = Ports::open(&id, "supervisor").expect("supervisor ports");
         let (w, mut rec) = recorders(&hlog, supervise::STREAMS);

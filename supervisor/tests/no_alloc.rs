@@ -76,6 +76,8 @@ fn config(bank: &Bank) -> SupervisorConfig {
         cost_input_weight: 0.1,
         initial: bank.healthy,
         keep_current: false,
+        beta: None,
+        quiet_s: 2.0,
     }
 }
 
@@ -207,6 +209,8 @@ fn step_values_allocates_nothing_through_detection_switching_pruning_and_accepta
             Event::Rejected { .. } => "rejected",
             Event::Pruned { .. } => "pruned",
             Event::Accepted { .. } => "accepted",
+            Event::Premise { .. } => "premise",
+            Event::Exhausted { .. } => "exhausted",
         })
         .collect();
     assert_eq!(

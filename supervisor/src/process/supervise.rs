@@ -24,8 +24,8 @@ use nalgebra::Vector4;
 use runtime::clock::monotonic_ns;
 use runtime::ports::{PortError, Ports, Topic};
 use runtime::samples::{
-    Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_PRUNED,
-    EVENT_REJECTED, EVENT_SWITCHED, FLAG_LAST,
+    Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
+    EVENT_PREMISE, EVENT_PRUNED, EVENT_REJECTED, EVENT_SWITCHED, FLAG_LAST,
 };
 use runtime::signals;
 use runtime::telemetry::Recorder;
@@ -152,6 +152,8 @@ fn event_bits(events: &[Event]) -> u32 {
             Event::Pruned { .. } => EVENT_PRUNED,
             Event::Accepted { .. } => EVENT_ACCEPTED,
             Event::Rejected { .. } => EVENT_REJECTED,
+            Event::Premise { .. } => EVENT_PREMISE,
+            Event::Exhausted { .. } => EVENT_EXHAUSTED,
         }
     })
 }
