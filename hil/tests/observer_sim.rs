@@ -25,7 +25,8 @@ fn observer_variant_detects_after_the_onset_and_never_without_a_fault() {
     let t = s["detection_time_s"]
         .as_f64()
         .expect("case 2 is detected from the estimate");
-    assert!(t >= 0.5, "detected at {t} s, before the onset");
+    let onset = s["fault"]["onset_s"].as_f64().unwrap();
+    assert!(t >= onset, "detected at {t} s, before the onset {onset} s");
 
     // The same configuration without the fault.
     let text = read(&sc)

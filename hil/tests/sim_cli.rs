@@ -66,11 +66,37 @@ fn check_switch_records(s: &Value) {
                 "dwell-expired",
                 "pruned",
                 "accepted",
-                "last-candidate"
+                "last-candidate",
+                "exhausted"
             ]
             .contains(&why),
             "unknown why `{why}`"
         );
+    }
+}
+
+/// Issue 12: with the regional certificates (|theta_l| <= 1) the paper's case 1 is detected
+/// by law (6) with the reference at the activation, no later than 2.0 s (the paper: 2.343 s),
+/// under both algorithms, and the supervisor switches away from u5.
+#[test]
+fn paper_case1_is_detected_by_2_s_and_switches() {
+    for alg in ["1", "2"] {
+        let tmp = TempDir::new("sim-paper-detect");
+        let out = tmp.join("run");
+        sim(PAPER, &out, &["--algorithm", alg]);
+        let s = summary(&out);
+        assert_eq!(s["detector_reference"], "activation", "{s}");
+        let t = s["detection_time_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("algorithm {alg}: case 1 not detected: {s}"));
+        assert!(
+            (1.5..=2.0).contains(&t),
+            "algorithm {alg}: detected at {t} s"
+        );
+        let first = &s["switches"][0];
+        assert_eq!(first["why"], "detected", "{s}");
+        assert_ne!(first["controller"], "u5", "{s}");
+        assert!((num(first, "time_s") - t).abs() < 1e-12, "{s}");
     }
 }
 

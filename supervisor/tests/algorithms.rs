@@ -742,3 +742,130 @@ fn missing_samples_never_alarm_and_a_dwell_ending_on_one_is_rejected_on_time() {
     );
     assert_eq!(d.events.len(), 2);
 }
+
+/// A bank whose certificates hold on |theta_l| <= 1 (regional: decay 1, growth as in the
+/// paper) with global ones of the same V (decay 0.5, growth doubled).
+fn regional_bank() -> Bank {
+    let mut bank = paper_bank();
+    bank.premise = Some(supervisor::Premise {
+        theta_l_max: 1.0,
+        guard: 0.01,
+    });
+    for c in &mut bank.controllers {
+        c.global.certificate.decay = 0.5;
+        c.global.certificate.growth = 2.0 * c.certificate.growth;
+    }
+    bank
+}
+
+/// The premise is checked on every sample: leaving the region is an event and law (6) then
+/// uses the global certificate from a fresh reference (a V that the regional bound would flag
+/// is within the global one); back inside while monitoring, the regional one returns.
+#[test]
+fn leaving_the_region_is_an_event_and_switches_to_the_global_certificates() {
+    // V5 decays at 2/s, then, from tick 200 on, at 0.7/s: slower than the regional 1/s (from
+    // the activation reference the regional bound is crossed near tick 867), faster than the
+    // global 0.5/s.
+    let v5 = |k: u64| {
+        let t = k as f64 * DT;
+        if t < 0.2 {
+            (-2.0 * t).exp()
+        } else {
+            (-0.4 - 0.7 * (t - 0.2)).exp()
+        }
+    };
+    let mut sup = Supervisor::new(&regional_bank(), config(Algorithm::One)).unwrap();
+    let mut v = [1.0; 5];
+    let mut events = Vec::new();
+    for k in 0..3000u64 {
+        v[4] = v5(k);
+        let theta = if k < 200 { 0.5 } else { 1.2 };
+        let d = sup.step_values_at(&v, theta);
+        events.extend(d.events.iter().map(|e| (k, *e)));
+        sup.add_cost_sample(1.0, &TORQUES);
+    }
+    assert!(
+        matches!(events[0], (200, Event::Premise { inside: false, theta_l, limit }) if theta_l == 1.2 && (limit - 0.99).abs() < 1e-12),
+        "{events:?}"
+    );
+    assert_eq!(
+        events.len(),
+        1,
+        "no alarm under the global bound: {events:?}"
+    );
+    assert!(!sup.regional());
+    assert_eq!(sup.certificate(4).decay, 0.5);
+
+    // The same V inside the region all along: the regional bound (decay 1) fires.
+    let mut sup = Supervisor::new(&regional_bank(), config(Algorithm::One)).unwrap();
+    let mut detected = None;
+    for k in 0..3000u64 {
+        v[4] = v5(k);
+        let d = sup.step_values_at(&v, 0.5);
+        if d.events.iter().any(|e| matches!(e, Event::Detected { .. })) {
+            detected = Some(k);
+            break;
+        }
+        sup.add_cost_sample(1.0, &TORQUES);
+    }
+    let k = detected.unwrap();
+    assert!((860..=870).contains(&k), "{k}");
+
+    // Back inside while monitoring: the regional certificates return, with an event.
+    let mut sup = Supervisor::new(&regional_bank(), config(Algorithm::One)).unwrap();
+    let mut seen = Vec::new();
+    for k in 0..400u64 {
+        v[4] = (-2.0 * k as f64 * DT).exp();
+        let theta = if (100..200).contains(&k) { -1.5 } else { 0.2 };
+        let d = sup.step_values_at(&v, theta);
+        seen.extend(d.events.iter().map(|e| (k, *e)));
+        sup.add_cost_sample(1.0, &TORQUES);
+    }
+    assert!(
+        matches!(
+            seen[..],
+            [
+                (100, Event::Premise { inside: false, .. }),
+                (200, Event::Premise { inside: true, .. })
+            ]
+        ),
+        "{seen:?}"
+    );
+    assert!(sup.regional());
+}
+
+/// A dwell that began on the region and continues outside it: the rest of the dwell is
+/// re-planned under the global growth rate, so the realized gain of the whole dwell stays within
+/// the budget of (14).
+#[test]
+fn a_dwell_crossing_the_premise_keeps_the_budget_of_eq14() {
+    let bank = regional_bank();
+    let mut sup = Supervisor::new(&bank, config(Algorithm::One)).unwrap();
+    let mut v = [1.0; 5];
+    let mut log = Vec::new();
+    for k in 0..1100u64 {
+        // V5 decays, then a fault kicks it back to 1 at tick 1000: detection there.
+        v[4] = if k < 1000 {
+            (-2.0 * k as f64 * DT).exp()
+        } else {
+            1.0
+        };
+        // u2's regional dwell is 24 ticks from tick 1000; the state leaves at tick 1010.
+        let theta = if k < 1010 { 0.5 } else { 1.5 };
+        let d = sup.step_values_at(&v, theta);
+        log.extend(d.events.iter().map(|e| (k, *e)));
+        sup.add_cost_sample(1.0, &TORQUES);
+    }
+    let ends: Vec<u64> = log
+        .iter()
+        .filter(|(_, e)| matches!(e, Event::Rejected { controller: 1, .. }))
+        .map(|(k, _)| *k)
+        .collect();
+    assert_eq!(ends.len(), 1, "{log:?}");
+    // 10 ticks at 6.2893/s, then the rest at 2 x 6.2893/s: floor((ln B0 - 10 dt m) / (2 m dt)).
+    let b0 = dwell::budget(5, 6.5, 1.0, 0).unwrap();
+    let m = 6.2893;
+    let rest = ((b0.ln() - 10.0 * DT * m) / (2.0 * m) / DT).floor() as u64;
+    assert_eq!(ends[0], 1010 + rest, "{log:?}");
+    assert!(10.0 * DT * m + rest as f64 * DT * 2.0 * m <= b0.ln());
+}
