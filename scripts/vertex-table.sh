@@ -2,11 +2,12 @@
 # Every fault case at the ends of its interval (and case 1 at the paper's b = 11.69), onset
 # 1.5 s, x(0) = [1, 0.4, 0.5, 0.1], pessimistic policy, under Algorithms 1 and 2 and both
 # references of law (6); prints a Markdown table (docs/results.md). Needs target/release/hil
-# (cargo build --release -p hil) and jq. Usage: scripts/vertex-table.sh [OUT_DIR]
+# (cargo build --release -p hil) and jq. Usage: [POLICY=optimistic] scripts/vertex-table.sh [OUT_DIR]
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 hil="$root/target/release/hil"
 out="${1:-$(mktemp -d)}"
+policy="${POLICY:-pessimistic}"
 mkdir -p "$out"
 cases=(
   "1|b = 10.0|b=10" "1|b = 11.69|b=11.69" "1|b = 15.0|b=15"
@@ -32,7 +33,7 @@ for spec in "${cases[@]}"; do
         if [ "$mode" != 0 ]; then
           echo "[fault]"; echo "mode = $mode"; echo "onset_s = 1.5"; echo "$value"
         fi
-        echo "[supervisor]"; echo "algorithm = $alg"; echo "policy = \"pessimistic\""
+        echo "[supervisor]"; echo "algorithm = $alg"; echo "policy = \"$policy\""
         echo "[detector]"; echo "reference = \"$ref\""
         if [ "$ref" = sliding ]; then echo "window_s = 0.25"; fi
       } >"$f"
@@ -44,7 +45,7 @@ for spec in "${cases[@]}"; do
                    elif .dwell_s == null then .controller + "(" + .why + ")"
                    else .controller + "(" + ((.dwell_s * 1000 | round | tostring) + " ms)") end)]
                  | if length == 0 then "—" else join(" → ") end;
-        "| \(if $c == "0" then "5" else $c end) | \($v) | \($r) | \($a) | \(.detection_time_s // "none") | \(seq) | \(.final_controller)\(if .final_controller_matches_fault then " (right)" else "" end) |"
+        "| \(if $c == "0" then "5" else $c end) | \($v) | \($r) | \($a) | \(if .detection_time_s == null then "none" else (.detection_time_s * 1000 | round / 1000 | tostring) end) | \(seq) | \(.final_controller)\(if .final_controller_matches_fault then " (right)" else "" end) |"
       ' "$run/summary.json"
     done
   done

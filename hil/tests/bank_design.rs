@@ -160,7 +160,33 @@ fn committed_bank_matches_a_fresh_library_design() {
         );
         assert_close(&format!("{n}.rates"), &c.rates, &f.rates);
         assert_close(&format!("{n}.prune_rates"), &c.prune_rates, &f.prune_rates);
+        let (a, b) = (&c.global.certificate, &f.global.certificate);
+        assert_close(
+            &format!("{n}.global"),
+            &[
+                a.decay,
+                a.growth,
+                a.prune,
+                a.gamma,
+                a.gamma_growth,
+                a.gamma_prune,
+            ],
+            &[
+                b.decay,
+                b.growth,
+                b.prune,
+                b.gamma,
+                b.gamma_growth,
+                b.gamma_prune,
+            ],
+        );
+        assert_close(
+            &format!("{n}.global.rates"),
+            &c.global.rates,
+            &f.global.rates,
+        );
     }
+    assert_eq!(committed.premise, fresh.premise);
 }
 
 #[test]
@@ -172,4 +198,53 @@ fn committed_bank_round_trips_through_to_toml() {
         text,
         "re-writing the loaded bank reproduces the file byte for byte"
     );
+}
+
+/// docs/results.md explains why the paper's case-1 sequence (u2, u3, u4 rejected) is not
+/// reproduced: no gain of this bank is destabilized by the friction fault. Checked here on the
+/// linearization at theta_l = 0 (sector 1) and at the region's edge (sector sin(1)/1), at both
+/// ends of b in F1: every closed-loop eigenvalue has a negative real part.
+#[test]
+fn no_controller_is_destabilized_by_the_friction_fault() {
+    let bank = Bank::load(&config("bank.toml")).unwrap();
+    let plant = PlantConfig::load(&config("plant.toml")).unwrap();
+    let friction = &plant.modes[0];
+    for p in friction.vertices(&plant.nominal) {
+        for sector in [1.0, 1f64.sin()] {
+            let (a, b) = plant_emulator::model::linear(&p, plant.spring_sign, sector);
+            for c in &bank.controllers {
+                let worst = (a - b * c.gain)
+                    .complex_eigenvalues()
+                    .iter()
+                    .map(|l| l.re)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                assert!(
+                    worst < 0.0,
+                    "{} at b = {}: eigenvalue real part {worst}",
+                    c.name,
+                    p.b
+                );
+            }
+        }
+    }
+}
+
+/// The shipped bank is regional: its certificates carry the premise |theta_l| <= 1 and a
+/// global certificate of the same V_i, and u5's regional decay is what lets law (6) see case 1.
+#[test]
+fn shipped_bank_has_regional_and_global_certificates() {
+    let bank = Bank::load(&config("bank.toml")).unwrap();
+    let p = bank.premise.expect("the shipped bank has a premise");
+    assert_eq!(p.theta_l_max, 1.0);
+    assert!(p.guard > 0.0 && p.guard < 0.1);
+    for c in &bank.controllers {
+        let (r, g) = (&c.certificate, &c.global.certificate);
+        assert!(
+            r.decay >= g.decay,
+            "{}: the region's sector is a subset of the global one",
+            c.name
+        );
+    }
+    let u5 = &bank.controllers[bank.healthy];
+    assert!(u5.certificate.decay > 4.0, "l5 = {}", u5.certificate.decay);
 }
