@@ -2,7 +2,7 @@
 //! tolerant control for a class of uncertain nonlinear systems", Automatica 45 (2009) 2319-2324.
 //!
 //! What this crate is for: the bank of pre-computed controllers with certified Lyapunov bounds
-//! ([`bank`], [`certificate`]), their design from a plant file ([`design`]), the detector of law
+//! ([`bank`], [`certificate`]), their design from a plant file ([`design`], [`lmi`]), the detector of law
 //! (6) ([`detector`]), the dwell conditions (14)/(17) ([`dwell`]) and the switching logic of
 //! Algorithms 1 and 2 as an allocation-free state machine ([`algorithm`]).
 //! What it is not for: simulation loops, IPC, clocks or files other than `bank.toml`; the same
@@ -21,6 +21,9 @@
 //! | law (6) | [`detector::Detector`] |
 //! | M*, sigma(t), s | `Supervisor::mstar`, [`algorithm::Supervisor::active`], `Supervisor::s` |
 //! | J_i (Remark 4), (13), (15) | [`policy::Policy`] |
+//! | sigma(t_f), the fault episode (departure) | `Supervisor::episode`, [`algorithm::Event::Exhausted`] |
+//! | premise of a regional certificate (departure) | [`bank::Premise`], [`algorithm::Event::Premise`], `Controller::global` |
+//! | H_i by LMI / GEVP (Jiang et al. 2006 omitted in the paper) | [`lmi::best_rate`], [`design`] |
 //!
 //! ```
 //! use supervisor::dwell;
