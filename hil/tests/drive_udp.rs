@@ -140,7 +140,10 @@ fn lockstep_udp_equals_sim(
     );
     if must_switch {
         let whys: Vec<String> = switches(&s_sim).into_iter().map(|(_, _, w)| w).collect();
-        for why in ["detected", "dwell-expired", "pruned", "accepted"] {
+        // Issue 12: with the regional bank and the fault-episode rule the demo prunes nothing
+        // (Algorithm 2 equals Algorithm 1 on it; pruning is tested in supervisor/tests); it ends
+        // on the last candidate, applied with no dwell limit.
+        for why in ["detected", "dwell-expired", "accepted", "last-candidate"] {
             assert!(
                 whys.iter().any(|w| w == why),
                 "{tag}: no `{why}` switch: {whys:?}"

@@ -295,7 +295,10 @@ fn lockstep_demo_switching_equals_sim() {
         .iter()
         .filter_map(|w| w["why"].as_str())
         .collect();
-    for why in ["detected", "dwell-expired", "pruned", "accepted"] {
+    // Issue 12: with the regional bank and the fault-episode rule the demo prunes nothing
+    // (Algorithm 2 equals Algorithm 1 on it; pruning is tested in supervisor/tests); it ends
+    // on the last candidate, applied with no dwell limit.
+    for why in ["detected", "dwell-expired", "accepted", "last-candidate"] {
         assert!(whys.contains(&why), "no `{why}` switch in 3 s: {whys:?}");
     }
 }

@@ -75,13 +75,13 @@ pub struct SupervisorConfig {
     pub keep_current: bool,
     /// beta of Theorem 1 for this run; `None`: the bank's.
     pub beta: Option<f64>,
-    /// Quiet time [s]: an episode closes after its held candidate passed its acceptance test
+    /// Quiet time (s): an episode closes after its held candidate passed its acceptance test
     /// and then this long without an alarm of (6).
     pub quiet_s: f64,
 }
 
 impl SupervisorConfig {
-    /// The default quiet time [s].
+    /// The default quiet time (s).
     pub const DEFAULT_QUIET_S: f64 = 2.0;
 }
 

@@ -50,9 +50,9 @@ pub struct GlobalCertificate {
 /// covers the motion between two samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Premise {
-    /// [rad]
+    /// In rad.
     pub theta_l_max: f64,
-    /// [rad]
+    /// In rad.
     pub guard: f64,
 }
 

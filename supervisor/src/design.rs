@@ -59,11 +59,11 @@ pub struct DesignSettings {
     /// beta of Theorem 1.
     pub beta: f64,
     /// `"lqr-gevp"`: the region of the regional certificates, `|theta_l| <= region_theta_l_max`
-    /// [rad], in (0, pi). Absent: global certificates only.
+    /// (rad), in (0, pi). Absent: global certificates only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub region_theta_l_max: Option<f64>,
     /// The supervisor leaves the regional certificates once `|theta_l| > region_theta_l_max -
-    /// premise_guard` on a sample (the guard covers the motion between two samples) [rad].
+    /// premise_guard` on a sample (the guard covers the motion between two samples), in rad.
     #[serde(default)]
     pub premise_guard: f64,
     /// `"lqr-gevp"`: the global decay each `H_i` must keep, as a fraction in (0, 1) of the best
