@@ -469,7 +469,7 @@ fn bad_input_refused_before_start() {
         "bad-rate",
         hil_bin(),
         &[PAPER, "--rate", "100"],
-        &["--rate 100", "shortest dwell", "at least 110 Hz"],
+        &["--rate 100", "shortest dwell", "at least 543 Hz"],
     );
     refused(
         "bad-mode",

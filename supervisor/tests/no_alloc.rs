@@ -130,7 +130,10 @@ fn the_counter_sees_allocations() {
 /// * u1 is applied (Detected) and its V stays 1, above its bound (4) at the end of the dwell:
 ///   Rejected;
 /// * V_2 jumps to 10 right after u1's activation, faster than its xi rate: u2 is Pruned (16);
-/// * u3 is applied (DwellExpired); V_3 drops to 0.5 after its activation: Accepted.
+/// * u3 is applied (DwellExpired); V_3 drops to 0.5 after its activation: Accepted;
+/// * V_3 then stays at 0.5, so (6) fires again inside the fault episode: the search continues
+///   with u4, the last candidate (no dwell limit); its constant V fires (6) once more and the
+///   episode is Exhausted: u4, the cheapest candidate other than sigma(t_f) = u5, is held.
 #[test]
 fn step_values_allocates_nothing_through_detection_switching_pruning_and_acceptance() {
     let bank = bank();
@@ -200,7 +203,7 @@ fn step_values_allocates_nothing_through_detection_switching_pruning_and_accepta
         log.has(|e| matches!(e, Event::Accepted { controller: 2, .. })),
         "{seen:?}"
     );
-    // The order of the story, and nothing after the acceptance.
+    // The order of the story, and nothing after the exhaustion (its alarms are not re-reported).
     let kinds: Vec<&str> = seen
         .iter()
         .map(|(_, e)| match e {
@@ -215,10 +218,21 @@ fn step_values_allocates_nothing_through_detection_switching_pruning_and_accepta
         .collect();
     assert_eq!(
         kinds,
-        ["detected", "switched", "rejected", "pruned", "switched", "accepted"],
+        [
+            "detected",
+            "switched",
+            "rejected",
+            "pruned",
+            "switched",
+            "accepted",
+            "detected",
+            "switched",
+            "detected",
+            "exhausted"
+        ],
         "{seen:?}"
     );
-    assert_eq!(sup.active(), 2);
+    assert_eq!(sup.active(), 3);
     assert_eq!(
         allocations, 0,
         "Supervisor::step_values allocated {allocations} times over 3000 ticks"
