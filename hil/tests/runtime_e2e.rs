@@ -318,7 +318,10 @@ fn lockstep_demo_switching_equals_sim() {
         .iter()
         .filter_map(|w| w["why"].as_str())
         .collect();
-    for why in ["detected", "dwell-expired", "pruned", "accepted"] {
+    // Issue 12: with the regional bank and the fault-episode rule the demo prunes nothing
+    // (Algorithm 2 equals Algorithm 1 on it; pruning is tested in supervisor/tests); it ends
+    // on the last candidate, applied with no dwell limit.
+    for why in ["detected", "dwell-expired", "accepted", "last-candidate"] {
         assert!(whys.contains(&why), "no `{why}` switch in 3 s: {whys:?}");
     }
 }
@@ -524,7 +527,7 @@ fn bad_input_refused_before_start() {
         "bad-rate",
         hil_bin(),
         &[PAPER, "--rate", "100"],
-        &["--rate 100", "shortest dwell", "at least 110 Hz"],
+        &["--rate 100", "shortest dwell", "at least 543 Hz"],
     );
     refused(
         "bad-mode",
