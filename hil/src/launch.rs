@@ -196,6 +196,7 @@ pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
 /// Runs the three processes to completion.
 pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
     let (sc, bin_dir) = prepare(req)?;
+    runtime::lifeline::sweep_dead_runs();
     let run_id = match &req.run_id {
         Some(id) => id.parse::<RunId>().map_err(|e| format!("--run-id: {e}"))?,
         None => RunId::generate(),
@@ -213,7 +214,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
             run_id.as_str()
         ))
     });
+    crate::drivelink::preflight(&sc)?;
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    crate::drivelink::make_run_key(&sc, &dir)?;
     let scenario_path = std::fs::canonicalize(&req.scenario).map_err(|e| e.to_string())?;
     runtime::signals::install();
 

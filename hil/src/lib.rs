@@ -6,6 +6,7 @@
 //! [`sim::run`], [`summary::Summary`].
 
 pub mod campaign;
+pub mod drivelink;
 pub mod launch;
 pub mod process;
 pub mod runconfig;

@@ -61,9 +61,19 @@ pub(crate) struct RawDrive {
     pub address: Option<String>,
     /// udp: this side's address (default `0.0.0.0:0`).
     pub local: Option<String>,
-    /// The drive removes torque after this many periods without a setpoint.
-    #[serde(default = "d_watchdog")]
-    pub watchdog_periods: u32,
+    /// The drive removes torque after this many periods without a setpoint (overrides
+    /// `watchdog_ms`; a tick count a loaded machine's stall can reach at high rates).
+    pub watchdog_periods: Option<u32>,
+    /// The drive removes torque after this long without a setpoint [ms] (default 50).
+    pub watchdog_ms: Option<f64>,
+    /// udp: the link's key file (64 hex digits, user-only), relative to the scenario file.
+    pub key_file: Option<String>,
+    /// udp: lab only, no MAC (both sides must opt in).
+    #[serde(default)]
+    pub plaintext: bool,
+    /// udp: frames whose tick is further than this from the receiver's are dropped (default:
+    /// one second of ticks).
+    pub max_tick_jump: Option<u64>,
     /// The actuator's torque limit [N·m] (saturated beyond, counted).
     pub torque_limit: Option<f64>,
     /// udp: `hil run` starts the drive emulator (listening on `address`) and waits for it.
@@ -82,7 +92,11 @@ impl Default for RawDrive {
             backend: d_backend(),
             address: None,
             local: None,
-            watchdog_periods: d_watchdog(),
+            watchdog_periods: None,
+            watchdog_ms: None,
+            key_file: None,
+            plaintext: false,
+            max_tick_jump: None,
             torque_limit: None,
             spawn_emulator: false,
             emulator_netns: None,
@@ -121,9 +135,9 @@ pub(crate) struct RawLinkFaults {
 fn d_backend() -> String {
     "emulator".into()
 }
-fn d_watchdog() -> u32 {
-    5
-}
+/// The drive watchdog's default [ms]: far above this host's stalls under load (~8 ms), in the
+/// range of a real drive's (tens of ms). docs/drive.md.
+pub const DEFAULT_WATCHDOG_MS: f64 = 50.0;
 
 impl Default for RawRuntime {
     fn default() -> Self {
@@ -245,7 +259,14 @@ pub struct DriveSettings {
     pub address: Option<SocketAddr>,
     /// udp: this side.
     pub local: SocketAddr,
-    pub watchdog_periods: u32,
+    /// `watchdog_periods` if given (else `watchdog_ms` decides).
+    pub watchdog_periods: Option<u32>,
+    pub watchdog_ms: f64,
+    /// udp: the key file (resolved against the scenario's directory by the scenario loader;
+    /// `None` with `spawn_emulator`: the launcher makes one in the run directory).
+    pub key_file: Option<std::path::PathBuf>,
+    pub plaintext: bool,
+    pub max_tick_jump: Option<u64>,
     pub torque_limit: Option<f64>,
     pub spawn_emulator: bool,
     pub emulator_netns: Option<String>,
@@ -258,7 +279,11 @@ impl Default for DriveSettings {
             backend: Backend::Emulator,
             address: None,
             local: SocketAddr::from(([0, 0, 0, 0], 0)),
-            watchdog_periods: d_watchdog(),
+            watchdog_periods: None,
+            watchdog_ms: DEFAULT_WATCHDOG_MS,
+            key_file: None,
+            plaintext: false,
+            max_tick_jump: None,
             torque_limit: None,
             spawn_emulator: false,
             emulator_netns: None,
@@ -268,15 +293,23 @@ impl Default for DriveSettings {
 }
 
 impl DriveSettings {
-    /// The drive's watchdog period [ns]: the control period in realtime; in lockstep (no
-    /// clock) the peer timeout spread over the watchdog's periods, so the lockstep watchdog is
-    /// the contract's peer timeout.
-    pub fn watchdog_period_ns(&self, timing: &Timing) -> u64 {
+    /// The drive's watchdog time [ns]: `watchdog_ms` (or `watchdog_periods` control periods);
+    /// in lockstep (no clock) at least the contract's peer timeout.
+    pub fn watchdog_ns(&self, timing: &Timing) -> u64 {
+        let t = match self.watchdog_periods {
+            Some(n) => u64::from(n) * timing.period_ns(),
+            None => (self.watchdog_ms * 1e6) as u64,
+        };
         match timing.mode {
-            Mode::Realtime => timing.period_ns(),
-            Mode::Lockstep => (timing.peer_timeout_ns / u64::from(self.watchdog_periods.max(1)))
-                .max(timing.period_ns()),
+            Mode::Realtime => t,
+            Mode::Lockstep => t.max(timing.peer_timeout_ns),
         }
+    }
+
+    /// The tick-jump bound: `max_tick_jump`, else one second of ticks.
+    pub fn max_tick_jump(&self, timing: &Timing) -> u64 {
+        self.max_tick_jump
+            .unwrap_or_else(|| (timing.rate_hz.round() as u64).max(1))
     }
 }
 
@@ -452,12 +485,13 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
         Some(a) => addr("runtime.drive.local", a)?,
         None => SocketAddr::from(([0, 0, 0, 0], 0)),
     };
-    if raw.watchdog_periods == 0 {
+    if raw.watchdog_periods == Some(0) {
         return Err((
             "runtime.drive.watchdog_periods",
             "must be at least 1 period".into(),
         ));
     }
+    crate::drivelink::check_drive_keys(raw)?;
     if let Some(l) = raw.torque_limit {
         if !(l.is_finite() && l > 0.0) {
             return Err((
@@ -511,6 +545,10 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
         address,
         local,
         watchdog_periods: raw.watchdog_periods,
+        watchdog_ms: raw.watchdog_ms.unwrap_or(DEFAULT_WATCHDOG_MS),
+        key_file: raw.key_file.as_ref().map(std::path::PathBuf::from),
+        plaintext: raw.plaintext,
+        max_tick_jump: raw.max_tick_jump,
         torque_limit: raw.torque_limit,
         spawn_emulator: raw.spawn_emulator,
         emulator_netns: raw.emulator_netns.clone(),

@@ -181,6 +181,7 @@ impl Scenario {
     }
 
     fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario, ConfigError> {
+        check_name(&raw.name).map_err(|m| src.error("name", m))?;
         let plant_path = src.resolve(&raw.plant);
         let bank_path = src.resolve(&raw.bank);
         let plant = PlantConfig::load(&plant_path)?;
@@ -208,8 +209,30 @@ impl Scenario {
                 format!("must be a positive time, got {}", raw.duration_s),
             ));
         }
+        let ticks = (raw.duration_s * raw.rate_hz).round();
+        if ticks > MAX_TICKS as f64 {
+            return Err(src.error(
+                "duration_s",
+                format!(
+                    "{} s at {} Hz is {ticks} ticks; at most {MAX_TICKS} ticks per run",
+                    raw.duration_s, raw.rate_hz
+                ),
+            ));
+        }
         if raw.x0.iter().any(|v| !v.is_finite()) {
             return Err(src.error("x0", "every component must be finite"));
+        }
+        let bounds = plant.limits.state;
+        if let Some(i) = (0..4).find(|&i| raw.x0[i].abs() > bounds[i]) {
+            return Err(src.error(
+                "x0",
+                format!(
+                    "x0[{i}] = {} is beyond the plant's state bound {} (`[limits] state` in {})",
+                    raw.x0[i],
+                    bounds[i],
+                    plant_path.display()
+                ),
+            ));
         }
         if !(raw.settle_band.is_finite() && raw.settle_band > 0.0) {
             return Err(src.error(
@@ -224,6 +247,17 @@ impl Scenario {
             ),
             None => None,
         };
+        if let Some(f) = &fault {
+            if f.onset_s >= raw.duration_s {
+                return Err(src.error(
+                    "fault.onset_s",
+                    format!(
+                        "the fault's onset {} s is not before the end of the run ({} s): it would never act",
+                        f.onset_s, raw.duration_s
+                    ),
+                ));
+            }
+        }
         let disturbance = raw.disturbance.unwrap_or(plant.disturbance);
         if let Err((key, msg)) = disturbance.validate() {
             return Err(src.error(&format!("disturbance.{key}"), msg));
@@ -315,8 +349,26 @@ impl Scenario {
         // The dwell check (a dwell shorter than one tick) runs here, before anything starts.
         supervisor::Supervisor::new(&bank, supervisor)
             .map_err(|e| src.error("rate_hz", e.to_string()))?;
-        let runtime = crate::runconfig::resolve_runtime(&raw.runtime)
+        let mut runtime = crate::runconfig::resolve_runtime(&raw.runtime)
             .map_err(|(key, msg)| src.error(key, msg))?;
+        // Limits by default: the plant's actuator limit unless the scenario sets a lower one.
+        let limit = plant.limits.torque;
+        match runtime.drive.torque_limit {
+            Some(l) if l > limit => {
+                return Err(src.error(
+                    "runtime.drive.torque_limit",
+                    format!(
+                        "{l} is above the actuator's limit {limit} (`[limits] torque` in {})",
+                        plant_path.display()
+                    ),
+                ))
+            }
+            Some(_) => {}
+            None => runtime.drive.torque_limit = Some(limit),
+        }
+        if let Some(k) = &runtime.drive.key_file {
+            runtime.drive.key_file = Some(src.resolve(&k.to_string_lossy()));
+        }
         let budget = crate::runconfig::resolve_budget(&raw.budget)
             .map_err(|(key, msg)| src.error(key, msg))?;
         let mut supervisor = supervisor;
@@ -440,10 +492,41 @@ impl Scenario {
         )
     }
 
+    /// The state guards of the bank and the supervisor: the plant's largest physical state
+    /// bound (`[limits] state`), gaps up to the peer timeout.
+    pub fn guards(&self, timing: &runtime::timing::Timing) -> supervisor::process::guard::Guards {
+        let mut g = supervisor::process::guard::Guards::for_timing(timing);
+        g.state_bound = self.plant.limits.state.iter().copied().fold(0.0, f64::max);
+        g
+    }
+
     /// Number of ticks the scenario runs.
     pub fn ticks(&self) -> u64 {
         (self.duration_s * self.rate_hz).round() as u64
     }
+}
+
+/// The most ticks a run may have (about 17 minutes at 10 kHz): every tick is a row of the
+/// trajectory, and `hil sim` keeps them in memory.
+pub const MAX_TICKS: u64 = 10_000_000;
+
+/// Scenario names become directory names (`runs/<name>-...`): letters, digits, `-`, `_` and
+/// `.` only, 1 to 64 of them, not starting with `.` or `-`.
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok_char = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.len() > 64 {
+        return Err(format!("must be 1 to 64 characters, got {}", name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| !ok_char(*c)) {
+        return Err(format!(
+            "`{}` contains {c:?}; a name may use only letters, digits, `-`, `_` and `.` (it names the run directory)",
+            name.escape_default()
+        ));
+    }
+    if name.starts_with(['.', '-']) {
+        return Err(format!("`{name}` must not start with `.` or `-`"));
+    }
+    Ok(())
 }
 
 /// The key a fault resolution message is about (its first word, e.g. `b = 9: ...`).

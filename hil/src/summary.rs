@@ -76,33 +76,144 @@ pub fn csv_header(m: usize) -> String {
     s
 }
 
-/// One CSV line (floats in shortest round-trip form; the active controller 1-based).
+/// The longest a CSV field can be: a time (at most 9 decimals) or a float in shortest
+/// round-trip form (`-2.2250738585072014e-308` is 24 characters).
+pub const MAX_FIELD: usize = 24;
+
+/// The longest a CSV line can be for `m` controllers (without the newline).
+pub fn max_line_len(m: usize) -> usize {
+    // time, 4 states, active (<= 3 digits), m values, threshold, torque, and the commas.
+    (7 + m) * MAX_FIELD + 3 + (7 + m)
+}
+
+/// A float in Rust's shortest round-trip form, which switches to an exponent for very small
+/// and very large magnitudes (`4e-103`, `1e20`, `0.5`, `-3.0`); never more than
+/// [`MAX_FIELD`] characters. `{}` would print `4e-103` with 103 digits.
+fn float(out: &mut String, v: f64) {
+    let _ = write!(out, "{v:?}");
+}
+
+/// A time in seconds at nanosecond resolution, trailing zeros dropped: the tick's time
+/// `k / rate` as a user reads it (`0.059`, not `0.059000000000000004` from `k * dt`).
+fn time(out: &mut String, t: f64) {
+    if !(t.is_finite() && t.abs() < 1e9) {
+        return float(out, t);
+    }
+    let start = out.len();
+    let _ = write!(out, "{t:.9}");
+    let trimmed = out[start..]
+        .trim_end_matches('0')
+        .trim_end_matches('.')
+        .len();
+    out.truncate(start + trimmed.max(1));
+    if &out[start..] == "-0" {
+        out.truncate(start);
+        out.push('0');
+    }
+}
+
+/// One CSV line (times at ns resolution, other floats in shortest round-trip form with
+/// exponents; the active controller 1-based). At most [`max_line_len`] bytes.
 pub fn csv_line(row: &Row, m: usize, out: &mut String) {
     out.clear();
-    let _ = write!(
-        out,
-        "{},{},{},{},{},{}",
-        row.time_s,
-        row.x[0],
-        row.x[1],
-        row.x[2],
-        row.x[3],
-        row.active + 1
-    );
-    for v in &row.v[..m] {
-        let _ = write!(out, ",{v}");
+    time(out, row.time_s);
+    for v in row.x {
+        out.push(',');
+        float(out, v);
     }
-    let _ = write!(out, ",{},{}", row.threshold, row.torque);
+    let _ = write!(out, ",{}", row.active + 1);
+    for v in &row.v[..m] {
+        out.push(',');
+        float(out, *v);
+    }
+    out.push(',');
+    float(out, row.threshold);
+    out.push(',');
+    float(out, row.torque);
 }
 
 /// Writes a whole trajectory.
 pub fn write_csv(path: &Path, rows: &[Row], m: usize) -> io::Result<()> {
     let mut w = io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(w, "{}", csv_header(m))?;
-    let mut line = String::new();
+    let mut line = String::with_capacity(max_line_len(m));
     for r in rows {
         csv_line(r, m, &mut line);
         writeln!(w, "{line}")?;
     }
     w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(f: impl Fn(&mut String)) -> String {
+        let mut o = String::new();
+        f(&mut o);
+        o
+    }
+
+    #[test]
+    fn floats_use_exponents_and_round_trip() {
+        for (v, want) in [
+            (4e-103, "4e-103"),
+            (0.5, "0.5"),
+            (-3.0, "-3.0"),
+            (1e20, "1e20"),
+            (0.1 + 0.2, "0.30000000000000004"),
+        ] {
+            let got = s(|o| float(o, v));
+            assert_eq!(got, want);
+            assert_eq!(got.parse::<f64>().unwrap().to_bits(), v.to_bits());
+        }
+        for v in [
+            f64::MIN_POSITIVE,
+            -f64::MAX,
+            -2.2250738585072014e-308,
+            1.0 / 3.0,
+        ] {
+            assert!(s(|o| float(o, v)).len() <= MAX_FIELD, "{v:?}");
+        }
+    }
+
+    #[test]
+    fn times_read_as_the_tick_index() {
+        let dt = 1.0 / 1000.0;
+        assert_eq!(s(|o| time(o, 59.0 * dt)), "0.059");
+        assert_eq!(s(|o| time(o, 0.0)), "0");
+        assert_eq!(s(|o| time(o, 3.0)), "3");
+        assert_eq!(s(|o| time(o, 1_799_999.0 / 10_000.0)), "179.9999");
+        assert_eq!(s(|o| time(o, 7.0 / 20_000.0)), "0.00035");
+    }
+
+    #[test]
+    fn a_row_is_bounded_whatever_its_values() {
+        let m = 5;
+        let mut row = Row {
+            time_s: 179.9999,
+            x: [
+                4e-103,
+                -f64::MAX,
+                f64::MIN_POSITIVE,
+                -1.2345678901234567e-300,
+            ],
+            active: 4,
+            v: [-2.2250738585072014e-308; supervisor::MAX_CONTROLLERS],
+            threshold: 1.0 / 3.0,
+            torque: -1e308,
+            tick: 1_799_999,
+        };
+        let mut line = String::new();
+        csv_line(&row, m, &mut line);
+        assert!(
+            line.len() <= max_line_len(m),
+            "{} > {}",
+            line.len(),
+            max_line_len(m)
+        );
+        row.x = [f64::NAN; 4];
+        csv_line(&row, m, &mut line);
+        assert!(line.len() <= max_line_len(m));
+    }
 }

@@ -76,7 +76,10 @@ fn twenty_crash_cycles_leave_no_shared_memory_behind() {
     eprintln!("{CYCLES} crash cycles: run files left per kill {leftovers:?}; /dev/shm + iceoryx2 root entries {before} before, {after} after");
     // Other tests run in parallel and create (and remove) their own runs' files, so the global
     // count is informative only; what this test owns must be gone.
-    assert!(Ports::run_files(&id).is_empty(), "files of {id} left behind");
+    assert!(
+        Ports::run_files(&id).is_empty(),
+        "files of {id} left behind"
+    );
     let own: Vec<_> = ["/dev/shm", "/tmp/iceoryx2"]
         .iter()
         .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())

@@ -11,6 +11,7 @@
 //! [uncertainty]              # dbar (required), sector_min (default SIN_SECTOR_MIN)
 //! [disturbance]              # kind = "none" | "link-mass-error" | "constant" | "random"
 //! [[modes]]                  # name, description, healthy; b/k/c = [lo, hi] or b_scale/... = [lo, hi]
+//! [limits]                   # torque (actuator limit), state = [|theta_m|, |omega_m|, |theta_l|, |omega_l|]
 //! ```
 
 use std::path::Path;
@@ -43,7 +44,32 @@ pub struct PlantConfig {
     pub substeps: u32,
     /// Modes in paper order: fault cases 1..M-1, then the fault-free mode M last.
     pub modes: Vec<ModeSpec>,
+    /// The actuator's torque limit and the physical state bounds (`[limits]`).
+    pub limits: Limits,
 }
+
+/// The physical limits of the plant: every run saturates torques beyond `torque` (counted)
+/// and rejects states beyond `state` (per component, absolute values).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Actuator torque command limit (same unit as the input u).
+    pub torque: f64,
+    /// Bounds of |theta_m| [rad], |omega_m| [rad/s], |theta_l| [rad], |omega_l| [rad/s].
+    pub state: [f64; 4],
+}
+
+impl Limits {
+    /// The limits of the shipped plant (`config/plant.toml`), used when a plant file has no
+    /// `[limits]`.
+    pub const DEFAULT: Limits = Limits {
+        torque: 20.0,
+        state: [10.0, 100.0, 10.0, 50.0],
+    };
+}
+
+/// The most RK4 substeps per tick a plant file may ask for (each tick costs that many steps).
+pub const MAX_SUBSTEPS: u32 = 1000;
 
 /// One mode: a box of (b, k, c) values; the other parameters are nominal.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,6 +176,7 @@ struct RawPlant {
     uncertainty: RawUncertainty,
     disturbance: DisturbanceSpec,
     modes: Vec<RawMode>,
+    limits: Option<Limits>,
 }
 
 fn one() -> u32 {
@@ -214,6 +241,35 @@ impl RawPlant {
         if self.substeps < 1 {
             return Err(src.error("substeps", "is 0; expected at least 1 RK4 substep per tick"));
         }
+        if self.substeps > MAX_SUBSTEPS {
+            return Err(src.error(
+                "substeps",
+                format!(
+                    "is {}; at most {MAX_SUBSTEPS} RK4 substeps per tick",
+                    self.substeps
+                ),
+            ));
+        }
+        let limits = self.limits.unwrap_or(Limits::DEFAULT);
+        if !(limits.torque.is_finite() && limits.torque > 0.0) {
+            return Err(src.error(
+                "limits.torque",
+                format!("is {}; expected a finite torque limit > 0", limits.torque),
+            ));
+        }
+        if let Some(i) = limits
+            .state
+            .iter()
+            .position(|b| !(b.is_finite() && *b > 0.0))
+        {
+            return Err(src.error(
+                "limits.state",
+                format!(
+                    "state[{i}] is {}; expected finite bounds > 0",
+                    limits.state[i]
+                ),
+            ));
+        }
         let dbar = self.uncertainty.dbar;
         check_param(src, "uncertainty.dbar", dbar, Sign::NonNegative)?;
         let sector_min = self.uncertainty.sector_min.unwrap_or(SIN_SECTOR_MIN);
@@ -246,6 +302,7 @@ impl RawPlant {
             sector_min,
             substeps: self.substeps,
             modes,
+            limits,
         })
     }
 }

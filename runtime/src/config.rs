@@ -5,6 +5,9 @@
 //! [`Source::error`]. Line numbers come from a small structural scanner of the TOML text
 //! (table headers, arrays of tables, `key = value` lines, dotted and inline keys); it is best
 //! effort and never fails, it only returns `None` for keys it cannot find.
+//!
+//! Before any parsing, the nesting of arrays and inline tables is checked against
+//! [`MAX_NESTING`] (a recursive parser would overflow the stack on a file nested 20 000 deep).
 
 use std::collections::HashMap;
 use std::fmt;
@@ -69,6 +72,16 @@ pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, Source), ConfigError
 
 /// Deserializes `text` as if read from `path` (for tests and embedded defaults).
 pub fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<(T, Source), ConfigError> {
+    if let Err((line, key, depth)) = check_nesting(text) {
+        return Err(ConfigError {
+            file: path.to_path_buf(),
+            line: Some(line),
+            key,
+            message: format!(
+                "arrays and inline tables nested {depth} deep; at most {MAX_NESTING} levels are accepted"
+            ),
+        });
+    }
     let source = Source {
         path: path.to_path_buf(),
         text: text.to_owned(),
@@ -138,6 +151,88 @@ impl Source {
             message,
         }
     }
+}
+
+/// The deepest nesting of arrays and inline tables a configuration file may have.
+pub const MAX_NESTING: usize = 32;
+
+/// Checks the nesting depth of `[`/`{` in values without recursion (strings and comments
+/// skipped; a `[table]` header line counts as nothing). On excess: the line, the key of the
+/// line's `key = ...` if any, and the depth reached.
+fn check_nesting(text: &str) -> Result<(), (usize, Option<String>, usize)> {
+    let b = text.as_bytes();
+    let (mut i, mut line, mut depth) = (0usize, 1usize, 0usize);
+    let mut line_start = 0usize;
+    let mut key_line = (1usize, 0usize);
+    while i < b.len() {
+        let c = b[i];
+        match c {
+            b'\n' => {
+                line += 1;
+                line_start = i + 1;
+                if depth == 0 {
+                    key_line = (line, line_start);
+                }
+            }
+            b'#' => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+                continue;
+            }
+            b'"' | b'\'' => {
+                let triple = b[i..].starts_with(&[c, c, c]);
+                i += if triple { 3 } else { 1 };
+                while i < b.len() {
+                    if b[i] == b'\\' && c == b'"' {
+                        i += 2;
+                        continue;
+                    }
+                    if b[i] == b'\n' {
+                        line += 1;
+                        if !triple {
+                            break;
+                        }
+                    }
+                    if triple && b[i..].starts_with(&[c, c, c]) {
+                        i += 3;
+                        break;
+                    }
+                    if !triple && b[i] == c {
+                        i += 1;
+                        break;
+                    }
+                    i += 1;
+                }
+                continue;
+            }
+            b'[' | b'{' => {
+                let header = depth == 0
+                    && c == b'['
+                    && b[line_start..i].iter().all(|x| x.is_ascii_whitespace());
+                if header {
+                    // `[table]` / `[[array]]`: skip to the end of the line.
+                    while i < b.len() && b[i] != b'\n' {
+                        i += 1;
+                    }
+                    continue;
+                }
+                depth += 1;
+                if depth > MAX_NESTING {
+                    let (kl, ks) = key_line;
+                    let head = &text[ks..text[ks..].find('=').map_or(ks, |e| ks + e)];
+                    let key = head.trim();
+                    let key = (!key.is_empty() && !key.contains(['[', '{', '\n']))
+                        .then(|| key.trim_matches('"').to_owned());
+                    return Err((kl, key, depth));
+                }
+            }
+            b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        i += 1;
+    }
+    Ok(())
 }
 
 /// 1-based line of byte `offset`.
@@ -703,6 +798,38 @@ bb = 3.0
         let text = GOOD.replace("bb = 3.0", "bb = = 3.0");
         let err = parse::<Doc>(p(), &text).unwrap_err();
         assert_eq!(err.line, Some(13), "{err}");
+    }
+
+    #[test]
+    fn deep_nesting_is_refused_before_parsing() {
+        for open in ["[", "{ a = "] {
+            let text = format!("name = \"x\"\ndeep = {}1\n", open.repeat(100_000));
+            let err = parse::<Doc>(p(), &text).unwrap_err();
+            assert_eq!(err.line, Some(2), "{err}");
+            assert_eq!(err.key.as_deref(), Some("deep"), "{err}");
+            assert!(err.message.contains("nested"), "{err}");
+        }
+        // Within the limit, and brackets in strings and comments, are not nesting.
+        let text = format!(
+            "name = \"{}\"\n# {}\n[inner]\na = 1.0\nbb = {}2.0{}\n",
+            "[".repeat(100),
+            "{".repeat(100),
+            "[".repeat(0),
+            ""
+        );
+        parse::<Doc>(p(), &text).unwrap();
+        let ok = format!(
+            "x = {}1{}\n",
+            "[".repeat(MAX_NESTING),
+            "]".repeat(MAX_NESTING)
+        );
+        assert!(check_nesting(&ok).is_ok());
+        let bad = format!(
+            "x = {}1{}\n",
+            "[".repeat(MAX_NESTING + 1),
+            "]".repeat(MAX_NESTING + 1)
+        );
+        assert!(check_nesting(&bad).is_err());
     }
 
     #[test]

@@ -23,6 +23,7 @@
 pub mod clock;
 pub mod config;
 pub mod drive;
+pub mod lifeline;
 pub mod ports;
 pub mod rt;
 pub mod samples;

@@ -135,8 +135,14 @@ impl Bank {
         for (i, c) in file.controller.into_iter().enumerate() {
             let key = |k: &str| format!("controller[{i}].{k}");
             let h = Matrix4::from_fn(|r, col| c.h[r][col]);
-            if h.iter().any(|v| !v.is_finite()) || c.k.iter().any(|v| !v.is_finite()) {
-                return Err(src.error(&key("h"), "K and H must be finite"));
+            if let Some(j) = c.k.iter().position(|v| !v.is_finite()) {
+                return Err(src.error(
+                    &key("k"),
+                    format!("every gain must be finite, k[{j}] is {}", c.k[j]),
+                ));
+            }
+            if h.iter().any(|v| !v.is_finite()) {
+                return Err(src.error(&key("h"), "every entry of H must be finite"));
             }
             let asym = (h - h.transpose()).abs().max();
             if asym > 1e-9 * h.abs().max() {

@@ -8,6 +8,7 @@ use hil::process::{self, ProcessArgs};
 use hil::runconfig::Role;
 
 fn main() -> ExitCode {
+    runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
     let setup = match process::setup(Role::Bank, &args) {
         Ok(s) => s,
@@ -24,7 +25,7 @@ fn main() -> ExitCode {
             &setup.timing,
             &sc.bank,
             sc.supervisor.initial,
-            supervisor::process::guard::Guards::for_timing(&setup.timing),
+            sc.guards(&setup.timing),
             &ports,
             &mut recorders,
         );

@@ -1,8 +1,10 @@
 //! The drive emulator: the scenario's flexible-joint model behind the UDP cyclic drive
 //! protocol (CiA 402 power states, setpoint watchdog), a stand-in for a real drive on the wire,
 //! with the link faults of `[runtime.drive.faults]` injected (seeded) and counted. It serves
-//! one run: it exits on the runtime's end frame, on SIGINT/SIGTERM, or when no datagram came
-//! for 30 s, and writes `drive-emulator.json` (what it applied, rejected and injected).
+//! one run: it exits on the runtime's end frame, on SIGINT/SIGTERM (also when its launcher
+//! dies), or when its master was silent for 30 s, and writes `drive-emulator.json` (what it
+//! applied, rejected, dropped and injected). The key file is `[runtime.drive] key_file`, or
+//! `<out>/drive.key` (what `hil run` creates for the drive emulator it spawns).
 //!
 //! `hil run` starts it when `[runtime.drive] spawn_emulator = true`; by hand:
 //! `drive-emulator --scenario S --out DIR [--listen ip:port] [--mode lockstep]`.
@@ -15,7 +17,7 @@ use clap::Parser;
 use hil::scenario::Scenario;
 use plant_emulator::drive::PlantAxis;
 use plant_emulator::{Disturbance, Plant};
-use runtime::drive::server::{DriveServer, ServerReport, ServerSettings};
+use runtime::drive::server::{DriveServer, ServerReport};
 use runtime::timing::Mode;
 use serde::Serialize;
 
@@ -51,6 +53,7 @@ struct Report<'a> {
 }
 
 fn main() -> ExitCode {
+    runtime::lifeline::die_with_parent();
     let args = Args::parse();
     let run = || -> Result<(), String> {
         let mut sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
@@ -77,25 +80,23 @@ fn main() -> ExitCode {
             plant,
             dt: timing.dt(),
         };
-        let settings = ServerSettings {
-            watchdog_period_ns: ds.watchdog_period_ns(&timing),
-            watchdog_periods: ds.watchdog_periods,
-            torque_limit: ds.torque_limit.unwrap_or(f64::INFINITY),
-            faults: ds.faults,
-            idle_exit_ns: 30_000_000_000,
-        };
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
+        let settings = hil::drivelink::server_settings(&sc, &timing, &out)?;
         eprintln!(
-            "drive-emulator: listening on {listen} ({}, watchdog {} x {} us)",
+            "drive-emulator: listening on {listen} ({}, watchdog {} ms, {})",
             timing.mode.as_str(),
-            settings.watchdog_periods,
-            settings.watchdog_period_ns / 1000
+            settings.watchdog_ns as f64 / 1e6,
+            if settings.auth.is_plaintext() {
+                "PLAINTEXT"
+            } else {
+                "HMAC-SHA256"
+            }
         );
         let mut server = DriveServer::new(sock, axis, settings);
         let result = server
             .run(&runtime::signals::stop_requested)
             .map(|_| ())
             .map_err(|e| format!("drive-emulator: {e}"));
-        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
         std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
         let report = Report {
             process: "drive-emulator",

@@ -10,12 +10,13 @@ use hil::process::{self, ProcessArgs};
 use hil::runconfig::{Backend, Role};
 use plant_emulator::drive::EmulatorDrive;
 use plant_emulator::{Disturbance, Plant};
-use runtime::drive::udp::{UdpDrive, UdpSettings};
+use runtime::drive::udp::UdpDrive;
 use runtime::drive::Drive;
 
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
 
 fn main() -> ExitCode {
+    runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
     let setup = match process::setup(Role::Plant, &args) {
         Ok(s) => s,
@@ -34,14 +35,11 @@ fn main() -> ExitCode {
         let mut drive: Box<dyn Drive> = match ds.backend {
             Backend::Emulator => Box::new(EmulatorDrive::new(plant, setup.timing.dt())),
             Backend::Udp => {
-                let address = ds.address.ok_or("[runtime.drive] udp needs an address")?;
+                let settings = hil::drivelink::udp_settings(sc, &setup.timing, &setup.out)?;
+                let address = settings.address;
                 Box::new(
-                    UdpDrive::open(UdpSettings {
-                        address,
-                        local: ds.local,
-                        handshake_timeout_ns: setup.timing.connect_timeout_ns,
-                    })
-                    .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
+                    UdpDrive::open(settings)
+                        .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
                 )
             }
         };

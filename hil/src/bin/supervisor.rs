@@ -14,6 +14,7 @@ use nalgebra::Vector4;
 use supervisor::process::supervise;
 
 fn main() -> ExitCode {
+    runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
     let setup = match process::setup(Role::Supervisor, &args) {
         Ok(s) => s,
@@ -96,7 +97,7 @@ fn main() -> ExitCode {
             &sc.bank,
             sc.supervisor.initial,
             |initial| sc.strategy(None, Some(initial)),
-            supervisor::process::guard::Guards::for_timing(&setup.timing),
+            sc.guards(&setup.timing),
             &ports,
             &mut recorders,
             &tx,

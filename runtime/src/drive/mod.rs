@@ -8,7 +8,8 @@
 //! get a `write_torque` with the held torque and no `read_state`. Implementations allocate
 //! nothing on these two calls.
 //!
-//! - [`frame`]: the protocol's frame (layout, CRC32).
+//! - [`frame`]: the protocol's frame (layout, MAC or lab-only CRC).
+//! - [`session`]: the key file, the handshake's nonces, the per-reason drop counters.
 //! - [`cia402`]: the drive-side power state machine and setpoint watchdog.
 //! - [`link`]: the receive-side accounting (lost, late, duplicated, reordered, corrupted).
 //! - [`udp`]: the runtime side of the protocol ([`udp::UdpDrive`]).
@@ -18,6 +19,7 @@ pub mod cia402;
 pub mod frame;
 pub mod link;
 pub mod server;
+pub mod session;
 pub mod udp;
 
 use serde::Serialize;
@@ -33,6 +35,15 @@ pub enum DriveError {
         tick: u64,
         waited_ms: u64,
     },
+    /// No state frame for a tick within the peer timeout: the link is lost. Names the drive,
+    /// its address and the last frame seen from it.
+    LinkLost {
+        address: std::net::SocketAddr,
+        tick: u64,
+        waited_ms: u64,
+        /// The last authentic frame received from the drive, described; `None` if none ever.
+        last: Option<String>,
+    },
 }
 
 impl std::fmt::Display for DriveError {
@@ -43,6 +54,17 @@ impl std::fmt::Display for DriveError {
             DriveError::Timeout { tick, waited_ms } => write!(
                 f,
                 "drive: no state frame for tick {tick} within {waited_ms} ms: the drive is gone"
+            ),
+            DriveError::LinkLost {
+                address,
+                tick,
+                waited_ms,
+                last,
+            } => write!(
+                f,
+                "drive link lost: the udp drive at {address} sent no state frame for tick {tick} \
+                 within {waited_ms} ms; last frame seen from it: {}",
+                last.as_deref().unwrap_or("none (it never answered)")
             ),
         }
     }
@@ -75,6 +97,12 @@ pub struct DriveHealth {
     pub frames_duplicated: u64,
     /// Datagrams that failed the length, magic, version or CRC checks: discarded.
     pub frames_corrupted: u64,
+    /// Datagrams dropped by the link checks, per reason (`frames_corrupted` =
+    /// `dropped.malformed + dropped.unauthenticated` from the drive's address).
+    pub dropped: session::Drops,
+    /// State frames of the awaited tick with a non-finite component or one beyond the plant's
+    /// physical state bounds: rejected, the tick counts as missed.
+    pub states_out_of_bounds: u64,
     /// Sequence numbers never received (gaps) beyond those a corrupted datagram explains.
     pub frames_lost: u64,
     /// Frames for ticks the plant's clock skipped (nobody waited for them): discarded.

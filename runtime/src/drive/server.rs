@@ -1,12 +1,25 @@
-//! The drive side of the UDP cyclic protocol over any [`Axis`]: the CiA 402 power state
-//! machine, the setpoint watchdog, torque limiting, and (for the drive emulator) injectable
-//! link faults, seeded and counted, since this machine has no netem.
+//! The drive side of the UDP cyclic protocol over any [`Axis`]: sessions, the CiA 402 power
+//! state machine, the setpoint watchdog, torque limiting, and (for the drive emulator)
+//! injectable link faults, seeded and counted, since this machine has no netem.
+//!
+//! **One master at a time.** An authentic hello opens a session when none is open (or the
+//! open one's master has been silent for `session_idle_ns`); from then on only frames from the
+//! master's address, authentic and of this session, with a new sequence number and a tick
+//! within `max_tick_jump` of the drive's, are used; everything else is counted in
+//! [`ServerReport::dropped`] by the first check it fails and never answered. Only the master
+//! can change the controlword.
+//!
+//! **The watchdog runs on the drive's own clock** (CLOCK_MONOTONIC, checked before every
+//! datagram and at least every millisecond): `watchdog_ns` without a valid cyclic setpoint
+//! while operation is enabled trips it. It never depends on how many periods a frame asks to
+//! integrate, and no frame can ask for more than `max_tick_jump` of them.
 //!
 //! The drive is synchronous to its master: a valid cyclic setpoint for tick k (with the drive
 //! at tick k) applies torque k for one period and answers with the state at tick k+1. Ticks
 //! whose setpoints were lost are integrated with the held torque when the next setpoint
-//! arrives; stale setpoints (an older tick) are never applied. When no valid setpoint arrives
-//! for `watchdog_periods` watchdog periods while operation is enabled, the watchdog trips: the
+//! arrives (at most `max_tick_jump` of them); stale setpoints (an older tick) are never applied.
+//! When no valid setpoint arrives for `watchdog_ns` while operation is enabled, the watchdog
+//! trips: the
 //! drive goes to fault (CiA 402 transitions 13, 14) and applies zero torque until a fault reset
 //! and a new enable. The periods of a cut are integrated (with zero torque once tripped) when
 //! setpoints come back, so the drive's time stays the master's tick time and the master keeps
@@ -18,9 +31,10 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use super::cia402::{self, PowerMachine, PowerState, Watchdog};
-use super::frame::{Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use super::cia402::{self, PowerMachine, PowerState};
+use super::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
 use super::link::{SeqClass, SeqWindow};
+use super::session::{self, Drops};
 use crate::clock::monotonic_ns;
 
 /// What the drive moves: one period of the physics under a held torque.
@@ -66,16 +80,21 @@ impl LinkFaults {
 }
 
 /// How the drive runs.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ServerSettings {
-    /// The watchdog's period [ns] (the control period in realtime; longer in lockstep).
-    pub watchdog_period_ns: u64,
-    pub watchdog_periods: u32,
+    /// No valid cyclic setpoint for this long while operation is enabled trips the watchdog.
+    pub watchdog_ns: u64,
     /// Setpoints beyond +-limit are saturated (counted).
     pub torque_limit: f64,
     pub faults: LinkFaults,
-    /// No datagram at all for this long: the run is over (the master is gone).
+    /// No authentic frame from the master for this long: the run is over (the master is gone).
     pub idle_exit_ns: u64,
+    /// The link's MAC key, or the lab-only plaintext mode.
+    pub auth: Auth,
+    /// A setpoint for a tick more than this many ticks ahead of the drive's is dropped.
+    pub max_tick_jump: u64,
+    /// A session whose master has been silent this long may be replaced by a new hello.
+    pub session_idle_ns: u64,
 }
 
 /// What was injected on the link, to compare with what the runtime counted.
@@ -112,6 +131,13 @@ pub struct ServerReport {
     pub setpoints_non_finite: u64,
     pub commands_illegal: u64,
     pub transitions: u64,
+    /// Datagrams dropped before any use, by the first check they failed.
+    pub dropped: Drops,
+    /// Sessions opened (hellos welcomed; a hello retry with the same nonce is answered again
+    /// and not counted).
+    pub sessions_opened: u64,
+    /// The link ran in the lab-only plaintext mode.
+    pub plaintext: bool,
     pub state_frames_sent: u64,
     pub watchdog_trips: u64,
     /// The drive's tick at each trip, and the last tick a valid setpoint was applied before it.
@@ -155,15 +181,19 @@ pub struct DriveServer<A: Axis> {
     axis: A,
     settings: ServerSettings,
     machine: PowerMachine,
-    watchdog: Watchdog,
     rng: Rng,
     rx: SeqWindow,
+    /// The session master's address, its nonce and the session id.
     peer: Option<SocketAddr>,
+    master_nonce: u64,
+    drive_nonce: u64,
+    session: u64,
+    last_peer_rx_ns: u64,
+    tripped_since_feed: bool,
     tx_seq: u64,
     next_tick: u64,
     held: f64,
     last_valid_ns: u64,
-    periods_counted: u64,
     last_applied_tick: Option<u64>,
     was_enabled: bool,
     cut_until: Option<u64>,
@@ -181,15 +211,18 @@ impl<A: Axis> DriveServer<A> {
             sock,
             axis,
             machine: PowerMachine::new(),
-            watchdog: Watchdog::new(settings.watchdog_periods),
             rng: Rng::new(settings.faults.seed),
             rx: SeqWindow::default(),
             peer: None,
+            master_nonce: 0,
+            drive_nonce: 0,
+            session: 0,
+            last_peer_rx_ns: 0,
+            tripped_since_feed: false,
             tx_seq: 0,
             next_tick: 0,
             held: 0.0,
             last_valid_ns: monotonic_ns(),
-            periods_counted: 0,
             last_applied_tick: None,
             was_enabled: false,
             cut_until: None,
@@ -197,9 +230,17 @@ impl<A: Axis> DriveServer<A> {
             held_frame: None,
             delayed: [(0, [0; FRAME_LEN]); MAX_DELAYED],
             n_delayed: 0,
+            report: ServerReport {
+                plaintext: settings.auth.is_plaintext(),
+                ..ServerReport::default()
+            },
             settings,
-            report: ServerReport::default(),
         }
+    }
+
+    /// The open session's id (0: none).
+    pub fn session(&self) -> u64 {
+        self.session
     }
 
     pub fn axis(&self) -> &A {
@@ -233,6 +274,7 @@ impl<A: Axis> DriveServer<A> {
         let x = self.axis.state();
         let f = Frame {
             kind: Kind::State,
+            session: self.session,
             word: self.machine.state().status_word()
                 | if self.report.watchdog_trips > 0 && self.machine.state() == PowerState::Fault {
                     cia402::sw::WATCHDOG
@@ -257,7 +299,7 @@ impl<A: Axis> DriveServer<A> {
         self.tx_seq += 1;
         self.report.state_frames_sent += 1;
         let mut buf = [0u8; FRAME_LEN];
-        f.encode(&mut buf);
+        f.encode(&self.settings.auth, &mut buf);
         let now = monotonic_ns();
         if self.cut_active(now) {
             self.report.injected.cut += 1;
@@ -349,20 +391,75 @@ impl<A: Axis> DriveServer<A> {
         }
     }
 
-    /// Watchdog periods that passed by wall time since the last valid setpoint.
+    /// The watchdog, on the drive's own clock: trips once when `watchdog_ns` passed since the
+    /// last valid cyclic setpoint while operation is enabled (armed from the first one).
     fn watch(&mut self, now: u64) {
-        let p = self.settings.watchdog_period_ns.max(1);
-        let elapsed = now.saturating_sub(self.last_valid_ns) / p;
-        while self.periods_counted < elapsed {
-            self.periods_counted += 1;
-            // Armed from the first cyclic setpoint of an enabled period on.
-            if self.machine.state().torque_enabled()
-                && self.was_enabled
-                && self.watchdog.period_elapsed()
-            {
-                self.trip();
-            }
+        if !self.tripped_since_feed
+            && self.machine.state().torque_enabled()
+            && self.was_enabled
+            && now.saturating_sub(self.last_valid_ns) > self.settings.watchdog_ns
+        {
+            self.tripped_since_feed = true;
+            self.trip();
         }
+    }
+
+    /// Answers a hello: opens a session if none is open (or the open one is idle), or repeats
+    /// the welcome of the open one for a retry of the same hello.
+    fn hello(&mut self, f: &Frame, from: SocketAddr, now: u64) {
+        let idle = now.saturating_sub(self.last_peer_rx_ns) > self.settings.session_idle_ns;
+        let open = self.session != 0;
+        if open && self.peer == Some(from) && f.session == self.master_nonce {
+            // A retry (the welcome was lost) has a new sequence number; a replay does not.
+            match self.rx.observe(f.seq) {
+                SeqClass::New | SeqClass::Reordered => {}
+                SeqClass::Duplicate | SeqClass::Stale => {
+                    self.report.dropped.replayed += 1;
+                    return;
+                }
+                SeqClass::Jump => {
+                    self.report.dropped.seq_jump += 1;
+                    return;
+                }
+            }
+        } else if !open || idle {
+            let Ok(nonce) = session::nonce() else {
+                return;
+            };
+            self.peer = Some(from);
+            self.master_nonce = f.session;
+            self.drive_nonce = nonce;
+            self.session = session::session_id(f.session, nonce);
+            self.rx = SeqWindow::default();
+            self.rx.observe(f.seq);
+            self.report.sessions_opened += 1;
+        } else {
+            self.report.dropped.wrong_session += 1;
+            return;
+        }
+        self.last_peer_rx_ns = now;
+        let w = Frame {
+            kind: Kind::Welcome,
+            word: self.machine.state().status_word(),
+            session: self.session,
+            seq: self.tx_seq,
+            tick: self.next_tick,
+            t_send_ns: monotonic_ns(),
+            t_echo_ns: f.t_send_ns,
+            mode: MODE_NONE,
+            flags: 0,
+            error_code: 0,
+            payload: [
+                f64::from_bits(self.master_nonce),
+                f64::from_bits(self.drive_nonce),
+                0.0,
+                0.0,
+            ],
+        };
+        self.tx_seq += 1;
+        let mut buf = [0u8; FRAME_LEN];
+        w.encode(&self.settings.auth, &mut buf);
+        self.raw_send(&buf);
     }
 
     /// Serves until the master's end frame, `stop`, or the idle timeout. Returns how it ended.
@@ -381,10 +478,13 @@ impl<A: Axis> DriveServer<A> {
                 self.report.ended_by = "idle";
                 break;
             }
-            // Wake up at the next watchdog period boundary at the latest (1 ms at most).
-            let p = self.settings.watchdog_period_ns.max(1);
-            let next_wd = self.last_valid_ns + (self.periods_counted + 1) * p;
-            let mut wake = next_wd.min(now + 1_000_000);
+            // Wake up when the watchdog is due at the latest (1 ms at most).
+            let next_wd = self.last_valid_ns + self.settings.watchdog_ns + 1;
+            let mut wake = if next_wd > now {
+                next_wd.min(now + 1_000_000)
+            } else {
+                now + 1_000_000
+            };
             for i in 0..self.n_delayed {
                 wake = wake.min(self.delayed[i].0);
             }
@@ -405,14 +505,26 @@ impl<A: Axis> DriveServer<A> {
                 Err(e) => return Err(e),
             };
             let now = monotonic_ns();
-            last_rx = now;
-            if self.cut_active(now) {
+            // The watchdog first: whatever this datagram is, it cannot delay a trip.
+            self.watch(now);
+            let from_peer = self.peer == Some(from);
+            if self.session != 0 && !from_peer {
+                // One master at a time: never parsed, never answered.
+                self.report.dropped.foreign_source += 1;
+                continue;
+            }
+            if from_peer && self.cut_active(now) {
                 self.report.injected.cut += 1;
                 continue;
             }
             let fl = self.settings.faults;
-            // Setpoint-direction faults hit cyclic frames only (the handshake stays reliable).
-            if (fl.rx_drop > 0.0 || fl.rx_corrupt > 0.0) && n == FRAME_LEN && buf[40] == MODE_CST {
+            // Setpoint-direction faults hit the master's cyclic frames only (the handshake
+            // stays reliable).
+            if from_peer
+                && (fl.rx_drop > 0.0 || fl.rx_corrupt > 0.0)
+                && n == FRAME_LEN
+                && buf[48] == MODE_CST
+            {
                 let r = self.rng.uniform();
                 if r < fl.rx_drop {
                     self.report.injected.rx_dropped += 1;
@@ -424,19 +536,61 @@ impl<A: Axis> DriveServer<A> {
                     buf[i] ^= (self.rng.next() % 255 + 1) as u8;
                 }
             }
-            let f = match Frame::decode(&buf[..n]) {
-                Ok(f) if f.kind == Kind::Setpoint => f,
-                _ => {
-                    self.report.setpoints_corrupted += 1;
+            let f = match Frame::decode(&self.settings.auth, &buf[..n]) {
+                Ok(f) => f,
+                Err(e) => {
+                    if from_peer {
+                        self.report.setpoints_corrupted += 1;
+                    }
+                    if e.malformed() {
+                        self.report.dropped.malformed += 1;
+                    } else {
+                        self.report.dropped.unauthenticated += 1;
+                    }
                     continue;
                 }
             };
-            self.peer = Some(from);
-            self.report.setpoints_received += 1;
-            if self.rx.observe(f.seq) == SeqClass::Duplicate {
-                self.report.setpoints_duplicated += 1;
+            match f.kind {
+                Kind::Hello => {
+                    self.hello(&f, from, now);
+                    last_rx = now;
+                    continue;
+                }
+                Kind::Setpoint => {}
+                Kind::State | Kind::Welcome => {
+                    self.report.dropped.wrong_kind += 1;
+                    continue;
+                }
+            }
+            if self.session == 0 || f.session != self.session {
+                self.report.dropped.wrong_session += 1;
                 continue;
             }
+            match self.rx.observe(f.seq) {
+                SeqClass::Duplicate => {
+                    self.report.setpoints_duplicated += 1;
+                    continue;
+                }
+                SeqClass::Stale => {
+                    self.report.dropped.replayed += 1;
+                    continue;
+                }
+                SeqClass::Jump => {
+                    self.report.dropped.seq_jump += 1;
+                    continue;
+                }
+                SeqClass::New | SeqClass::Reordered => {}
+            }
+            // A tick too far ahead is never integrated, and its controlword never evaluated.
+            if f.mode == MODE_CST
+                && f.tick > self.next_tick.saturating_add(self.settings.max_tick_jump)
+            {
+                self.report.dropped.tick_jump += 1;
+                continue;
+            }
+            last_rx = now;
+            self.last_peer_rx_ns = now;
+            self.report.setpoints_received += 1;
             match self.machine.controlword(f.word) {
                 Ok(Some(_)) => self.report.transitions += 1,
                 Ok(None) => {}
@@ -444,8 +598,8 @@ impl<A: Axis> DriveServer<A> {
             }
             let enabled = self.machine.state().torque_enabled();
             if !enabled {
-                self.watchdog.feed();
                 self.was_enabled = false;
+                self.tripped_since_feed = false;
             }
             if f.flags & FLAG_END != 0 {
                 self.report.setpoints_lost += f.tick.saturating_sub(self.next_tick);
@@ -474,8 +628,8 @@ impl<A: Axis> DriveServer<A> {
             }
             // A valid cyclic setpoint: the watchdog is fed.
             self.last_valid_ns = now;
-            self.periods_counted = 0;
-            self.watchdog.feed();
+            self.tripped_since_feed = false;
+            // Bounded by `max_tick_jump` (checked above).
             while self.next_tick < f.tick {
                 self.report.setpoints_lost += 1;
                 let u = if enabled { self.held } else { 0.0 };

@@ -1,7 +1,10 @@
-//! The runtime side of the UDP cyclic drive protocol: per tick one setpoint frame out (the
-//! controlword and torque k) and one state frame back (x_(k+1), the status word). Every
-//! received datagram is checked ([`Frame::decode`]) and classified ([`SeqWindow`]); only a
-//! valid, new state frame of the tick being waited for is ever returned as a state.
+//! The runtime side of the UDP cyclic drive protocol: a handshake opens a session (a random
+//! nonce from each side), then per tick one setpoint frame out (the controlword and torque k)
+//! and one state frame back (x_(k+1), the status word). Every received datagram is checked in
+//! order (source address, [`Frame::decode`]: format and MAC, session, [`SeqWindow`]: replay,
+//! tick jump, state bounds) and, failing one, counted in [`DriveHealth::dropped`] and never
+//! used; only an authentic, new state frame of this session and of the tick being waited for
+//! is ever returned as a state.
 //!
 //! The controlword travels in every cyclic frame, as in a CiA 402 process data object: a
 //! quick stop or a re-enable during the run takes effect with the next setpoint frame.
@@ -12,23 +15,63 @@ use std::os::fd::AsRawFd;
 use std::time::Duration;
 
 use super::cia402::{cw, sw, PowerState};
-use super::frame::{Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use super::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
 use super::link::{SeqClass, SeqWindow};
+use super::session;
 use super::{Drive, DriveError, DriveHealth};
 use crate::clock::monotonic_ns;
 
 /// Ticks remembered for "was this tick skipped by the clock".
 const TICK_WINDOW: u64 = 1024;
 
-/// Where the drive is and how long the power-up handshake may take.
-#[derive(Debug, Clone, Copy)]
+/// Where the drive is, how frames are authenticated, and the bounds of what is accepted.
+#[derive(Debug, Clone)]
 pub struct UdpSettings {
     /// The drive's address.
     pub address: SocketAddr,
     /// This side's address (port 0: any).
     pub local: SocketAddr,
-    /// The handshake (enable, disable, fault reset) gives up after this long.
+    /// The handshake (session, enable, disable, fault reset) gives up after this long.
     pub handshake_timeout_ns: u64,
+    /// The end of the run (`finish`) waits at most this long for the drive's answer; keep it
+    /// well below the launcher's grace period.
+    pub finish_timeout_ns: u64,
+    /// A wait for a state of at least this long that ends without one is a lost link
+    /// ([`DriveError::LinkLost`]); shorter waits (realtime deadlines) are misses.
+    pub lost_after_ns: u64,
+    /// The link's MAC key, or the lab-only plaintext mode.
+    pub auth: Auth,
+    /// State frames whose tick is further than this from the awaited tick are dropped.
+    pub max_tick_jump: u64,
+    /// Physical bounds of |x_i|: a state beyond them (or non-finite) is rejected.
+    pub state_bounds: [f64; 4],
+}
+
+impl UdpSettings {
+    /// Defaults for what is not about where the drive is: 500 ms to finish, no state bound,
+    /// a tick jump of at most 10 000.
+    pub fn new(address: SocketAddr, local: SocketAddr, auth: Auth) -> UdpSettings {
+        UdpSettings {
+            address,
+            local,
+            handshake_timeout_ns: 10_000_000_000,
+            finish_timeout_ns: 500_000_000,
+            lost_after_ns: 2_000_000_000,
+            auth,
+            max_tick_jump: 10_000,
+            state_bounds: [f64::INFINITY; 4],
+        }
+    }
+}
+
+/// The last authentic frame seen from the drive (for the lost-link message).
+#[derive(Debug, Clone, Copy)]
+struct LastSeen {
+    kind: Kind,
+    tick: u64,
+    seq: u64,
+    word: u16,
+    at_ns: u64,
 }
 
 /// A drive on the wire.
@@ -46,6 +89,9 @@ pub struct UdpDrive {
     rtt: Option<u64>,
     timeout_set: Option<Duration>,
     next_tick: u64,
+    /// The open session's id (0: none yet).
+    session: u64,
+    last_seen: Option<LastSeen>,
 }
 
 impl UdpDrive {
@@ -81,6 +127,61 @@ impl UdpDrive {
             rtt: None,
             timeout_set: None,
             next_tick: 0,
+            session: 0,
+            last_seen: None,
+        })
+    }
+
+    /// The open session's id (0 before the handshake).
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// Opens a session: hello frames with a fresh nonce (resent every 20 ms) until the drive
+    /// welcomes this nonce, up to the handshake timeout.
+    fn open_session(&mut self) -> Result<(), DriveError> {
+        let nonce = session::nonce()?;
+        let t_end = monotonic_ns() + self.settings.handshake_timeout_ns;
+        loop {
+            let mut f = Frame::setpoint(nonce, self.tx_seq, self.next_tick, 0, MODE_NONE, 0.0);
+            f.kind = Kind::Hello;
+            self.send_frame(f)?;
+            let t_retry = (monotonic_ns() + 20_000_000).min(t_end);
+            while let Some((f, _)) = self.recv_raw(t_retry)? {
+                if f.kind == Kind::Welcome && f.payload[0].to_bits() == nonce {
+                    let id = session::session_id(nonce, f.payload[1].to_bits());
+                    if f.session == id {
+                        self.session = id;
+                        // The drive's sequence numbers of this session start here.
+                        self.rx = SeqWindow::default();
+                        self.rx.observe(f.seq);
+                        return Ok(());
+                    }
+                }
+                self.health.dropped.wrong_session += 1;
+            }
+            if monotonic_ns() >= t_end {
+                return Err(DriveError::Power(format!(
+                    "session: the drive at {} did not answer the handshake within {} ms \
+                     (is it running, and does it use the same key file?)",
+                    self.settings.address,
+                    self.settings.handshake_timeout_ns / 1_000_000
+                )));
+            }
+        }
+    }
+
+    fn describe_last(&self) -> Option<String> {
+        self.last_seen.map(|l| {
+            format!(
+                "{:?} frame for tick {}, seq {}, status word 0x{:04x} ({:?}), {} ms ago",
+                l.kind,
+                l.tick,
+                l.seq,
+                l.word,
+                PowerState::from_status_word(l.word),
+                monotonic_ns().saturating_sub(l.at_ns) / 1_000_000
+            )
         })
     }
 
@@ -97,11 +198,15 @@ impl UdpDrive {
         torque: f64,
         flags: u8,
     ) -> Result<(), DriveError> {
-        let mut f = Frame::setpoint(self.tx_seq, tick, controlword, mode, torque);
+        let mut f = Frame::setpoint(self.session, self.tx_seq, tick, controlword, mode, torque);
         f.flags = flags;
+        self.send_frame(f)
+    }
+
+    fn send_frame(&mut self, mut f: Frame) -> Result<(), DriveError> {
         f.t_send_ns = monotonic_ns();
         let mut buf = [0u8; FRAME_LEN];
-        f.encode(&mut buf);
+        f.encode(&self.settings.auth, &mut buf);
         self.tx_seq += 1;
         self.health.frames_sent += 1;
         match self.sock.send_to(&buf, self.settings.address) {
@@ -112,9 +217,10 @@ impl UdpDrive {
         }
     }
 
-    /// Receives one datagram until `deadline_ns`; `None` at the deadline. Corrupted and
-    /// duplicated or reordered frames are counted here and never returned.
-    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Frame>, DriveError> {
+    /// Receives one authentic datagram from the drive until `deadline_ns`; `None` at the
+    /// deadline. Foreign, malformed and unauthentic datagrams are counted here and never
+    /// returned.
+    fn recv_raw(&mut self, deadline_ns: u64) -> Result<Option<(Frame, Option<u64>)>, DriveError> {
         let mut buf = [0u8; FRAME_LEN + 1];
         loop {
             let now = monotonic_ns();
@@ -141,15 +247,41 @@ impl UdpDrive {
                 Err(e) => return Err(e.into()),
             };
             if from != self.settings.address {
+                self.health.dropped.foreign_source += 1;
                 continue;
             }
-            let frame = match Frame::decode(&buf[..n]) {
-                Ok(f) if f.kind == Kind::State => f,
-                _ => {
+            match Frame::decode(&self.settings.auth, &buf[..n]) {
+                Ok(f) => return Ok(Some((f, t_arrival))),
+                Err(e) => {
                     self.health.frames_corrupted += 1;
-                    continue;
+                    if e.malformed() {
+                        self.health.dropped.malformed += 1;
+                    } else {
+                        self.health.dropped.unauthenticated += 1;
+                    }
                 }
-            };
+            }
+        }
+    }
+
+    /// Receives one state frame of this session until `deadline_ns`; `None` at the deadline.
+    /// Every other datagram is counted and never returned: foreign, malformed, unauthentic,
+    /// of another session or kind, duplicated, reordered, replayed, or a tick jump.
+    fn recv(&mut self, deadline_ns: u64) -> Result<Option<Frame>, DriveError> {
+        while let Some((frame, t_arrival)) = self.recv_raw(deadline_ns)? {
+            if frame.kind != Kind::State {
+                if frame.kind == Kind::Welcome {
+                    // A repeated welcome (the drive answers each hello retry).
+                    self.health.dropped.wrong_session += 1;
+                } else {
+                    self.health.dropped.wrong_kind += 1;
+                }
+                continue;
+            }
+            if frame.session != self.session || self.session == 0 {
+                self.health.dropped.wrong_session += 1;
+                continue;
+            }
             match self.rx.observe(frame.seq) {
                 SeqClass::Duplicate => {
                     self.health.frames_duplicated += 1;
@@ -159,8 +291,27 @@ impl UdpDrive {
                     self.health.frames_reordered += 1;
                     continue;
                 }
+                SeqClass::Stale => {
+                    self.health.dropped.replayed += 1;
+                    continue;
+                }
+                SeqClass::Jump => {
+                    self.health.dropped.seq_jump += 1;
+                    continue;
+                }
                 SeqClass::New => {}
             }
+            if frame.tick.abs_diff(self.next_tick) > self.settings.max_tick_jump {
+                self.health.dropped.tick_jump += 1;
+                continue;
+            }
+            self.last_seen = Some(LastSeen {
+                kind: frame.kind,
+                tick: frame.tick,
+                seq: frame.seq,
+                word: frame.word,
+                at_ns: monotonic_ns(),
+            });
             self.health.status_word = frame.word;
             self.health.power_state = PowerState::from_status_word(frame.word);
             self.health.error_code = frame.error_code;
@@ -174,6 +325,14 @@ impl UdpDrive {
             }
             return Ok(Some(frame));
         }
+        Ok(None)
+    }
+
+    /// Whether a state is finite and within the physical bounds.
+    fn in_bounds(&self, x: &[f64; 4]) -> bool {
+        x.iter()
+            .zip(self.settings.state_bounds)
+            .all(|(v, b)| v.is_finite() && v.abs() <= b)
     }
 
     fn power_state(&self) -> Option<PowerState> {
@@ -186,10 +345,14 @@ impl UdpDrive {
         &mut self,
         what: &str,
         flags: u8,
+        timeout_ns: u64,
         mut next: impl FnMut(Option<PowerState>) -> Result<u16, String>,
         done: impl Fn(Option<PowerState>) -> bool,
     ) -> Result<(), DriveError> {
-        let t_end = monotonic_ns() + self.settings.handshake_timeout_ns;
+        if self.session == 0 {
+            self.open_session()?;
+        }
+        let t_end = monotonic_ns() + timeout_ns;
         let mut known: Option<PowerState> = None;
         loop {
             let cw = next(known).map_err(DriveError::Power)?;
@@ -211,7 +374,7 @@ impl UdpDrive {
                 return Err(DriveError::Power(format!(
                     "{what}: the drive at {} did not answer (last state {known:?}) within {} ms",
                     self.settings.address,
-                    self.settings.handshake_timeout_ns / 1_000_000
+                    timeout_ns / 1_000_000
                 )));
             }
         }
@@ -256,6 +419,7 @@ impl Drive for UdpDrive {
         self.handshake(
             "enable",
             0,
+            self.settings.handshake_timeout_ns,
             |s| match s {
                 None | Some(PowerState::SwitchOnDisabled | PowerState::NotReadyToSwitchOn) => {
                     Ok(cw::SHUTDOWN)
@@ -278,6 +442,7 @@ impl Drive for UdpDrive {
         self.handshake(
             "disable",
             0,
+            self.settings.handshake_timeout_ns,
             |_| Ok(cw::DISABLE_VOLTAGE),
             |s| matches!(s, Some(PowerState::SwitchOnDisabled | PowerState::Fault)),
         )
@@ -288,6 +453,7 @@ impl Drive for UdpDrive {
         self.handshake(
             "fault reset",
             0,
+            self.settings.handshake_timeout_ns,
             move |_| {
                 // A rising edge of bit 7 each try: low, then high.
                 edge = !edge;
@@ -310,19 +476,33 @@ impl Drive for UdpDrive {
         self.last_read = Some(k);
         self.mark_skipped(k, false);
         if let Some((tick, x)) = self.cached.take() {
-            if tick == k {
+            if tick == k && self.in_bounds(&x) {
                 self.health.frames_ok += 1;
                 return Ok(Some(x));
             }
         }
+        let t_start = monotonic_ns();
         while let Some(f) = self.recv(deadline_ns)? {
             if f.mode == MODE_CST && f.tick == k {
+                if !self.in_bounds(&f.payload) {
+                    self.health.states_out_of_bounds += 1;
+                    break;
+                }
                 self.health.frames_ok += 1;
                 return Ok(Some(f.payload));
             }
             self.classify_stale(&f);
         }
         self.health.states_missed += 1;
+        let waited = deadline_ns.saturating_sub(t_start);
+        if waited >= self.settings.lost_after_ns && monotonic_ns() >= deadline_ns {
+            return Err(DriveError::LinkLost {
+                address: self.settings.address,
+                tick: k,
+                waited_ms: waited / 1_000_000,
+                last: self.describe_last(),
+            });
+        }
         Ok(None)
     }
 
@@ -355,11 +535,13 @@ impl Drive for UdpDrive {
     }
 
     /// Sends the end frame (disable voltage, `FLAG_END`) and drains what the drive still sends
-    /// until it answers, so that the counters are complete.
+    /// until it answers, so that the counters are complete; gives up after
+    /// `finish_timeout_ns` (far below the launcher's grace period).
     fn finish(&mut self) -> Result<(), DriveError> {
         self.handshake(
             "finish",
             FLAG_END,
+            self.settings.finish_timeout_ns,
             |_| Ok(cw::DISABLE_VOLTAGE),
             |s| s.is_some(),
         )
