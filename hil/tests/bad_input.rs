@@ -308,7 +308,8 @@ fn rate_out_of_range() {
         replace_once(t, "rate_hz = 1000.0", "rate_hz = 20000.0")
     });
     let t = f.edit(&f.scenario, |t| {
-        replace_once(t, "duration_s = 6.0", "duration_s = 0.01")
+        let t = replace_once(t, "duration_s = 6.0", "duration_s = 0.01");
+        replace_once(&t, "onset_s = 1.5", "onset_s = 0.005")
     });
     assert!(t.contains("20000.0"));
     ok(&f.sim());
@@ -510,4 +511,163 @@ fn design_settings_disturbance_split_out_of_range() {
         "design.disturbance_split",
     );
     assert!(err.contains("(0, 1)"), "{err}");
+}
+
+// ---- issue 11: inputs that hung, crashed or escaped ----
+
+#[test]
+fn deep_nesting_is_refused_without_overflowing_the_stack() {
+    for (open, depth) in [
+        ("[", 20_000),
+        ("[", 100_000),
+        ("{ a = ", 20_000),
+        ("{ a = ", 100_000),
+    ] {
+        let f = Fixture::paper();
+        let line = format!("deep = {}1", open.repeat(depth));
+        let text = f.edit(&f.scenario, |t| {
+            replace_once(t, "duration_s = 6.0", &format!("duration_s = 6.0\n{line}"))
+        });
+        let err = f.sim_err();
+        assert_located(&err, &f.scenario, line_of(&text, &line), "deep");
+        assert!(err.contains("nested"), "{err}");
+    }
+    // In the plant file too.
+    let f = Fixture::paper();
+    let text = f.edit(&f.plant, |t| {
+        replace_once(
+            t,
+            "substeps = 1",
+            &format!("substeps = {}1", "[".repeat(50_000)),
+        )
+    });
+    let err = f.sim_err();
+    assert_located(&err, &f.plant, line_of(&text, "substeps = [[["), "substeps");
+}
+
+#[test]
+fn substeps_are_bounded() {
+    for bad in ["4000000000", "1001"] {
+        let f = Fixture::paper();
+        let text = f.edit(&f.plant, |t| {
+            replace_once(t, "substeps = 1", &format!("substeps = {bad}"))
+        });
+        let err = f.sim_err();
+        assert_located(
+            &err,
+            &f.plant,
+            line_of(&text, &format!("substeps = {bad}")),
+            "substeps",
+        );
+    }
+}
+
+#[test]
+fn x0_beyond_the_plant_bounds_is_refused() {
+    for bad in ["[1e308, 0.0, 0.5, 0.0]", "[0.0, 0.0, 0.5, 51.0]"] {
+        let f = Fixture::paper();
+        let text = f.edit(&f.scenario, |t| {
+            let line = t
+                .lines()
+                .find(|l| l.starts_with("x0 = "))
+                .unwrap()
+                .to_string();
+            replace_once(t, &line, &format!("x0 = {bad}"))
+        });
+        let err = f.sim_err();
+        assert_located(&err, &f.scenario, line_of(&text, "x0 = "), "x0");
+        assert!(err.contains("state bound"), "{err}");
+    }
+}
+
+#[test]
+fn scenario_names_cannot_leave_the_runs_directory() {
+    for bad in ["../../x", "a/b", "..", ".hidden", "", "x y", "naïve", "-rf"] {
+        let f = Fixture::paper();
+        let text = f.edit(&f.scenario, |t| {
+            replace_once(t, "name = \"paper-case1\"", &format!("name = {:?}", bad))
+        });
+        let err = f.sim_err();
+        assert_located(&err, &f.scenario, line_of(&text, "name = "), "name");
+    }
+    assert!(!Path::new("runs/x").exists() && !Path::new("../../x").exists());
+}
+
+#[test]
+fn a_fault_onset_after_the_end_is_refused() {
+    for onset in ["6.0", "7.5", "1e9"] {
+        let f = Fixture::paper();
+        let text = f.edit(&f.scenario, |t| {
+            replace_once(t, "onset_s = 1.5", &format!("onset_s = {onset}"))
+        });
+        let err = f.sim_err();
+        assert_located(
+            &err,
+            &f.scenario,
+            line_of(&text, &format!("onset_s = {onset}")),
+            "fault.onset_s",
+        );
+        assert!(err.contains("end of the run"), "{err}");
+    }
+}
+
+#[test]
+fn a_run_too_long_to_record_is_refused() {
+    let f = Fixture::paper();
+    let text = f.edit(&f.scenario, |t| {
+        replace_once(t, "duration_s = 6.0", "duration_s = 1e7")
+    });
+    let err = f.sim_err();
+    assert_located(
+        &err,
+        &f.scenario,
+        line_of(&text, "duration_s = 1e7"),
+        "duration_s",
+    );
+}
+
+#[test]
+fn a_nan_gain_is_reported_under_its_own_key() {
+    let f = Fixture::paper();
+    let text = f.edit(&f.bank, |t| {
+        replace_once(t, "k = [6.131458621081707,", "k = [nan,")
+    });
+    let err = f.sim_err();
+    assert_located(
+        &err,
+        &f.bank,
+        line_of(&text, "k = [nan,"),
+        "controller[0].k",
+    );
+    assert!(err.contains("k[0] is NaN"), "{err}");
+}
+
+#[test]
+fn plant_limits_are_checked() {
+    for (edit, key) in [
+        ("torque = 20.0", "limits.torque"),
+        ("state = [10.0, 100.0, 10.0, 50.0]", "limits.state"),
+    ] {
+        let f = Fixture::paper();
+        let bad = if key == "limits.torque" {
+            "torque = -1.0".to_string()
+        } else {
+            "state = [10.0, nan, 10.0, 50.0]".to_string()
+        };
+        let text = f.edit(&f.plant, |t| replace_once(t, edit, &bad));
+        let err = f.sim_err();
+        assert_located(&err, &f.plant, line_of(&text, &bad), key);
+    }
+    // A scenario torque limit above the actuator's is refused.
+    let f = Fixture::paper();
+    let text = f.edit(&f.scenario, |t| {
+        format!("{t}\n[runtime.drive]\ntorque_limit = 25.0\n")
+    });
+    let err = f.sim_err();
+    assert_located(
+        &err,
+        &f.scenario,
+        line_of(&text, "torque_limit = 25.0"),
+        "runtime.drive.torque_limit",
+    );
 }
