@@ -54,7 +54,12 @@ pub(crate) fn check_drive_keys(raw: &RawDrive) -> Result<(), (&'static str, Stri
             "plaintext and key_file exclude each other".into(),
         ));
     }
-    if raw.backend == "udp" && raw.key_file.is_none() && !raw.plaintext && !raw.spawn_emulator {
+    Ok(())
+}
+
+/// After the whole `[runtime.drive]` table resolved: a drive on the wire needs a key.
+pub(crate) fn check_key_present(ds: &DriveSettings) -> Result<(), (&'static str, String)> {
+    if ds.backend == Backend::Udp && ds.key_file.is_none() && !ds.plaintext && !ds.spawn_emulator {
         return Err((
             "runtime.drive.key_file",
             "a drive on the wire needs a key file shared with the drive (64 hex digits, mode \

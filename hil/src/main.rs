@@ -128,6 +128,9 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Create a key file for the udp drive link (`[runtime.drive] key_file`): 32 random
+    /// bytes as 64 hex digits, mode 0600; never overwrites. Copy it to the drive.
+    DriveKey { file: PathBuf },
 }
 
 fn main() -> ExitCode {
@@ -153,6 +156,9 @@ fn main() -> ExitCode {
             out,
         } => cmd_sim(&scenario, algorithm.as_deref(), out),
         Command::Plot { runs, out } => cmd_plot(&runs, out),
+        Command::DriveKey { file } => runtime::drive::session::write_key(&file)
+            .map(|_| ExitCode::SUCCESS)
+            .map_err(|e| format!("{}: {e}", file.display())),
         Command::Compare { scenario, out } => cmd_compare(&scenario, out),
         Command::Campaign { spec, out, threads } => cmd_campaign(&spec, out, threads),
         Command::Run {

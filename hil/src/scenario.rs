@@ -366,6 +366,8 @@ impl Scenario {
             Some(_) => {}
             None => runtime.drive.torque_limit = Some(limit),
         }
+        crate::drivelink::check_key_present(&runtime.drive)
+            .map_err(|(key, msg)| src.error(key, msg))?;
         if let Some(k) = &runtime.drive.key_file {
             runtime.drive.key_file = Some(src.resolve(&k.to_string_lossy()));
         }

@@ -41,6 +41,19 @@ fn scenario_copy(tmp: &TempDir, shipped: &str, duration: &str, extra: &str, name
         .expect("duration_s in the scenario")
         .to_string();
     let text = replace_once(&text, &dur_line, &format!("duration_s = {duration}"));
+    // A fault onset must lie inside the run: a shortened run gets its fault at half its length.
+    let text = match text.lines().find(|l| l.starts_with("onset_s = ")) {
+        Some(l) => {
+            let onset: f64 = l["onset_s = ".len()..].trim().parse().expect("onset_s");
+            let d: f64 = duration.parse().expect("duration");
+            if onset >= d {
+                replace_once(&text, &l.to_string(), &format!("onset_s = {}", d / 2.0))
+            } else {
+                text.clone()
+            }
+        }
+        None => text.clone(),
+    };
     let text = replace_once(
         &text,
         "plant = \"../plant.toml\"",
