@@ -10,7 +10,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use std::net::{SocketAddr, UdpSocket};
+
 use common::{hil, ok, read, replace_once, workspace, TempDir};
+use runtime::drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
 use runtime::ports::{Ports, RunId};
 use serde_json::Value;
 
@@ -103,9 +106,126 @@ fn lockstep_udp_equals_sim(
     sim_scenario: &Path,
     must_switch: bool,
 ) {
+    lockstep_udp_equals_sim_attacked(tag, prefix, udp_scenario, sim_scenario, must_switch, None)
+}
+
+/// Where the attacker sends from and to.
+struct Attack {
+    /// The network namespace the attacker's socket lives in (`None`: this one).
+    netns: Option<String>,
+    drive: SocketAddr,
+    runtime: SocketAddr,
+}
+
+/// A version 1 setpoint (84 bytes, valid CRC-32), as the old protocol accepted it.
+fn v1_setpoint(seq: u64, tick: u64, word: u16, torque: f64) -> Vec<u8> {
+    let mut b = vec![0u8; 84];
+    b[0..4].copy_from_slice(&MAGIC.to_le_bytes());
+    b[4] = 1;
+    b[5] = 1;
+    b[6..8].copy_from_slice(&word.to_le_bytes());
+    b[8..16].copy_from_slice(&seq.to_le_bytes());
+    b[16..24].copy_from_slice(&tick.to_le_bytes());
+    b[40] = 10;
+    b[48..56].copy_from_slice(&torque.to_le_bytes());
+    let crc = crc32(&b[..80]);
+    b[80..].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
+/// A version 2 frame under a key the attacker made up.
+fn forged(kind: Kind, seq: u64, tick: u64, word: u16, payload: [f64; 4]) -> Vec<u8> {
+    let mut f = Frame::setpoint(1, seq, tick, word, MODE_CST, payload[0]);
+    f.kind = kind;
+    f.payload = payload;
+    let mut b = [0u8; FRAME_LEN];
+    f.encode(&Auth::mac(&[0xA5; KEY_LEN]), &mut b);
+    b.to_vec()
+}
+
+/// The attacks: (datagrams to the drive, datagrams to the runtime).
+fn attack_frames(k: u64) -> (Vec<Vec<u8>>, Vec<Vec<u8>>) {
+    let to_drive = vec![
+        v1_setpoint(k, k + 400, 0x000F, 1e6),
+        v1_setpoint(k + 1, k + 1_000_000_000_000, 0x000F, 1.0),
+        forged(
+            Kind::Setpoint,
+            k + 1,
+            k + 1_000_000_000_000,
+            0x000F,
+            [1.0; 4],
+        ),
+        v1_setpoint(k + 2, k, 0x0000, 0.0),
+        forged(Kind::Setpoint, k + 3, k + 50, 0x000F, [f64::NAN; 4]),
+        forged(Kind::Hello, 0, 0, 0, [0.0; 4]),
+        vec![0xFF; 7],
+        vec![],
+    ];
+    let to_runtime = vec![
+        forged(Kind::State, 1 << 63, k + 1, 0x0027, [1e3; 4]),
+        forged(Kind::State, k, k, 0x0027, [21_465.0; 4]),
+        v1_setpoint(k, k, 0x0027, 1.0),
+        vec![1, 2, 3],
+        vec![],
+    ];
+    (to_drive, to_runtime)
+}
+
+/// Starts the attacker: once the run has written `rows` trajectory rows (the session is open,
+/// the run goes on), it sends `bursts` bursts of the attack frames and returns how many it sent
+/// to the drive and to the runtime, and whether it saw an answer.
+fn start_attacker(
+    a: &Attack,
+    run_dir: PathBuf,
+    bursts: u64,
+) -> std::thread::JoinHandle<(u64, u64, bool)> {
+    let (netns, drive, runtime) = (a.netns.clone(), a.drive, a.runtime);
+    std::thread::spawn(move || {
+        if let Some(ns) = netns {
+            let f = std::fs::File::open(format!("/var/run/netns/{ns}")).expect("netns file");
+            // SAFETY: a valid fd; setns moves only this thread into the namespace.
+            let r = unsafe { libc::setns(std::os::fd::AsRawFd::as_raw_fd(&f), libc::CLONE_NEWNET) };
+            assert_eq!(r, 0, "setns: {}", std::io::Error::last_os_error());
+        }
+        let sock = UdpSocket::bind(SocketAddr::new(runtime.ip(), 0)).expect("attacker socket");
+        let traj = run_dir.join("trajectory.csv");
+        let t0 = std::time::Instant::now();
+        while std::fs::metadata(&traj).map(|m| m.len()).unwrap_or(0) < 64 * 1024 {
+            assert!(t0.elapsed().as_secs() < 60, "the run never started");
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        let (mut nd, mut nr) = (0, 0);
+        for b in 0..bursts {
+            let (d, r) = attack_frames(1000 + 100 * b);
+            for f in d {
+                sock.send_to(&f, drive).expect("send to the drive");
+                nd += 1;
+            }
+            for f in r {
+                sock.send_to(&f, runtime).expect("send to the runtime");
+                nr += 1;
+            }
+        }
+        sock.set_read_timeout(Some(std::time::Duration::from_millis(200)))
+            .unwrap();
+        let mut buf = [0u8; 256];
+        let answered = sock.recv_from(&mut buf).is_ok();
+        (nd, nr, answered)
+    })
+}
+
+fn lockstep_udp_equals_sim_attacked(
+    tag: &str,
+    prefix: &[&str],
+    udp_scenario: &Path,
+    sim_scenario: &Path,
+    must_switch: bool,
+    attack: Option<&Attack>,
+) {
     let tmp = TempDir::new(tag);
     let (d_run, d_sim) = (tmp.join("run"), tmp.join("sim"));
     let id = run_id(tag);
+    let attacker = attack.map(|a| start_attacker(a, d_run.clone(), 10));
     let hil_bin = env!("CARGO_BIN_EXE_hil");
     let mut cmd = match prefix.split_first() {
         Some((first, rest)) => {
@@ -123,6 +243,7 @@ fn lockstep_udp_equals_sim(
         .expect("hil runs");
     ok(&out);
     ok(&hil(["sim", path(sim_scenario), "--out", path(&d_sim)]));
+    let sent = attacker.map(|a| a.join().expect("attacker thread"));
 
     let (t_run, t_sim) = (
         read(&d_run.join("trajectory.csv")),
@@ -184,6 +305,48 @@ fn lockstep_udp_equals_sim(
     let emu = &s_run["runtime"]["drive_emulator"];
     assert_eq!(emu["ok"], Value::Bool(true), "{emu}");
     let c = &emu["counters"];
+    // Attacked: every foreign datagram counted exactly, on both sides, none answered; the
+    // trajectory (checked above) is the unattacked one.
+    let (to_drive, to_runtime, answered) = sent.unwrap_or((0, 0, false));
+    assert!(!answered, "{tag}: the attacker got an answer");
+    assert_eq!(
+        c["dropped"]["foreign_source"].as_u64(),
+        Some(to_drive),
+        "{c}"
+    );
+    assert_eq!(
+        d["dropped"]["foreign_source"].as_u64(),
+        Some(to_runtime),
+        "{d}"
+    );
+    for side in [&c["dropped"], &d["dropped"]] {
+        let total: u64 = side
+            .as_object()
+            .expect("drops")
+            .values()
+            .map(|v| v.as_u64().expect("count"))
+            .sum();
+        assert_eq!(
+            total,
+            side["foreign_source"].as_u64().unwrap(),
+            "{tag}: {side}"
+        );
+    }
+    if sent.is_some() {
+        assert!(to_drive > 0 && to_runtime > 0);
+        eprintln!(
+            "{tag}: attack counted: drive {}, runtime {}",
+            c["dropped"], d["dropped"]
+        );
+    }
+    for k in [
+        "setpoints_saturated",
+        "setpoints_non_finite",
+        "commands_illegal",
+    ] {
+        assert_eq!(c[k].as_u64(), Some(0), "{k}: {c}");
+    }
+    assert_eq!(c["sessions_opened"].as_u64(), Some(1), "{c}");
     assert_eq!(c["setpoints_applied"].as_u64(), Some(ticks), "{c}");
     assert_eq!(c["ticks"].as_u64(), Some(ticks), "{c}");
     assert_eq!(c["ended_by"], "end frame", "{c}");
@@ -229,6 +392,30 @@ fn udp_loopback_lockstep_equals_sim_paper() {
     let sim = scenario_copy(&tmp, "paper-case1.toml", "6.0", "", "sim.toml");
     // The paper's case 1 is handled by the initial controller: the sequence is "no switch".
     lockstep_udp_equals_sim("udp-lo", &[], &udp, &sim, false);
+}
+
+#[test]
+fn udp_loopback_lockstep_under_attack_equals_sim() {
+    let tmp = TempDir::new("udp-lo-attack-scn");
+    let (port, rport) = (free_port(), free_port());
+    let (drive, runtime): (SocketAddr, SocketAddr) = (
+        format!("127.0.0.1:{port}").parse().unwrap(),
+        format!("127.0.0.1:{rport}").parse().unwrap(),
+    );
+    let udp = scenario_copy(
+        &tmp,
+        "paper-case1.toml",
+        "20.0",
+        &udp_table(&drive.to_string(), &runtime.to_string(), None),
+        "udp.toml",
+    );
+    let sim = scenario_copy(&tmp, "paper-case1.toml", "20.0", "", "sim.toml");
+    let attack = Attack {
+        netns: None,
+        drive,
+        runtime,
+    };
+    lockstep_udp_equals_sim_attacked("udp-lo-attack", &[], &udp, &sim, false, Some(&attack));
 }
 
 /// Two network namespaces joined by a veth pair, removed on drop.
@@ -329,6 +516,22 @@ fn udp_veth_netns_lockstep_equals_sim_paper_and_switching() {
         let sim = scenario_copy(&tmp, shipped, "3.0", "", &format!("{tag}-sim.toml"));
         lockstep_udp_equals_sim(tag, &prefix, &udp, &sim, must_switch);
     }
+    // Under attack from a third address on the runtime's side of the wire.
+    let (drive, runtime): (SocketAddr, SocketAddr) = (
+        format!("10.77.{}.2:9000", ns.subnet).parse().unwrap(),
+        format!("10.77.{}.1:{}", ns.subnet, free_port())
+            .parse()
+            .unwrap(),
+    );
+    let table = udp_table(&drive.to_string(), &runtime.to_string(), Some(&ns.b));
+    let udp = scenario_copy(&tmp, "paper-case1.toml", "20.0", &table, "attack-udp.toml");
+    let sim = scenario_copy(&tmp, "paper-case1.toml", "20.0", "", "attack-sim.toml");
+    let attack = Attack {
+        netns: Some(ns.a.clone()),
+        drive,
+        runtime,
+    };
+    lockstep_udp_equals_sim_attacked("udp-veth-attack", &prefix, &udp, &sim, false, Some(&attack));
     // The demo exercised the whole switching path over the wire.
     drop(ns);
 }
