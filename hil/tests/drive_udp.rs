@@ -713,3 +713,82 @@ fn udp_realtime_link_cut_trips_the_watchdog_and_the_runtime_reports_it() {
     );
     assert!(Ports::run_files(&id).is_empty());
 }
+
+#[test]
+fn a_busy_drive_port_fails_before_the_run_directory_exists() {
+    let tmp = TempDir::new("udp-busy");
+    let squatter = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    let addr = squatter.local_addr().unwrap();
+    let table = udp_table(&addr.to_string(), "127.0.0.1:0", None);
+    let scn = scenario_copy(&tmp, "paper-case1.toml", "1.0", &table, "busy.toml");
+    let dir = tmp.join("run");
+    let out = hil([
+        "run",
+        path(&scn),
+        "--mode",
+        "lockstep",
+        "--out",
+        path(&dir),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&addr.to_string()) && err.contains("in use"),
+        "{err}"
+    );
+    assert!(!dir.exists(), "a run directory was left behind");
+}
+
+#[test]
+fn a_lost_drive_is_named_with_its_address_and_last_frame() {
+    // The drive emulator started by hand (no spawn_emulator), killed in the middle of a
+    // lockstep run: the plant's error names the drive, its address and the last frame seen,
+    // and the whole run ends within the launcher's grace period (the plant's telemetry kept).
+    let tmp = TempDir::new("udp-lost");
+    let port = free_port();
+    let key = tmp.join("link.key");
+    runtime::drive::session::write_key(&key).expect("key");
+    let table = format!(
+        "[runtime]\npeer_timeout_ms = 300.0\n\n[runtime.drive]\nbackend = \"udp\"\naddress = \"127.0.0.1:{port}\"\nlocal = \"127.0.0.1:0\"\nkey_file = {:?}\n",
+        path(&key)
+    );
+    let scn = scenario_copy(&tmp, "paper-case1.toml", "600.0", &table, "lost.toml");
+    let dir = tmp.join("run");
+    let emu_dir = tmp.join("emu");
+    let mut emu = Command::new(env!("CARGO_BIN_EXE_drive-emulator"))
+        .args(["--scenario", path(&scn), "--out", path(&emu_dir)])
+        .args(["--mode", "lockstep"])
+        .spawn()
+        .expect("start the drive emulator");
+    let id = run_id("udp-lost");
+    let mut run = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(["run", path(&scn), "--mode", "lockstep"])
+        .args(["--out", path(&dir), "--run-id", id.as_str()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("hil runs");
+    let traj = dir.join("trajectory.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&traj).map(|m| m.len()).unwrap_or(0) < 64 * 1024 {
+        assert!(t0.elapsed().as_secs() < 60, "the run never started");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    emu.kill().expect("kill the drive");
+    let _ = emu.wait();
+    let out = run.wait_with_output().expect("hil ends");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("the udp drive at 127.0.0.1:{port}"))
+            && err.contains("last frame seen from it: State frame for tick"),
+        "{err}"
+    );
+    // The plant ended by itself (its report exists): nobody was killed for overstaying.
+    let plant = json(&dir.join("plant-emulator.json"));
+    assert!(
+        plant["error"].as_str().is_some_and(|e| e.contains("drive link lost")),
+        "{plant}"
+    );
+    assert!(!err.contains("SIGKILL"), "{err}");
+    assert!(Ports::run_files(&id).is_empty(), "run files left behind");
+}

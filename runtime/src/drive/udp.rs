@@ -36,8 +36,8 @@ pub struct UdpSettings {
     /// The end of the run (`finish`) waits at most this long for the drive's answer; keep it
     /// well below the launcher's grace period.
     pub finish_timeout_ns: u64,
-    /// A wait for a state of at least this long that ends without one is a lost link
-    /// ([`DriveError::LinkLost`]); shorter waits (realtime deadlines) are misses.
+    /// A wait for a state of at least this long (less 10 %) that ends without one is a lost
+    /// link ([`DriveError::LinkLost`]); shorter waits (realtime deadlines) are misses.
     pub lost_after_ns: u64,
     /// The link's MAC key, or the lab-only plaintext mode.
     pub auth: Auth,
@@ -495,7 +495,9 @@ impl Drive for UdpDrive {
         }
         self.health.states_missed += 1;
         let waited = deadline_ns.saturating_sub(t_start);
-        if waited >= self.settings.lost_after_ns && monotonic_ns() >= deadline_ns {
+        // The caller's deadline is measured from just before this call: 10 % slack.
+        let lost = self.settings.lost_after_ns;
+        if waited >= lost - lost / 10 && monotonic_ns() >= deadline_ns {
             return Err(DriveError::LinkLost {
                 address: self.settings.address,
                 tick: k,
