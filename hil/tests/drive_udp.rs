@@ -722,14 +722,7 @@ fn a_busy_drive_port_fails_before_the_run_directory_exists() {
     let table = udp_table(&addr.to_string(), "127.0.0.1:0", None);
     let scn = scenario_copy(&tmp, "paper-case1.toml", "1.0", &table, "busy.toml");
     let dir = tmp.join("run");
-    let out = hil([
-        "run",
-        path(&scn),
-        "--mode",
-        "lockstep",
-        "--out",
-        path(&dir),
-    ]);
+    let out = hil(["run", path(&scn), "--mode", "lockstep", "--out", path(&dir)]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -786,7 +779,9 @@ fn a_lost_drive_is_named_with_its_address_and_last_frame() {
     // The plant ended by itself (its report exists): nobody was killed for overstaying.
     let plant = json(&dir.join("plant-emulator.json"));
     assert!(
-        plant["error"].as_str().is_some_and(|e| e.contains("drive link lost")),
+        plant["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("drive link lost")),
         "{plant}"
     );
     assert!(!err.contains("SIGKILL"), "{err}");
