@@ -307,13 +307,26 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
     summary
         .write(&dir.join("summary.json"))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
-    summary::write_csv(&dir.join("trajectory.csv"), &rows, scenario.bank.len())
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary::write_csv(
+        &dir.join("trajectory.csv"),
+        &rows,
+        scenario.bank.len(),
+        scenario.record_every(),
+    )
+    .map_err(|e| format!("{}: {e}", dir.display()))?;
     print_summary(&summary);
+    let every = scenario.record_every();
     println!(
-        "wrote {}/summary.json and trajectory.csv ({} rows)",
+        "wrote {}/summary.json and trajectory.csv ({} rows{})",
         dir.display(),
-        rows.len()
+        rows.iter()
+            .filter(|r| summary::keep_row(r.tick, every))
+            .count(),
+        if every > 1 {
+            format!(", every {every}th of {} ticks", rows.len())
+        } else {
+            String::new()
+        }
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -443,8 +456,13 @@ fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
         std::fs::create_dir_all(&sub).map_err(|e| format!("{}: {e}", sub.display()))?;
         s.write(&sub.join("summary.json"))
             .map_err(|e| e.to_string())?;
-        summary::write_csv(&sub.join("trajectory.csv"), &rows, scenario.bank.len())
-            .map_err(|e| e.to_string())?;
+        summary::write_csv(
+            &sub.join("trajectory.csv"),
+            &rows,
+            scenario.bank.len(),
+            scenario.record_every(),
+        )
+        .map_err(|e| e.to_string())?;
         let seq: Vec<String> = s
             .switches
             .iter()

@@ -25,6 +25,9 @@ struct RawScenario {
     x0: [f64; 4],
     #[serde(default = "default_settle_band")]
     settle_band: f64,
+    /// Record every n-th tick in trajectory.csv (default: every tick up to
+    /// `RECORD_ROWS` ticks, then just enough decimation to stay within that many rows).
+    record_every: Option<u64>,
     fault: Option<FaultSpec>,
     disturbance: Option<DisturbanceSpec>,
     #[serde(default)]
@@ -166,6 +169,8 @@ pub struct Scenario {
     pub runtime: crate::runconfig::RuntimeSettings,
     /// The budget of the run summary's verdict (`[budget]`).
     pub budget: crate::runconfig::Budget,
+    /// trajectory.csv keeps the ticks that are multiples of this (`record_every`; 0: auto).
+    pub record_every: u64,
 }
 
 impl Scenario {
@@ -221,6 +226,14 @@ impl Scenario {
         }
         if raw.x0.iter().any(|v| !v.is_finite()) {
             return Err(src.error("x0", "every component must be finite"));
+        }
+        if let Some(n) = raw.record_every {
+            if !(1..=1_000_000).contains(&n) {
+                return Err(src.error(
+                    "record_every",
+                    format!("record every 1 to 1000000 ticks, got {n}"),
+                ));
+            }
         }
         let bounds = plant.limits.state;
         if let Some(i) = (0..4).find(|&i| raw.x0[i].abs() > bounds[i]) {
@@ -429,6 +442,7 @@ impl Scenario {
         )
         .map_err(|e| src.error("isolation", e))?;
         Ok(Scenario {
+            record_every: raw.record_every.unwrap_or(0),
             observer,
             choice,
             isolation: raw.isolation,
@@ -502,11 +516,25 @@ impl Scenario {
         g
     }
 
+    /// trajectory.csv keeps tick k when `k % n == 0` for this n: `record_every`, else 1 up to
+    /// [`RECORD_ROWS`] ticks and the smallest n that keeps the file within that many rows.
+    pub fn record_every(&self) -> u64 {
+        match self.record_every {
+            0 => self.ticks().div_ceil(RECORD_ROWS).max(1),
+            n => n,
+        }
+    }
+
     /// Number of ticks the scenario runs.
     pub fn ticks(&self) -> u64 {
         (self.duration_s * self.rate_hz).round() as u64
     }
 }
+
+/// Rows of trajectory.csv a long run is decimated to by default: at most 57.6 MB with the
+/// longest rows (`summary::max_line_len`, 303 bytes for 5 controllers), ~47 MB for the paper's
+/// (~260 bytes); 3 minutes at 10 kHz keep every 10th tick.
+pub const RECORD_ROWS: u64 = 190_000;
 
 /// The most ticks a run may have (about 17 minutes at 10 kHz): every tick is a row of the
 /// trajectory, and `hil sim` keeps them in memory.

@@ -132,12 +132,17 @@ pub fn csv_line(row: &Row, m: usize, out: &mut String) {
     float(out, row.torque);
 }
 
-/// Writes a whole trajectory.
-pub fn write_csv(path: &Path, rows: &[Row], m: usize) -> io::Result<()> {
+/// Whether trajectory.csv keeps tick `k` when recording every `every` ticks.
+pub fn keep_row(tick: u64, every: u64) -> bool {
+    tick % every.max(1) == 0
+}
+
+/// Writes a whole trajectory, the ticks that are multiples of `every`.
+pub fn write_csv(path: &Path, rows: &[Row], m: usize, every: u64) -> io::Result<()> {
     let mut w = io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(w, "{}", csv_header(m))?;
     let mut line = String::with_capacity(max_line_len(m));
-    for r in rows {
+    for r in rows.iter().filter(|r| keep_row(r.tick, every)) {
         csv_line(r, m, &mut line);
         writeln!(w, "{line}")?;
     }

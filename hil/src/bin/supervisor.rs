@@ -41,6 +41,7 @@ fn main() -> ExitCode {
                     std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
                 let mut w = std::io::BufWriter::new(file);
                 let m = scw.bank.len();
+                let every = scw.record_every();
                 writeln!(w, "{}", summary::csv_header(m)).map_err(|e| e.to_string())?;
                 let mut tracker = Tracker::new(&scw, dt);
                 let onset = onset_tick(&scw);
@@ -75,8 +76,10 @@ fn main() -> ExitCode {
                             threshold: r.threshold,
                             torque: r.torque,
                         };
-                        summary::csv_line(&row, m, &mut line);
-                        writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                        if summary::keep_row(r.tick, every) {
+                            summary::csv_line(&row, m, &mut line);
+                            writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                        }
                         rows += 1;
                         last_active = r.active;
                     }
