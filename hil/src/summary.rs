@@ -134,7 +134,7 @@ pub fn csv_line(row: &Row, m: usize, out: &mut String) {
 
 /// Whether trajectory.csv keeps tick `k` when recording every `every` ticks.
 pub fn keep_row(tick: u64, every: u64) -> bool {
-    tick % every.max(1) == 0
+    tick.is_multiple_of(every.max(1))
 }
 
 /// Writes a whole trajectory, the ticks that are multiples of `every`.

@@ -50,7 +50,7 @@ fn scenario_copy(tmp: &TempDir, shipped: &str, duration: &str, extra: &str, name
             let onset: f64 = l["onset_s = ".len()..].trim().parse().expect("onset_s");
             let d: f64 = duration.parse().expect("duration");
             if onset >= d {
-                replace_once(&text, &l.to_string(), &format!("onset_s = {}", d / 2.0))
+                replace_once(&text, l, &format!("onset_s = {}", d / 2.0))
             } else {
                 text.clone()
             }
@@ -754,7 +754,7 @@ fn a_lost_drive_is_named_with_its_address_and_last_frame() {
         .spawn()
         .expect("start the drive emulator");
     let id = run_id("udp-lost");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_hil"))
+    let run = Command::new(env!("CARGO_BIN_EXE_hil"))
         .args(["run", path(&scn), "--mode", "lockstep"])
         .args(["--out", path(&dir), "--run-id", id.as_str()])
         .stderr(std::process::Stdio::piped())
