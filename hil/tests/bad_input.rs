@@ -671,3 +671,14 @@ fn plant_limits_are_checked() {
         "runtime.drive.torque_limit",
     );
 }
+
+#[test]
+fn a_huge_file_is_refused_unread() {
+    let f = Fixture::paper();
+    f.edit(&f.scenario, |t| format!("{t}\n# {}\n", "x".repeat(5 << 20)));
+    let err = f.sim_err();
+    assert!(
+        err.starts_with(&format!("error: {}: ", f.scenario.display())) && err.contains("at most"),
+        "{err}"
+    );
+}

@@ -787,3 +787,39 @@ fn a_lost_drive_is_named_with_its_address_and_last_frame() {
     assert!(!err.contains("SIGKILL"), "{err}");
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
 }
+
+#[test]
+fn plaintext_runs_only_when_asked_and_says_so() {
+    let tmp = TempDir::new("udp-plain");
+    let port = free_port();
+    let table = udp_table(&format!("127.0.0.1:{port}"), "127.0.0.1:0", None) + "plaintext = true\n";
+    let scn = scenario_copy(&tmp, "paper-case1.toml", "1.0", &table, "plain.toml");
+    let dir = tmp.join("run");
+    let id = run_id("udp-plain");
+    let out = hil([
+        "run",
+        path(&scn),
+        "--mode",
+        "lockstep",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+    ]);
+    ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    // Both ends print the warning at start.
+    assert_eq!(err.matches("PLAINTEXT mode (lab only)").count(), 2, "{err}");
+    assert!(!dir.join("drive.key").exists());
+    let s = json(&dir.join("summary.json"));
+    assert_eq!(
+        s["runtime"]["drive_emulator"]["counters"]["plaintext"],
+        true
+    );
+    // With a key file too: refused at its key.
+    let both = udp_table(&format!("127.0.0.1:{port}"), "127.0.0.1:0", None)
+        + "plaintext = true\nkey_file = \"k\"\n";
+    let scn = scenario_copy(&tmp, "paper-case1.toml", "1.0", &both, "both.toml");
+    let err = common::bad_input(&hil(["run", path(&scn), "--out", path(&tmp.join("x"))]));
+    assert!(err.contains("key `runtime.drive.plaintext`"), "{err}");
+}

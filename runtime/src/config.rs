@@ -61,6 +61,19 @@ impl std::error::Error for ConfigError {}
 /// A missing or unreadable file gives an error naming the file; a syntax or schema error gives
 /// the line and, where the message or the position names one, the key.
 pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, Source), ConfigError> {
+    if let Ok(m) = std::fs::metadata(path) {
+        if m.len() > MAX_FILE_BYTES {
+            return Err(ConfigError {
+                file: path.to_path_buf(),
+                line: None,
+                key: None,
+                message: format!(
+                    "{} bytes; a configuration file may have at most {MAX_FILE_BYTES}",
+                    m.len()
+                ),
+            });
+        }
+    }
     let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
         file: path.to_path_buf(),
         line: None,
@@ -152,6 +165,9 @@ impl Source {
         }
     }
 }
+
+/// The largest configuration file read (the shipped ones are a few kB).
+pub const MAX_FILE_BYTES: u64 = 4 << 20;
 
 /// The deepest nesting of arrays and inline tables a configuration file may have.
 pub const MAX_NESTING: usize = 32;
