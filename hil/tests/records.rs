@@ -99,3 +99,40 @@ fn record_every_is_a_scenario_key_and_is_checked() {
     let err = common::bad_input(&o);
     assert!(err.contains("key `record_every`"), "{err}");
 }
+
+#[test]
+fn a_decimated_lockstep_run_records_what_hil_sim_records() {
+    let tmp = TempDir::new("records-run");
+    let scn = scenario(&tmp, "1000.0", "2.0", "record_every = 7\n");
+    let t = read(&scn);
+    std::fs::write(&scn, replace_once(&t, "onset_s = 1.5", "onset_s = 1.0")).unwrap();
+    let (d_run, d_sim) = (tmp.join("run"), tmp.join("sim"));
+    let id = format!("t-records-{}", std::process::id());
+    ok(&hil([
+        "run",
+        scn.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--out",
+        d_run.to_str().unwrap(),
+        "--run-id",
+        &id,
+    ]));
+    ok(&hil([
+        "sim",
+        scn.to_str().unwrap(),
+        "--out",
+        d_sim.to_str().unwrap(),
+    ]));
+    let (a, b) = (
+        read(&d_run.join("trajectory.csv")),
+        read(&d_sim.join("trajectory.csv")),
+    );
+    assert_eq!(a.lines().count(), 2000usize.div_ceil(7) + 1);
+    assert!(a == b, "hil run and hil sim record different rows");
+    let run: runtime::ports::RunId = id.parse().unwrap();
+    assert!(
+        runtime::ports::Ports::run_files(&run).is_empty(),
+        "run files left behind"
+    );
+}
