@@ -89,9 +89,11 @@ impl Strategy {
                     .map(|s| Strategy::Switching(Box::new(s)))
                     .map_err(|e| e.to_string())
             }
-            Choice::StandardFi => IsolationSupervisor::new(plant, bank, *isolation, cfg.rate_hz)
-                .map(|s| Strategy::Isolation(Box::new(s)))
-                .map_err(|e| e.to_string()),
+            Choice::StandardFi => {
+                IsolationSupervisor::new(plant, bank, *isolation, cfg.rate_hz)
+                    .map(|s| Strategy::Isolation(Box::new(s)))
+                    .map_err(|e| e.to_string())
+            }
         }
     }
 
