@@ -103,6 +103,9 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Create a key file for the udp drive link (`[runtime.drive] key_file`): 32 random
+    /// bytes as 64 hex digits, mode 0600; never overwrites. Copy it to the drive.
+    DriveKey { file: PathBuf },
 }
 
 /// `hil run`.
@@ -171,6 +174,9 @@ fn main() -> ExitCode {
             out,
         } => cmd_sim(&scenario, algorithm.as_deref(), out),
         Command::Plot { runs, out } => cmd_plot(&runs, out),
+        Command::DriveKey { file } => runtime::drive::session::write_key(&file)
+            .map(|_| ExitCode::SUCCESS)
+            .map_err(|e| format!("{}: {e}", file.display())),
         Command::Compare { scenario, out } => cmd_compare(&scenario, out),
         Command::Campaign { spec, out, threads } => cmd_campaign(&spec, out, threads),
         Command::Run(args) => cmd_run(args),
@@ -307,13 +313,26 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
     summary
         .write(&dir.join("summary.json"))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
-    summary::write_csv(&dir.join("trajectory.csv"), &rows, scenario.bank.len())
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    summary::write_csv(
+        &dir.join("trajectory.csv"),
+        &rows,
+        scenario.bank.len(),
+        scenario.record_every(),
+    )
+    .map_err(|e| format!("{}: {e}", dir.display()))?;
     print_summary(&summary);
+    let every = scenario.record_every();
     println!(
-        "wrote {}/summary.json and trajectory.csv ({} rows)",
+        "wrote {}/summary.json and trajectory.csv ({} rows{})",
         dir.display(),
-        rows.len()
+        rows.iter()
+            .filter(|r| summary::keep_row(r.tick, every))
+            .count(),
+        if every > 1 {
+            format!(", every {every}th of {} ticks", rows.len())
+        } else {
+            String::new()
+        }
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -455,8 +474,13 @@ fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
         std::fs::create_dir_all(&sub).map_err(|e| format!("{}: {e}", sub.display()))?;
         s.write(&sub.join("summary.json"))
             .map_err(|e| e.to_string())?;
-        summary::write_csv(&sub.join("trajectory.csv"), &rows, scenario.bank.len())
-            .map_err(|e| e.to_string())?;
+        summary::write_csv(
+            &sub.join("trajectory.csv"),
+            &rows,
+            scenario.bank.len(),
+            scenario.record_every(),
+        )
+        .map_err(|e| e.to_string())?;
         let seq: Vec<String> = s
             .switches
             .iter()

@@ -25,6 +25,9 @@ struct RawScenario {
     x0: [f64; 4],
     #[serde(default = "default_settle_band")]
     settle_band: f64,
+    /// Record every n-th tick in trajectory.csv (default: every tick up to
+    /// `RECORD_ROWS` ticks, then just enough decimation to stay within that many rows).
+    record_every: Option<u64>,
     fault: Option<FaultSpec>,
     disturbance: Option<DisturbanceSpec>,
     #[serde(default)]
@@ -171,6 +174,8 @@ pub struct Scenario {
     pub runtime: crate::runconfig::RuntimeSettings,
     /// The budget of the run summary's verdict (`[budget]`).
     pub budget: crate::runconfig::Budget,
+    /// trajectory.csv keeps the ticks that are multiples of this (`record_every`; 0: auto).
+    pub record_every: u64,
 }
 
 impl Scenario {
@@ -186,6 +191,7 @@ impl Scenario {
     }
 
     fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario, ConfigError> {
+        check_name(&raw.name).map_err(|m| src.error("name", m))?;
         let plant_path = src.resolve(&raw.plant);
         let bank_path = src.resolve(&raw.bank);
         let plant = PlantConfig::load(&plant_path)?;
@@ -213,8 +219,38 @@ impl Scenario {
                 format!("must be a positive time, got {}", raw.duration_s),
             ));
         }
+        let ticks = (raw.duration_s * raw.rate_hz).round();
+        if ticks > MAX_TICKS as f64 {
+            return Err(src.error(
+                "duration_s",
+                format!(
+                    "{} s at {} Hz is {ticks} ticks; at most {MAX_TICKS} ticks per run",
+                    raw.duration_s, raw.rate_hz
+                ),
+            ));
+        }
         if raw.x0.iter().any(|v| !v.is_finite()) {
             return Err(src.error("x0", "every component must be finite"));
+        }
+        if let Some(n) = raw.record_every {
+            if !(1..=1_000_000).contains(&n) {
+                return Err(src.error(
+                    "record_every",
+                    format!("record every 1 to 1000000 ticks, got {n}"),
+                ));
+            }
+        }
+        let bounds = plant.limits.state;
+        if let Some(i) = (0..4).find(|&i| raw.x0[i].abs() > bounds[i]) {
+            return Err(src.error(
+                "x0",
+                format!(
+                    "x0[{i}] = {} is beyond the plant's state bound {} (`[limits] state` in {})",
+                    raw.x0[i],
+                    bounds[i],
+                    plant_path.display()
+                ),
+            ));
         }
         if !(raw.settle_band.is_finite() && raw.settle_band > 0.0) {
             return Err(src.error(
@@ -229,6 +265,17 @@ impl Scenario {
             ),
             None => None,
         };
+        if let Some(f) = &fault {
+            if f.onset_s >= raw.duration_s {
+                return Err(src.error(
+                    "fault.onset_s",
+                    format!(
+                        "the fault's onset {} s is not before the end of the run ({} s): it would never act",
+                        f.onset_s, raw.duration_s
+                    ),
+                ));
+            }
+        }
         let disturbance = raw.disturbance.unwrap_or(plant.disturbance);
         if let Err((key, msg)) = disturbance.validate() {
             return Err(src.error(&format!("disturbance.{key}"), msg));
@@ -332,8 +379,28 @@ impl Scenario {
             })
         };
         check(supervisor)?;
-        let runtime = crate::runconfig::resolve_runtime(&raw.runtime)
+        let mut runtime = crate::runconfig::resolve_runtime(&raw.runtime)
             .map_err(|(key, msg)| src.error(key, msg))?;
+        // Limits by default: the plant's actuator limit unless the scenario sets a lower one.
+        let limit = plant.limits.torque;
+        match runtime.drive.torque_limit {
+            Some(l) if l > limit => {
+                return Err(src.error(
+                    "runtime.drive.torque_limit",
+                    format!(
+                        "{l} is above the actuator's limit {limit} (`[limits] torque` in {})",
+                        plant_path.display()
+                    ),
+                ))
+            }
+            Some(_) => {}
+            None => runtime.drive.torque_limit = Some(limit),
+        }
+        crate::drivelink::check_key_present(&runtime.drive)
+            .map_err(|(key, msg)| src.error(key, msg))?;
+        if let Some(k) = &runtime.drive.key_file {
+            runtime.drive.key_file = Some(src.resolve(&k.to_string_lossy()));
+        }
         let budget = crate::runconfig::resolve_budget(&raw.budget)
             .map_err(|(key, msg)| src.error(key, msg))?;
         let mut supervisor = supervisor;
@@ -393,6 +460,7 @@ impl Scenario {
         )
         .map_err(|e| src.error("isolation", e))?;
         Ok(Scenario {
+            record_every: raw.record_every.unwrap_or(0),
             observer,
             choice,
             isolation: raw.isolation,
@@ -458,15 +526,60 @@ impl Scenario {
         )
     }
 
-    /// Number of ticks the scenario runs.
+    /// The state guards of the bank and the supervisor: the plant's largest physical state
+    /// bound (`[limits] state`), gaps up to the peer timeout.
+    pub fn guards(&self, timing: &runtime::timing::Timing) -> supervisor::process::guard::Guards {
+        let mut g = supervisor::process::guard::Guards::for_timing(timing);
+        g.state_bound = self.plant.limits.state.iter().copied().fold(0.0, f64::max);
+        g
+    }
+
+    /// trajectory.csv keeps tick k when `k % n == 0` for this n: `record_every`, else 1 up to
+    /// [`RECORD_ROWS`] ticks and the smallest n that keeps the file within that many rows.
+    pub fn record_every(&self) -> u64 {
+        match self.record_every {
+            0 => self.ticks().div_ceil(RECORD_ROWS).max(1),
+            n => n,
+        }
+    }
+
     /// The actuator's torque limit (`f64::INFINITY`: none), as the plant side applies it.
     pub fn torque_limit(&self) -> f64 {
         self.runtime.drive.torque_limit.unwrap_or(f64::INFINITY)
     }
 
+    /// Number of ticks the scenario runs.
     pub fn ticks(&self) -> u64 {
         (self.duration_s * self.rate_hz).round() as u64
     }
+}
+
+/// Rows of trajectory.csv a long run is decimated to by default: at most 57.6 MB with the
+/// longest rows (`summary::max_line_len`, 303 bytes for 5 controllers), ~47 MB for the paper's
+/// (~260 bytes); 3 minutes at 10 kHz keep every 10th tick.
+pub const RECORD_ROWS: u64 = 190_000;
+
+/// The most ticks a run may have (about 17 minutes at 10 kHz): every tick is a row of the
+/// trajectory, and `hil sim` keeps them in memory.
+pub const MAX_TICKS: u64 = 10_000_000;
+
+/// Scenario names become directory names (`runs/<name>-...`): letters, digits, `-`, `_` and
+/// `.` only, 1 to 64 of them, not starting with `.` or `-`.
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok_char = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.len() > 64 {
+        return Err(format!("must be 1 to 64 characters, got {}", name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| !ok_char(*c)) {
+        return Err(format!(
+            "`{}` contains {c:?}; a name may use only letters, digits, `-`, `_` and `.` (it names the run directory)",
+            name.escape_default()
+        ));
+    }
+    if name.starts_with(['.', '-']) {
+        return Err(format!("`{name}` must not start with `.` or `-`"));
+    }
+    Ok(())
 }
 
 /// The key a fault resolution message is about (its first word, e.g. `b = 9: ...`).

@@ -28,6 +28,7 @@ pub mod config;
 pub mod drive;
 pub mod host;
 pub mod late;
+pub mod lifeline;
 pub mod ports;
 pub mod rt;
 pub mod samples;

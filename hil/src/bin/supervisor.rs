@@ -15,6 +15,7 @@ use supervisor::node::SupervisorNode;
 use supervisor::process::supervise;
 
 fn main() -> ExitCode {
+    runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
     let setup = match process::setup(Role::Supervisor, &args) {
         Ok(s) => s,
@@ -42,6 +43,7 @@ fn main() -> ExitCode {
                     std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
                 let mut w = std::io::BufWriter::new(file);
                 let m = scw.bank.len();
+                let every = scw.record_every();
                 writeln!(w, "{}", summary::csv_header(m)).map_err(|e| e.to_string())?;
                 let mut tracker = Tracker::new(&scw, dt);
                 let onset = onset_tick(&scw);
@@ -77,8 +79,10 @@ fn main() -> ExitCode {
                             threshold: n.threshold,
                             torque: n.torque,
                         };
-                        summary::csv_line(&row, m, &mut line);
-                        writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                        if summary::keep_row(n.tick, every) {
+                            summary::csv_line(&row, m, &mut line);
+                            writeln!(w, "{line}").map_err(|e| e.to_string())?;
+                        }
                         rows += 1;
                         last_active = n.active;
                     }
@@ -108,7 +112,7 @@ fn main() -> ExitCode {
                     sc.torque_limit(),
                 )
             },
-            supervisor::process::guard::Guards::for_timing(&setup.timing),
+            sc.guards(&setup.timing),
             &ports,
             &mut recorders,
             &tx,
