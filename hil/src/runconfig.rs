@@ -31,8 +31,12 @@ pub(crate) struct RawRuntime {
     pub torque_deadline: f64,
     #[serde(default = "d_command_deadline")]
     pub command_deadline: f64,
-    #[serde(default = "d_safe_after")]
-    pub safe_state_after: u32,
+    /// Consecutive late ticks that latch the plant's safe state (overrides `safe_state_after_ms`).
+    pub safe_state_after: Option<u32>,
+    /// How long torque may be missing before the plant latches its safe state [ms]: a time, so
+    /// a loaded machine's stalls (vCPU stalls of up to ~8 ms here) do not latch it at any rate.
+    #[serde(default = "d_safe_after_ms")]
+    pub safe_state_after_ms: f64,
     #[serde(default = "d_peer_timeout")]
     pub peer_timeout_ms: f64,
     #[serde(default = "d_true")]
@@ -153,7 +157,8 @@ impl Default for RawRuntime {
             clock_spin_us: 0.0,
             torque_deadline: d_torque_deadline(),
             command_deadline: d_command_deadline(),
-            safe_state_after: d_safe_after(),
+            safe_state_after: None,
+            safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
             lock_memory: true,
             timer_slack_ns: d_slack(),
@@ -180,8 +185,12 @@ fn d_torque_deadline() -> f64 {
 fn d_command_deadline() -> f64 {
     0.4
 }
-fn d_safe_after() -> u32 {
-    5
+/// The plant's default safe-state delay: a drive's own watchdog is typically tens of ms; the
+/// longest vCPU stall measured here under load is ~8 ms.
+pub const DEFAULT_SAFE_STATE_AFTER_MS: f64 = 50.0;
+
+fn d_safe_after_ms() -> f64 {
+    DEFAULT_SAFE_STATE_AFTER_MS
 }
 fn d_peer_timeout() -> f64 {
     1000.0
@@ -354,7 +363,9 @@ pub struct RuntimeSettings {
     /// Fractions of the period.
     pub torque_deadline: f64,
     pub command_deadline: f64,
-    pub safe_state_after: u32,
+    /// Consecutive late ticks (`Some`), or a time [ms] turned into ticks at the run's rate.
+    pub safe_state_after: Option<u32>,
+    pub safe_state_after_ms: f64,
     pub peer_timeout_ns: u64,
     pub lock_memory: bool,
     pub timer_slack_ns: u64,
@@ -367,6 +378,9 @@ impl RuntimeSettings {
     /// The timing every process agrees on, for `ticks` ticks at `rate_hz`.
     pub fn timing(&self, rate_hz: f64, ticks: u64) -> Timing {
         let period = 1e9 / rate_hz;
+        let safe_after = self.safe_state_after.unwrap_or_else(|| {
+            ((self.safe_state_after_ms * 1e6 / period).ceil() as u32).max(1)
+        });
         Timing {
             mode: self.mode,
             rate_hz,
@@ -376,8 +390,8 @@ impl RuntimeSettings {
             clock_spin_ns: self.clock_spin_ns,
             torque_deadline_ns: (self.torque_deadline * period) as u64,
             command_deadline_ns: (self.command_deadline * period) as u64,
-            safe_state_after: self.safe_state_after,
-            degraded_after: self.safe_state_after.div_ceil(2).max(1),
+            safe_state_after: safe_after,
+            degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
             connect_timeout_ns: 10_000_000_000,
         }
@@ -475,7 +489,13 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         ),
         ));
     }
-    if raw.safe_state_after == 0 {
+    if !(raw.safe_state_after_ms.is_finite() && raw.safe_state_after_ms > 0.0 && raw.safe_state_after_ms <= 60_000.0) {
+        return Err((
+            "runtime.safe_state_after_ms",
+            format!("a time in (0, 60000] ms, got {}", raw.safe_state_after_ms),
+        ));
+    }
+    if raw.safe_state_after == Some(0) {
         return Err((
             "runtime.safe_state_after",
             "must be at least 1 missed tick".into(),
@@ -539,6 +559,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         torque_deadline: raw.torque_deadline,
         command_deadline: raw.command_deadline,
         safe_state_after: raw.safe_state_after,
+        safe_state_after_ms: raw.safe_state_after_ms,
         peer_timeout_ns: (raw.peer_timeout_ms * 1e6) as u64,
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
