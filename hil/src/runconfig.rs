@@ -378,9 +378,9 @@ impl RuntimeSettings {
     /// The timing every process agrees on, for `ticks` ticks at `rate_hz`.
     pub fn timing(&self, rate_hz: f64, ticks: u64) -> Timing {
         let period = 1e9 / rate_hz;
-        let safe_after = self.safe_state_after.unwrap_or_else(|| {
-            ((self.safe_state_after_ms * 1e6 / period).ceil() as u32).max(1)
-        });
+        let safe_after = self
+            .safe_state_after
+            .unwrap_or_else(|| ((self.safe_state_after_ms * 1e6 / period).ceil() as u32).max(1));
         Timing {
             mode: self.mode,
             rate_hz,
@@ -489,7 +489,10 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         ),
         ));
     }
-    if !(raw.safe_state_after_ms.is_finite() && raw.safe_state_after_ms > 0.0 && raw.safe_state_after_ms <= 60_000.0) {
+    if !(raw.safe_state_after_ms.is_finite()
+        && raw.safe_state_after_ms > 0.0
+        && raw.safe_state_after_ms <= 60_000.0)
+    {
         return Err((
             "runtime.safe_state_after_ms",
             format!("a time in (0, 60000] ms, got {}", raw.safe_state_after_ms),

@@ -315,10 +315,10 @@ fn the_nodes_allocate_nothing_per_tick() {
     let mut sup = SupervisorNode::new(strategy, &bank, &plant_cfg, Some(&observer), 20.0).unwrap();
     let mut bank_node = BankNode::new(&bank, bank.healthy, 3);
     let mut actuator = Actuator::new(20.0, 5);
-    // The stiffness fault of case 2 at 0.5 s: the detector fires and the supervisor switches.
+    // The stiffness fault of case 2 at 0.1 s: the detector fires and the supervisor switches.
     let fault = FaultSpec {
         mode: 2,
-        onset_s: 0.5,
+        onset_s: 0.1,
         k_scale: Some(0.3),
         ..FaultSpec::default()
     }
