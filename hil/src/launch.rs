@@ -20,7 +20,7 @@ use serde_json::Value;
 use crate::runconfig::{Backend, Role, Sched};
 use crate::shadow::{self, Shadow};
 use crate::summary::Summary;
-use crate::verdict::{self, Cause, LateTicks, Verdict};
+use crate::verdict::{self, Cause, LateTicks, Safety, Verdict};
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
@@ -462,7 +462,24 @@ fn merge(
         .filter_map(|s| s.get("dwell_s").and_then(Value::as_f64))
         .reduce(f64::min);
     let limits = sc.budget.resolve(period_us);
-    let checks = verdict::checks(&limits, &round_trip, &supervisor_compute, &late_ticks);
+    let plant_tick = |k: &str| {
+        plant
+            .get("counters")
+            .and_then(|c| c.get(k))
+            .and_then(Value::as_u64)
+    };
+    let safety = Safety {
+        safe_state_at: plant_tick("safe_state_at"),
+        drive_fault_at: plant_tick("drive_fault_at"),
+        drive_watchdog_trips: counters(&drive_emulator, "watchdog_trips"),
+    };
+    let checks = verdict::checks(
+        &limits,
+        &round_trip,
+        &supervisor_compute,
+        &late_ticks,
+        &safety,
+    );
     let mut reasons = verdict::reasons(&checks);
     for p in processes.iter().filter(|p| !p.ok) {
         reasons.push(p.describe());
@@ -478,6 +495,7 @@ fn merge(
         round_trip,
         supervisor_compute,
         late_ticks,
+        safety,
         deadline_misses,
         ticks,
         shortest_dwell_s,

@@ -90,6 +90,29 @@ impl LateTicks {
     }
 }
 
+/// Whether the loop kept control of the plant: the plant side's safe state (torque missing
+/// for `safe_state_after_ms`, or an explicit stop) and the drive's own fault (its setpoint
+/// watchdog). Either one means the rest of the run was not controlled, whatever the
+/// percentiles say, so each is a check of the verdict (budget 0).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Safety {
+    /// The tick the plant side latched its safe state first (zero torque from then on, until
+    /// an explicit re-enable).
+    pub safe_state_at: Option<u64>,
+    /// The tick the plant side first saw the drive in fault (it removed torque on its own).
+    pub drive_fault_at: Option<u64>,
+    /// Trips of the drive's setpoint watchdog, when the drive reports them (the emulator).
+    pub drive_watchdog_trips: u64,
+}
+
+impl Safety {
+    /// Drive faults seen from either end (a real drive reports only its status word).
+    pub fn drive_faults(&self) -> u64 {
+        self.drive_watchdog_trips
+            .max(u64::from(self.drive_fault_at.is_some()))
+    }
+}
+
 /// The budget verdict of a run.
 #[derive(Debug, Clone, Serialize)]
 pub struct Verdict {
@@ -98,6 +121,7 @@ pub struct Verdict {
     pub round_trip: Percentiles,
     pub supervisor_compute: Percentiles,
     pub late_ticks: LateTicks,
+    pub safety: Safety,
     /// The plant's torque deadline misses (a kind of late tick; kept for older readers).
     pub deadline_misses: u64,
     pub ticks: u64,
@@ -119,6 +143,7 @@ pub fn checks(
     round_trip: &Percentiles,
     compute: &Percentiles,
     late: &LateTicks,
+    safety: &Safety,
 ) -> Vec<Check> {
     let check = |name: &str, value: f64, budget: f64| Check {
         name: name.into(),
@@ -142,6 +167,12 @@ pub fn checks(
             compute.p99_us,
             limits.supervisor_p99_us,
         ),
+        check(
+            "safe_state_latched",
+            f64::from(u8::from(safety.safe_state_at.is_some())),
+            0.0,
+        ),
+        check("drive_faults", safety.drive_faults() as f64, 0.0),
     ];
     if let Some(b) = limits.round_trip_p99_us {
         checks.push(check("round_trip_p99_us", round_trip.p99_us, b));
@@ -216,6 +247,21 @@ pub fn print(v: &Verdict) {
             l.steal, l.throttling, l.preempted, l.unexplained
         );
     }
+    let s = &v.safety;
+    let at = |k: u64| format!("tick {k} ({:.3} s)", k as f64 * v.period_us * 1e-6);
+    if let Some(k) = s.safe_state_at {
+        println!("safe state latched at {}: zero torque from then on", at(k));
+    }
+    if s.drive_faults() > 0 {
+        let seen = s
+            .drive_fault_at
+            .map(&at)
+            .unwrap_or_else(|| "no tick".into());
+        println!(
+            "drive fault: {} watchdog trip(s), seen by the plant side at {seen}",
+            s.drive_watchdog_trips
+        );
+    }
     println!("round trip          {}", p(&v.round_trip));
     println!("supervisor compute  {}", p(&v.supervisor_compute));
     if let (Some(d), Some(n)) = (v.shortest_dwell_s, v.shortest_dwell_periods) {
@@ -276,7 +322,48 @@ mod tests {
             &Percentiles::default(),
             &Percentiles::default(),
             &late,
+            &Safety::default(),
         );
         assert_eq!(reasons(&c), vec!["late_ticks = 1 exceeds the budget 0"]);
+    }
+
+    #[test]
+    fn a_safe_state_or_a_drive_fault_fails_the_run() {
+        let limits = Budget::default().resolve(1000.0);
+        let fails = |safety: Safety| {
+            reasons(&checks(
+                &limits,
+                &Percentiles::default(),
+                &Percentiles::default(),
+                &LateTicks::default(),
+                &safety,
+            ))
+        };
+        assert!(fails(Safety::default()).is_empty());
+        let latched = Safety {
+            safe_state_at: Some(388_825),
+            ..Safety::default()
+        };
+        assert_eq!(
+            fails(latched),
+            vec!["safe_state_latched = 1 exceeds the budget 0"]
+        );
+        // The plant side saw the drive fault but the drive does not report its trips (a real
+        // drive): still one fault.
+        let faulted = Safety {
+            drive_fault_at: Some(388_788),
+            ..Safety::default()
+        };
+        assert_eq!(faulted.drive_faults(), 1);
+        assert_eq!(
+            fails(faulted),
+            vec!["drive_faults = 1 exceeds the budget 0"]
+        );
+        let tripped = Safety {
+            drive_watchdog_trips: 2,
+            drive_fault_at: Some(10),
+            safe_state_at: Some(10),
+        };
+        assert_eq!(fails(tripped).len(), 2);
     }
 }

@@ -269,10 +269,12 @@ pub fn run(
         if let Some(r) = drive.take_round_trip_ns() {
             link.record(r);
         }
-        if drive.faulted() && actuator.drive_faulted(k) {
+        if drive.faulted() {
             // The drive removed torque on its own (its watchdog): the loop is in its safe
-            // state too, flagged to the peers, until the explicit re-enable.
+            // state too, flagged to the peers, until the explicit re-enable. Recorded even when
+            // the loop had latched its safe state first (torque missing).
             report.drive_fault_at.get_or_insert(k);
+            actuator.drive_faulted(k);
         }
         last_x = x;
         let t_pub = monotonic_ns();

@@ -14,6 +14,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use hil::runconfig::Role;
 use hil::scenario::Scenario;
 use plant_emulator::drive::PlantAxis;
 use plant_emulator::{Disturbance, Plant};
@@ -73,6 +74,12 @@ fn main() -> ExitCode {
             .ok_or("no address: give --listen or [runtime.drive] address")?;
         let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
         let sock = UdpSocket::bind(listen).map_err(|e| format!("bind {listen}: {e}"))?;
+        // The emulator stands in for a drive, whose cycle runs on its own hardware: it gets the
+        // plant process's scheduling (SCHED_FIFO priority, core), or a CPU hog beside the loop
+        // starves it past its own watchdog and the drive faults for a reason no drive has.
+        for w in runtime::rt::apply(&sc.runtime.rt(Role::Plant)).map_err(|e| e.to_string())? {
+            eprintln!("drive-emulator: warning: {w}");
+        }
         runtime::signals::install();
         let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
         let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
