@@ -2,19 +2,21 @@
 //!
 //! [`load`] / [`parse`] deserialize a `#[serde(deny_unknown_fields)]` schema and keep the
 //! [`Source`] text, so that later semantic checks can report at the offending key with
-//! [`Source::error`]. Line numbers come from a small structural scanner of the TOML text
-//! (table headers, arrays of tables, `key = value` lines, dotted and inline keys); it is best
-//! effort and never fails, it only returns `None` for keys it cannot find.
+//! [`Source::error`]. Line numbers are exact: they come from the spans the `toml` parser gives
+//! every key, table header and array element (`toml::de::DeTable`, whose keys and values are
+//! `serde_spanned::Spanned`), never from a guess over the text. A key that is not in the file
+//! has no line (`None`).
 //!
 //! Before any parsing, the nesting of arrays and inline tables is checked against
 //! [`MAX_NESTING`] (a recursive parser would overflow the stack on a file nested 20 000 deep).
 
-use std::collections::HashMap;
 use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
+use toml::de::{DeTable, DeValue};
+use toml::Spanned;
 
 /// The text of a configuration file and where it came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -113,9 +115,11 @@ impl Source {
     /// (e.g. an optional key left out) is located at its nearest present ancestor.
     pub fn error(&self, key: &str, message: impl Into<String>) -> ConfigError {
         let path = parse_key_path(key);
-        let line = (0..=path.len())
+        let doc = document(&self.text);
+        let line = (1..=path.len())
             .rev()
-            .find_map(|n| Scanner::find_line(&self.text, &path[..n]).filter(|_| n > 0));
+            .find_map(|n| span_of(doc.get_ref(), &path[..n]))
+            .map(|span| line_at(&self.text, span.start));
         ConfigError {
             file: self.path.clone(),
             line,
@@ -130,7 +134,8 @@ impl Source {
         if path.is_empty() {
             return None;
         }
-        Scanner::find_line(&self.text, &path)
+        let doc = document(&self.text);
+        span_of(doc.get_ref(), &path).map(|span| line_at(&self.text, span.start))
     }
 
     /// `relative` resolved against the directory of this file (absolute paths are kept).
@@ -149,13 +154,13 @@ impl Source {
         let key = match (key_in_message(&message), &span) {
             (Some(k), Some(s)) if !message.starts_with("missing") => {
                 // The span may be the table's header: point at the key's own line in that table.
-                line = Scanner::child_line(&self.text, s.start, &k).or(line);
+                line = child_key_span(&self.text, s.start, &k)
+                    .map(|ks| line_at(&self.text, ks.start))
+                    .or(line);
                 Some(k)
             }
             (Some(k), _) => Some(k),
-            (None, s) => s
-                .as_ref()
-                .and_then(|s| Scanner::key_at(&self.text, s.start)),
+            (None, s) => s.as_ref().and_then(|s| key_at(&self.text, s.start)),
         };
         ConfigError {
             file: self.path.clone(),
@@ -336,351 +341,149 @@ fn parse_key_path(key: &str) -> Vec<Seg> {
     out
 }
 
-/// A key or array element found in the text: its path, the line of its key (or of the element)
-/// and the byte range of its value.
-struct Entry {
-    path: Vec<Seg>,
-    line: usize,
-    value: Range<usize>,
+/// The document with the spans of every key, table header and array element. A file with a
+/// syntax error still yields what the parser recovered before it.
+fn document(text: &str) -> Spanned<DeTable<'_>> {
+    DeTable::parse_recoverable(text).0
 }
 
-/// Structural TOML scanner: finds where keys and array elements are, skips everything else.
-struct Scanner<'a> {
-    b: &'a [u8],
-    pos: usize,
-    line: usize,
-    entries: Vec<Entry>,
-    arrays: HashMap<Vec<Seg>, usize>,
-}
-
-impl<'a> Scanner<'a> {
-    fn scan(text: &'a str) -> Vec<Entry> {
-        let mut s = Scanner {
-            b: text.as_bytes(),
-            pos: 0,
-            line: 1,
-            entries: Vec::new(),
-            arrays: HashMap::new(),
+/// The span of `path` in `doc`: of the key for a key segment (`[inner]`'s `inner`, `a = 1`'s
+/// `a`), of the element for an index (`[[modes]]`'s header, an inline element).
+fn span_of(doc: &DeTable<'_>, path: &[Seg]) -> Option<Range<usize>> {
+    let mut span = None;
+    let mut table = Some(doc);
+    let mut value: Option<&DeValue<'_>> = None;
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                let (key, v) = table?.get_key_value(k.as_str())?;
+                span = Some(key.span());
+                value = Some(v.get_ref());
+            }
+            Seg::Index(i) => {
+                let DeValue::Array(items) = value? else {
+                    return None;
+                };
+                let item = items.get(*i)?;
+                span = Some(item.span());
+                value = Some(item.get_ref());
+            }
+        }
+        table = match value {
+            Some(DeValue::Table(t)) => Some(t),
+            _ => None,
         };
-        s.document();
-        s.entries
     }
+    span
+}
 
-    fn find_line(text: &'a str, path: &[Seg]) -> Option<usize> {
-        Self::scan(text)
-            .into_iter()
-            .find(|e| e.path == path)
-            .map(|e| e.line)
+/// A table of the document, flattened: how deep it is, the byte range it and everything in it
+/// cover, and its own keys with their key and value spans.
+struct TableSpans<'a> {
+    depth: usize,
+    extent: Range<usize>,
+    keys: Vec<(&'a str, Range<usize>, Range<usize>)>,
+}
+
+/// Every table of `table` (itself included, and tables inside arrays), deepest last.
+fn tables<'a>(
+    table: &'a DeTable<'a>,
+    own: Range<usize>,
+    depth: usize,
+    out: &mut Vec<TableSpans<'a>>,
+) -> Range<usize> {
+    let me = out.len();
+    out.push(TableSpans {
+        depth,
+        extent: own.clone(),
+        keys: Vec::new(),
+    });
+    let mut extent = own;
+    for (k, v) in table.iter() {
+        let (ks, vs) = (k.span(), v.span());
+        out[me]
+            .keys
+            .push((k.get_ref().as_ref(), ks.clone(), vs.clone()));
+        widen(&ks, &mut extent);
+        widen(&vs, &mut extent);
+        let inner = values(v, depth, out);
+        if let Some(r) = inner {
+            widen(&r, &mut extent);
+        }
     }
+    out[me].extent = extent.clone();
+    extent
+}
 
-    /// Line of `key` directly inside the innermost table whose header or value covers `offset`.
-    fn child_line(text: &'a str, offset: usize, key: &str) -> Option<usize> {
-        let entries = Self::scan(text);
-        let table = Self::innermost(&entries, offset)?;
-        let mut path = table.path.clone();
-        path.push(Seg::Key(key.to_owned()));
-        entries.iter().find(|e| e.path == path).map(|e| e.line)
+/// Grows `extent` to cover `r` too.
+fn widen(r: &Range<usize>, extent: &mut Range<usize>) {
+    if extent.start == extent.end {
+        *extent = r.clone();
+    } else {
+        extent.start = extent.start.min(r.start);
+        extent.end = extent.end.max(r.end);
     }
+}
 
-    fn innermost(entries: &[Entry], offset: usize) -> Option<&Entry> {
-        entries
-            .iter()
-            .filter(|e| e.value.start <= offset && offset < e.value.end.max(e.value.start + 1))
-            .min_by_key(|e| e.value.end - e.value.start)
+fn values<'a>(
+    v: &'a Spanned<DeValue<'a>>,
+    depth: usize,
+    out: &mut Vec<TableSpans<'a>>,
+) -> Option<Range<usize>> {
+    match v.get_ref() {
+        DeValue::Table(t) => Some(tables(t, v.span(), depth + 1, out)),
+        DeValue::Array(items) => {
+            let mut extent: Option<Range<usize>> = None;
+            for item in items.iter() {
+                if let Some(r) = values(item, depth, out) {
+                    extent = Some(match extent {
+                        None => r,
+                        Some(e) => e.start.min(r.start)..e.end.max(r.end),
+                    });
+                }
+            }
+            extent
+        }
+        _ => None,
     }
+}
 
-    /// The last key segment of the innermost entry whose value covers `offset`.
-    fn key_at(text: &'a str, offset: usize) -> Option<String> {
-        let entries = Self::scan(text);
-        Self::innermost(&entries, offset).and_then(|e| {
-            e.path.iter().rev().find_map(|s| match s {
-                Seg::Key(k) => Some(k.clone()),
-                Seg::Index(_) => None,
-            })
+fn flatten<'a>(doc: &'a Spanned<DeTable<'a>>, len: usize) -> Vec<TableSpans<'a>> {
+    let mut out = Vec::new();
+    tables(doc.get_ref(), 0..len, 0, &mut out);
+    out
+}
+
+fn covers(r: &Range<usize>, offset: usize) -> bool {
+    r.start <= offset && (offset < r.end || r.is_empty())
+}
+
+/// The span of key `key` of the deepest table that covers `offset` and has such a key: where
+/// an error the deserializer reported at a table (its header or its whole extent) names one
+/// of the table's keys.
+fn child_key_span(text: &str, offset: usize, key: &str) -> Option<Range<usize>> {
+    let doc = document(text);
+    let flat = flatten(&doc, text.len());
+    flat.iter()
+        .filter(|t| covers(&t.extent, offset))
+        .filter_map(|t| {
+            let (_, ks, _) = t.keys.iter().find(|(k, _, _)| *k == key)?;
+            Some((t.depth, std::cmp::Reverse(t.extent.len()), ks.clone()))
         })
-    }
+        .max_by_key(|(d, len, _)| (*d, *len))
+        .map(|(_, _, ks)| ks)
+}
 
-    fn peek(&self) -> Option<u8> {
-        self.b.get(self.pos).copied()
-    }
-
-    fn starts_with(&self, s: &[u8]) -> bool {
-        self.b[self.pos..].starts_with(s)
-    }
-
-    fn bump(&mut self) {
-        match self.peek() {
-            Some(b'\n') => self.line += 1,
-            None => return,
-            _ => {}
-        }
-        self.pos += 1;
-    }
-
-    /// Skips spaces and tabs, and with `newlines` also line breaks and comments.
-    fn skip_ws(&mut self, newlines: bool) {
-        while let Some(c) = self.peek() {
-            match c {
-                b' ' | b'\t' | b'\r' => self.bump(),
-                b'\n' if newlines => self.bump(),
-                b'#' if newlines => self.skip_line(),
-                _ => break,
-            }
-        }
-    }
-
-    fn skip_line(&mut self) {
-        while let Some(c) = self.peek() {
-            if c == b'\n' {
-                break;
-            }
-            self.bump();
-        }
-    }
-
-    fn document(&mut self) {
-        let mut table: Vec<Seg> = Vec::new();
-        loop {
-            self.skip_ws(true);
-            let Some(c) = self.peek() else { break };
-            let start = self.pos;
-            if c == b'[' {
-                self.header(&mut table);
-            } else {
-                self.key_value(&table);
-            }
-            if self.pos == start {
-                self.skip_line(); // unparseable: move on
-            }
-        }
-    }
-
-    fn header(&mut self, table: &mut Vec<Seg>) {
-        let line = self.line;
-        let start = self.pos;
-        let array = self.starts_with(b"[[");
-        self.bump();
-        if array {
-            self.bump();
-        }
-        self.skip_ws(false);
-        let keys = self.dotted_key();
-        let mut path = Vec::new();
-        for k in keys {
-            path.push(Seg::Key(k));
-            if let Some(&n) = self.arrays.get(&path) {
-                path.push(Seg::Index(n.saturating_sub(1)));
-            }
-        }
-        for n in 1..path.len() {
-            if !matches!(path[n], Seg::Index(_)) {
-                self.implicit(&path[..n], line);
-            }
-        }
-        if array {
-            // The last segment names the array itself: drop a resolved index, append a new one.
-            if matches!(path.last(), Some(Seg::Index(_))) {
-                path.pop();
-            }
-            self.implicit(&path, line);
-            let n = self.arrays.entry(path.clone()).or_insert(0);
-            path.push(Seg::Index(*n));
-            *n += 1;
-        }
-        self.skip_line();
-        self.entries.push(Entry {
-            path: path.clone(),
-            line,
-            value: start..self.pos,
-        });
-        *table = path;
-    }
-
-    /// Records an implicitly defined table at `line` unless it is already known.
-    fn implicit(&mut self, path: &[Seg], line: usize) {
-        if !self.entries.iter().any(|e| e.path == path) {
-            let at = self.pos;
-            self.entries.push(Entry {
-                path: path.to_vec(),
-                line,
-                value: at..at,
-            });
-        }
-    }
-
-    fn key_value(&mut self, table: &[Seg]) {
-        let line = self.line;
-        let keys = self.dotted_key();
-        if keys.is_empty() {
-            return;
-        }
-        self.skip_ws(false);
-        if self.peek() != Some(b'=') {
-            return;
-        }
-        self.bump();
-        self.skip_ws(false);
-        let mut path = table.to_vec();
-        for k in keys {
-            // Implicit tables of a dotted key (`a.b` in `a.b.c = 1`) are found at its line.
-            if path.len() > table.len() {
-                self.implicit(&path, line);
-            }
-            path.push(Seg::Key(k));
-        }
-        self.value(path, line);
-        self.skip_ws(false);
-        if self.peek() == Some(b'#') {
-            self.skip_line();
-        }
-    }
-
-    /// `a . "b" . c` up to (not including) `=`, `]` or anything else.
-    fn dotted_key(&mut self) -> Vec<String> {
-        let mut keys = Vec::new();
-        loop {
-            self.skip_ws(false);
-            match self.peek() {
-                Some(q @ (b'"' | b'\'')) => {
-                    self.bump();
-                    let s = self.pos;
-                    while let Some(c) = self.peek() {
-                        if c == q || c == b'\n' {
-                            break;
-                        }
-                        if c == b'\\' && q == b'"' {
-                            self.bump();
-                        }
-                        self.bump();
-                    }
-                    keys.push(String::from_utf8_lossy(&self.b[s..self.pos]).into_owned());
-                    self.bump();
-                }
-                Some(c) if c.is_ascii_alphanumeric() || c == b'_' || c == b'-' => {
-                    let s = self.pos;
-                    while matches!(self.peek(), Some(c) if c.is_ascii_alphanumeric() || c == b'_' || c == b'-')
-                    {
-                        self.bump();
-                    }
-                    keys.push(String::from_utf8_lossy(&self.b[s..self.pos]).into_owned());
-                }
-                _ => break,
-            }
-            self.skip_ws(false);
-            if self.peek() == Some(b'.') {
-                self.bump();
-            } else {
-                break;
-            }
-        }
-        keys
-    }
-
-    /// Records `path` at `line` and skips its value, descending into inline tables and arrays.
-    fn value(&mut self, path: Vec<Seg>, line: usize) {
-        let start = self.pos;
-        let index = self.entries.len();
-        self.entries.push(Entry {
-            path: path.clone(),
-            line,
-            value: start..start,
-        });
-        match self.peek() {
-            Some(b'{') => {
-                self.bump();
-                loop {
-                    self.skip_ws(true); // TOML 1.1 allows newlines in inline tables
-                    match self.peek() {
-                        Some(b'}') => {
-                            self.bump();
-                            break;
-                        }
-                        Some(b',') => self.bump(),
-                        None => break,
-                        _ => {
-                            let before = self.pos;
-                            self.key_value(&path);
-                            if self.pos == before {
-                                break;
-                            }
-                        }
-                    }
-                }
-            }
-            Some(b'[') => {
-                self.bump();
-                let mut i = 0;
-                loop {
-                    self.skip_ws(true);
-                    match self.peek() {
-                        Some(b']') => {
-                            self.bump();
-                            break;
-                        }
-                        Some(b',') => self.bump(),
-                        None => break,
-                        _ => {
-                            let before = self.pos;
-                            let mut p = path.clone();
-                            p.push(Seg::Index(i));
-                            i += 1;
-                            let l = self.line;
-                            self.value(p, l);
-                            if self.pos == before {
-                                break;
-                            }
-                        }
-                    }
-                }
-            }
-            Some(q @ (b'"' | b'\'')) => self.string(q),
-            _ => {
-                while let Some(c) = self.peek() {
-                    if matches!(c, b',' | b']' | b'}' | b'\n' | b'#') {
-                        break;
-                    }
-                    self.bump();
-                }
-            }
-        }
-        let mut end = self.pos;
-        while end > start && self.b[end - 1].is_ascii_whitespace() {
-            end -= 1;
-        }
-        self.entries[index].value = start..end;
-    }
-
-    fn string(&mut self, q: u8) {
-        let triple = [q, q, q];
-        if self.starts_with(&triple) {
-            (0..3).for_each(|_| self.bump());
-            while self.peek().is_some() && !self.starts_with(&triple) {
-                if q == b'"' && self.peek() == Some(b'\\') {
-                    self.bump();
-                }
-                self.bump();
-            }
-            (0..3).for_each(|_| self.bump());
-            // Up to two more quotes may close a multi-line string (`""""` ends with a quote).
-            while self.peek() == Some(q) {
-                self.bump();
-            }
-            return;
-        }
-        self.bump();
-        while let Some(c) = self.peek() {
-            if c == b'\n' {
-                return;
-            }
-            self.bump();
-            if c == q {
-                return;
-            }
-            if c == b'\\' && q == b'"' {
-                self.bump();
-            }
-        }
-    }
+/// The key whose key or value covers `offset`, the innermost one (the key of a value the
+/// deserializer refused).
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let doc = document(text);
+    let flat = flatten(&doc, text.len());
+    flat.iter()
+        .flat_map(|t| t.keys.iter().map(move |k| (t.depth, k)))
+        .filter(|(_, (_, ks, vs))| covers(ks, offset) || covers(vs, offset))
+        .max_by_key(|(d, (_, _, vs))| (*d, std::cmp::Reverse(vs.len())))
+        .map(|(_, (k, _, _))| (*k).to_owned())
 }
 
 #[cfg(test)]
@@ -957,7 +760,7 @@ inl = [ { n = 1 },
 
         proptest! {
             #[test]
-            fn scanner_never_panics(text in "[\\[\\]{}=,.#\"' a-c0-9\n]{0,80}") {
+            fn locating_never_panics(text in "[\\[\\]{}=,.#\"' a-c0-9\n]{0,80}") {
                 let src = Source { path: "f.toml".into(), text };
                 let _ = src.line_of("a.b[0].c");
                 let _ = src.error("a[1]", "x");
