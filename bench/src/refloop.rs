@@ -32,9 +32,9 @@ use std::time::Duration;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 use hdrhistogram::Histogram;
+use protocol::samples::{Command, StateSample, TorqueSample, FLAG_LAST};
 use runtime::clock::{monotonic_ns, CyclicClock};
-use runtime::ports::{Ports, RunId, Topic};
-use runtime::samples::{Command, StateSample, TorqueSample, FLAG_LAST};
+use runtime::ports::{Ports, RunId};
 use runtime::wait::Wait;
 use serde::{Deserialize, Serialize};
 
@@ -484,7 +484,7 @@ fn bank_loop(link: &mut dyn Link, cell: &Cell) {
             return;
         }
         grid = grid_of(&s);
-        let mut candidates = [0.0; runtime::samples::MAX_CANDIDATES];
+        let mut candidates = [0.0; protocol::samples::MAX_CANDIDATES];
         for (i, c) in candidates.iter_mut().enumerate().take(5) {
             *c = i as f64 * 0.1 + s.x[0];
         }
@@ -578,22 +578,22 @@ fn iox_link(run: &RunId, role: &str, hops: Hops) -> Result<IoxLink, String> {
     let two = hops == Hops::Two;
     match role {
         "plant" => {
-            l.state_pub = Some(p.publisher(Topic::State).map_err(e)?);
-            l.torque_sub = Some(p.subscriber(Topic::Torque).map_err(e)?);
+            l.state_pub = Some(p.publisher().map_err(e)?);
+            l.torque_sub = Some(p.subscriber().map_err(e)?);
             if two {
-                l.cmd_sub = Some(p.subscriber(Topic::Command).map_err(e)?);
+                l.cmd_sub = Some(p.subscriber().map_err(e)?);
             }
         }
         "supervisor" => {
-            l.state_sub = Some(p.subscriber(Topic::State).map_err(e)?);
-            l.cmd_pub = Some(p.publisher(Topic::Command).map_err(e)?);
+            l.state_sub = Some(p.subscriber().map_err(e)?);
+            l.cmd_pub = Some(p.publisher().map_err(e)?);
         }
         _ => {
-            l.state_sub = Some(p.subscriber(Topic::State).map_err(e)?);
+            l.state_sub = Some(p.subscriber().map_err(e)?);
             if !two {
-                l.cmd_sub = Some(p.subscriber(Topic::Command).map_err(e)?);
+                l.cmd_sub = Some(p.subscriber().map_err(e)?);
             }
-            l.torque_pub = Some(p.publisher(Topic::Torque).map_err(e)?);
+            l.torque_pub = Some(p.publisher().map_err(e)?);
         }
     }
     // Wait for the peers (the real processes do the same before their first tick).

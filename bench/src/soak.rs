@@ -408,8 +408,8 @@ fn compact(v: &Value) -> String {
 /// The run's state and torque topics, read from the soak: is the plant safe while torque
 /// arrives (then a re-enable is accepted)?
 struct SafeWatch {
-    states: runtime::ports::Subscriber<runtime::samples::StateSample>,
-    torques: runtime::ports::Subscriber<runtime::samples::TorqueSample>,
+    states: runtime::ports::Subscriber<protocol::samples::StateSample>,
+    torques: runtime::ports::Subscriber<protocol::samples::TorqueSample>,
     _ports: runtime::ports::Ports,
     last_sent: Option<Instant>,
 }
@@ -417,12 +417,8 @@ struct SafeWatch {
 impl SafeWatch {
     fn open(id: &runtime::ports::RunId) -> Result<SafeWatch, String> {
         let ports = runtime::ports::Ports::open(id, "soak-watch").map_err(|e| e.to_string())?;
-        let states = ports
-            .subscriber(runtime::ports::Topic::State)
-            .map_err(|e| e.to_string())?;
-        let torques = ports
-            .subscriber(runtime::ports::Topic::Torque)
-            .map_err(|e| e.to_string())?;
+        let states = ports.subscriber().map_err(|e| e.to_string())?;
+        let torques = ports.subscriber().map_err(|e| e.to_string())?;
         Ok(SafeWatch {
             states,
             torques,
@@ -441,7 +437,7 @@ impl SafeWatch {
             .is_some_and(|at| at.elapsed() < Duration::from_millis(500));
         let yes = match (s, t) {
             (Some(s), Some(t)) => {
-                s.flags & runtime::samples::FLAG_SAFE_STATE != 0 && t.seq + 2 >= s.seq && !recent
+                s.flags & protocol::samples::FLAG_SAFE_STATE != 0 && t.seq + 2 >= s.seq && !recent
             }
             _ => false,
         };

@@ -19,7 +19,7 @@ use serde::Deserialize;
 use supervisor::{Choice, Policy};
 
 use crate::scenario::{parse_policy, Scenario};
-use crate::sim::{self, Recorder, Row};
+use crate::sim::{self, Row, TrajectorySink};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -417,7 +417,7 @@ struct Stats {
     cost: f64,
 }
 
-impl Recorder for Stats {
+impl TrajectorySink for Stats {
     fn row(&mut self, row: &Row) {
         let x = Vector4::from(row.x);
         self.cost += self.dt * (x.norm_squared() + 0.1 * row.torque * row.torque);

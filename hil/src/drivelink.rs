@@ -10,11 +10,11 @@
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 
-use runtime::drive::frame::Auth;
-use runtime::drive::server::ServerSettings;
-use runtime::drive::session;
-use runtime::drive::udp::UdpSettings;
-use runtime::timing::Timing;
+use drive::frame::Auth;
+use drive::session;
+use drive::udp::UdpSettings;
+use drive_emulator::server::ServerSettings;
+use protocol::timing::Timing;
 
 use crate::runconfig::{Backend, DriveSettings, RawDrive};
 use crate::scenario::Scenario;

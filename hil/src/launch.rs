@@ -9,11 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
+use protocol::timing::Mode;
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
 use runtime::late::{LateKind, LateLog};
 use runtime::ports::{Ports, RunId};
 use runtime::telemetry::Percentiles;
-use runtime::timing::Mode;
 use serde::Serialize;
 use serde_json::Value;
 
@@ -530,7 +530,7 @@ fn merge(
             if let Value::Object(map) = &mut summary {
                 map.insert("runtime".into(), runtime_section);
             }
-            crate::process::write_json(&path, &summary)?;
+            crate::entry::write_json(&path, &summary)?;
         }
     }
     Ok((v, shadow))

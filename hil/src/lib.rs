@@ -7,8 +7,8 @@
 
 pub mod campaign;
 pub mod drivelink;
+pub mod entry;
 pub mod launch;
-pub mod process;
 pub mod runconfig;
 pub mod scenario;
 pub mod shadow;

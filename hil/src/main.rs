@@ -174,7 +174,7 @@ fn main() -> ExitCode {
             out,
         } => cmd_sim(&scenario, algorithm.as_deref(), out),
         Command::Plot { runs, out } => cmd_plot(&runs, out),
-        Command::DriveKey { file } => runtime::drive::session::write_key(&file)
+        Command::DriveKey { file } => drive::session::write_key(&file)
             .map(|_| ExitCode::SUCCESS)
             .map_err(|e| format!("{}: {e}", file.display())),
         Command::Compare { scenario, out } => cmd_compare(&scenario, out),

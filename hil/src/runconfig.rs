@@ -5,9 +5,9 @@
 
 use std::net::SocketAddr;
 
-use runtime::drive::server::LinkFaults;
+use drive_emulator::server::LinkFaults;
+use protocol::timing::{Mode, Timing};
 use runtime::rt::RtSettings;
-use runtime::timing::{Mode, Timing};
 use runtime::wait::Wait;
 use serde::Deserialize;
 

@@ -528,8 +528,8 @@ impl Scenario {
 
     /// The state guards of the bank and the supervisor: the plant's largest physical state
     /// bound (`[limits] state`), gaps up to the peer timeout.
-    pub fn guards(&self, timing: &runtime::timing::Timing) -> supervisor::process::guard::Guards {
-        let mut g = supervisor::process::guard::Guards::for_timing(timing);
+    pub fn guards(&self, timing: &protocol::timing::Timing) -> executor::guard::Guards {
+        let mut g = executor::guard::Guards::for_timing(timing);
         g.state_bound = self.plant.limits.state.iter().copied().fold(0.0, f64::max);
         g
     }

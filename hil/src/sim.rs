@@ -27,18 +27,18 @@ pub struct Row {
 }
 
 /// Where a simulation's per-tick output goes.
-pub trait Recorder {
+pub trait TrajectorySink {
     fn row(&mut self, row: &Row);
 }
 
 /// Records nothing (benchmarks, campaigns).
 pub struct Discard;
 
-impl Recorder for Discard {
+impl TrajectorySink for Discard {
     fn row(&mut self, _: &Row) {}
 }
 
-impl Recorder for Vec<Row> {
+impl TrajectorySink for Vec<Row> {
     fn row(&mut self, row: &Row) {
         self.push(*row);
     }
@@ -47,7 +47,7 @@ impl Recorder for Vec<Row> {
 /// The in-process executor: runs `scenario` (optionally with another strategy) through the
 /// same nodes the processes run (`supervisor::node`, `plant_emulator::node`) on a simulated
 /// clock, and returns its summary.
-pub fn run(scenario: &Scenario, choice: Option<Choice>, recorder: &mut dyn Recorder) -> Summary {
+pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn TrajectorySink) -> Summary {
     let choice = choice.unwrap_or(scenario.choice);
     let mut nodes =
         Nodes::new(scenario, Some(choice), None).expect("validated when the scenario was loaded");
@@ -75,7 +75,7 @@ pub fn run(scenario: &Scenario, choice: Option<Choice>, recorder: &mut dyn Recor
             x: out.seen,
         };
         tracker.sample(k >= onset_tick, &x, out.active, k);
-        recorder.row(&row);
+        sink.row(&row);
         let sel = nodes.bank.select(k, &x.into(), Some(command));
         let input = match sel.torque {
             Some(torque) => TorqueIn::Arrived {

@@ -13,7 +13,7 @@ use std::process::Command;
 use std::net::{SocketAddr, UdpSocket};
 
 use common::{hil, ok, read, replace_once, workspace, TempDir};
-use runtime::drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
+use drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
 use runtime::ports::{Ports, RunId};
 use serde_json::Value;
 
@@ -745,7 +745,7 @@ fn a_lost_drive_is_named_with_its_address_and_last_frame() {
     let tmp = TempDir::new("udp-lost");
     let port = free_port();
     let key = tmp.join("link.key");
-    runtime::drive::session::write_key(&key).expect("key");
+    drive::session::write_key(&key).expect("key");
     let table = format!(
         "[runtime]\npeer_timeout_ms = 300.0\n\n[runtime.drive]\nbackend = \"udp\"\naddress = \"127.0.0.1:{port}\"\nlocal = \"127.0.0.1:0\"\nkey_file = {:?}\n",
         path(&key)

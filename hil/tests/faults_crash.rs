@@ -23,7 +23,7 @@ use std::time::Duration;
 
 use common::TempDir;
 use faults_util::*;
-use runtime::samples::{FLAG_DEGRADED, FLAG_SAFE_STATE, FLAG_STALE_COMMAND};
+use protocol::samples::{FLAG_DEGRADED, FLAG_SAFE_STATE, FLAG_STALE_COMMAND};
 use serde_json::Value;
 
 const LONG: Duration = Duration::from_secs(30);
@@ -41,7 +41,7 @@ fn scenario() -> std::path::PathBuf {
     shipped("scenarios/case2-stiffness-severe.toml")
 }
 
-fn timing() -> runtime::timing::Timing {
+fn timing() -> protocol::timing::Timing {
     let sc = hil::scenario::Scenario::load(&scenario()).expect("scenario");
     assert_eq!(sc.rate_hz, RATE);
     sc.runtime.timing(sc.rate_hz, sc.ticks())

@@ -1,10 +1,9 @@
-//! The flexible-joint model behind the runtime's drive interface: [`EmulatorDrive`] (the
-//! `emulator` backend, in process) and [`PlantAxis`] (the model behind the UDP protocol, in the
-//! drive emulator process). Both step [`Plant`] exactly like the simulator does, so a run on
-//! either backend reproduces `hil sim` bit for bit in lockstep.
+//! The flexible-joint model behind the drive interface: [`EmulatorDrive`], the `emulator`
+//! backend, in process. It steps [`Plant`] exactly like the simulator does (and like the drive
+//! emulator's `PlantAxis` behind the UDP protocol), so a run reproduces `hil sim` bit for bit
+//! in lockstep.
 
-use runtime::drive::server::Axis;
-use runtime::drive::{Drive, DriveError, DriveHealth};
+use drive::{Drive, DriveError, DriveHealth};
 
 use crate::plant::Plant;
 
@@ -73,22 +72,5 @@ impl Drive for EmulatorDrive {
             backend: "emulator",
             ..DriveHealth::default()
         }
-    }
-}
-
-/// The plant as the axis of a drive (one control period per step).
-#[derive(Debug, Clone)]
-pub struct PlantAxis {
-    pub plant: Plant,
-    pub dt: f64,
-}
-
-impl Axis for PlantAxis {
-    fn state(&self) -> [f64; 4] {
-        self.plant.state().into()
-    }
-
-    fn step(&mut self, torque: f64) {
-        self.plant.step(torque, self.dt);
     }
 }

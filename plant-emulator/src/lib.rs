@@ -4,12 +4,15 @@
 //! **For:** the plant model ([`model`]: equations, the sector-linear form used by design),
 //! its configuration ([`PlantConfig`], [`ModeSpec`]: nominal parameters, the certified
 //! disturbance bound `dbar` and the fault modes 1..5 of the paper), fault injection
-//! ([`FaultSpec`] → [`FaultSchedule`]), the injected disturbance ([`Disturbance`]) and the
-//! stepping plant ([`Plant`], [`rk4_step`]).
+//! ([`FaultSpec`] → [`FaultSchedule`]), the injected disturbance ([`Disturbance`]), the
+//! stepping plant ([`Plant`], [`rk4_step`]), the plant side's per-tick actuator node
+//! ([`node::Actuator`]: limit, held torque, safe state) and the model behind the drive
+//! interface ([`drive::EmulatorDrive`]).
 //!
 //! **Not for:** controllers, certificates or the supervisor; no IPC, clock or I/O beyond reading
-//! its config. [`Plant::truth`] is telemetry: the supervisor side must never read it.
-//! [`Plant::step`] does not allocate.
+//! its config: the plant process's cycle (clock, ports, deadlines) is the `executor` crate's,
+//! the drive emulator's server the `drive-emulator` crate's. [`Plant::truth`] is telemetry:
+//! the supervisor side must never read it. [`Plant::step`] does not allocate.
 //!
 //! ```
 //! use nalgebra::Vector4;
@@ -33,7 +36,6 @@ pub mod fault;
 pub mod model;
 pub mod node;
 pub mod plant;
-pub mod process;
 
 pub use config::{ModeSpec, PlantConfig};
 pub use disturbance::{Disturbance, DisturbanceSpec};

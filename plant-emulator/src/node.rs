@@ -13,7 +13,7 @@
 //! latches (zero torque, [`FLAG_SAFE_STATE`] on every later state sample) until an explicit
 //! re-enable while torque arrives again.
 
-use runtime::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
+use protocol::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
 use serde::Serialize;
 
 /// The torque sample of one tick, as the executor received it.

@@ -1,14 +1,23 @@
-//! What every HIL process shares and nothing control-specific.
+//! What every cyclic process shares, and nothing of this application.
 //!
 //! **For:** loading configuration files with errors that name the file, line and key
-//! ([`config::load`], [`config::Source`], [`config::ConfigError`]); sample types, ports, the
-//! cyclic clock and wait strategies ([`wait::Wait`], with the time-triggered
-//! [`wait::Wait::Window`]); real-time setup and SCHED_FIFO permission ([`rt`]); telemetry; the
-//! machine's facts a run records, sampled off the cyclic path ([`host`]: steal time, run-queue
-//! wait, preemption model, RT throttling).
+//! ([`config::load`], [`config::Source`], [`config::ConfigError`]); typed iceoryx2 ports over
+//! any zero-copy payload, the service named after the payload's type ([`ports::Ports`],
+//! [`ports::Publisher`], [`ports::Subscriber`], [`ports::RunId`], `cleanup_run`); the cyclic
+//! clock on absolute deadlines ([`clock::CyclicClock`]) and the wait strategies
+//! ([`wait::Wait`], with the time-triggered [`wait::Wait::Window`]); late ticks recorded
+//! without allocating ([`late`]); real-time setup and SCHED_FIFO permission ([`rt`]);
+//! SIGINT/SIGTERM as a stop flag ([`signals`]); latency histograms recorded in the loop and
+//! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
+//! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
+//! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
+//! model, RT throttling).
 //!
-//! **Not for:** anything about the plant, the controllers or the supervisor; this crate knows
-//! no paper symbol. Crates define their own `#[serde(deny_unknown_fields)]` schemas and use
+//! **Not for:** anything about the plant, the controllers, the supervisor or their protocol;
+//! this crate knows no paper symbol, no sample type and no topic. The application's samples,
+//! flags and timing contract are the `protocol` crate's, the drive link the `drive` crate's;
+//! `tests/layering.rs` fails if this crate ever depends on them, on the control crates or on
+//! nalgebra. Crates define their own `#[serde(deny_unknown_fields)]` schemas and use
 //! [`config::Source::error`] to report semantic errors at the offending key.
 //!
 //! ```
@@ -25,14 +34,11 @@
 
 pub mod clock;
 pub mod config;
-pub mod drive;
 pub mod host;
 pub mod late;
 pub mod lifeline;
 pub mod ports;
 pub mod rt;
-pub mod samples;
 pub mod signals;
 pub mod telemetry;
-pub mod timing;
 pub mod wait;

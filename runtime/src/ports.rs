@@ -1,15 +1,33 @@
-//! Typed iceoryx2 ports: a process never touches raw service names.
+//! Typed iceoryx2 ports, generic over any zero-copy payload: a process never touches raw
+//! service names.
 //!
 //! Every run has a [`RunId`]; [`Ports::open`] creates one iceoryx2 node (one per process) whose
 //! configuration puts every file of the run under the prefix [`RunId::prefix`], so concurrent
-//! runs (and parallel tests) never see each other. Each [`Topic`] is a publish-subscribe service
-//! `hil/<topic>` paired with an event service `hil/<topic>/event`: [`Publisher::send`] writes the
-//! sample and then notifies, and [`Subscriber::wait`] waits by a [`Wait`] strategy.
+//! runs (and parallel tests) never see each other. A payload type `T` (any [`Payload`]: a
+//! `#[repr(C)]`, `Copy`, `ZeroCopySend` type, defined once in a crate every process links) is
+//! carried by the publish-subscribe service named after its stable type name,
+//! [`service_name_of::<T>()`](service_name_of) (e.g. `hil::StateSample.v2`), paired with the
+//! event service `<that name>/event`: [`Publisher::send`] writes the sample and then notifies,
+//! and [`Subscriber::wait`] waits by a [`Wait`] strategy. There is no list of topics here: an
+//! application declares its payloads, and a version bump of a type name is a new service that
+//! old processes do not see.
 //!
-//! Quality of service, the same for every topic (cyclic streams, one sample per tick):
+//! ```no_run
+//! use runtime::ports::{Ports, RunId, ZeroCopySend};
+//! #[derive(Debug, Clone, Copy, ZeroCopySend)]
+//! #[repr(C)]
+//! #[type_name("example::Ping.v1")]
+//! struct Ping { seq: u64 }
+//! let run = RunId::generate();
+//! let ports = Ports::open(&run, "pinger").unwrap();
+//! let mut publisher = ports.publisher::<Ping>().unwrap();
+//! publisher.send(&Ping { seq: 0 }).unwrap();
+//! ```
+//!
+//! Quality of service, the same for every service (cyclic streams, one sample per tick):
 //! no history, a subscriber buffer of [`SUBSCRIBER_BUFFER`] samples (lockstep never loses one),
 //! safe overflow (the newest sample wins and a dead subscriber never blocks a publisher), one
-//! publisher and at most [`MAX_SUBSCRIBERS`] subscribers per topic. Sequence numbers in the
+//! publisher and at most [`MAX_SUBSCRIBERS`] subscribers per service. Sequence numbers in the
 //! samples detect any loss.
 //!
 //! Dead-node cleanup on node creation, node destruction and service open is disabled: with
@@ -38,17 +56,16 @@ use iceoryx2::prelude::{
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::clock::monotonic_ns;
-use crate::samples::{Command, Sample, StateSample, TorqueSample};
 use crate::wait::{yield_now, Wait};
 
-/// Subscriber buffer, in samples, of every topic.
+/// Subscriber buffer, in samples, of every service.
 pub const SUBSCRIBER_BUFFER: usize = 64;
-/// The most subscribers a topic accepts (state: bank and supervisor; torque: plant and
-/// supervisor; room for a recorder).
+/// The most subscribers a service accepts (two consumers per stream and room for a
+/// recorder).
 pub const MAX_SUBSCRIBERS: usize = 4;
-/// The most publishers a topic accepts.
+/// The most publishers a service accepts.
 pub const MAX_PUBLISHERS: usize = 1;
-/// The most nodes (processes) that may open one topic.
+/// The most nodes (processes) that may open one service.
 pub const MAX_NODES: usize = 8;
 /// The longest [`RunId`].
 pub const MAX_RUN_ID_LEN: usize = 40;
@@ -56,6 +73,28 @@ pub const MAX_RUN_ID_LEN: usize = 40;
 pub const SHM_DIR: &str = "/dev/shm";
 
 type Svc = ipc::Service;
+
+/// iceoryx2's zero-copy marker and its derive (`#[derive(ZeroCopySend)]`, with
+/// `#[type_name("...")]`), re-exported so payload crates need not name iceoryx2.
+pub use iceoryx2::prelude::ZeroCopySend;
+
+/// What a port carries: any `Copy` zero-copy payload (`#[repr(C)]`, no pointers, no `Drop`).
+/// Its [`service_name_of`] is its stable type name.
+pub trait Payload: ZeroCopySend + Copy + fmt::Debug + 'static {}
+
+impl<T: ZeroCopySend + Copy + fmt::Debug + 'static> Payload for T {}
+
+/// The publish-subscribe service that carries `T`: `T`'s stable type name (its
+/// `#[type_name("...")]`, else the Rust type path). Its event service is `<name>/event`.
+pub fn service_name_of<T: Payload>() -> &'static str {
+    // SAFETY: `type_name` is an unsafe trait fn only because implementors must keep it stable;
+    // calling it has no precondition.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+fn event_name_of<T: Payload>() -> String {
+    format!("{}/event", service_name_of::<T>())
+}
 
 /// Why a port operation failed. `cause` strings carry iceoryx2's own error.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,52 +114,45 @@ pub enum PortError {
     },
     /// A service could not be opened or created.
     Service {
-        /// `hil/<topic>` or `hil/<topic>/event`.
-        service: &'static str,
+        /// The payload's service (`<type name>`) or its event service (`<type name>/event`).
+        service: String,
         /// iceoryx2's error (`IncompatibleTypes`, `ExceedsMaxNumberOfNodes`, ...).
         cause: String,
     },
     /// A port could not be created.
     CreatePort {
-        /// The topic.
-        topic: Topic,
+        /// The payload's service.
+        service: &'static str,
         /// `publisher`, `subscriber`, `notifier` or `listener`.
         port: &'static str,
         /// iceoryx2's error (`ExceedsMaxSupportedPublishers`, ...).
         cause: String,
     },
-    /// The sample type is not the topic's type.
-    WrongType {
-        /// The topic.
-        topic: Topic,
-        /// The type's stable name.
-        type_name: &'static str,
-    },
     /// Loaning or sending a sample failed.
     Send {
-        /// The topic.
-        topic: Topic,
+        /// The payload's service.
+        service: &'static str,
         /// iceoryx2's error.
         cause: String,
     },
-    /// Notifying the topic's listeners failed (the sample itself was delivered).
+    /// Notifying the service's listeners failed (the sample itself was delivered).
     Notify {
-        /// The topic.
-        topic: Topic,
+        /// The payload's service.
+        service: &'static str,
         /// iceoryx2's error.
         cause: String,
     },
     /// Receiving a sample failed.
     Receive {
-        /// The topic.
-        topic: Topic,
+        /// The payload's service.
+        service: &'static str,
         /// iceoryx2's error.
         cause: String,
     },
-    /// Waiting on the topic's listener failed (for instance interrupted by a signal).
+    /// Waiting on the service's listener failed (for instance interrupted by a signal).
     Wait {
-        /// The topic.
-        topic: Topic,
+        /// The payload's service.
+        service: &'static str,
         /// iceoryx2's error.
         cause: String,
     },
@@ -155,21 +187,30 @@ impl fmt::Display for PortError {
             PortError::Service { service, cause } => {
                 write!(f, "cannot open service `{service}`: {cause}")
             }
-            PortError::CreatePort { topic, port, cause } => {
-                write!(f, "cannot create the {port} of topic {topic}: {cause}")
+            PortError::CreatePort {
+                service,
+                port,
+                cause,
+            } => {
+                write!(
+                    f,
+                    "cannot create the {port} of service `{service}`: {cause}"
+                )
             }
-            PortError::WrongType { topic, type_name } => {
-                write!(f, "topic {topic} does not carry `{type_name}`")
+            PortError::Send { service, cause } => {
+                write!(f, "cannot send on service `{service}`: {cause}")
             }
-            PortError::Send { topic, cause } => write!(f, "cannot send on topic {topic}: {cause}"),
-            PortError::Notify { topic, cause } => {
-                write!(f, "cannot notify the listeners of topic {topic}: {cause}")
+            PortError::Notify { service, cause } => {
+                write!(
+                    f,
+                    "cannot notify the listeners of service `{service}`: {cause}"
+                )
             }
-            PortError::Receive { topic, cause } => {
-                write!(f, "cannot receive on topic {topic}: {cause}")
+            PortError::Receive { service, cause } => {
+                write!(f, "cannot receive on service `{service}`: {cause}")
             }
-            PortError::Wait { topic, cause } => {
-                write!(f, "cannot wait on topic {topic}: {cause}")
+            PortError::Wait { service, cause } => {
+                write!(f, "cannot wait on service `{service}`: {cause}")
             }
             PortError::RunInUse { run, alive_nodes } => write!(
                 f,
@@ -259,92 +300,6 @@ impl FromStr for RunId {
     }
 }
 
-/// A stream between processes. One sample type per topic.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Topic {
-    /// [`StateSample`]: plant → bank, supervisor.
-    State,
-    /// [`Command`]: supervisor → bank.
-    Command,
-    /// [`TorqueSample`]: bank → plant, supervisor.
-    Torque,
-}
-
-impl Topic {
-    /// Every topic.
-    pub const ALL: [Topic; 3] = [Topic::State, Topic::Command, Topic::Torque];
-
-    /// `state`, `command` or `torque`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Topic::State => "state",
-            Topic::Command => "command",
-            Topic::Torque => "torque",
-        }
-    }
-
-    /// The publish-subscribe service: `hil/<topic>`.
-    pub fn service_name(self) -> &'static str {
-        match self {
-            Topic::State => "hil/state",
-            Topic::Command => "hil/command",
-            Topic::Torque => "hil/torque",
-        }
-    }
-
-    /// The event service: `hil/<topic>/event`.
-    pub fn event_name(self) -> &'static str {
-        match self {
-            Topic::State => "hil/state/event",
-            Topic::Command => "hil/command/event",
-            Topic::Torque => "hil/torque/event",
-        }
-    }
-
-    /// The stable type name of the topic's sample.
-    pub fn type_name(self) -> &'static str {
-        // SAFETY: `type_name` is an unsafe trait fn only because implementors must keep it stable.
-        unsafe {
-            use iceoryx2::prelude::ZeroCopySend;
-            match self {
-                Topic::State => StateSample::type_name(),
-                Topic::Command => Command::type_name(),
-                Topic::Torque => TorqueSample::type_name(),
-            }
-        }
-    }
-}
-
-impl fmt::Display for Topic {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// The sample types that have a topic. Sealed: only [`StateSample`], [`Command`] and
-/// [`TorqueSample`].
-pub trait TopicSample: Sample + sealed::Sealed {
-    /// The topic that carries this type.
-    const TOPIC: Topic;
-}
-
-mod sealed {
-    pub trait Sealed {}
-    impl Sealed for crate::samples::StateSample {}
-    impl Sealed for crate::samples::Command {}
-    impl Sealed for crate::samples::TorqueSample {}
-}
-
-impl TopicSample for StateSample {
-    const TOPIC: Topic = Topic::State;
-}
-impl TopicSample for Command {
-    const TOPIC: Topic = Topic::Command;
-}
-impl TopicSample for TorqueSample {
-    const TOPIC: Topic = Topic::Torque;
-}
-
 /// What [`Ports::cleanup_run`] did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct CleanupReport {
@@ -367,7 +322,7 @@ pub fn run_config(run: &RunId) -> Result<Config, PortError> {
     Ok(config)
 }
 
-/// One process's access to the topics of a run: one iceoryx2 node.
+/// One process's access to the services of a run: one iceoryx2 node.
 pub struct Ports {
     node: Node<Svc>,
     run: RunId,
@@ -414,24 +369,25 @@ impl Ports {
         &self.process
     }
 
-    /// The topic's publisher (at most one per topic and run).
-    pub fn publisher<T: TopicSample>(&self, topic: Topic) -> Result<Publisher<T>, PortError> {
-        let service = self.pubsub::<T>(topic)?;
+    /// The publisher of `T`'s service (at most one per service and run).
+    pub fn publisher<T: Payload>(&self) -> Result<Publisher<T>, PortError> {
+        let name = service_name_of::<T>();
+        let service = self.pubsub::<T>()?;
         let publisher =
             service
                 .publisher_builder()
                 .create()
                 .map_err(|e| PortError::CreatePort {
-                    topic,
+                    service: name,
                     port: "publisher",
                     cause: format!("{e:?}"),
                 })?;
         let notifier = self
-            .event(topic)?
+            .event::<T>()?
             .notifier_builder()
             .create()
             .map_err(|e| PortError::CreatePort {
-                topic,
+                service: name,
                 port: "notifier",
                 cause: format!("{e:?}"),
             })?;
@@ -439,30 +395,31 @@ impl Ports {
             publisher,
             notifier,
             service,
-            topic,
+            name,
             sent: 0,
         })
     }
 
-    /// A subscriber of the topic (at most [`MAX_SUBSCRIBERS`] per topic and run). Receives
-    /// samples published after it was created.
-    pub fn subscriber<T: TopicSample>(&self, topic: Topic) -> Result<Subscriber<T>, PortError> {
-        let service = self.pubsub::<T>(topic)?;
+    /// A subscriber of `T`'s service (at most [`MAX_SUBSCRIBERS`] per service and run).
+    /// Receives samples published after it was created.
+    pub fn subscriber<T: Payload>(&self) -> Result<Subscriber<T>, PortError> {
+        let name = service_name_of::<T>();
+        let service = self.pubsub::<T>()?;
         let subscriber = service
             .subscriber_builder()
             .buffer_size(SUBSCRIBER_BUFFER)
             .create()
             .map_err(|e| PortError::CreatePort {
-                topic,
+                service: name,
                 port: "subscriber",
                 cause: format!("{e:?}"),
             })?;
         let listener = self
-            .event(topic)?
+            .event::<T>()?
             .listener_builder()
             .create()
             .map_err(|e| PortError::CreatePort {
-                topic,
+                service: name,
                 port: "listener",
                 cause: format!("{e:?}"),
             })?;
@@ -470,20 +427,15 @@ impl Ports {
             subscriber,
             listener,
             service,
-            topic,
+            name,
             received: 0,
             skipped: 0,
             _t: PhantomData,
         })
     }
 
-    fn pubsub<T: TopicSample>(&self, topic: Topic) -> Result<PubSubFactory<Svc, T, ()>, PortError> {
-        if T::TOPIC != topic {
-            // SAFETY: see `Topic::type_name`.
-            let type_name = unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() };
-            return Err(PortError::WrongType { topic, type_name });
-        }
-        let name = service_name(topic.service_name())?;
+    fn pubsub<T: Payload>(&self) -> Result<PubSubFactory<Svc, T, ()>, PortError> {
+        let name = service_name(service_name_of::<T>())?;
         self.node
             .service_builder(&name)
             .publish_subscribe::<T>()
@@ -496,16 +448,16 @@ impl Ports {
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| PortError::Service {
-                service: topic.service_name(),
+                service: service_name_of::<T>().to_string(),
                 cause: format!("{e:?}"),
             })
     }
 
-    fn event(
+    fn event<T: Payload>(
         &self,
-        topic: Topic,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
-        let name = service_name(topic.event_name())?;
+        let event_name = event_name_of::<T>();
+        let name = service_name(&event_name)?;
         self.node
             .service_builder(&name)
             .event()
@@ -514,7 +466,7 @@ impl Ports {
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| PortError::Service {
-                service: topic.event_name(),
+                service: event_name.clone(),
                 cause: format!("{e:?}"),
             })
     }
@@ -568,7 +520,7 @@ impl Ports {
 
     /// Removes the stale resources of the run's *dead* nodes only, leaving live nodes and their
     /// files alone. A process restarted into a running loop (a supervisor or bank after a
-    /// crash) calls it before opening its ports: its dead predecessor still holds the topic's
+    /// crash) calls it before opening its ports: its dead predecessor still holds the service's
     /// only publisher slot (and subscriber and node slots) until someone cleans it. Returns how
     /// many dead nodes were cleaned (`removed` stays empty: files are iceoryx2's business here).
     pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, PortError> {
@@ -615,9 +567,9 @@ impl Ports {
     }
 }
 
-fn service_name(s: &'static str) -> Result<ServiceName, PortError> {
+fn service_name(s: &str) -> Result<ServiceName, PortError> {
     ServiceName::new(s).map_err(|e| PortError::Service {
-        service: s,
+        service: s.to_string(),
         cause: format!("{e:?}"),
     })
 }
@@ -693,55 +645,55 @@ fn remove_prefixed(dir: &Path, prefix: &str, removed: &mut Vec<PathBuf>) -> std:
     Ok(())
 }
 
-/// Sends one topic's samples. See [`Ports::publisher`].
-pub struct Publisher<T: TopicSample> {
+/// Sends the samples of one payload type. See [`Ports::publisher`].
+pub struct Publisher<T: Payload> {
     publisher: iceoryx2::port::publisher::Publisher<Svc, T, ()>,
     notifier: Notifier<Svc>,
     service: PubSubFactory<Svc, T, ()>,
-    topic: Topic,
+    name: &'static str,
     sent: u64,
 }
 
-impl<T: TopicSample> fmt::Debug for Publisher<T> {
+impl<T: Payload> fmt::Debug for Publisher<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Publisher")
-            .field("topic", &self.topic)
+            .field("service", &self.name)
             .field("sent", &self.sent)
             .finish_non_exhaustive()
     }
 }
 
-impl<T: TopicSample> Publisher<T> {
-    /// Copies `value` into a loaned shared-memory sample, sends it, then notifies the topic's
+impl<T: Payload> Publisher<T> {
+    /// Copies `value` into a loaned shared-memory sample, sends it, then notifies its
     /// listeners. A subscriber whose buffer is full loses its oldest sample.
     ///
     /// Heap: iceoryx2 0.10 allocates one small `Rc` per loaned sample (its `ChunkMutSharedState`),
     /// so each send makes exactly one heap allocation (and frees it); nothing else allocates
     /// (`tests/no_alloc.rs`). Receiving and waiting allocate nothing.
     pub fn send(&mut self, value: &T) -> Result<(), PortError> {
-        let topic = self.topic;
+        let name = self.name;
         let sample = self.publisher.loan_uninit().map_err(|e| PortError::Send {
-            topic,
+            service: name,
             cause: format!("{e:?}"),
         })?;
         sample
             .write_payload(*value)
             .send()
             .map_err(|e| PortError::Send {
-                topic,
+                service: name,
                 cause: format!("{e:?}"),
             })?;
         self.sent += 1;
         self.notifier.notify().map_err(|e| PortError::Notify {
-            topic,
+            service: name,
             cause: format!("{e:?}"),
         })?;
         Ok(())
     }
 
-    /// The topic.
-    pub fn topic(&self) -> Topic {
-        self.topic
+    /// The service: [`service_name_of::<T>()`](service_name_of).
+    pub fn service_name(&self) -> &'static str {
+        self.name
     }
 
     /// Samples sent so far.
@@ -749,35 +701,35 @@ impl<T: TopicSample> Publisher<T> {
         self.sent
     }
 
-    /// Subscribers currently registered on the topic (a launcher can wait for all peers before
+    /// Subscribers currently registered on the service (a launcher can wait for all peers before
     /// starting the clock).
     pub fn subscriber_count(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
     }
 }
 
-/// Receives one topic's samples. See [`Ports::subscriber`].
-pub struct Subscriber<T: TopicSample> {
+/// Receives the samples of one payload type. See [`Ports::subscriber`].
+pub struct Subscriber<T: Payload> {
     subscriber: iceoryx2::port::subscriber::Subscriber<Svc, T, ()>,
     listener: Listener<Svc>,
     service: PubSubFactory<Svc, T, ()>,
-    topic: Topic,
+    name: &'static str,
     received: u64,
     skipped: u64,
     _t: PhantomData<T>,
 }
 
-impl<T: TopicSample> fmt::Debug for Subscriber<T> {
+impl<T: Payload> fmt::Debug for Subscriber<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Subscriber")
-            .field("topic", &self.topic)
+            .field("service", &self.name)
             .field("received", &self.received)
             .field("skipped", &self.skipped)
             .finish_non_exhaustive()
     }
 }
 
-impl<T: TopicSample> Subscriber<T> {
+impl<T: Payload> Subscriber<T> {
     /// The oldest unread sample, copied out, or `None`. Does not touch the listener.
     pub fn try_recv(&mut self) -> Result<Option<T>, PortError> {
         match self.subscriber.receive() {
@@ -787,7 +739,7 @@ impl<T: TopicSample> Subscriber<T> {
             }
             Ok(None) => Ok(None),
             Err(e) => Err(PortError::Receive {
-                topic: self.topic,
+                service: self.name,
                 cause: format!("{e:?}"),
             }),
         }
@@ -865,7 +817,7 @@ impl<T: TopicSample> Subscriber<T> {
     /// [`wait`](Self::wait), with a polling window that ends at `window_end_ns`: a
     /// [`Wait::Window`] polls only until then (a peer that is late by more than the window
     /// must not keep this thread spinning at SCHED_FIFO, which the kernel would throttle)
-    /// and then blocks on the topic's event until `deadline_ns`. Without a window (`None`:
+    /// and then blocks on the service's event until `deadline_ns`. Without a window (`None`:
     /// the handshake, lockstep, a probe) it blocks at once. Other strategies ignore
     /// `window_end_ns`.
     pub fn wait_windowed(
@@ -904,7 +856,7 @@ impl<T: TopicSample> Subscriber<T> {
                 }
             };
             r.map_err(|e| PortError::Wait {
-                topic: self.topic,
+                service: self.name,
                 cause: format!("{e:?}"),
             })?;
         }
@@ -915,14 +867,14 @@ impl<T: TopicSample> Subscriber<T> {
             .try_wait(|_| {})
             .map(|_| ())
             .map_err(|e| PortError::Wait {
-                topic: self.topic,
+                service: self.name,
                 cause: format!("{e:?}"),
             })
     }
 
-    /// The topic.
-    pub fn topic(&self) -> Topic {
-        self.topic
+    /// The service: [`service_name_of::<T>()`](service_name_of).
+    pub fn service_name(&self) -> &'static str {
+        self.name
     }
 
     /// Samples received so far (including skipped ones).
@@ -935,7 +887,7 @@ impl<T: TopicSample> Subscriber<T> {
         self.skipped
     }
 
-    /// Publishers currently registered on the topic.
+    /// Publishers currently registered on the service.
     pub fn publisher_count(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
     }
@@ -984,13 +936,22 @@ mod tests {
     }
 
     #[test]
-    fn topics() {
-        assert_eq!(Topic::State.service_name(), "hil/state");
-        assert_eq!(Topic::Torque.event_name(), "hil/torque/event");
-        assert_eq!(Topic::Command.type_name(), "hil::Command.v2");
-        for t in Topic::ALL {
-            assert_eq!(t.service_name(), format!("hil/{t}"));
-            assert_eq!(t.event_name(), format!("hil/{t}/event"));
+    fn service_names_come_from_the_type() {
+        #[derive(Debug, Clone, Copy, ZeroCopySend)]
+        #[repr(C)]
+        #[type_name("test::Named.v3")]
+        struct Named {
+            v: u64,
         }
+        #[derive(Debug, Clone, Copy, ZeroCopySend)]
+        #[repr(C)]
+        struct Unnamed {
+            v: u64,
+        }
+        let _ = (Named { v: 0 }.v, Unnamed { v: 0 }.v);
+        assert_eq!(service_name_of::<Named>(), "test::Named.v3");
+        assert_eq!(event_name_of::<Named>(), "test::Named.v3/event");
+        assert!(service_name_of::<Unnamed>().ends_with("Unnamed"));
+        assert!(service_name(service_name_of::<Named>()).is_ok());
     }
 }

@@ -1,6 +1,6 @@
 //! Telemetry that leaves the cyclic path without allocating, locking or doing I/O in it.
 //!
-//! * [`Recorder`]: a latency histogram (ns) recorded in the loop. Every interval it swaps its
+//! * [`LatencyHistogram`]: a latency histogram (ns) recorded in the loop. Every interval it swaps its
 //!   full histogram for an empty one handed back by the writer thread: the boxes travel over
 //!   bounded crossbeam channels (no allocation per send), so the loop only ever does
 //!   `saturating_record`, a `try_recv` and a `try_send`.
@@ -71,7 +71,7 @@ struct Full {
 }
 
 /// One latency stream recorded in the cyclic loop.
-pub struct Recorder {
+pub struct LatencyHistogram {
     tag: usize,
     current: Box<Histogram<u64>>,
     interval_start_ns: u64,
@@ -80,7 +80,7 @@ pub struct Recorder {
     rotations_skipped: u64,
 }
 
-impl Recorder {
+impl LatencyHistogram {
     /// Records one value in ns (values below 1 ns count as 1 ns).
     #[inline]
     pub fn record(&mut self, ns: u64) {
@@ -148,13 +148,13 @@ const SPARES: usize = 4;
 
 impl HlogWriter {
     /// Starts the writer for `tags` (one per latency stream) writing `path`; returns it and one
-    /// [`Recorder`] per tag, all preallocated. `start_ns` is the CLOCK_MONOTONIC time of the
+    /// [`LatencyHistogram`] per tag, all preallocated. `start_ns` is the CLOCK_MONOTONIC time of the
     /// run's start (interval timestamps are relative to it).
     pub fn start(
         path: &Path,
         tags: &[&str],
         start_ns: u64,
-    ) -> io::Result<(HlogWriter, Vec<Recorder>)> {
+    ) -> io::Result<(HlogWriter, Vec<LatencyHistogram>)> {
         let file = File::create(path)?;
         let (full_tx, full_rx) = bounded::<Full>(SPARES * tags.len() + 1);
         let mut recorders = Vec::new();
@@ -164,7 +164,7 @@ impl HlogWriter {
             for _ in 0..SPARES {
                 tx.send(histogram()).expect("fresh channel");
             }
-            recorders.push(Recorder {
+            recorders.push(LatencyHistogram {
                 tag: i,
                 current: histogram(),
                 interval_start_ns: start_ns,

@@ -8,9 +8,11 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use runtime::clock::monotonic_ns;
-use runtime::ports::{Ports, RunId, Topic};
-use runtime::samples::{StateSample, TorqueSample};
+use runtime::ports::{Ports, RunId};
 use runtime::wait::Wait;
+
+mod common;
+use common::{StateSample, TorqueSample};
 
 struct Counting;
 
@@ -70,10 +72,10 @@ fn tick_operations_do_not_allocate() {
     {
         let a = Ports::open(&run, "plant").unwrap();
         let b = Ports::open(&run, "bank").unwrap();
-        let mut s_sub = b.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut s_pub = a.publisher::<StateSample>(Topic::State).unwrap();
-        let mut t_sub = a.subscriber::<TorqueSample>(Topic::Torque).unwrap();
-        let mut t_pub = b.publisher::<TorqueSample>(Topic::Torque).unwrap();
+        let mut s_sub = b.subscriber::<StateSample>().unwrap();
+        let mut s_pub = a.publisher::<StateSample>().unwrap();
+        let mut t_sub = a.subscriber::<TorqueSample>().unwrap();
+        let mut t_pub = b.publisher::<TorqueSample>().unwrap();
         // Warm-up: the first send and receive establish the connections.
         s_pub.send(&StateSample::default()).unwrap();
         s_sub.wait(&Wait::Event, None).unwrap().unwrap();

@@ -10,9 +10,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Barrier};
 
 use runtime::clock::monotonic_ns;
-use runtime::ports::{PortError, Ports, RunId, Topic, SUBSCRIBER_BUFFER};
-use runtime::samples::*;
+use runtime::ports::{PortError, Ports, RunId, SUBSCRIBER_BUFFER};
 use runtime::wait::Wait;
+
+mod common;
+use common::*;
 
 const ICEORYX2_ROOT: &str = "/tmp/iceoryx2";
 const CRASH_CHILD_ENV: &str = "RUNTIME_PORTS_TEST_CRASH_CHILD";
@@ -103,8 +105,8 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
         let plant = Ports::open(&run.id, "plant").unwrap();
         let sup = Ports::open(&run.id, "supervisor").unwrap();
 
-        let mut s_sub = sup.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut s_pub = plant.publisher::<StateSample>(Topic::State).unwrap();
+        let mut s_sub = sup.subscriber::<StateSample>().unwrap();
+        let mut s_pub = plant.publisher::<StateSample>().unwrap();
         assert_eq!(s_pub.subscriber_count(), 1);
         assert_eq!(s_sub.publisher_count(), 1);
         assert_eq!(s_sub.try_recv().unwrap(), None);
@@ -113,8 +115,8 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
         assert_eq!(s_sub.try_recv().unwrap(), Some(x));
         assert_eq!(s_sub.try_recv().unwrap(), None);
 
-        let mut c_sub = plant.subscriber::<Command>(Topic::Command).unwrap();
-        let mut c_pub = sup.publisher::<Command>(Topic::Command).unwrap();
+        let mut c_sub = plant.subscriber::<Command>().unwrap();
+        let mut c_pub = sup.publisher::<Command>().unwrap();
         let c = Command {
             seq: 42,
             t_state_ns: x.t_pub_ns,
@@ -129,8 +131,8 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
         c_pub.send(&c).unwrap();
         assert_eq!(c_sub.wait(&Wait::Event, None).unwrap(), Some(c));
 
-        let mut t_sub = plant.subscriber::<TorqueSample>(Topic::Torque).unwrap();
-        let mut t_pub = sup.publisher::<TorqueSample>(Topic::Torque).unwrap();
+        let mut t_sub = plant.subscriber::<TorqueSample>().unwrap();
+        let mut t_pub = sup.publisher::<TorqueSample>().unwrap();
         let t = torque(42);
         t_pub.send(&t).unwrap();
         assert_eq!(t_sub.wait(&Wait::Yield, None).unwrap(), Some(t));
@@ -141,24 +143,25 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
 }
 
 #[test]
-fn wrong_type_and_second_publisher_are_refused() {
+fn wrong_layout_and_second_publisher_are_refused() {
     let run = TestRun::new();
     {
         let a = Ports::open(&run.id, "a").unwrap();
-        let err = a.publisher::<StateSample>(Topic::Torque).unwrap_err();
+        assert_eq!(
+            runtime::ports::service_name_of::<StateSample>(),
+            "runtime-test::StateSample.v1"
+        );
+        let _p = a.publisher::<StateSample>().unwrap();
+        // Another type claiming the same name (a stale build, a forgotten version bump) is
+        // refused by iceoryx2's type check instead of reading garbage.
+        let err = a.publisher::<Impostor>().unwrap_err();
         assert!(
-            matches!(
-                err,
-                PortError::WrongType {
-                    topic: Topic::Torque,
-                    ..
-                }
-            ),
+            matches!(&err, PortError::Service { service, cause }
+                if service == "runtime-test::StateSample.v1" && cause.contains("IncompatibleTypes")),
             "{err}"
         );
-        let _p = a.publisher::<StateSample>(Topic::State).unwrap();
         let b = Ports::open(&run.id, "b").unwrap();
-        let err = b.publisher::<StateSample>(Topic::State).unwrap_err();
+        let err = b.publisher::<StateSample>().unwrap_err();
         assert!(
             matches!(
                 err,
@@ -186,8 +189,8 @@ fn ten_thousand_samples_in_order_without_loss() {
     {
         let a = Ports::open(&run.id, "plant").unwrap();
         let b = Ports::open(&run.id, "bank").unwrap();
-        let mut sub = b.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut publ = a.publisher::<StateSample>(Topic::State).unwrap();
+        let mut sub = b.subscriber::<StateSample>().unwrap();
+        let mut publ = a.publisher::<StateSample>().unwrap();
         let n = 10_000u64;
         let mut next_sent = 0u64;
         let mut expected = 0u64;
@@ -219,8 +222,8 @@ fn latest_skips_and_counts() {
     {
         let a = Ports::open(&run.id, "plant").unwrap();
         let b = Ports::open(&run.id, "supervisor").unwrap();
-        let mut sub = b.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut publ = a.publisher::<StateSample>(Topic::State).unwrap();
+        let mut sub = b.subscriber::<StateSample>().unwrap();
+        let mut publ = a.publisher::<StateSample>().unwrap();
         assert_eq!(sub.latest().unwrap(), None);
         for k in 0..5 {
             publ.send(&state(k)).unwrap();
@@ -251,11 +254,11 @@ fn runs_do_not_see_each_other() {
     {
         let a1 = Ports::open(&r1.id, "plant").unwrap();
         let a2 = Ports::open(&r2.id, "plant").unwrap();
-        let mut sub1 = a1.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut sub2 = a2.subscriber::<StateSample>(Topic::State).unwrap();
+        let mut sub1 = a1.subscriber::<StateSample>().unwrap();
+        let mut sub2 = a2.subscriber::<StateSample>().unwrap();
         // One publisher per topic and run: both succeed, so the services are distinct.
-        let mut pub1 = a1.publisher::<StateSample>(Topic::State).unwrap();
-        let mut pub2 = a2.publisher::<StateSample>(Topic::State).unwrap();
+        let mut pub1 = a1.publisher::<StateSample>().unwrap();
+        let mut pub2 = a2.publisher::<StateSample>().unwrap();
         assert_eq!(pub1.subscriber_count(), 1);
         assert_eq!(pub2.subscriber_count(), 1);
         pub1.send(&state(1)).unwrap();
@@ -278,8 +281,8 @@ fn wait_returns_none_after_the_deadline() {
     {
         let a = Ports::open(&run.id, "plant").unwrap();
         let b = Ports::open(&run.id, "bank").unwrap();
-        let mut sub = b.subscriber::<TorqueSample>(Topic::Torque).unwrap();
-        let mut publ = a.publisher::<TorqueSample>(Topic::Torque).unwrap();
+        let mut sub = b.subscriber::<TorqueSample>().unwrap();
+        let mut publ = a.publisher::<TorqueSample>().unwrap();
         for w in [
             Wait::Event,
             Wait::Hybrid { spin_ns: 100_000 },
@@ -317,8 +320,8 @@ fn lockstep_between_threads(wait: Wait, n: u64) {
         let ready = ready.clone();
         std::thread::spawn(move || {
             let ports = Ports::open(&id, "bank").unwrap();
-            let mut s_sub = ports.subscriber::<StateSample>(Topic::State).unwrap();
-            let mut t_pub = ports.publisher::<TorqueSample>(Topic::Torque).unwrap();
+            let mut s_sub = ports.subscriber::<StateSample>().unwrap();
+            let mut t_pub = ports.publisher::<TorqueSample>().unwrap();
             ready.wait();
             let mut answered = 0u64;
             loop {
@@ -340,10 +343,8 @@ fn lockstep_between_threads(wait: Wait, n: u64) {
         })
     };
     let plant_ports = Ports::open(&id, "plant").unwrap();
-    let mut t_sub = plant_ports
-        .subscriber::<TorqueSample>(Topic::Torque)
-        .unwrap();
-    let mut s_pub = plant_ports.publisher::<StateSample>(Topic::State).unwrap();
+    let mut t_sub = plant_ports.subscriber::<TorqueSample>().unwrap();
+    let mut s_pub = plant_ports.publisher::<StateSample>().unwrap();
     ready.wait();
     for k in 0..n {
         let mut s = state(k);
@@ -390,8 +391,8 @@ fn crash_child() {
     };
     let id: RunId = id.parse().unwrap();
     let ports = Ports::open(&id, "doomed").unwrap();
-    let _sub = ports.subscriber::<TorqueSample>(Topic::Torque).unwrap();
-    let mut publ = ports.publisher::<StateSample>(Topic::State).unwrap();
+    let _sub = ports.subscriber::<TorqueSample>().unwrap();
+    let mut publ = ports.publisher::<StateSample>().unwrap();
     publ.send(&state(0)).unwrap();
     println!("CHILD READY");
     loop {
@@ -422,7 +423,7 @@ fn cleanup_after_a_killed_process() {
     // The killed node's publisher slot is still taken until the run is cleaned up.
     {
         let p = Ports::open(&run.id, "survivor").unwrap();
-        assert!(p.publisher::<StateSample>(Topic::State).is_err());
+        assert!(p.publisher::<StateSample>().is_err());
     }
     let report = Ports::cleanup_run(&run.id).unwrap();
     assert_eq!(report.dead_nodes, 1, "{report:?}");
@@ -431,8 +432,8 @@ fn cleanup_after_a_killed_process() {
     // The run id is usable again.
     {
         let p = Ports::open(&run.id, "again").unwrap();
-        let mut sub = p.subscriber::<StateSample>(Topic::State).unwrap();
-        let mut publ = p.publisher::<StateSample>(Topic::State).unwrap();
+        let mut sub = p.subscriber::<StateSample>().unwrap();
+        let mut publ = p.publisher::<StateSample>().unwrap();
         publ.send(&state(5)).unwrap();
         assert_eq!(sub.try_recv().unwrap().map(|s| s.seq), Some(5));
     }
@@ -456,7 +457,7 @@ fn window_wait_on_a_shared_grid() {
         let (id, ready, t0) = (id.clone(), ready.clone(), t0.clone());
         std::thread::spawn(move || {
             let ports = Ports::open(&id, "plant").unwrap();
-            let mut p = ports.publisher::<StateSample>(Topic::State).unwrap();
+            let mut p = ports.publisher::<StateSample>().unwrap();
             ready.wait();
             let start = monotonic_ns() + 5 * period;
             t0.store(start, Ordering::SeqCst);
@@ -470,7 +471,7 @@ fn window_wait_on_a_shared_grid() {
         })
     };
     let ports = Ports::open(&id, "bank").unwrap();
-    let mut sub = ports.subscriber::<StateSample>(Topic::State).unwrap();
+    let mut sub = ports.subscriber::<StateSample>().unwrap();
     ready.wait();
     ready.wait();
     let start = t0.load(Ordering::SeqCst);

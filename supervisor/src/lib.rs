@@ -4,9 +4,12 @@
 //! What this crate is for: the bank of pre-computed controllers with certified Lyapunov bounds
 //! ([`bank`], [`certificate`]), their design from a plant file ([`design`], [`lmi`]), the detector of law
 //! (6) ([`detector`]), the dwell conditions (14)/(17) ([`dwell`]) and the switching logic of
-//! Algorithms 1 and 2 as an allocation-free state machine ([`algorithm`]).
-//! What it is not for: simulation loops, IPC, clocks or files other than `bank.toml`; the same
-//! [`algorithm::Supervisor`] runs in the deterministic simulator and in the real-time process.
+//! Algorithms 1 and 2 as an allocation-free state machine ([`algorithm`]), the standard FI
+//! baseline ([`isolation`], [`strategy`]), the observer of section 3.4 ([`observer`]) and the
+//! per-tick nodes of the controller side ([`node::SupervisorNode`], [`node::BankNode`]).
+//! What it is not for: simulation loops, processes, IPC, clocks or files other than
+//! `bank.toml`; the same nodes run in the deterministic simulator (`hil sim`) and in the
+//! real-time processes, whose cycles are the `executor` crate's.
 //!
 //! | paper | here |
 //! |---|---|
@@ -44,7 +47,6 @@ pub mod lmi;
 pub mod node;
 pub mod observer;
 pub mod policy;
-pub mod process;
 pub mod strategy;
 
 pub use algorithm::{Algorithm, Decision, Event, Supervisor, SupervisorConfig, Why};

@@ -4,7 +4,7 @@
 //!
 //! Two executors drive these same nodes: the in-process one (`hil sim`, campaigns, the
 //! shadow replay of a real-time run) and the process one (the supervisor and controller-bank
-//! processes over iceoryx2, `crate::process`). Neither writes a tick of its own, so they
+//! processes over iceoryx2, the `executor` crate). Neither writes a tick of its own, so they
 //! cannot drift: lockstep over iceoryx2 reproduces `hil sim` bit for bit.
 //!
 //! Tick k, in both executors:
@@ -20,7 +20,7 @@
 
 use nalgebra::{RowVector4, Vector4};
 use plant_emulator::PlantConfig;
-use runtime::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
+use protocol::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
 use serde::Serialize;
 
 use crate::algorithm::{candidate_torques, Event, MAX_EVENTS};

@@ -1,16 +1,16 @@
 //! The controller-bank process: every candidate torque, and the one the supervisor selects.
-//! Cycle: `supervisor/src/process/bank.rs`.
+//! Cycle: `executor/src/bank.rs`.
 
 use std::process::ExitCode;
 
 use clap::Parser;
-use hil::process::{self, ProcessArgs};
+use hil::entry::{self, ProcessArgs};
 use hil::runconfig::Role;
 
 fn main() -> ExitCode {
     runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
-    let setup = match process::setup(Role::Bank, &args) {
+    let setup = match entry::setup(Role::Bank, &args) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("controller-bank: error: {e}");
@@ -20,8 +20,8 @@ fn main() -> ExitCode {
     let run = || -> Result<(), String> {
         let sc = &setup.scenario;
         let ports = setup.ports()?;
-        let (writer, mut recorders) = setup.telemetry(supervisor::process::bank::STREAMS)?;
-        let result = supervisor::process::bank::run(
+        let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;
+        let result = executor::bank::run(
             &setup.timing,
             &sc.bank,
             sc.supervisor.initial,
@@ -35,14 +35,14 @@ fn main() -> ExitCode {
                 "{} torques published, {} commands late",
                 r.torques_published, r.commands_late
             );
-            process::print_end(&setup, &what, &r.late);
+            entry::print_end(&setup, &what, &r.late);
         }
         match result {
-            Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
+            Ok(r) => entry::finish(&setup, writer, recorders, Ok(r)),
             // A peer gone: the counters up to then stay in the report.
             Err(e) => {
                 let counters = e.report().cloned();
-                process::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
+                entry::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
             }
         }
     };

@@ -14,11 +14,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use drive_emulator::server::{DriveServer, ServerReport};
+use drive_emulator::PlantAxis;
 use hil::scenario::Scenario;
-use plant_emulator::drive::PlantAxis;
 use plant_emulator::{Disturbance, Plant};
-use runtime::drive::server::{DriveServer, ServerReport};
-use runtime::timing::Mode;
+use protocol::timing::Mode;
 use serde::Serialize;
 
 #[derive(Parser, Debug)]
@@ -106,7 +106,7 @@ fn main() -> ExitCode {
             error: result.as_ref().err().cloned(),
             counters: &server.report,
         };
-        hil::process::write_json(&out.join("drive-emulator.json"), &report)?;
+        hil::entry::write_json(&out.join("drive-emulator.json"), &report)?;
         result
     };
     match run() {

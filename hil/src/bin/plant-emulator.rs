@@ -1,24 +1,24 @@
 //! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
 //! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
-//! (docs/drive.md). Cycle: `plant-emulator/src/process.rs`.
+//! (docs/drive.md). Cycle: `executor/src/plant.rs`.
 
 use std::process::ExitCode;
 use std::sync::atomic::AtomicU64;
 
 use clap::Parser;
-use hil::process::{self, ProcessArgs};
+use drive::udp::UdpDrive;
+use drive::Drive;
+use hil::entry::{self, ProcessArgs};
 use hil::runconfig::{Backend, Role};
 use plant_emulator::drive::EmulatorDrive;
 use plant_emulator::{Disturbance, Plant};
-use runtime::drive::udp::UdpDrive;
-use runtime::drive::Drive;
 
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
 
 fn main() -> ExitCode {
     runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
-    let setup = match process::setup(Role::Plant, &args) {
+    let setup = match entry::setup(Role::Plant, &args) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("plant-emulator: error: {e}");
@@ -28,7 +28,7 @@ fn main() -> ExitCode {
     let run = || -> Result<(), String> {
         let sc = &setup.scenario;
         let ports = setup.ports()?;
-        let (writer, mut recorders) = setup.telemetry(plant_emulator::process::STREAMS)?;
+        let (writer, mut recorders) = setup.telemetry(executor::plant::STREAMS)?;
         let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
         let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
         let ds = &sc.runtime.drive;
@@ -46,8 +46,8 @@ fn main() -> ExitCode {
         let torque_limit = ds.torque_limit.unwrap_or(f64::INFINITY);
         let progress = args
             .progress
-            .then(|| process::progress_thread(setup.timing.ticks, &PROGRESS));
-        let result = plant_emulator::process::run(
+            .then(|| entry::progress_thread(setup.timing.ticks, &PROGRESS));
+        let result = executor::plant::run(
             &setup.timing,
             drive.as_mut(),
             &ports,
@@ -79,9 +79,9 @@ fn main() -> ExitCode {
                 r.deadline_misses,
                 r.clock_skipped
             );
-            process::print_end(&setup, &what, &r.late);
+            entry::print_end(&setup, &what, &r.late);
         }
-        process::finish(&setup, writer, recorders, result)
+        entry::finish(&setup, writer, recorders, result)
     };
     match run() {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,23 +1,23 @@
 //! The supervisor process: detector and Algorithm 1 or 2 on every state sample; writes the
 //! run's trajectory.csv and summary.json from a writer thread.
-//! Cycle: `supervisor/src/process/supervise.rs`.
+//! Cycle: `executor/src/supervise.rs`.
 
 use std::io::Write;
 use std::process::ExitCode;
 
 use clap::Parser;
-use hil::process::{self, ProcessArgs};
+use executor::supervise;
+use hil::entry::{self, ProcessArgs};
 use hil::runconfig::Role;
 use hil::sim::{onset_tick, Row, Tracker};
 use hil::summary;
 use nalgebra::Vector4;
 use supervisor::node::SupervisorNode;
-use supervisor::process::supervise;
 
 fn main() -> ExitCode {
     runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
-    let setup = match process::setup(Role::Supervisor, &args) {
+    let setup = match entry::setup(Role::Supervisor, &args) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("supervisor: error: {e}");
@@ -131,14 +131,14 @@ fn main() -> ExitCode {
                 "{} commands published, {} ticks filled, {} states rejected",
                 r.commands_published, r.ticks_filled, r.states_rejected
             );
-            process::print_end(&setup, &what, &r.late);
+            entry::print_end(&setup, &what, &r.late);
         }
         match result {
-            Ok(r) => process::finish(&setup, writer, recorders, Ok(r)),
+            Ok(r) => entry::finish(&setup, writer, recorders, Ok(r)),
             // A peer gone: the counters up to then stay in the report.
             Err(e) => {
                 let counters = e.report().cloned();
-                process::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
+                entry::finish_with(&setup, writer, recorders, counters, Some(e.to_string()))
             }
         }
     };

@@ -12,9 +12,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use protocol::samples::{StateSample, TorqueSample};
 use runtime::clock::monotonic_ns;
-use runtime::ports::{Ports, RunId, Subscriber, Topic};
-use runtime::samples::{StateSample, TorqueSample};
+use runtime::ports::{Ports, RunId, Subscriber};
 use serde_json::Value;
 
 use crate::common::TempDir;
@@ -320,8 +320,8 @@ pub struct Observer {
 impl Observer {
     pub fn attach(id: &RunId) -> Observer {
         let ports = Ports::open(id, "test-observer").expect("observer node");
-        let state_sub = ports.subscriber(Topic::State).expect("state subscriber");
-        let torque_sub = ports.subscriber(Topic::Torque).expect("torque subscriber");
+        let state_sub = ports.subscriber().expect("state subscriber");
+        let torque_sub = ports.subscriber().expect("torque subscriber");
         Observer {
             states: Vec::new(),
             torques: Vec::new(),
@@ -380,12 +380,12 @@ impl Observer {
 /// Flags that mean the loop is not healthy: a held torque or the safe state (states), a stale
 /// command or degraded mode (torques).
 pub fn unhealthy_state(s: &StateSample) -> bool {
-    use runtime::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
+    use protocol::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
     s.flags & (FLAG_HELD_TORQUE | FLAG_SAFE_STATE) != 0
 }
 
 pub fn unhealthy_torque(t: &TorqueSample) -> bool {
-    use runtime::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
+    use protocol::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
     t.flags & (FLAG_DEGRADED | FLAG_STALE_COMMAND) != 0
 }
 
@@ -424,7 +424,7 @@ impl Observer {
                 }
                 let safe = recent
                     .last()
-                    .is_some_and(|s| s.flags & runtime::samples::FLAG_SAFE_STATE != 0);
+                    .is_some_and(|s| s.flags & protocol::samples::FLAG_SAFE_STATE != 0);
                 if safe && reenables < 10 {
                     eprintln!("the plant latched its safe state before the fault (machine busy): re-enabling");
                     unsafe { libc::kill(plant_pid, libc::SIGUSR1) };

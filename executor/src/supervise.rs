@@ -10,7 +10,7 @@
 //! Realtime gaps (state samples the supervisor never saw) advance the node's clock without
 //! judging stale data (`SupervisorNode::skip`), so a dwell counted in ticks never lasts longer
 //! in time than (14) allows; each is a late tick (`state_missed`). Every state sample passes
-//! the [`guard`](super::guard) first: a repeated, reordered or implausible sequence number or
+//! the [`guard`](crate::guard) first: a repeated, reordered or implausible sequence number or
 //! a clock going backwards is ignored (a repeat must not step the state machine's clock twice,
 //! which would end a dwell early); a NaN, infinite or out-of-range state is treated as a
 //! missing sample (never judged). Both are counted per kind.
@@ -21,23 +21,23 @@
 
 use crossbeam_channel::Sender;
 use nalgebra::Vector4;
-use runtime::clock::monotonic_ns;
-use runtime::late::{LateKind, LateLog};
-use runtime::ports::{PortError, Ports, Topic};
-use runtime::samples::{
+use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
     EVENT_PREMISE, EVENT_PRUNED, EVENT_REJECTED, EVENT_SWITCHED, FLAG_HELD_TORQUE, FLAG_LAST,
     FLAG_SAFE_STATE,
 };
+use protocol::timing::{Mode, Timing};
+use runtime::clock::monotonic_ns;
+use runtime::late::{LateKind, LateLog};
+use runtime::ports::{PortError, Ports};
 use runtime::signals;
-use runtime::telemetry::Recorder;
-use runtime::timing::{Mode, Timing};
+use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
-use super::guard::{Guards, Rejections, StateGuard, Verdict};
-use crate::algorithm::Event;
-use crate::bank::Bank;
-use crate::node::{PrevTorque, SupervisorNode, SupervisorTick};
+use crate::guard::{Guards, Rejections, StateGuard, Verdict};
+use supervisor::algorithm::Event;
+use supervisor::bank::Bank;
+use supervisor::node::{PrevTorque, SupervisorNode, SupervisorTick};
 
 /// The supervisor's latency streams, in this order.
 pub const STREAMS: [&str; 3] = [
@@ -186,12 +186,12 @@ pub fn run(
     make: impl FnOnce(usize) -> Result<SupervisorNode, String>,
     guards: Guards,
     ports: &Ports,
-    recorders: &mut [Recorder; 3],
+    recorders: &mut [LatencyHistogram; 3],
     rows: &Sender<Row>,
 ) -> Result<SupervisorReport, ProcessError> {
-    let mut states = ports.subscriber::<StateSample>(Topic::State)?;
-    let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
-    let mut commands = ports.publisher::<Command>(Topic::Command)?;
+    let mut states = ports.subscriber::<StateSample>()?;
+    let mut torques = ports.subscriber::<TorqueSample>()?;
+    let mut commands = ports.publisher::<Command>()?;
     let t_connect = monotonic_ns() + timing.connect_timeout_ns;
     while states.publisher_count() < 1
         || torques.publisher_count() < 1

@@ -3,10 +3,10 @@
 //! multi-byte, truncation, extension) rejected; a frame under another key, the other mode, or
 //! of version 1 (valid CRC) rejected.
 
-use proptest::prelude::*;
-use runtime::drive::frame::{
+use drive::frame::{
     crc32, Auth, Frame, FrameError, Kind, FLAG_PLAINTEXT, FRAME_LEN, KEY_LEN, MAGIC, VERSION,
 };
+use proptest::prelude::*;
 
 fn frame_strategy() -> impl Strategy<Value = Frame> {
     (

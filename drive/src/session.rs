@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::frame::{Auth, KEY_LEN};
+use crate::frame::{Auth, KEY_LEN};
 
 /// Datagrams a side dropped, by the first check they failed. None of them is ever answered and
 /// no field of them is used.

@@ -18,8 +18,8 @@
 //!   absolute value: `out_of_range`. Rejected (the bank publishes no torque for it, the
 //!   supervisor treats the tick as missing).
 
-use runtime::samples::StateSample;
-use runtime::timing::Timing;
+use protocol::samples::StateSample;
+use protocol::timing::Timing;
 use serde::Serialize;
 
 /// The default bound on every state component (rad, rad/s): far beyond anything the

@@ -14,12 +14,12 @@ use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6, UdpSo
 use std::os::fd::AsRawFd;
 use std::time::Duration;
 
-use super::cia402::{cw, sw, PowerState};
-use super::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
-use super::link::{SeqClass, SeqWindow};
-use super::session;
-use super::{Drive, DriveError, DriveHealth};
-use crate::clock::monotonic_ns;
+use crate::cia402::{cw, sw, PowerState};
+use crate::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use crate::link::{SeqClass, SeqWindow};
+use crate::session;
+use crate::{Drive, DriveError, DriveHealth};
+use runtime::clock::monotonic_ns;
 
 /// Ticks remembered for "was this tick skipped by the clock".
 const TICK_WINDOW: u64 = 1024;

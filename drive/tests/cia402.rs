@@ -2,7 +2,7 @@
 //! (state, command) pair either a documented no-op or rejected with the state unchanged; the
 //! controlword decoding and status words; the setpoint watchdog's count.
 
-use runtime::drive::cia402::{cw, decode, Command, PowerMachine, PowerState, Watchdog};
+use drive::cia402::{cw, decode, Command, PowerMachine, PowerState, Watchdog};
 
 use Command as C;
 use PowerState as S;

@@ -1,6 +1,16 @@
-//! The drive interface: what the plant side of the runtime talks to, whatever is behind it
-//! (the in-process emulator, a drive on the wire speaking the UDP cyclic protocol, later an
+//! The drive interface: what the plant process talks to, whatever is behind it (the
+//! in-process emulator, a drive on the wire speaking the UDP cyclic protocol, later an
 //! EtherCAT CiA 402 drive). See docs/drive.md.
+//!
+//! **For:** the [`Drive`] trait the plant cycle calls every tick, its errors
+//! ([`DriveError`]) and health counters ([`DriveHealth`]); the versioned UDP cyclic frame
+//! authenticated with HMAC-SHA256 ([`frame::Frame`], [`frame::Auth`]); the session (key file,
+//! nonces, per-reason drop counters: [`session`]); the CiA 402 power state machine
+//! ([`cia402::PowerMachine`]); the master (runtime) side of the link ([`udp::UdpDrive`]).
+//!
+//! **Not for:** the drive side of the protocol (the server with its seeded link-fault
+//! injection lives in the `drive-emulator` crate, which no process of the control loop links),
+//! the plant model, iceoryx2, the controllers.
 //!
 //! **Per tick k** the plant process calls [`Drive::read_state`]`(k, deadline)` (x_k, measured
 //! at t_k after torque k-1 was applied over `[t_(k-1), t_k)`), publishes it, and then
@@ -13,12 +23,10 @@
 //! - [`cia402`]: the drive-side power state machine and setpoint watchdog.
 //! - [`link`]: the receive-side accounting (lost, late, duplicated, reordered, corrupted).
 //! - [`udp`]: the runtime side of the protocol ([`udp::UdpDrive`]).
-//! - [`server`]: the drive side of the protocol, over any [`server::Axis`] (the drive emulator).
 
 pub mod cia402;
 pub mod frame;
 pub mod link;
-pub mod server;
 pub mod session;
 pub mod udp;
 

@@ -8,26 +8,26 @@
 //! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again; while
 //! degraded the bank waits only a quarter of the command deadline (the torque must not come
 //! close to the plant's deadline because a supervisor is missing). Every
-//! state sample passes the [`guard`](super::guard) first: a repeated, reordered or implausible
+//! state sample passes the [`guard`](crate::guard) first: a repeated, reordered or implausible
 //! sequence number, a clock going backwards, a NaN, infinite or out-of-range value: rejected
 //! and counted per kind; no torque is published for it (the plant holds its last torque). A
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
-use runtime::clock::monotonic_ns;
-use runtime::late::{LateKind, LateLog};
-use runtime::ports::{PortError, Ports, Topic};
-use runtime::samples::{
+use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
+use protocol::timing::{Mode, Timing};
+use runtime::clock::monotonic_ns;
+use runtime::late::{LateKind, LateLog};
+use runtime::ports::{PortError, Ports};
 use runtime::signals;
-use runtime::telemetry::Recorder;
-use runtime::timing::{Mode, Timing};
+use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
-use super::guard::{Guards, Rejections, StateGuard, Verdict};
-use crate::bank::Bank;
-use crate::node::{BankNode, CommandIn};
+use crate::guard::{Guards, Rejections, StateGuard, Verdict};
+use supervisor::bank::Bank;
+use supervisor::node::{BankNode, CommandIn};
 
 /// The bank's latency streams, in this order.
 pub const STREAMS: [&str; 3] = [
@@ -149,11 +149,11 @@ pub fn run(
     initial: usize,
     guards: Guards,
     ports: &Ports,
-    recorders: &mut [Recorder; 3],
+    recorders: &mut [LatencyHistogram; 3],
 ) -> Result<BankReport, BankError> {
-    let mut states = ports.subscriber::<StateSample>(Topic::State)?;
-    let mut commands = ports.subscriber::<Command>(Topic::Command)?;
-    let mut torques = ports.publisher::<TorqueSample>(Topic::Torque)?;
+    let mut states = ports.subscriber::<StateSample>()?;
+    let mut commands = ports.subscriber::<Command>()?;
+    let mut torques = ports.publisher::<TorqueSample>()?;
     let mut report = BankReport {
         // Preallocated: the loop pushes without allocating.
         degraded_episodes: Vec::with_capacity(MAX_EPISODES),

@@ -9,9 +9,9 @@
 //! Every timestamp is CLOCK_MONOTONIC in nanoseconds ([`monotonic_ns`]), comparable across the
 //! processes of one machine.
 
-use iceoryx2::prelude::ZeroCopySend;
+use runtime::ports::ZeroCopySend;
 
-pub use crate::clock::monotonic_ns;
+pub use runtime::clock::monotonic_ns;
 
 /// The largest controller bank a [`TorqueSample`] can carry.
 pub const MAX_CANDIDATES: usize = 16;
@@ -117,7 +117,7 @@ pub struct TorqueSample {
     pub _pad: u32,
 }
 
-/// What every sample type offers to generic code ([`crate::ports`]).
+/// What every sample type of this protocol offers to generic code (guards, recorders).
 pub trait Sample: core::fmt::Debug + Copy + ZeroCopySend + 'static {
     /// The sequence number ([`StateSample::seq`] or the state seq answered).
     fn seq(&self) -> u64;

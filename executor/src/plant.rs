@@ -1,8 +1,8 @@
 //! The plant process: the process executor of the plant side. It owns the clock, reads x_k
 //! from the drive, publishes it, and writes the torque the [`Actuator`] node answers for tick
 //! k to the drive over `[t_k, t_k+1)`. The drive is any [`Drive`]: the in-process
-//! emulator ([`crate::drive::EmulatorDrive`]) or a drive on the wire
-//! ([`runtime::drive::udp::UdpDrive`]); see docs/drive.md.
+//! emulator ([`plant_emulator::drive::EmulatorDrive`]) or a drive on the wire
+//! ([`drive::udp::UdpDrive`]); see docs/drive.md.
 //!
 //! Per tick k (realtime): wait for the absolute deadline t_k; read x_k from the drive (a state
 //! that does not arrive before the torque deadline: the tick is not published, it counts as a
@@ -18,21 +18,21 @@
 //! rejected (counted, the held torque goes out): the drive never sees a NaN.
 //!
 //! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
-//! [`Recorder`]s, progress to an atomic.
+//! [`LatencyHistogram`]s, progress to an atomic.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use drive::{Drive, DriveError, DriveHealth};
+use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
-use runtime::drive::{Drive, DriveError, DriveHealth};
 use runtime::late::{LateKind, LateLog};
-use runtime::ports::{PortError, Ports, Topic};
-use runtime::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use runtime::ports::{PortError, Ports};
 use runtime::signals;
-use runtime::telemetry::Recorder;
-use runtime::timing::{Mode, Timing};
+use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
-use crate::node::{Actuator, Reenable, TorqueIn};
+use plant_emulator::node::{Actuator, Reenable, TorqueIn};
 
 /// The plant's latency streams, in this order (`link_round_trip`: setpoint frame out to the
 /// state frame back, drives on a link only).
@@ -154,12 +154,12 @@ pub fn run(
     timing: &Timing,
     drive: &mut dyn Drive,
     ports: &Ports,
-    recorders: &mut [Recorder; 5],
+    recorders: &mut [LatencyHistogram; 5],
     progress: &AtomicU64,
     torque_limit: f64,
 ) -> Result<PlantReport, PlantError> {
-    let mut states = ports.publisher::<StateSample>(Topic::State)?;
-    let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
+    let mut states = ports.publisher::<StateSample>()?;
+    let mut torques = ports.subscriber::<TorqueSample>()?;
     let period = timing.period_ns();
     let mut report = PlantReport {
         torque_limit: torque_limit.is_finite().then_some(torque_limit),

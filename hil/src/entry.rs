@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU64;
 
 use clap::Parser;
+use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
 use runtime::ports::{Ports, RunId};
-use runtime::telemetry::{HlogWriter, Percentiles, Recorder};
-use runtime::timing::{Mode, Timing};
+use runtime::telemetry::{HlogWriter, LatencyHistogram, Percentiles};
 use runtime::wait::Wait;
 use serde::Serialize;
 
@@ -149,11 +149,11 @@ impl Setup {
     pub fn telemetry<const N: usize>(
         &self,
         streams: [&str; N],
-    ) -> Result<(HlogWriter, [Recorder; N]), String> {
+    ) -> Result<(HlogWriter, [LatencyHistogram; N]), String> {
         let path = self.out.join(format!("{}.hlog", self.role.binary()));
         let (writer, recorders) = HlogWriter::start(&path, &streams, self.start_ns)
             .map_err(|e| format!("{}: {e}", path.display()))?;
-        let recorders: [Recorder; N] = recorders
+        let recorders: [LatencyHistogram; N] = recorders
             .try_into()
             .map_err(|_| "one recorder per stream".to_string())?;
         Ok((writer, recorders))
@@ -179,7 +179,7 @@ pub struct ProcessReport<R: Serialize> {
 pub fn finish<R: Serialize, const N: usize>(
     setup: &Setup,
     writer: HlogWriter,
-    recorders: [Recorder; N],
+    recorders: [LatencyHistogram; N],
     result: Result<R, String>,
 ) -> Result<(), String> {
     match result {
@@ -193,7 +193,7 @@ pub fn finish<R: Serialize, const N: usize>(
 pub fn finish_with<R: Serialize, const N: usize>(
     setup: &Setup,
     writer: HlogWriter,
-    recorders: [Recorder; N],
+    recorders: [LatencyHistogram; N],
     counters: Option<R>,
     error: Option<String>,
 ) -> Result<(), String> {

@@ -31,11 +31,11 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use super::cia402::{self, PowerMachine, PowerState};
-use super::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
-use super::link::{SeqClass, SeqWindow};
-use super::session::{self, Drops};
-use crate::clock::monotonic_ns;
+use drive::cia402::{self, PowerMachine, PowerState};
+use drive::frame::{Auth, Frame, Kind, FLAG_END, FRAME_LEN, MODE_CST, MODE_NONE};
+use drive::link::{SeqClass, SeqWindow};
+use drive::session::{self, Drops};
+use runtime::clock::monotonic_ns;
 
 /// What the drive moves: one period of the physics under a held torque.
 pub trait Axis {

@@ -10,12 +10,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
+use drive::cia402::PowerState;
+use drive::frame::Auth;
+use drive::udp::{UdpDrive, UdpSettings};
+use drive::{Drive, DriveHealth};
+use drive_emulator::server::{Axis, DriveServer, LinkFaults, ServerReport, ServerSettings};
 use runtime::clock::monotonic_ns;
-use runtime::drive::cia402::PowerState;
-use runtime::drive::frame::Auth;
-use runtime::drive::server::{Axis, DriveServer, LinkFaults, ServerReport, ServerSettings};
-use runtime::drive::udp::{UdpDrive, UdpSettings};
-use runtime::drive::{Drive, DriveHealth};
 
 mod keys {
     use std::path::PathBuf;
@@ -29,7 +29,7 @@ mod keys {
         ));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("drive.key");
-        let k = runtime::drive::session::write_key(&p).expect("write a test key");
+        let k = drive::session::write_key(&p).expect("write a test key");
         (p, k)
     }
 }
@@ -73,7 +73,7 @@ struct Rig {
 
 fn rig(faults: LinkFaults, watchdog_period_ns: u64) -> Rig {
     let (path, _) = keys::test_key("rig");
-    let key = runtime::drive::session::load_key(&path).expect("the key written is accepted");
+    let key = drive::session::load_key(&path).expect("the key written is accepted");
     rig_with(
         faults,
         5 * watchdog_period_ns,
@@ -371,7 +371,7 @@ fn watchdog_removes_torque_when_the_link_is_cut() {
     let h = r.drive.health();
     assert!(h.states_missed > 0, "{h:#?}");
     assert!(h.fault_frames > 0 && h.first_fault_tick.is_some(), "{h:#?}");
-    assert_eq!(h.error_code, runtime::drive::cia402::ERROR_WATCHDOG);
+    assert_eq!(h.error_code, drive::cia402::ERROR_WATCHDOG);
     // Leave the fault and power up again (transitions 15, 2, 3, 4).
     r.drive.fault_reset().expect("fault reset");
     r.drive.enable().expect("re-enable");
@@ -407,8 +407,8 @@ fn watchdog_removes_torque_when_the_link_is_cut() {
 // Every attack frame is counted exactly where it was dropped, nothing foreign is ever applied
 // or answered, and the states the runtime gets are those of the same run without the attack.
 
-use runtime::drive::frame::{crc32, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
-use runtime::drive::session::{load_key, Drops, KeyError};
+use drive::frame::{crc32, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
+use drive::session::{load_key, Drops, KeyError};
 
 /// A version 1 setpoint (84 bytes, valid CRC-32), as the old protocol accepted it.
 fn v1_setpoint(seq: u64, tick: u64, word: u16, torque: f64) -> Vec<u8> {
@@ -690,7 +690,7 @@ fn key_files_must_be_user_only() {
     std::os::unix::fs::symlink(&p, &link).unwrap();
     assert!(matches!(load_key(&link), Err(KeyError::NotAFile(_))));
     // A second write_key never overwrites.
-    assert!(runtime::drive::session::write_key(&p).is_err());
+    assert!(drive::session::write_key(&p).is_err());
 }
 
 /// (towards the drive?, datagram) of everything the wire carried.
@@ -928,8 +928,8 @@ impl HandMaster {
 
 #[test]
 fn a_master_with_the_key_still_cannot_jump_ticks_or_stall_the_watchdog() {
-    use runtime::drive::cia402::cw;
-    use runtime::drive::frame::MODE_NONE;
+    use drive::cia402::cw;
+    use drive::frame::MODE_NONE;
     let (p, _) = keys::test_key("hand");
     let auth = Auth::mac(&load_key(&p).unwrap());
     // 20 ms watchdog.
@@ -999,7 +999,7 @@ fn a_master_with_the_key_still_cannot_jump_ticks_or_stall_the_watchdog() {
     m.send(Kind::Setpoint, 12, cw::DISABLE_VOLTAGE, MODE_NONE, 0.0);
     m.recv();
     let mut end_frame = Frame::setpoint(m.session, m.seq, 12, cw::DISABLE_VOLTAGE, MODE_NONE, 0.0);
-    end_frame.flags = runtime::drive::frame::FLAG_END;
+    end_frame.flags = drive::frame::FLAG_END;
     let mut b = [0u8; FRAME_LEN];
     end_frame.encode(&m.auth, &mut b);
     m.sock.send_to(&b, m.drive).unwrap();

@@ -14,14 +14,14 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::bounded;
+use executor::guard::{Guards, Rejections};
+use executor::{bank, supervise};
+use protocol::samples::*;
+use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::ports::{Ports, RunId, Subscriber, Topic};
-use runtime::samples::*;
-use runtime::telemetry::{HlogWriter, Recorder};
-use runtime::timing::{Mode, Timing};
+use runtime::ports::{Ports, RunId, Subscriber};
+use runtime::telemetry::{HlogWriter, LatencyHistogram};
 use runtime::wait::Wait;
-use supervisor::process::guard::{Guards, Rejections};
-use supervisor::process::{bank, supervise};
 use supervisor::{Bank, Choice, Policy, Reference, SupervisorConfig};
 
 const WATCHDOG: Duration = Duration::from_secs(20);
@@ -76,9 +76,9 @@ impl Drop for TestRun {
     }
 }
 
-fn recorders(path: &Path, streams: [&str; 3]) -> (HlogWriter, [Recorder; 3]) {
+fn recorders(path: &Path, streams: [&str; 3]) -> (HlogWriter, [LatencyHistogram; 3]) {
     let (w, r) = HlogWriter::start(path, &streams, monotonic_ns()).expect("hlog");
-    let r: [Recorder; 3] = r.try_into().unwrap_or_else(|_| panic!("three recorders"));
+    let r: [LatencyHistogram; 3] = r.try_into().unwrap_or_else(|_| panic!("three recorders"));
     (w, r)
 }
 
@@ -230,11 +230,11 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
     });
 
     let ports = Ports::open(&run.0, "fake-plant").expect("ports");
-    let mut states = ports.publisher::<StateSample>(Topic::State).unwrap();
-    let mut commands = ports.publisher::<Command>(Topic::Command).unwrap();
+    let mut states = ports.publisher::<StateSample>().unwrap();
+    let mut commands = ports.publisher::<Command>().unwrap();
     // Two torque subscribers: the bank waits for the plant's and the supervisor's.
-    let mut torques: Subscriber<TorqueSample> = ports.subscriber(Topic::Torque).unwrap();
-    let _second: Subscriber<TorqueSample> = ports.subscriber(Topic::Torque).unwrap();
+    let mut torques: Subscriber<TorqueSample> = ports.subscriber().unwrap();
+    let _second: Subscriber<TorqueSample> = ports.subscriber().unwrap();
     // The bank's last port is its torque publisher: once it exists, its state and command
     // subscribers do too (a command sent before would be lost: no history).
     until("the bank connects", || {
@@ -379,9 +379,9 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     });
 
     let ports = Ports::open(&run.0, "fake-plant-and-bank").expect("ports");
-    let mut states = ports.publisher::<StateSample>(Topic::State).unwrap();
-    let mut torques = ports.publisher::<TorqueSample>(Topic::Torque).unwrap();
-    let mut commands: Subscriber<Command> = ports.subscriber(Topic::Command).unwrap();
+    let mut states = ports.publisher::<StateSample>().unwrap();
+    let mut torques = ports.publisher::<TorqueSample>().unwrap();
+    let mut commands: Subscriber<Command> = ports.subscriber().unwrap();
     until("the supervisor subscribes", || {
         (states.subscriber_count() >= 1 && torques.subscriber_count() >= 1).then_some(())
     });

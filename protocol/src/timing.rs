@@ -1,6 +1,6 @@
 //! The timing contract shared by the three processes (see ARCHITECTURE.md, "Timing contract").
 
-use crate::wait::Wait;
+use runtime::wait::Wait;
 
 /// How the plant side keeps time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,23 @@
+//! The process executor: one cycle file per OS process of `hil run`, each readable top to
+//! bottom (setup, the loop around its node, teardown).
+//!
+//! **For:** [`plant::run`] (the plant process: the clock, the drive, deadlines, held torque,
+//! safe state, re-enable, the actuator node), [`bank::run`] (the controller-bank process:
+//! every candidate torque, stale commands, the degraded flag), [`supervise::run`] (the
+//! supervisor process: strategy, observer, costs, skipped ticks), and the input [`guard`]
+//! every state sample passes before the bank or the supervisor uses it. The process binaries
+//! in `hil/src/bin/` load the configuration and call these.
+//!
+//! **Not for:** deciding anything: the per-tick logic is in the nodes
+//! (`plant_emulator::node::Actuator`, `supervisor::node::{BankNode, SupervisorNode}`), which the
+//! in-process executor (`hil sim`) drives too. The loops allocate nothing, take no locks and do
+//! no I/O: telemetry goes to preallocated histograms and bounded channels.
+//!
+//! Layering: this is where the application meets the runtime: [`runtime`] (ports, clock,
+//! waits, telemetry), [`protocol`] (the samples and the timing contract), [`drive`] (the plant's
+//! drive), and the nodes of `plant-emulator` and `supervisor`, which themselves know no IPC.
+
+pub mod bank;
+pub mod guard;
+pub mod plant;
+pub mod supervise;
