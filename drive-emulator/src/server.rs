@@ -29,6 +29,8 @@ use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
+use rand_xoshiro::rand_core::{Rng as _, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use drive::cia402::{self, PowerMachine, PowerState};
@@ -152,22 +154,22 @@ pub struct ServerReport {
     pub injected: Injected,
 }
 
-/// xorshift64*: small, seeded, deterministic.
+/// The link-fault stream: one `Xoshiro256PlusPlus` seeded with
+/// `seed_from_u64(LinkFaults::seed)` (the same seed, the same faults on the same frames).
+/// Draws, in order: per cyclic state frame one uniform choosing at most one fault (then, for a
+/// corruption, the count of bytes and each byte's index and mask); per received cyclic
+/// setpoint, when an `rx_*` rate is set, one uniform (then, for a corruption, index and mask).
 #[derive(Debug, Clone)]
-struct Rng(u64);
+struct Rng(Xoshiro256PlusPlus);
 
 impl Rng {
     fn new(seed: u64) -> Rng {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15 | 1)
+        Rng(Xoshiro256PlusPlus::seed_from_u64(seed))
     }
     fn next(&mut self) -> u64 {
-        let mut x = self.0;
-        x ^= x >> 12;
-        x ^= x << 25;
-        x ^= x >> 27;
-        self.0 = x;
-        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
+        self.0.next_u64()
     }
+    /// Uniform in [0, 1): the top 53 bits.
     fn uniform(&mut self) -> f64 {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
