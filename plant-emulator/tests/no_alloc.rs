@@ -1,29 +1,10 @@
 //! `Plant::step` does not allocate: a counting global allocator watches this thread.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nalgebra::Vector4;
 use plant_emulator::{Disturbance, DisturbanceSpec, FaultSpec, Plant, PlantConfig};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: test_support::CountingAllocator = test_support::CountingAllocator;
 
 #[test]
 fn step_does_not_allocate() {
@@ -51,19 +32,22 @@ fn step_does_not_allocate() {
     for spec in specs {
         let d = Disturbance::new(&spec, &cfg.nominal);
         let mut plant = Plant::new(&cfg, Vector4::new(1.0, 0.4, 0.5, 0.1), Some(fault), d);
-        let before = ALLOCS.with(Cell::get);
+        let counting = test_support::Section::start();
         let mut acc = 0.0;
         for n in 0..2000 {
             plant.step((n as f64 * 1e-3).cos(), 1e-3);
             acc += plant.truth().params.b + plant.state()[0] + plant.time();
         }
-        let after = ALLOCS.with(Cell::get);
+        let allocations = counting.stop();
         assert!(acc.is_finite());
         assert_eq!(
-            after - before,
-            0,
-            "{spec:?}: {} allocations in 2000 steps",
-            after - before
+            allocations, 0,
+            "{spec:?}: {allocations} allocations in 2000 steps"
         );
     }
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    assert!(test_support::counter_sees_allocations());
 }

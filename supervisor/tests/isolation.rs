@@ -319,33 +319,11 @@ mod no_alloc {
     //! `IsolationSupervisor::tick` and `Observer::update` allocate nothing: a counting
     //! allocator armed per thread watches a run through detection, exclusions and isolation.
 
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
     use super::*;
     use supervisor::observer::{Observer, ObserverConfig};
 
-    struct Counting;
-
-    thread_local! {
-        static ARMED: Cell<bool> = const { Cell::new(false) };
-        static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-    }
-
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            if ARMED.try_with(Cell::get).unwrap_or(false) {
-                let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-            }
-            unsafe { System.alloc(layout) }
-        }
-        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-            unsafe { System.dealloc(ptr, layout) }
-        }
-    }
-
     #[global_allocator]
-    static GLOBAL: Counting = Counting;
+    static GLOBAL: test_support::CountingAllocator = test_support::CountingAllocator;
 
     #[test]
     fn per_tick_paths_do_not_allocate() {
@@ -365,7 +343,7 @@ mod no_alloc {
         let m = bank.len();
         let mut cand = [0.0; MAX_CONTROLLERS];
         let mut u = 0.0;
-        ARMED.with(|a| a.set(true));
+        let counting = test_support::Section::start();
         for _ in 0..3000 {
             let x = plant.state();
             let _ = obs.update(&x.into(), u, 1.0 / RATE);
@@ -374,8 +352,8 @@ mod no_alloc {
             u = cand[active];
             plant.step(u, 1.0 / RATE);
         }
-        ARMED.with(|a| a.set(false));
+        let allocations = counting.stop();
         assert!(sup.isolated().is_some());
-        assert_eq!(ALLOCATIONS.with(Cell::get), 0);
+        assert_eq!(allocations, 0);
     }
 }
