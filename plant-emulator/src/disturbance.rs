@@ -6,6 +6,8 @@
 //! does for `|theta_l| > ~0.53 rad`), which is then a test of robustness, not of the theory.
 
 use nalgebra::Vector4;
+use rand_xoshiro::rand_core::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use crate::model::Params;
@@ -27,7 +29,8 @@ pub enum DisturbanceSpec {
     /// `d = value`.
     Constant { value: f64 },
     /// Piecewise constant, uniform in `[-bound, bound]`, a new value every `hold_s` seconds,
-    /// a pure function of `(seed, floor(t / hold_s))`.
+    /// a pure function of `(seed, floor(t / hold_s))`: slot `s` takes draw number `s` (mod
+    /// 2^64) of the stream `Xoshiro256PlusPlus::seed_from_u64(seed)` (see [`Disturbance`]).
     Random { bound: f64, seed: u64, hold_s: f64 },
 }
 
@@ -88,6 +91,15 @@ impl DisturbanceSpec {
 }
 
 /// A disturbance ready to evaluate; [`Disturbance::value`] does not allocate.
+///
+/// The random disturbance's stream: the value of hold slot `s = floor(t / hold_s)` is
+/// `bound (2 u - 1)`, `u = (r >> 11) 2^-53` in `[0, 1)`, where `r` is output number `s`
+/// (0-based, `s` taken mod 2^64 so negative times have slots too) of
+/// `Xoshiro256PlusPlus::seed_from_u64(seed)`. Only the plant draws from it (the in-process
+/// emulator, the drive emulator and the shadow replay each build their own from the same
+/// seed, so they agree). The generator steps once per new slot; a time that skips slots or
+/// goes back jumps there (`jump_ce`, a fixed-size polynomial product, no allocation), so the
+/// value stays a pure function of `(seed, slot)` whatever the evaluation order.
 #[derive(Debug, Clone)]
 pub struct Disturbance {
     kind: Kind,
@@ -103,8 +115,12 @@ enum Kind {
     Constant(f64),
     Random {
         bound: f64,
-        seed: u64,
         hold_s: f64,
+        /// The stream at its start (for a time that goes back).
+        start: Xoshiro256PlusPlus,
+        /// The stream after `drawn` outputs.
+        rng: Xoshiro256PlusPlus,
+        drawn: u64,
         /// Cache: the slot last drawn and its value.
         slot: i64,
         value: f64,
@@ -130,8 +146,10 @@ impl Disturbance {
                 hold_s,
             } => Kind::Random {
                 bound,
-                seed,
                 hold_s,
+                start: Xoshiro256PlusPlus::seed_from_u64(seed),
+                rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+                drawn: 0,
                 slot: i64::MIN,
                 value: 0.0,
             },
@@ -153,15 +171,27 @@ impl Disturbance {
             Kind::Constant(v) => *v,
             Kind::Random {
                 bound,
-                seed,
                 hold_s,
+                start,
+                rng,
+                drawn,
                 slot,
                 value,
             } => {
                 let s = (t / *hold_s + SLOT_EPS).floor() as i64;
                 if s != *slot {
                     *slot = s;
-                    *value = *bound * (2.0 * unit(*seed, s) - 1.0);
+                    // Draw number `index` of the stream.
+                    let index = s as u64;
+                    if index < *drawn {
+                        *rng = start.clone();
+                        *drawn = 0;
+                    }
+                    if index > *drawn {
+                        rng.jump_ce(index - *drawn, 0);
+                    }
+                    *drawn = index.wrapping_add(1);
+                    *value = *bound * (2.0 * unit(rng.next_u64()) - 1.0);
                 }
                 *value
             }
@@ -169,18 +199,9 @@ impl Disturbance {
     }
 }
 
-/// A uniform number in `[0, 1)` from `(seed, slot)`: splitmix64 of the pair.
-fn unit(seed: u64, slot: i64) -> f64 {
-    let h = splitmix64(splitmix64(seed) ^ (slot as u64));
-    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
-/// The splitmix64 finalizer (Steele, Lea, Flood 2014).
-fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
+/// A uniform number in `[0, 1)` from one 64-bit draw: its top 53 bits.
+fn unit(r: u64) -> f64 {
+    (r >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 #[cfg(test)]
@@ -257,6 +278,21 @@ mod tests {
         let mut r = random(0.02, 7, 0.01);
         for n in (0..2000).rev() {
             assert_eq!(r.value(n as f64 * 1e-3, &x), va[n]);
+        }
+    }
+
+    #[test]
+    fn random_slot_s_is_draw_s_of_the_seeded_stream() {
+        // The documented stream, drawn by hand, against the disturbance at slots taken in
+        // order, skipped and backwards.
+        let mut reference = Xoshiro256PlusPlus::seed_from_u64(7);
+        let draws: Vec<f64> = (0..50)
+            .map(|_| 0.02 * (2.0 * unit(reference.next_u64()) - 1.0))
+            .collect();
+        let x = Vector4::zeros();
+        let mut d = random(0.02, 7, 0.01);
+        for s in [0usize, 1, 2, 5, 49, 3, 3, 0, 17] {
+            assert_eq!(d.value(s as f64 * 0.01, &x), draws[s], "slot {s}");
         }
     }
 

@@ -296,7 +296,8 @@ pub struct Supervisor {
     /// The budget `B_s / (1 + S_{s-1})` of the current dwell (ln), for a re-plan mid-dwell.
     dwell_log_budget: f64,
     episode: Option<Episode>,
-    rng: u64,
+    /// The random policy's stream (`policy::generator`): untouched by the other policies.
+    rng: rand_xoshiro::Xoshiro256PlusPlus,
     events: [Event; MAX_EVENTS],
     n_events: usize,
 }
@@ -364,10 +365,7 @@ impl Supervisor {
             certs[i] = c.certificate;
             certs_global[i] = c.global.certificate;
         }
-        let rng = match cfg.policy {
-            Policy::Random { seed } => seed,
-            _ => 0,
-        };
+        let rng = policy::generator(&cfg.policy);
         Ok(Supervisor {
             cfg,
             m,

@@ -495,13 +495,16 @@ pub fn threshold_margin(eps_now: f64, eps_ref: f64, decay: f64, tau: f64) -> f64
     eps_now + (-decay * tau).exp() * eps_ref
 }
 
-/// Seeded uniform measurement noise in `±bound` per component, deterministic per seed
-/// (splitmix64 of `(seed, sample, component)`, as the plant's random disturbance).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Seeded uniform measurement noise in `±bound` per component, deterministic per seed.
+///
+/// Its stream: sample `n`, component `j` adds `bound[j] (2 u - 1)`, `u = (r >> 11) 2^-53`,
+/// where `r` is output number `4 n + j` of `Xoshiro256PlusPlus::seed_from_u64(seed)` (the
+/// observer's `seed`; four draws per sample, in component order, whatever the bounds).
+#[derive(Debug, Clone, PartialEq)]
 pub struct SensorNoise {
     pub bound: [f64; 4],
     pub seed: u64,
-    sample: u64,
+    rng: rand_xoshiro::Xoshiro256PlusPlus,
 }
 
 impl SensorNoise {
@@ -509,28 +512,18 @@ impl SensorNoise {
         SensorNoise {
             bound,
             seed,
-            sample: 0,
+            rng: rand_xoshiro::rand_core::SeedableRng::seed_from_u64(seed),
         }
     }
 
     /// `x + n`, `|n_j| <= bound[j]`; a new draw per call.
     pub fn apply(&mut self, x: &Vector4<f64>) -> [f64; 4] {
+        use rand_xoshiro::rand_core::Rng;
         let mut y = [0.0; 4];
-        let base = splitmix64(self.seed);
         for (j, yj) in y.iter_mut().enumerate() {
-            let h = splitmix64(base ^ self.sample.wrapping_mul(4).wrapping_add(j as u64));
-            let unit = (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+            let unit = (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
             *yj = x[j] + self.bound[j] * (2.0 * unit - 1.0);
         }
-        self.sample += 1;
         y
     }
-}
-
-/// The splitmix64 finalizer (Steele, Lea, Flood 2014).
-fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
