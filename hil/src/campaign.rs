@@ -1,7 +1,8 @@
 //! `hil campaign SPEC.toml`: a grid of deterministic simulations (every fault case x fault
 //! values across its interval x onset times x initial states x strategy and cost policy, plus
 //! fault-free runs), in parallel over the machine's cores, with a progress line. Writes
-//! `runs.csv` (one row per run) and `summary.md` (per fault case and strategy).
+//! `runs.csv` (one row per run, `record::campaign::RunRow`) and `summary.md` (per fault case
+//! and strategy).
 //!
 //! Every run is the scenario `base` with the grid point's fault, onset, initial state,
 //! strategy and policy substituted, simulated by [`sim::run`]: a row equals a single `hil sim`
@@ -14,6 +15,8 @@ use std::sync::Mutex;
 
 use nalgebra::Vector4;
 use plant_emulator::FaultSpec;
+use record::campaign::{self, RunRow};
+use record::RecordError;
 use runtime::config::{self, ConfigError};
 use serde::Deserialize;
 use supervisor::{Choice, Policy};
@@ -425,55 +428,44 @@ impl Recorder for Stats {
     }
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map(|x| format!("{x}")).unwrap_or_default()
-}
-
-/// `runs.csv`.
-pub fn write_csv(path: &Path, outcomes: &[Outcome]) -> std::io::Result<()> {
-    let mut s = String::from(
-        "index,mode,fault_value,onset_s,x0_1,x0_2,x0_3,x0_4,strategy,policy,detected,detection_time_s,detection_delay_s,\
-         switches,final_controller,correct_final,setting_time_s,setting_delay_s,peak_during_setting,x_at_correct,peak_after_onset,cost,settle_time_s\n",
-    );
-    for o in outcomes {
-        let p = &o.point;
-        let value: Vec<String> = p.value.iter().map(|(n, v)| format!("{n}={v}")).collect();
-        let delay = o.detection_time_s.map(|t| t - p.onset_s);
-        let setting_delay = match (o.detection_time_s, o.setting_time_s) {
+/// The `runs.csv` row of one outcome (`record::campaign::RunRow`).
+pub fn run_row(o: &Outcome) -> RunRow {
+    let p = &o.point;
+    let value: Vec<String> = p.value.iter().map(|(n, v)| format!("{n}={v}")).collect();
+    RunRow {
+        index: p.index,
+        mode: p
+            .mode
+            .map(|m| m.to_string())
+            .unwrap_or_else(|| "none".into()),
+        fault_value: value.join(" "),
+        onset_s: p.onset_s,
+        x0: campaign::join_state(&p.x0),
+        strategy: p.choice.as_str().to_string(),
+        policy: p.policy.clone(),
+        detected: o.detection_time_s.is_some(),
+        detection_time_s: o.detection_time_s,
+        detection_delay_s: o.detection_time_s.map(|t| t - p.onset_s),
+        switches: o.switches,
+        final_controller: o.final_controller.clone(),
+        correct_final: o.correct_final,
+        setting_time_s: o.setting_time_s,
+        setting_delay_s: match (o.detection_time_s, o.setting_time_s) {
             (Some(a), Some(b)) => Some(b - a),
             _ => None,
-        };
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            p.index,
-            p.mode
-                .map(|m| m.to_string())
-                .unwrap_or_else(|| "none".into()),
-            value.join(" "),
-            p.onset_s,
-            p.x0[0],
-            p.x0[1],
-            p.x0[2],
-            p.x0[3],
-            p.choice.as_str(),
-            p.policy,
-            o.detection_time_s.is_some(),
-            opt(o.detection_time_s),
-            opt(delay),
-            o.switches,
-            o.final_controller,
-            o.correct_final,
-            opt(o.setting_time_s),
-            opt(setting_delay),
-            o.peak_during_setting,
-            opt(o.x_at_correct),
-            o.peak_after_onset,
-            o.cost,
-            opt(o.settle_time_s),
-        );
+        },
+        peak_during_setting: o.peak_during_setting,
+        x_at_correct: o.x_at_correct,
+        peak_after_onset: o.peak_after_onset,
+        cost: o.cost,
+        settle_time_s: o.settle_time_s,
     }
-    std::fs::write(path, s)
+}
+
+/// `runs.csv`: one [`run_row`] per outcome.
+pub fn write_csv(path: &Path, outcomes: &[Outcome]) -> Result<(), RecordError> {
+    let rows: Vec<RunRow> = outcomes.iter().map(run_row).collect();
+    campaign::write_runs(path, &rows)
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {

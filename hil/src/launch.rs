@@ -19,8 +19,8 @@ use serde_json::Value;
 
 use crate::runconfig::{Backend, Role, Sched};
 use crate::shadow::{self, Shadow};
-use crate::summary::Summary;
 use crate::verdict::{self, Cause, LateTicks, Verdict};
+use record::Summary;
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
@@ -530,7 +530,7 @@ fn merge(
             if let Value::Object(map) = &mut summary {
                 map.insert("runtime".into(), runtime_section);
             }
-            crate::process::write_json(&path, &summary)?;
+            crate::entry::write_json(&path, &summary)?;
         }
     }
     Ok((v, shadow))

@@ -1,17 +1,18 @@
-//! The user-facing commands' library: scenario files, the deterministic simulation and the
-//! run record (`summary.json`, `trajectory.csv`).
+//! The user-facing commands' library: scenario files, the deterministic simulation, the
+//! launcher of `hil run` and what the process binaries share. The run record's files
+//! (`summary.json`, `trajectory.csv`, `runs.csv`) are the `record` crate's.
 //!
 //! Not for: control logic (in `supervisor`) or the plant model (in `plant-emulator`); this crate
 //! wires them together on a simulated clock. Main types: [`scenario::Scenario`],
-//! [`sim::run`], [`summary::Summary`].
+//! [`sim::run`], [`launch::run`].
 
 pub mod campaign;
 pub mod drivelink;
+pub mod entry;
 pub mod launch;
-pub mod process;
+pub mod progress;
 pub mod runconfig;
 pub mod scenario;
 pub mod shadow;
 pub mod sim;
-pub mod summary;
 pub mod verdict;

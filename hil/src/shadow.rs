@@ -2,9 +2,9 @@
 //! in-process executor (the same nodes, a simulated clock that is never late) and compared
 //! with the run's `trajectory.csv` tick by tick.
 //!
-//! A run without a late tick must be equivalent: every row bit-identical (the rows are
-//! compared as text, and floats are written in shortest round-trip form) and the same
-//! switches. Otherwise the first divergence is attributed to the last late tick at or before
+//! A run without a late tick must be equivalent: every row bit-identical (the rows are read
+//! back through `record::trajectory`, whose floats are written in shortest round-trip form,
+//! and compared value by value, NaN equal to NaN) and the same switches. Otherwise the first divergence is attributed to the last late tick at or before
 //! it; a divergence with no late tick before it is a defect of the runtime, said so.
 //! Detections are labelled: `false-alarm` before the fault onset, `timing-suspect` when a
 //! late tick falls inside the detector's window before it (from the activation of the
@@ -15,9 +15,11 @@ use std::path::Path;
 use runtime::late::LateLog;
 use serde::Serialize;
 
+use record::trajectory::{Reader, RowOwned};
+use record::Summary;
+
 use crate::scenario::Scenario;
 use crate::sim::{self, Row};
-use crate::summary::{self, Summary};
 
 /// The comparison, for `runtime.shadow` in summary.json.
 #[derive(Debug, Clone, Serialize)]
@@ -55,18 +57,18 @@ pub fn compare(sc: &Scenario, dir: &Path, late: &LateLog, run: &Summary) -> Resu
     let mut rows: Vec<Row> = Vec::with_capacity(sc.ticks() as usize);
     let replay = sim::run(sc, None, &mut rows);
     let path = dir.join("trajectory.csv");
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut reader = Reader::open(&path).map_err(|e| e.to_string())?;
     let m = sc.bank.len();
     let late_ticks = late.distinct_ticks();
-    let mut line = String::new();
     let mut compared = 0u64;
     let mut divergence = None;
-    let mut lines = text.lines();
-    if lines.next() != Some(summary::csv_header(m).as_str()) {
+    if *reader.layout() != sim::trajectory_layout(sc) {
         divergence = Some(0);
     }
-    for l in lines.filter(|_| divergence.is_none()) {
-        let Some(k) = tick_of(l, sc.rate_hz) else {
+    while divergence.is_none() {
+        let Some(row) = reader.next_row() else { break };
+        // A row that does not parse (a torn last line) diverges where it stands.
+        let Some(k) = row.as_ref().ok().and_then(|r| r.tick(sc.rate_hz)) else {
             divergence = Some(compared);
             break;
         };
@@ -74,9 +76,11 @@ pub fn compare(sc: &Scenario, dir: &Path, late: &LateLog, run: &Summary) -> Resu
             divergence = Some(k);
             break;
         };
-        summary::csv_line(r, m, &mut line);
         compared += 1;
-        if line != l {
+        if !row
+            .as_ref()
+            .is_ok_and(|got| same_row(got, r, m, sc.rate_hz))
+        {
             divergence = Some(k);
             break;
         }
@@ -157,8 +161,16 @@ fn switch_ticks(s: &Summary) -> Vec<(u64, &str, &str)> {
         .collect()
 }
 
-/// The tick of a trajectory row, from its time column.
-fn tick_of(line: &str, rate_hz: f64) -> Option<u64> {
-    let t: f64 = line.split(',').next()?.parse().ok()?;
-    (t.is_finite() && t >= 0.0).then(|| (t * rate_hz).round() as u64)
+/// A recorded row equals the replay's: the same tick and every value the same bits (NaN
+/// equal to NaN: the file keeps no NaN payload).
+fn same_row(got: &RowOwned, want: &Row, m: usize, rate_hz: f64) -> bool {
+    let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+    let all =
+        |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(*x, *y));
+    got.tick(rate_hz) == Some(want.tick)
+        && got.active as usize == want.active + 1
+        && all(&got.x, &want.x)
+        && all(&got.v, &want.v[..m])
+        && same(got.threshold, want.threshold)
+        && same(got.torque, want.torque)
 }

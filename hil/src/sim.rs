@@ -10,7 +10,8 @@ use supervisor::node::{BankNode, CommandIn, PrevTorque, SupervisorNode};
 use supervisor::{Choice, Event, Why, MAX_CONTROLLERS};
 
 use crate::scenario::Scenario;
-use crate::summary::{FaultSummary, Summary, SwitchRecord};
+use record::trajectory::{self, Layout};
+use record::{FaultSummary, RecordError, Summary, SwitchRecord};
 
 /// One row of `trajectory.csv`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,6 +25,44 @@ pub struct Row {
     pub v: [f64; MAX_CONTROLLERS],
     pub threshold: f64,
     pub torque: f64,
+}
+
+impl Row {
+    /// The row as the record writes it, with the first `m` values of `V`.
+    pub fn record(&self, m: usize) -> trajectory::Row<'_> {
+        trajectory::Row {
+            time_s: self.time_s,
+            x: &self.x,
+            active: self.active,
+            v: &self.v[..m],
+            threshold: self.threshold,
+            torque: self.torque,
+        }
+    }
+}
+
+/// The columns of a scenario's `trajectory.csv`: the plant's state names and the bank's
+/// controllers.
+pub fn trajectory_layout(scenario: &Scenario) -> Layout {
+    Layout::flexible_joint(scenario.bank.len())
+}
+
+/// Writes `rows` as `trajectory.csv` at `path`, the ticks the scenario records
+/// (`record_every`).
+pub fn write_trajectory(
+    path: &std::path::Path,
+    scenario: &Scenario,
+    rows: &[Row],
+) -> Result<(), RecordError> {
+    let m = scenario.bank.len();
+    let every = scenario.record_every();
+    trajectory::write_all(
+        path,
+        trajectory_layout(scenario),
+        rows.iter()
+            .filter(|r| trajectory::keep_row(r.tick, every))
+            .map(|r| r.record(m)),
+    )
 }
 
 /// Where a simulation's per-tick output goes.
@@ -271,7 +310,7 @@ impl Tracker {
             switches: self.switches,
             final_controller: self.names[final_active].clone(),
             final_controller_matches_fault: final_active == expected,
-            max_abs_state: self.max_abs,
+            max_abs_state: self.max_abs.to_vec(),
             settle_time_s: self.settled_since.map(|k| k as f64 * self.dt),
         }
     }

@@ -16,21 +16,6 @@ fn spec(dir: &TempDir, body: &str) -> std::path::PathBuf {
     p
 }
 
-/// Parses runs.csv into rows of (header -> value).
-fn rows(csv: &str) -> Vec<std::collections::HashMap<String, String>> {
-    let mut lines = csv.lines();
-    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines
-        .map(|l| {
-            header
-                .iter()
-                .cloned()
-                .zip(l.split(',').map(String::from))
-                .collect()
-        })
-        .collect()
-}
-
 #[test]
 fn csv_rows_equal_single_sim_runs() {
     let dir = TempDir::new("campaign");
@@ -50,7 +35,8 @@ fn csv_rows_equal_single_sim_runs() {
     ]));
     assert!(text.contains("runs/s"), "{text}");
     let csv = read(&out.join("runs.csv"));
-    let rows = rows(&csv);
+    // Read back through the record's own type.
+    let rows = record::campaign::read_runs(&out.join("runs.csv")).unwrap();
     // 2 values x (2 strategies x 2 policies + FI) + fault-free x 5 = 15.
     assert_eq!(rows.len(), 15, "{csv}");
     assert!(read(&out.join("summary.md")).contains("Corollary 1"));
@@ -72,25 +58,30 @@ fn csv_rows_equal_single_sim_runs() {
         // The fault: drop the base's and write the row's.
         let start = sc.find("[fault]").unwrap();
         let end = sc[start..].find("\n\n").map(|e| start + e).unwrap();
-        let fault = if r["mode"] == "none" {
+        assert_eq!(
+            record::campaign::split_state(&r.x0).unwrap(),
+            [1.0, 0.4, 0.5, 0.1],
+            "row {i}"
+        );
+        let fault = if r.mode == "none" {
             String::new()
         } else {
-            let (name, value) = r["fault_value"].split_once('=').unwrap();
+            let (name, value) = r.fault_value.split_once('=').unwrap();
             format!(
-                "[fault]\nmode = {}\nonset_s = {}\n{name} = {value}",
-                r["mode"], r["onset_s"]
+                "[fault]\nmode = {}\nonset_s = {:?}\n{name} = {value}",
+                r.mode, r.onset_s
             )
         };
         sc.replace_range(start..end, &fault);
-        let strategy = &r["strategy"];
+        let strategy = &r.strategy;
         sc = sc.replace(
             "[supervisor]\n",
             &format!("[supervisor]\nstrategy = \"{strategy}\"\n"),
         );
-        if r["policy"] != "none" {
+        if r.policy != "none" {
             sc = sc.replace(
                 "policy = \"probability\"",
-                &format!("policy = \"{}\"", r["policy"]),
+                &format!("policy = \"{}\"", r.policy),
             );
         }
         let p = dir.join(&format!("row{i}.toml"));
@@ -103,13 +94,14 @@ fn csv_rows_equal_single_sim_runs() {
             simdir.to_str().unwrap(),
         ]));
         let s: Value = serde_json::from_str(&read(&simdir.join("summary.json"))).unwrap();
-        let det = s["detection_time_s"]
-            .as_f64()
-            .map(|t| t.to_string())
-            .unwrap_or_default();
-        assert_eq!(r["detection_time_s"], det, "row {i}: {r:?}");
         assert_eq!(
-            r["final_controller"],
+            r.detection_time_s,
+            s["detection_time_s"].as_f64(),
+            "row {i}: {r:?}"
+        );
+        assert_eq!(r.detected, r.detection_time_s.is_some(), "row {i}");
+        assert_eq!(
+            r.final_controller,
             s["final_controller"].as_str().unwrap(),
             "row {i}"
         );
@@ -124,13 +116,9 @@ fn csv_rows_equal_single_sim_runs() {
                 )
             })
             .count();
-        assert_eq!(r["switches"], switches.to_string(), "row {i}");
-        let settle = s["settle_time_s"]
-            .as_f64()
-            .map(|t| t.to_string())
-            .unwrap_or_default();
-        assert_eq!(r["settle_time_s"], settle, "row {i}");
-        assert_eq!(r["strategy"], s["strategy"].as_str().unwrap(), "row {i}");
+        assert_eq!(r.switches, switches, "row {i}");
+        assert_eq!(r.settle_time_s, s["settle_time_s"].as_f64(), "row {i}");
+        assert_eq!(r.strategy, s["strategy"].as_str().unwrap(), "row {i}");
     }
 }
 

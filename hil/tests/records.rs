@@ -52,7 +52,7 @@ fn three_minutes_at_10_khz_stay_under_60_mb() {
     assert!(bytes < 60_000_000, "{bytes} bytes");
     // Every 10th of 1 800 000 ticks (hil::scenario::RECORD_ROWS = 190 000).
     assert_eq!(rows, 180_000);
-    let max = hil::summary::max_line_len(5);
+    let max = record::trajectory::max_line_len(5);
     let mut saw_exponent = false;
     for (i, line) in text.lines().skip(1).enumerate() {
         assert!(line.len() <= max, "row {i}: {} bytes: {line}", line.len());

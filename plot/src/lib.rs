@@ -1,4 +1,5 @@
-//! Figures from a run record (`summary.json` + `trajectory.csv`, see `hil/src/summary.rs`):
+//! Figures from a run record (`summary.json` + `trajectory.csv`, read through the `record`
+//! crate's types):
 //!
 //! - [`fig2`]: the paper's Fig. 2 (fault detection): V of the active controller and the
 //!   threshold of law (6), log scale, with the fault onset and the detection marked;

@@ -1,7 +1,11 @@
 //! A run record (`trajectory.csv` + `summary.json`, written by `hil sim` / `hil run`) read back
-//! for plotting.
+//! for plotting, through the record's own types (`record::trajectory::Trajectory`,
+//! `record::Summary`).
 
 use std::path::{Path, PathBuf};
+
+use record::trajectory::Trajectory;
+use record::{RecordError, Summary};
 
 use crate::PlotError;
 
@@ -19,8 +23,10 @@ pub struct Run {
     pub algorithm: Option<u8>,
     /// Sample times [s].
     pub t: Vec<f64>,
-    /// State per sample: theta_m, omega_m, theta_l, omega_l.
-    pub x: Vec<[f64; 4]>,
+    /// The state columns' names (the plant's state names, from the trajectory's header).
+    pub states: Vec<String>,
+    /// State per sample, in the order of [`Run::states`].
+    pub x: Vec<Vec<f64>>,
     /// Active controller per sample, 1-based.
     pub active: Vec<u32>,
     /// V_i per controller i (outer index: controller, 0-based; inner: sample).
@@ -43,18 +49,35 @@ impl Run {
         let dir = dir.as_ref();
         let csv_path = dir.join("trajectory.csv");
         let json_path = dir.join("summary.json");
-        let csv = read(&csv_path)?;
-        let json = read(&json_path)?;
-        let mut run = parse_csv(&csv, &csv_path)?;
-        parse_summary(&json, &json_path, &mut run)?;
-        run.dir = dir.to_path_buf();
-        if run.label.is_empty() {
-            run.label = dir
+        let tr = Trajectory::read(&csv_path)?;
+        let summary = Summary::read(&json_path)?;
+        let label = match summary.algorithm {
+            Some(a) => format!("Algorithm {a}"),
+            None => dir
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| dir.display().to_string());
-        }
-        Ok(run)
+                .unwrap_or_else(|| dir.display().to_string()),
+        };
+        Ok(Run {
+            label,
+            dir: dir.to_path_buf(),
+            scenario: summary.scenario,
+            algorithm: summary.algorithm,
+            states: tr.layout.states,
+            t: tr.t,
+            x: tr.x,
+            active: tr.active,
+            v: tr.v,
+            threshold: tr.threshold,
+            torque: tr.torque,
+            detection_time_s: summary.detection_time_s,
+            onset_s: summary.fault.map(|f| f.onset_s),
+            switches: summary
+                .switches
+                .into_iter()
+                .map(|w| (w.time_s, w.controller, w.why))
+                .collect(),
+        })
     }
 
     /// The same run with another legend label.
@@ -78,146 +101,15 @@ impl Run {
     }
 }
 
-fn read(path: &Path) -> Result<String, PlotError> {
-    std::fs::read_to_string(path).map_err(|source| PlotError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-fn parse_err(path: &Path, line: usize, msg: impl Into<String>) -> PlotError {
-    PlotError::Parse {
-        path: path.to_path_buf(),
-        line: Some(line),
-        msg: msg.into(),
-    }
-}
-
-fn parse_csv(text: &str, path: &Path) -> Result<Run, PlotError> {
-    let mut lines = text.lines().enumerate();
-    let header = match lines.next() {
-        Some((_, h)) => h,
-        None => return Err(parse_err(path, 1, "empty file, expected a header")),
-    };
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let find = |name: &str| -> Result<usize, PlotError> {
-        cols.iter()
-            .position(|c| *c == name)
-            .ok_or_else(|| parse_err(path, 1, format!("missing column `{name}`")))
-    };
-    let c_t = find("time_s")?;
-    let c_x = [
-        find("theta_m")?,
-        find("omega_m")?,
-        find("theta_l")?,
-        find("omega_l")?,
-    ];
-    let c_active = find("active")?;
-    let c_thr = find("threshold")?;
-    let c_tq = find("torque")?;
-    let mut c_v = Vec::new();
-    for i in 1.. {
-        match cols.iter().position(|c| *c == format!("V{i}")) {
-            Some(c) => c_v.push(c),
-            None => break,
-        }
-    }
-    if c_v.is_empty() {
-        return Err(parse_err(path, 1, "no V1..VM columns"));
-    }
-
-    let mut run = Run {
-        label: String::new(),
-        dir: PathBuf::new(),
-        scenario: String::new(),
-        algorithm: None,
-        t: Vec::new(),
-        x: Vec::new(),
-        active: Vec::new(),
-        v: vec![Vec::new(); c_v.len()],
-        threshold: Vec::new(),
-        torque: Vec::new(),
-        detection_time_s: None,
-        onset_s: None,
-        switches: Vec::new(),
-    };
-    let mut fields: Vec<&str> = Vec::with_capacity(cols.len());
-    for (i, line) in lines {
-        let lineno = i + 1;
-        if line.trim().is_empty() {
-            continue;
-        }
-        fields.clear();
-        fields.extend(line.split(',').map(str::trim));
-        if fields.len() != cols.len() {
-            return Err(parse_err(
+impl From<RecordError> for PlotError {
+    fn from(e: RecordError) -> PlotError {
+        match e {
+            RecordError::Io { path, source } => PlotError::Io { path, source },
+            RecordError::Parse { path, line, msg } => PlotError::Parse {
                 path,
-                lineno,
-                format!("{} fields, the header has {}", fields.len(), cols.len()),
-            ));
-        }
-        let num = |c: usize| -> Result<f64, PlotError> {
-            fields[c].parse::<f64>().map_err(|_| {
-                parse_err(
-                    path,
-                    lineno,
-                    format!("column `{}`: `{}` is not a number", cols[c], fields[c]),
-                )
-            })
-        };
-        run.t.push(num(c_t)?);
-        run.x
-            .push([num(c_x[0])?, num(c_x[1])?, num(c_x[2])?, num(c_x[3])?]);
-        let a = fields[c_active].parse::<u32>().map_err(|_| {
-            parse_err(
-                path,
-                lineno,
-                format!("column `active`: `{}` is not an index", fields[c_active]),
-            )
-        })?;
-        run.active.push(a);
-        for (j, &c) in c_v.iter().enumerate() {
-            run.v[j].push(num(c)?);
-        }
-        run.threshold.push(num(c_thr)?);
-        run.torque.push(num(c_tq)?);
-    }
-    if run.t.is_empty() {
-        return Err(parse_err(path, 2, "no samples"));
-    }
-    Ok(run)
-}
-
-fn parse_summary(text: &str, path: &Path, run: &mut Run) -> Result<(), PlotError> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| PlotError::Parse {
-        path: path.to_path_buf(),
-        line: Some(e.line()),
-        msg: e.to_string(),
-    })?;
-    let bad = |msg: &str| PlotError::Parse {
-        path: path.to_path_buf(),
-        line: None,
-        msg: msg.to_string(),
-    };
-    if !v.is_object() {
-        return Err(bad("expected a JSON object"));
-    }
-    run.scenario = v["scenario"].as_str().unwrap_or_default().to_string();
-    run.algorithm = v["algorithm"].as_u64().and_then(|a| u8::try_from(a).ok());
-    run.detection_time_s = v["detection_time_s"].as_f64();
-    run.onset_s = v["fault"]["onset_s"].as_f64();
-    if let Some(sw) = v["switches"].as_array() {
-        for s in sw {
-            let time = s["time_s"]
-                .as_f64()
-                .ok_or_else(|| bad("switches[]: `time_s` missing or not a number"))?;
-            let ctl = s["controller"].as_str().unwrap_or_default().to_string();
-            let why = s["why"].as_str().unwrap_or_default().to_string();
-            run.switches.push((time, ctl, why));
+                line: line.map(|l| l as usize),
+                msg,
+            },
         }
     }
-    if let Some(a) = run.algorithm {
-        run.label = format!("Algorithm {a}");
-    }
-    Ok(())
 }

@@ -1,4 +1,4 @@
-//! Every figure from small synthetic run directories (the format of hil/src/summary.rs).
+//! Every figure from small synthetic run directories (the format of the `record` crate).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -51,6 +51,7 @@ fn write_run(dir: &Path, algorithm: u8, scale: f64) {
         r#"{{
   "scenario": "synthetic",
   "algorithm": {algorithm},
+  "strategy": "algorithm-{algorithm}",
   "policy": "pessimistic",
   "detector_reference": "activation",
   "rate_hz": 1000.0,

@@ -106,7 +106,7 @@ fn main() -> ExitCode {
             error: result.as_ref().err().cloned(),
             counters: &server.report,
         };
-        hil::process::write_json(&out.join("drive-emulator.json"), &report)?;
+        hil::entry::write_json(&out.join("drive-emulator.json"), &report)?;
         result
     };
     match run() {

@@ -1,9 +1,18 @@
-//! What the three process binaries share: their command line, loading the scenario with the
-//! launcher's overrides, real-time setup, and the per-process report (`<process>.json` next to
-//! `<process>.hlog` in the run directory).
+//! The one entry point of the three process binaries (`plant-emulator`, `controller-bank`,
+//! `supervisor`): [`main`] takes the role, and does for each what they share: the parent-death
+//! signal (lifeline), the command line ([`ProcessArgs`]), loading the scenario with the
+//! launcher's overrides, real-time setup, the ports, the per-process report
+//! (`<process>.json` next to `<process>.hlog` in the run directory), error printing and the
+//! exit code. What differs per role is in [`plant`], [`bank`] and [`supervisor`]: which node
+//! cycle runs and what its end-of-run line says. The cycles themselves are
+//! `plant-emulator/src/process.rs`, `supervisor/src/process/{bank,supervise}.rs`.
+//!
+//! Exit codes of the process binaries: 0 the loop ended normally; 1 it failed (a peer gone,
+//! an I/O error: the message says which, and `<process>.json` keeps the counters); 2 bad
+//! input (arguments, the scenario and its files) before anything started.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicU64;
+use std::process::ExitCode;
 
 use clap::Parser;
 use runtime::clock::monotonic_ns;
@@ -49,6 +58,39 @@ pub struct ProcessArgs {
     /// Print a progress line (the plant does, when launched by `hil run`).
     #[arg(long)]
     pub progress: bool,
+}
+
+pub mod bank;
+pub mod plant;
+pub mod supervisor;
+
+/// The `main` of the process binary of `role`: parses the command line, sets up, runs the
+/// role's cycle, and returns the documented exit code (the error printed once, prefixed by
+/// the binary's name).
+pub fn main(role: Role) -> ExitCode {
+    // First: a process whose launcher died must not run on (and keep its shared memory).
+    runtime::lifeline::die_with_parent();
+    let args = ProcessArgs::parse();
+    let name = role.binary();
+    let setup = match setup(role, &args) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{name}: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = match role {
+        Role::Plant => plant::run(&setup, &args),
+        Role::Bank => bank::run(&setup),
+        Role::Supervisor => supervisor::run(&setup),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: error: {e}");
+            ExitCode::from(1)
+        }
+    }
 }
 
 /// A process, ready to open its ports and run.
@@ -253,32 +295,4 @@ pub fn print_end(setup: &Setup, what: &str, late: &runtime::late::LateLog) {
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
     let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
     std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
-}
-
-/// A progress line on stderr, from a thread that only reads an atomic.
-pub fn progress_thread(total: u64, progress: &'static AtomicU64) -> std::thread::JoinHandle<()> {
-    runtime::rt::spawn_other("progress", move || {
-        use std::io::Write;
-        use std::sync::atomic::Ordering;
-        let t0 = std::time::Instant::now();
-        loop {
-            let k = progress.load(Ordering::Relaxed);
-            let pct = if total > 0 {
-                100.0 * k as f64 / total as f64
-            } else {
-                100.0
-            };
-            eprint!(
-                "\r  tick {k:>9} / {total} ({pct:5.1} %)  {:6.1} s",
-                t0.elapsed().as_secs_f64()
-            );
-            let _ = std::io::stderr().flush();
-            if k >= total || runtime::signals::stop_requested() {
-                eprintln!();
-                return;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(250));
-        }
-    })
-    .expect("spawn the progress thread")
 }

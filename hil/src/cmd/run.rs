@@ -1,0 +1,116 @@
+//! `hil run`: a scenario through the three processes (the launcher is `hil::launch`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// `hil run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    scenario: PathBuf,
+    /// lockstep (deterministic, no wall clock) or realtime (the scenario's default).
+    #[arg(long)]
+    mode: Option<String>,
+    /// Loop rate [Hz], 100..=20000.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Output directory (default runs/<scenario>-<mode>-<run id>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// How processes wait for peers: spin, yield, event, hybrid[:ns], window[:lead ns].
+    #[arg(long)]
+    wait: Option<String>,
+    /// Scheduling of the three cyclic threads: fifo (SCHED_FIFO at --priority) or other.
+    #[arg(long, value_parser = ["fifo", "other"])]
+    sched: Option<String>,
+    /// SCHED_FIFO priority of the three cyclic threads (1..=99) with --sched fifo.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// Override the scenario's duration [s].
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
+    #[arg(long, value_delimiter = ',')]
+    cores: Option<Vec<usize>>,
+    /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
+    #[arg(long)]
+    run_id: Option<String>,
+    /// When a process dies, keep the others running (their own fault handling decides).
+    #[arg(long)]
+    keep_going: bool,
+    /// Exit 0 even when the budget verdict FAILs (exploratory runs); the verdict is still
+    /// printed and recorded.
+    #[arg(long)]
+    allow_fail: bool,
+    /// Skip the shadow simulation after a real-time run.
+    #[arg(long)]
+    no_shadow: bool,
+}
+
+pub fn run(a: Args) -> Result<ExitCode, String> {
+    let cores = match a.cores {
+        None => None,
+        Some(c) if c.len() == 3 => Some([c[0], c[1], c[2]]),
+        Some(c) => {
+            return Err(format!(
+                "--cores needs three cores (plant, bank, supervisor), got {}",
+                c.len()
+            ))
+        }
+    };
+    let req = hil::launch::RunRequest {
+        scenario: a.scenario,
+        mode: a.mode,
+        rate: a.rate,
+        out: a.out,
+        wait: a.wait,
+        sched: a.sched,
+        priority: a.priority,
+        duration: a.duration,
+        cores,
+        bin_dir: None,
+        progress: true,
+        run_id: a.run_id,
+        keep_going: a.keep_going,
+        shadow: !a.no_shadow,
+    };
+    let outcome = hil::launch::run(&req)?;
+    println!("run {} -> {}", outcome.run_id, outcome.dir.display());
+    if let Some(v) = &outcome.verdict {
+        hil::verdict::print(v);
+    }
+    if let Ok(s) = record::Summary::read(&outcome.dir.join("summary.json")) {
+        super::print_summary(&s);
+    }
+    if let Some(sh) = &outcome.shadow {
+        match (&sh.first_divergence_tick, &sh.cause) {
+            (None, _) => println!(
+                "shadow simulation: equivalent ({} rows compared)",
+                sh.rows_compared
+            ),
+            (Some(k), Some(c)) => println!(
+                "shadow simulation: diverges at tick {k} ({c}); the replay ends on {}",
+                sh.replay_final_controller
+            ),
+            (Some(k), None) => println!("shadow simulation: diverges at tick {k}"),
+        }
+    }
+    if outcome.interrupted {
+        eprintln!(
+            "hil run: interrupted; the telemetry up to the stop is in {}",
+            outcome.dir.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    if !outcome.ok() {
+        return Ok(ExitCode::from(1));
+    }
+    let failed = outcome
+        .verdict
+        .as_ref()
+        .is_some_and(|v| v.verdict == "FAIL");
+    Ok(if failed && !a.allow_fail {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

@@ -1,0 +1,34 @@
+//! The controller-bank process: every candidate torque, and the one the supervisor selects.
+//! Cycle: `supervisor/src/process/bank.rs`.
+
+use super::Setup;
+
+pub fn run(setup: &Setup) -> Result<(), String> {
+    let sc = &setup.scenario;
+    let ports = setup.ports()?;
+    let (writer, mut recorders) = setup.telemetry(supervisor::process::bank::STREAMS)?;
+    let result = supervisor::process::bank::run(
+        &setup.timing,
+        &sc.bank,
+        sc.supervisor.initial,
+        sc.guards(&setup.timing),
+        &ports,
+        &mut recorders,
+    );
+    drop(ports);
+    if let Ok(r) = &result {
+        let what = format!(
+            "{} torques published, {} commands late",
+            r.torques_published, r.commands_late
+        );
+        super::print_end(setup, &what, &r.late);
+    }
+    match result {
+        Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        // A peer gone: the counters up to then stay in the report.
+        Err(e) => {
+            let counters = e.report().cloned();
+            super::finish_with(setup, writer, recorders, counters, Some(e.to_string()))
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! The supervisor process: detector and Algorithm 1 or 2 on every state sample; writes the
+//! run's trajectory.csv and summary.json from a writer thread (SCHED_OTHER, off the loop).
+//! Cycle: `supervisor/src/process/supervise.rs`.
+
+use nalgebra::Vector4;
+use record::trajectory::{self, Writer};
+use record::Summary;
+use supervisor::node::SupervisorNode;
+use supervisor::process::supervise;
+
+use super::Setup;
+use crate::scenario::Scenario;
+use crate::sim::{self, onset_tick, Row, Tracker};
+
+pub fn run(setup: &Setup) -> Result<(), String> {
+    let sc = setup.scenario.clone();
+    let ports = setup.ports()?;
+    let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
+    let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
+    let out = setup.out.clone();
+    let dt = setup.timing.dt();
+    let ticks = setup.timing.ticks;
+    let scw = sc.clone();
+    // SCHED_OTHER (the loop may be SCHED_FIFO) and sleeping between drains.
+    let writer_thread = runtime::rt::spawn_other("trajectory-writer", move || {
+        write_rows(&scw, &out, dt, ticks, &rx)
+    });
+    let result = supervise::run(
+        &setup.timing,
+        &sc.bank,
+        sc.supervisor.initial,
+        |initial| {
+            let strategy = sc.strategy(None, Some(initial))?;
+            SupervisorNode::new(
+                strategy,
+                &sc.bank,
+                &sc.plant,
+                sc.observer.as_ref(),
+                sc.torque_limit(),
+            )
+        },
+        sc.guards(&setup.timing),
+        &ports,
+        &mut recorders,
+        &tx,
+    );
+    drop(tx);
+    let summary = writer_thread
+        .map_err(|e| format!("trajectory writer: {e}"))?
+        .join()
+        .map_err(|_| "writer thread panicked".to_string())??;
+    summary
+        .write(&setup.out.join("summary.json"))
+        .map_err(|e| e.to_string())?;
+    drop(ports);
+    if let Ok(r) = &result {
+        let what = format!(
+            "{} commands published, {} ticks filled, {} states rejected",
+            r.commands_published, r.ticks_filled, r.states_rejected
+        );
+        super::print_end(setup, &what, &r.late);
+    }
+    match result {
+        Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        // A peer gone: the counters up to then stay in the report.
+        Err(e) => {
+            let counters = e.report().cloned();
+            super::finish_with(setup, writer, recorders, counters, Some(e.to_string()))
+        }
+    }
+}
+
+/// The writer thread: trajectory.csv row by row and the summary's tracker, until the loop
+/// drops its sender.
+fn write_rows(
+    sc: &Scenario,
+    out: &std::path::Path,
+    dt: f64,
+    ticks: u64,
+    rx: &crossbeam_channel::Receiver<supervise::Row>,
+) -> Result<Summary, String> {
+    let path = out.join("trajectory.csv");
+    let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut w = Writer::new(file, sim::trajectory_layout(sc), &path).map_err(|e| e.to_string())?;
+    let m = sc.bank.len();
+    let every = sc.record_every();
+    let mut tracker = Tracker::new(sc, dt);
+    let onset = onset_tick(sc);
+    let mut rows = 0u64;
+    let mut last_active = sc.supervisor.initial;
+    // Polls every 10 ms instead of blocking per row: a blocked receiver would be woken by
+    // every send, a context switch per tick on the loop's core. Flushed after every drain,
+    // so a killed supervisor loses at most ~10 ms of rows.
+    loop {
+        let mut disconnected = false;
+        loop {
+            let r = match rx.try_recv() {
+                Ok(r) => r,
+                Err(crossbeam_channel::TryRecvError::Empty) => break,
+                Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                    disconnected = true;
+                    break;
+                }
+            };
+            let n = &r.node;
+            for e in &n.events[..n.n_events] {
+                tracker.event(n.tick, e);
+            }
+            let x = Vector4::from(r.x);
+            tracker.sample(n.tick >= onset, &x, n.active, n.tick);
+            let row = Row {
+                tick: n.tick,
+                time_s: n.tick as f64 * dt,
+                x: r.x,
+                active: n.active,
+                v: n.v,
+                threshold: n.threshold,
+                torque: n.torque,
+            };
+            if trajectory::keep_row(n.tick, every) {
+                w.write(&row.record(m)).map_err(|e| e.to_string())?;
+            }
+            rows += 1;
+            last_active = n.active;
+        }
+        w.flush().map_err(|e| e.to_string())?;
+        if disconnected {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    w.flush().map_err(|e| e.to_string())?;
+    Ok(tracker.finish(sc, sc.choice, last_active, rows.min(ticks)))
+}
