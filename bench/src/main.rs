@@ -1,15 +1,21 @@
 //! `bench`: measurements of this workspace on the machine it runs on.
 //!
 //! ```text
-//! bench [SUBCOMMAND] [--quick] [--core N] [--out DIR] [--scenario FILE]...
+//! bench [sim] [--quick] [--core N] [--out DIR] [--scenario FILE]...
+//! bench loop [--quick] [LOOP OPTIONS]        (bench loop --help)
+//! bench soak [SOAK OPTIONS]                  (bench soak --help)
 //! ```
 //!
-//! Subcommands (later issues add IPC latency benches next to `sim`):
 //! * `sim` (default): simulated-tick throughput of `hil::sim::run` and the per-tick cost of
 //!   `Supervisor::step` replayed on a recorded trajectory; a Markdown table on stdout and the
 //!   same figures in `DIR/sim.json`.
+//! * `loop`: the three-process closed loop over placements x waits x rates beside the
+//!   references (`matrix.rs`, `refloop.rs`).
+//! * `soak`: one long real-time run with supervisor restarts (`soak.rs`).
 //!
-//! No argument parser crate: the options are few and shared by every subcommand.
+//! The command line is clap's (like `hil`): every subcommand prints its own `--help`. Two
+//! hidden subcommands are the bench re-executing itself: `hog` (a CPU hog of `--load hogs`)
+//! and `ref-role` (a role of a reference loop).
 
 mod load;
 mod machine;
@@ -24,51 +30,145 @@ mod stats;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-const USAGE: &str = "\
-usage: bench [SUBCOMMAND] [OPTIONS]
+use clap::{Parser, Subcommand};
 
-subcommands:
-  sim        simulated ticks per second and Supervisor::step cost per tick (default)
-  loop       the three-process closed loop over placements x waits x rates, side by side
-             with the iceoryx2 floor, UDP on loopback and threads (report.md, report.json,
-             .hlog files and percentile plots in DIR, default target/bench/loop)
-  soak       one long real-time run with supervisor SIGKILL + restarts: RSS at start and
-             end, deadline misses, every counter (soak.md, soak.json in DIR, default
-             target/bench/soak); its own options: bench soak --help
-  help       this text
+#[derive(Parser, Debug)]
+#[command(
+    name = "bench",
+    about = "Measurements of this workspace on this machine: simulation throughput, the closed loop, a soak run",
+    args_conflicts_with_subcommands = false
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Options of `sim`, the default subcommand.
+    #[command(flatten)]
+    common: Common,
+}
 
-options:
-  --quick            ~0.2 s in total (CI smoke) instead of a few seconds
-  --core N           pin the benchmark thread to core N
-  --out DIR          where the JSON figures go (default target/bench)
-  --scenario FILE    scenario to measure (repeatable; default: paper-case1 and
-                     demo-case2-switching from config/scenarios, or every *.toml there
-                     when one of them is missing; `loop` uses the first, default
-                     bench-switching, whose fault switches twice in the first 0.55 s)
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulated ticks per second and Supervisor::step cost per tick (the default).
+    Sim {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The three-process closed loop over placements x waits x rates, side by side with the
+    /// iceoryx2 floor, UDP on loopback and threads (report.md, report.json, .hlog files and
+    /// percentile plots in DIR, default target/bench/loop). FIFO variants of the real loop
+    /// need `hil run --sched`; without it those cells are skipped (listed in the report).
+    Loop {
+        #[command(flatten)]
+        common: Common,
+        #[command(flatten)]
+        args: LoopArgs,
+    },
+    /// One long real-time run with supervisor SIGKILL + restarts: RSS at start and end,
+    /// deadline misses, every counter (soak.md, soak.json in DIR, default target/bench/soak).
+    Soak(soak::Args),
+    /// A CPU hog of `--load hogs`, started by `bench loop` itself.
+    #[command(hide = true)]
+    Hog {
+        #[arg(allow_hyphen_values = true)]
+        tag: Vec<String>,
+    },
+    /// A role of a reference loop, started by `bench loop` itself.
+    #[command(hide = true)]
+    RefRole(refloop::RoleCli),
+}
 
-loop options:
-  --rates R,R,...          loop rates in Hz (default 1000,5000,10000)
-  --placements P;P;...     core placements plant,bank,supervisor (default 0,0,0;0,1,1;0,0,1;0,1,0)
-  --waits W,W,...          spin, yield, event, hybrid[:ns] (default all four)
-  --duration S             seconds per cell (default 3; 10 at 1 kHz = 10 000 ticks)
-  --no-refs                skip the reference loops of the real-loop cells
-  --no-real                skip the real `hil run` cells (references and bare matrix only)
-  --load L,L,...           quiet, hogs (two CPU-bound processes at nice 0 that the bench
-                           starts and kills itself), hogs:<n> (default quiet)
-  --variants V,V,...       scheduling variants <other|fifo>+<wait>, e.g. other+yield,
-                           fifo+event, fifo+window, fifo+window:150000 (default: --waits at
-                           SCHED_OTHER for the real loop; the three above for the bare loop)
-  --priority N             SCHED_FIFO priority of the fifo variants (default 80)
-  --hops H,H,...           critical paths of the bare loop: 3 (plant -> supervisor -> bank ->
-                           plant), 2 (plant -> {supervisor, bank} -> plant) (default 3,2)
-  --bare                   also run the bare-loop scheduling matrix (loads x variants x hops
-                           at each rate and placement); implied by --load, --variants, --hops
-  --bare-duration S        seconds per bare-loop cell (default --duration)
+/// Options every measuring subcommand understands.
+#[derive(clap::Args, Debug, Clone, Default)]
+struct Common {
+    /// About 0.2 s in total (CI smoke) instead of a few seconds.
+    #[arg(long)]
+    quick: bool,
+    /// Pin the benchmark thread to this core.
+    #[arg(long, value_name = "N")]
+    core: Option<usize>,
+    /// Where the JSON figures go (default target/bench).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Scenario to measure (repeatable; default: paper-case1 and demo-case2-switching from
+    /// config/scenarios, or every *.toml there when one of them is missing; `loop` uses the
+    /// first, default bench-switching, whose fault switches twice in the first 0.55 s).
+    #[arg(long = "scenario", value_name = "FILE")]
+    scenarios: Vec<PathBuf>,
+}
 
-FIFO variants of the real loop need `hil run --sched`; without it those cells are skipped
-(listed in the report).";
+/// A value parser of a comma-separated list (one clap value, parsed as a whole).
+fn list<T: 'static>(
+    parse: fn(&str) -> Result<T, String>,
+) -> impl Fn(&str) -> Result<Vec<T>, String> + Clone + Send + Sync + 'static {
+    move |s: &str| s.split(',').map(|x| parse(x.trim())).collect()
+}
 
-/// Options every subcommand understands.
+/// Options of `bench loop`.
+#[derive(clap::Args, Debug, Clone, Default)]
+struct LoopArgs {
+    /// Loop rates in Hz (default 1000,5000,10000).
+    #[arg(long, value_name = "R,R,...", value_parser = list(|r| r.parse::<f64>().map_err(|_| format!("not a rate: `{r}`"))))]
+    rates: Option<std::vec::Vec<f64>>,
+    /// Core placements plant,bank,supervisor (default 0,0,0;0,1,1;0,0,1;0,1,0).
+    #[arg(long, value_name = "P;P;...", value_parser = parse_placements)]
+    placements: Option<std::vec::Vec<[usize; 3]>>,
+    /// spin, yield, event, hybrid[:ns], window[:lead ns] (default all).
+    #[arg(long, value_name = "W,W,...", value_parser = list(|w| w.parse::<runtime::wait::Wait>().map_err(|e| e.to_string())))]
+    waits: Option<std::vec::Vec<runtime::wait::Wait>>,
+    /// Seconds per cell (default 3; 10 at 1 kHz = 10 000 ticks).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Skip the reference loops of the real-loop cells.
+    #[arg(long)]
+    no_refs: bool,
+    /// Skip the real `hil run` cells (references and bare matrix only).
+    #[arg(long)]
+    no_real: bool,
+    /// quiet, hogs (two CPU-bound processes at nice 0 that the bench starts and kills
+    /// itself), hogs:<n> (default quiet).
+    #[arg(long = "load", value_name = "L,L,...", value_parser = list(load::Load::parse))]
+    loads: Option<std::vec::Vec<load::Load>>,
+    /// Scheduling variants <other|fifo>+<wait>, e.g. other+yield, fifo+event, fifo+window,
+    /// fifo+window:150000 (default: --waits at SCHED_OTHER for the real loop; the three above
+    /// for the bare loop).
+    #[arg(long, value_name = "V,V,...", value_parser = list(sched::Variant::parse))]
+    variants: Option<std::vec::Vec<sched::Variant>>,
+    /// SCHED_FIFO priority of the fifo variants (default 80).
+    #[arg(long, value_name = "N")]
+    priority: Option<i32>,
+    /// Critical paths of the bare loop: 3 (plant -> supervisor -> bank -> plant), 2 (plant ->
+    /// {supervisor, bank} -> plant) (default 3,2).
+    #[arg(long, value_name = "H,H,...", value_parser = list(refloop::Hops::parse_arg))]
+    hops: Option<std::vec::Vec<refloop::Hops>>,
+    /// Also run the bare-loop scheduling matrix (loads x variants x hops at each rate and
+    /// placement); implied by --load, --variants, --hops.
+    #[arg(long)]
+    bare: bool,
+    /// Seconds per bare-loop cell (default --duration).
+    #[arg(long, value_name = "S")]
+    bare_duration: Option<f64>,
+}
+
+fn parse_placements(v: &str) -> Result<Vec<[usize; 3]>, String> {
+    let mut ps = Vec::new();
+    for p in v.split(';') {
+        let cores: Vec<usize> = p
+            .split(',')
+            .map(|c| {
+                c.trim()
+                    .parse::<usize>()
+                    .map_err(|_| format!("not a core: `{c}`"))
+            })
+            .collect::<Result<_, _>>()?;
+        let cores: [usize; 3] = cores
+            .try_into()
+            .map_err(|_| format!("`{p}` needs three cores (plant,bank,supervisor)"))?;
+        ps.push(cores);
+    }
+    Ok(ps)
+}
+
+/// What `sim` and `loop` run on.
 #[derive(Debug, Clone)]
 pub struct Opts {
     pub quick: bool,
@@ -89,192 +189,119 @@ pub struct Opts {
     pub bare_duration: Option<f64>,
     /// The command line, for the report.
     pub command: String,
+    /// `bench soak`'s own options.
+    soak: Option<soak::Args>,
+    /// `bench ref-role`'s arguments.
+    role: Option<refloop::RoleCli>,
 }
 
-fn parse(args: &[String]) -> Result<(String, Opts), String> {
-    let mut cmd = None;
-    let mut opts = Opts {
-        quick: false,
-        core: None,
-        out: PathBuf::from("target/bench"),
-        scenarios: Vec::new(),
-        rates: None,
-        placements: None,
-        waits: None,
-        duration: None,
-        no_refs: false,
-        no_real: false,
-        loads: None,
-        variants: None,
-        priority: None,
-        hops: None,
-        bare: false,
-        bare_duration: None,
-        command: std::iter::once("bench".to_string())
-            .chain(args.iter().cloned())
-            .collect::<Vec<_>>()
-            .join(" "),
-    };
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let mut value = |name: &str| {
-            it.next()
-                .cloned()
-                .ok_or_else(|| format!("{name} needs a value"))
-        };
-        match a.as_str() {
-            "--quick" => opts.quick = true,
-            "--core" => {
-                let v = value("--core")?;
-                opts.core = Some(
-                    v.parse()
-                        .map_err(|_| format!("--core: not a core number: `{v}`"))?,
-                );
-            }
-            "--out" => opts.out = PathBuf::from(value("--out")?),
-            "--scenario" => opts.scenarios.push(PathBuf::from(value("--scenario")?)),
-            "--rates" => {
-                let v = value("--rates")?;
-                opts.rates = Some(
-                    v.split(',')
-                        .map(|r| {
-                            r.parse::<f64>()
-                                .map_err(|_| format!("--rates: not a rate: `{r}`"))
-                        })
-                        .collect::<Result<_, _>>()?,
-                );
-            }
-            "--placements" => {
-                let v = value("--placements")?;
-                let mut ps = Vec::new();
-                for p in v.split(';') {
-                    let cores: Vec<usize> = p
-                        .split(',')
-                        .map(|c| {
-                            c.trim()
-                                .parse::<usize>()
-                                .map_err(|_| format!("--placements: not a core: `{c}`"))
-                        })
-                        .collect::<Result<_, _>>()?;
-                    let cores: [usize; 3] = cores.try_into().map_err(|_| {
-                        format!("--placements: `{p}` needs three cores (plant,bank,supervisor)")
-                    })?;
-                    ps.push(cores);
-                }
-                opts.placements = Some(ps);
-            }
-            "--waits" => {
-                let v = value("--waits")?;
-                opts.waits = Some(
-                    v.split(',')
-                        .map(|w| {
-                            w.parse::<runtime::wait::Wait>()
-                                .map_err(|e| format!("--waits: {e}"))
-                        })
-                        .collect::<Result<_, _>>()?,
-                );
-            }
-            "--duration" => {
-                let v = value("--duration")?;
-                opts.duration = Some(
-                    v.parse()
-                        .map_err(|_| format!("--duration: not a number: `{v}`"))?,
-                );
-            }
-            "--no-refs" => opts.no_refs = true,
-            "--no-real" => opts.no_real = true,
-            "--bare" => opts.bare = true,
-            "--load" => {
-                let v = value("--load")?;
-                opts.loads = Some(
-                    v.split(',')
-                        .map(|l| load::Load::parse(l).map_err(|e| format!("--load: {e}")))
-                        .collect::<Result<_, _>>()?,
-                );
-            }
-            "--variants" => {
-                let v = value("--variants")?;
-                opts.variants = Some(
-                    v.split(',')
-                        .map(|x| sched::Variant::parse(x).map_err(|e| format!("--variants: {e}")))
-                        .collect::<Result<_, _>>()?,
-                );
-            }
-            "--hops" => {
-                let v = value("--hops")?;
-                opts.hops = Some(
-                    v.split(',')
-                        .map(|h| refloop::Hops::parse_arg(h).map_err(|e| format!("--hops: {e}")))
-                        .collect::<Result<_, _>>()?,
-                );
-            }
-            "--priority" => {
-                let v = value("--priority")?;
-                opts.priority = Some(
-                    v.parse()
-                        .map_err(|_| format!("--priority: not a priority: `{v}`"))?,
-                );
-            }
-            "--bare-duration" => {
-                let v = value("--bare-duration")?;
-                opts.bare_duration = Some(
-                    v.parse()
-                        .map_err(|_| format!("--bare-duration: not a number: `{v}`"))?,
-                );
-            }
-            "-h" | "--help" => cmd = Some("help".to_string()),
-            s if s.starts_with('-') => return Err(format!("unknown option `{s}`")),
-            s if cmd.is_none() => cmd = Some(s.to_string()),
-            s => return Err(format!("unexpected argument `{s}`")),
+impl Opts {
+    /// The options of one subcommand: its own `common` over the top level's (`bench --quick`
+    /// and `bench sim --quick` mean the same).
+    fn new(top: &Common, own: &Common, l: LoopArgs, command: String) -> Opts {
+        let mut scenarios = top.scenarios.clone();
+        scenarios.extend(own.scenarios.iter().cloned());
+        Opts {
+            quick: top.quick || own.quick,
+            core: own.core.or(top.core),
+            out: own
+                .out
+                .clone()
+                .or_else(|| top.out.clone())
+                .unwrap_or_else(|| PathBuf::from("target/bench")),
+            scenarios,
+            rates: l.rates,
+            placements: l.placements,
+            waits: l.waits,
+            duration: l.duration,
+            no_refs: l.no_refs,
+            no_real: l.no_real,
+            loads: l.loads,
+            variants: l.variants,
+            priority: l.priority,
+            hops: l.hops,
+            bare: l.bare,
+            bare_duration: l.bare_duration,
+            command,
+            soak: None,
+            role: None,
         }
     }
-    Ok((cmd.unwrap_or_else(|| "sim".into()), opts))
+}
+
+/// The subcommand and its options from the command line (`args` without the program name).
+fn parse(args: &[String]) -> Result<(String, Opts), clap::Error> {
+    let cli =
+        Cli::try_parse_from(std::iter::once("bench".to_string()).chain(args.iter().cloned()))?;
+    let command = std::iter::once("bench".to_string())
+        .chain(args.iter().cloned())
+        .collect::<Vec<_>>()
+        .join(" ");
+    Ok(match cli.command {
+        None => (
+            "sim".into(),
+            Opts::new(
+                &cli.common,
+                &Common::default(),
+                LoopArgs::default(),
+                command,
+            ),
+        ),
+        Some(Command::Sim { common }) => (
+            "sim".into(),
+            Opts::new(&cli.common, &common, LoopArgs::default(), command),
+        ),
+        Some(Command::Loop { common, args }) => (
+            "loop".into(),
+            Opts::new(&cli.common, &common, args, command),
+        ),
+        Some(Command::Soak(a)) => ("soak".into(), {
+            let mut o = Opts::new(
+                &cli.common,
+                &Common::default(),
+                LoopArgs::default(),
+                command,
+            );
+            o.soak = Some(a);
+            o
+        }),
+        Some(Command::Hog { .. }) => (
+            "hog".into(),
+            Opts::new(
+                &cli.common,
+                &Common::default(),
+                LoopArgs::default(),
+                command,
+            ),
+        ),
+        Some(Command::RefRole(r)) => ("ref-role".into(), {
+            let mut o = Opts::new(
+                &cli.common,
+                &Common::default(),
+                LoopArgs::default(),
+                command,
+            );
+            o.role = Some(r);
+            o
+        }),
+    })
 }
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    // A CPU hog of `--load hogs`, started by `bench loop` itself.
-    if args.first().map(String::as_str) == Some("hog") {
-        load::hog_main();
-    }
-    // A role of a reference loop, started by `bench loop` itself.
-    if args.first().map(String::as_str) == Some("ref-role") {
-        return match refloop::parse_role(&args[1..]).and_then(|a| refloop::role_main(&a)) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("bench ref-role: {e}");
-                ExitCode::FAILURE
-            }
-        };
-    }
-    // `bench soak` parses its own options (--minutes, --rate, --restart-every).
-    if args.first().map(String::as_str) == Some("soak") {
-        return match soak::main(&args[1..]) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("bench soak: {e}");
-                ExitCode::FAILURE
-            }
-        };
-    }
     let (cmd, opts) = match parse(&args) {
         Ok(p) => p,
-        Err(e) => {
-            eprintln!("bench: {e}\n\n{USAGE}");
-            return ExitCode::from(2);
-        }
+        // clap prints the help (exit 0) or the error with a usage line (exit 2).
+        Err(e) => e.exit(),
     };
     let result = match cmd.as_str() {
+        "hog" => load::hog_main(),
+        "ref-role" => refloop::RoleArgs::try_from(opts.role.expect("parsed"))
+            .and_then(|a| refloop::role_main(&a))
+            .map_err(|e| format!("ref-role: {e}")),
+        "soak" => soak::main(opts.soak.expect("parsed")),
         "sim" => sim::main(&opts),
-        "loop" => loop_main(&opts),
-        "help" => {
-            println!("{USAGE}");
-            Ok(())
-        }
-        other => {
-            eprintln!("bench: unknown subcommand `{other}`\n\n{USAGE}");
-            return ExitCode::from(2);
-        }
+        _ => loop_main(&opts),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -361,19 +388,21 @@ fn loop_main(opts: &Opts) -> Result<(), String> {
             eprintln!("bench loop: warning: {w}");
         }
     }
-    let t0 = std::time::Instant::now();
+    // A bar on a terminal (time left once a cell is done, never NaN); off a terminal one
+    // plain line per cell, for logs.
+    let mut bar: Option<indicatif::ProgressBar> = None;
     let report = matrix::run(&spec, |i, n, label| {
-        let elapsed = t0.elapsed().as_secs_f64();
-        let eta = if i > 0 {
-            elapsed / i as f64 * (n - i) as f64
-        } else {
-            f64::NAN
-        };
-        eprintln!(
-            "[{:>3}/{n}] {label}  ({elapsed:.0} s elapsed, ~{eta:.0} s left)",
-            i + 1
-        );
-    })?;
+        let b = bar.get_or_insert_with(|| hil::progress::bar(n as u64, "cells"));
+        b.set_position(i as u64);
+        hil::progress::eta_message(b, i as u64, label);
+        if b.is_hidden() {
+            eprintln!("[{:>3}/{n}] {label}", i + 1);
+        }
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let report = report?;
     let md = report::markdown(&report, &opts.command);
     std::fs::write(out.join("report.md"), &md).map_err(|e| e.to_string())?;
     std::fs::write(
@@ -416,6 +445,24 @@ mod tests {
         let (cmd, o) = parse(&args("sim")).unwrap();
         assert_eq!(cmd, "sim");
         assert!(!o.quick && o.core.is_none());
+        let (cmd, o) = parse(&args("sim --quick --core 1")).unwrap();
+        assert_eq!((cmd.as_str(), o.quick, o.core), ("sim", true, Some(1)));
+    }
+
+    #[test]
+    fn loop_options_parse() {
+        let (cmd, o) = parse(&args(
+            "loop --quick --rates 1000,5000 --placements 0,0,0;0,1,1 --waits yield,window:150000 --load quiet,hogs:3 --variants fifo+event --hops 3 --duration 2",
+        ))
+        .unwrap();
+        assert_eq!(cmd, "loop");
+        assert!(o.quick);
+        assert_eq!(o.rates, Some(vec![1000.0, 5000.0]));
+        assert_eq!(o.placements, Some(vec![[0, 0, 0], [0, 1, 1]]));
+        assert_eq!(o.waits.as_ref().map(Vec::len), Some(2));
+        assert_eq!(o.loads, Some(vec![load::Load::Quiet, load::Load::Hogs(3)]));
+        assert_eq!(o.hops, Some(vec![refloop::Hops::Three]));
+        assert_eq!(o.duration, Some(2.0));
     }
 
     #[test]
@@ -424,5 +471,29 @@ mod tests {
         assert!(parse(&args("--core x")).is_err());
         assert!(parse(&args("--frobnicate")).is_err());
         assert!(parse(&args("sim extra")).is_err());
+        assert!(parse(&args("loop --placements 0,0")).is_err());
+        assert!(parse(&args("loop --hops 4")).is_err());
+        // Loop options belong to `loop`.
+        assert!(parse(&args("sim --rates 1000")).is_err());
+    }
+
+    #[test]
+    fn every_subcommand_has_its_own_help() {
+        for (sub, words) in [
+            ("loop", "--placements"),
+            ("soak", "--restart-every"),
+            ("sim", "--scenario"),
+        ] {
+            let e = parse(&args(&format!("{sub} --help"))).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::DisplayHelp);
+            let help = e.to_string();
+            assert!(help.contains(words), "{sub}: {help}");
+            if sub != "loop" {
+                assert!(
+                    !help.contains("--placements"),
+                    "{sub} prints loop's help: {help}"
+                );
+            }
+        }
     }
 }

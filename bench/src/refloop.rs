@@ -1059,43 +1059,83 @@ pub fn attribute(r: &mut RefResult, series: &runtime::host::HostSeries, fifo: bo
     r.steal_ns = Some(series.summary().steal.total_ns);
 }
 
-/// Parses `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE SCHED HOPS
-/// OUT`.
-pub fn parse_role(args: &[String]) -> Result<RoleArgs, String> {
-    if args.len() != 12 {
-        return Err(format!("ref-role needs 12 arguments, got {}", args.len()));
+/// `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE SCHED HOPS OUT`:
+/// the command line of a reference role, as `bench loop` starts it (all positional).
+#[derive(clap::Args, Debug, Clone)]
+pub struct RoleCli {
+    /// iox or udp.
+    #[arg(value_parser = ["iox", "udp"])]
+    transport: String,
+    role: String,
+    run_id: String,
+    /// The three UDP ports, comma separated.
+    #[arg(value_parser = triple)]
+    ports: [usize; 3],
+    rate_hz: f64,
+    ticks: u64,
+    wait: Wait,
+    /// Cores of plant, bank, supervisor, comma separated.
+    #[arg(value_parser = triple)]
+    cores: [usize; 3],
+    torque_deadline: f64,
+    /// other or fifo:<priority>.
+    #[arg(value_parser = Sched::parse_arg)]
+    sched: Sched,
+    /// 2 or 3.
+    #[arg(value_parser = Hops::parse_arg)]
+    hops: Hops,
+    out: std::path::PathBuf,
+}
+
+fn triple(s: &str) -> Result<[usize; 3], String> {
+    let v: Vec<usize> = s
+        .split(',')
+        .map(|p| p.parse().map_err(|_| format!("bad list {s}")))
+        .collect::<Result<_, _>>()?;
+    v.try_into().map_err(|_| format!("need three values: {s}"))
+}
+
+impl TryFrom<RoleCli> for RoleArgs {
+    type Error = String;
+
+    fn try_from(a: RoleCli) -> Result<RoleArgs, String> {
+        let port = |p: usize| u16::try_from(p).map_err(|_| format!("port {p} out of range"));
+        Ok(RoleArgs {
+            transport: match a.transport.as_str() {
+                "iox" => Transport::Iox,
+                _ => Transport::Udp,
+            },
+            role: a.role,
+            run_id: a.run_id,
+            ports: [port(a.ports[0])?, port(a.ports[1])?, port(a.ports[2])?],
+            cell: Cell {
+                rate_hz: a.rate_hz,
+                ticks: a.ticks,
+                wait: a.wait,
+                cores: a.cores,
+                torque_deadline: a.torque_deadline,
+                sched: a.sched,
+                hops: a.hops,
+            },
+            out: a.out,
+        })
     }
-    let transport = match args[0].as_str() {
-        "iox" => Transport::Iox,
-        "udp" => Transport::Udp,
-        other => return Err(format!("unknown transport {other}")),
-    };
-    let triple = |s: &str| -> Result<[usize; 3], String> {
-        let v: Vec<usize> = s
-            .split(',')
-            .map(|p| p.parse().map_err(|_| format!("bad list {s}")))
-            .collect::<Result<_, _>>()?;
-        v.try_into().map_err(|_| format!("need three values: {s}"))
-    };
-    let p = triple(&args[3])?;
-    Ok(RoleArgs {
-        transport,
-        role: args[1].clone(),
-        run_id: args[2].clone(),
-        ports: [p[0] as u16, p[1] as u16, p[2] as u16],
-        cell: Cell {
-            rate_hz: args[4].parse().map_err(|_| "rate")?,
-            ticks: args[5].parse().map_err(|_| "ticks")?,
-            wait: args[6]
-                .parse()
-                .map_err(|e: runtime::wait::ParseWaitError| e.to_string())?,
-            cores: triple(&args[7])?,
-            torque_deadline: args[8].parse().map_err(|_| "deadline")?,
-            sched: Sched::parse_arg(&args[9])?,
-            hops: Hops::parse_arg(&args[10])?,
-        },
-        out: args[11].clone().into(),
-    })
+}
+
+/// Parses the arguments after `bench ref-role` (for tests; the binary parses them with the
+/// rest of its command line).
+#[cfg(test)]
+pub fn parse_role(args: &[String]) -> Result<RoleArgs, String> {
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        role: RoleCli,
+    }
+    use clap::Parser;
+    let cli =
+        Cli::try_parse_from(std::iter::once("ref-role".to_string()).chain(args.iter().cloned()))
+            .map_err(|e| e.to_string())?;
+    RoleArgs::try_from(cli.role)
 }
 
 #[cfg(test)]

@@ -23,50 +23,33 @@ use serde_json::{json, Value};
 /// of the allocator and the kernel's accounting.
 const RSS_TOLERANCE_KB: i64 = 512;
 
-const USAGE: &str =
-    "usage: bench soak [--minutes M] [--rate HZ] [--restart-every S] [--scenario FILE] [--out DIR]";
-
-struct Opts {
+/// `bench soak`'s options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Length of the run [min].
+    #[arg(long, default_value_t = 10.0, value_parser = positive)]
     minutes: f64,
+    /// Loop rate [Hz].
+    #[arg(long, default_value_t = 1000.0, value_parser = positive)]
     rate: f64,
+    /// SIGKILL the supervisor and start a new one every this many seconds.
+    #[arg(long, default_value_t = 20.0, value_parser = positive)]
     restart_every: f64,
+    #[arg(long, default_value = "config/scenarios/bench-switching.toml")]
     scenario: PathBuf,
+    #[arg(long, default_value = "target/bench/soak")]
     out: PathBuf,
 }
 
-fn parse(args: &[String]) -> Result<Opts, String> {
-    let mut o = Opts {
-        minutes: 10.0,
-        rate: 1000.0,
-        restart_every: 20.0,
-        scenario: PathBuf::from("config/scenarios/bench-switching.toml"),
-        out: PathBuf::from("target/bench/soak"),
-    };
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let mut v = |name: &str| it.next().cloned().ok_or(format!("{name} needs a value"));
-        let num = |name: &str, s: String| {
-            s.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite() && *x > 0.0)
-                .ok_or(format!("{name}: not a positive number: `{s}`"))
-        };
-        match a.as_str() {
-            "--minutes" => o.minutes = num("--minutes", v("--minutes")?)?,
-            "--rate" => o.rate = num("--rate", v("--rate")?)?,
-            "--restart-every" => o.restart_every = num("--restart-every", v("--restart-every")?)?,
-            "--scenario" => o.scenario = PathBuf::from(v("--scenario")?),
-            "--out" => o.out = PathBuf::from(v("--out")?),
-            "-h" | "--help" => return Err(USAGE.to_string()),
-            other => return Err(format!("unknown option `{other}`\n{USAGE}")),
-        }
-    }
-    Ok(o)
+fn positive(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .ok_or(format!("not a positive number: `{s}`"))
 }
 
 /// `bench soak ARGS`.
-pub fn main(args: &[String]) -> Result<(), String> {
-    let o = parse(args)?;
+pub fn main(o: Args) -> Result<(), String> {
     let bin = std::env::current_exe()
         .map_err(|e| e.to_string())?
         .parent()
@@ -573,16 +556,26 @@ fn rss_of_run(id: &str) -> Value {
 mod tests {
     use super::*;
 
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(s: &str) -> Result<Args, clap::Error> {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("soak").chain(s.split_whitespace())).map(|c| c.args)
+    }
+
     #[test]
     fn options() {
-        let a = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
-        let o = parse(&a("--minutes 0.5 --rate 2000 --restart-every 5")).unwrap();
+        let o = parse("--minutes 0.5 --rate 2000 --restart-every 5").unwrap();
         assert_eq!((o.minutes, o.rate, o.restart_every), (0.5, 2000.0, 5.0));
-        let o = parse(&[]).unwrap();
+        let o = parse("").unwrap();
         assert_eq!((o.minutes, o.rate), (10.0, 1000.0));
-        assert!(parse(&a("--minutes -1")).is_err());
-        assert!(parse(&a("--rate")).is_err());
-        assert!(parse(&a("--bogus")).is_err());
+        assert!(parse("--minutes -1").is_err());
+        assert!(parse("--rate").is_err());
+        assert!(parse("--bogus").is_err());
         assert!(vm_rss_kb(std::process::id() as i32).is_some_and(|kb| kb > 0));
     }
 }
