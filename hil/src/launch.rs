@@ -42,7 +42,7 @@ pub struct RunRequest {
     pub cores: Option<[usize; 3]>,
     /// Directory of the process binaries (default: next to the running executable).
     pub bin_dir: Option<PathBuf>,
-    /// Show the plant's progress line.
+    /// Show the plant's progress bar (drawn only when stderr is a terminal).
     pub progress: bool,
     pub run_id: Option<String>,
     /// Keep the other processes running when one dies (crash drills: each side's own

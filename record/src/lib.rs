@@ -4,9 +4,9 @@
 //! For: the files of a run directory, [`summary::Summary`] (`summary.json`) and the trajectory
 //! ([`trajectory`]: `trajectory.csv`, one row per recorded tick), and a campaign's
 //! [`campaign::RunRow`] (`runs.csv`). The CSV files are written and read with the `csv` crate
-//! and serde, floats in shortest round-trip form (`ryu`, exponents for tiny and huge
-//! magnitudes: `4e-103`, `1e20`), so a value read back is the value written, bit for bit, and
-//! any CSV tool reads them.
+//! and serde, floats in shortest round-trip form (exponents for tiny and huge magnitudes:
+//! `4e-103`, `1e20`; Rust's `{:?}` in the trajectory, ryu in `runs.csv`), so a value read back
+//! is the value written, bit for bit, and any CSV tool reads them.
 //!
 //! Not for: deciding what a run records (the executors in `hil` do), plotting (`plot`), or
 //! the cyclic path (rows are written by the supervisor's writer thread, off the loop).

@@ -7,7 +7,7 @@
 //! `time_s` is the tick's time `k / rate` at nanosecond resolution with trailing zeros
 //! dropped (`0.059`, as a user reads it, not `0.059000000000000004` from `k * dt`); the
 //! states, `V_i(x)`, the threshold of law (6) and the applied torque are floats in shortest
-//! round-trip form (`ryu`: `4e-103`, `0.5`, `-3.0`, `inf`, `NaN`); `active` is the active
+//! round-trip form (Rust's `{:?}`: `4e-103`, `0.5`, `-3.0`, `inf`, `NaN`); `active` is the active
 //! controller, 1-based. The state columns are named by the caller ([`Layout::new`]): the
 //! plant model's state names, today the flexible joint's `theta_m,omega_m,theta_l,omega_l`.
 //!
@@ -161,7 +161,7 @@ impl Serialize for Time {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let t = self.0;
         if !(t.is_finite() && t.abs() < 1e9) {
-            return s.serialize_f64(t);
+            return Float(t).serialize(s);
         }
         let mut buf = StackStr::<32>::new();
         let _ = write!(buf, "{t:.9}");
@@ -206,6 +206,34 @@ impl<const N: usize> std::fmt::Write for StackStr<N> {
     }
 }
 
+/// A float in Rust's shortest round-trip form (`{:?}`: `4e-103`, `1e20`, `0.5`, `-3.0`,
+/// `-8.271908765400404e-5`, `inf`, `NaN`), formatted on the stack. csv's own (ryu) is also
+/// shortest round-trip but writes `1e-5..1e-4` without an exponent, two characters longer;
+/// this keeps the files byte for byte what `hil` wrote before the record crate.
+struct Float(f64);
+
+impl Serialize for Float {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut buf = StackStr::<32>::new();
+        let _ = write!(buf, "{:?}", self.0);
+        s.serialize_str(buf.as_str())
+    }
+}
+
+/// A slice of floats, one field each.
+struct Floats<'a>(&'a [f64]);
+
+impl Serialize for Floats<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let mut seq = s.serialize_seq(Some(self.0.len()))?;
+        for v in self.0 {
+            seq.serialize_element(&Float(*v))?;
+        }
+        seq.end()
+    }
+}
+
 /// A row as csv serializes it: a tuple whose slices become one field per value.
 struct Line<'r, 'a>(&'r Row<'a>);
 
@@ -214,11 +242,11 @@ impl Serialize for Line<'_, '_> {
         let r = self.0;
         let mut t = s.serialize_tuple(6)?;
         t.serialize_element(&Time(r.time_s))?;
-        t.serialize_element(r.x)?;
+        t.serialize_element(&Floats(r.x))?;
         t.serialize_element(&(r.active as u64 + 1))?;
-        t.serialize_element(r.v)?;
-        t.serialize_element(&r.threshold)?;
-        t.serialize_element(&r.torque)?;
+        t.serialize_element(&Floats(r.v))?;
+        t.serialize_element(&Float(r.threshold))?;
+        t.serialize_element(&Float(r.torque))?;
         t.end()
     }
 }
@@ -536,6 +564,7 @@ mod tests {
             (0.1 + 0.2, "0.30000000000000004"),
             (f64::INFINITY, "inf"),
             (f64::NAN, "NaN"),
+            (-8.271908765400404e-5, "-8.271908765400404e-5"),
         ] {
             let got = float(v);
             assert_eq!(got, want);
@@ -548,6 +577,7 @@ mod tests {
             -2.2250738585072014e-308,
             1.0 / 3.0,
             -1.2345678901234567e-5,
+            -8.271908765400404e-5,
         ] {
             let got = float(v);
             assert!(got.len() <= MAX_FIELD, "{v:?}: {got}");

@@ -55,7 +55,7 @@ pub struct ProcessArgs {
     /// Override the core of this process (`[runtime.<role>] core`).
     #[arg(long)]
     pub core: Option<usize>,
-    /// Print a progress line (the plant does, when launched by `hil run`).
+    /// Show a progress bar on a terminal (the plant does, when launched by `hil run`).
     #[arg(long)]
     pub progress: bool,
 }
