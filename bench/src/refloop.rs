@@ -387,7 +387,8 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
         link.send_state(&StateSample {
             seq: k,
             t_pub_ns: t_pub,
-            x: [0.1, 0.2, 0.3, tick.deadline_ns as f64],
+            x: runtime::samples::padded(&[0.1, 0.2, 0.3, tick.deadline_ns as f64]).0,
+            dim: 4,
             ..Default::default()
         });
         let deadline = t_pub + (cell.torque_deadline * period as f64) as u64;

@@ -202,14 +202,35 @@ fn cmd_design(
     out: &Path,
     check: bool,
 ) -> Result<ExitCode, String> {
-    let plant = PlantConfig::load(plant_path).map_err(|e| e.to_string())?;
     let (file, src) =
         runtime::config::load::<SettingsFile>(settings_path).map_err(|e| e.to_string())?;
     if let Err((key, msg)) = file.design.validate() {
         return Err(src.error(&format!("design.{key}"), msg).to_string());
     }
-    let bank = design::design(&plant, &plant_path.display().to_string(), &file.design)
-        .map_err(|e| format!("{}: {e}", settings_path.display()))?;
+    // The plant file names its model; the design is monomorphized per model.
+    let label = plant_path.display().to_string();
+    let designed = |e: design::DesignError| format!("{}: {e}", settings_path.display());
+    match plant_emulator::config::model_of(plant_path).map_err(|e| e.to_string())? {
+        plant_emulator::PlantKind::FlexibleJoint => {
+            let plant = PlantConfig::load(plant_path).map_err(|e| e.to_string())?;
+            let bank = design::design(&plant, &label, &file.design).map_err(designed)?;
+            report_design(&bank, out, check)
+        }
+        plant_emulator::PlantKind::TwoMass => {
+            let plant = plant_emulator::two_mass::TwoMassConfig::load(plant_path)
+                .map_err(|e| e.to_string())?;
+            let bank = design::design(&plant, &label, &file.design).map_err(designed)?;
+            report_design(&bank, out, check)
+        }
+    }
+}
+
+/// Prints a designed bank's certificates and writes it to `out` (or checks `out` equals it).
+fn report_design<const N: usize>(
+    bank: &supervisor::Bank<N>,
+    out: &Path,
+    check: bool,
+) -> Result<ExitCode, String> {
     let text = bank.to_toml();
     println!(
         "{:<4} {:<20} {:>9} {:>9} {:>9} {:>11}",

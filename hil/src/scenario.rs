@@ -195,7 +195,7 @@ impl Scenario {
         let plant_path = src.resolve(&raw.plant);
         let bank_path = src.resolve(&raw.bank);
         let plant = PlantConfig::load(&plant_path)?;
-        let bank = Bank::load(&bank_path)?;
+        let bank = Bank::<4>::load(&bank_path)?;
         if bank.len() != plant.modes.len() {
             return Err(src.error(
                 "bank",
@@ -422,12 +422,21 @@ impl Scenario {
                 if choice == supervisor::Choice::StandardFi {
                     return Err(src.error("supervisor.strategy", "the observer variant runs with Algorithm 1 or 2, not the standard FI baseline"));
                 }
-                let mut design = o.design;
+                let mut design = o.design.clone();
                 design.rate_hz = raw.rate_hz;
-                let noise = o.noise.unwrap_or(design.noise_bound);
+                let bound: [f64; 4] = design.noise_bound.as_slice().try_into().map_err(|_| {
+                    src.error(
+                        "observer.design.noise_bound",
+                        format!(
+                            "has {} entries; the plant model has 4 states",
+                            design.noise_bound.len()
+                        ),
+                    )
+                })?;
+                let noise = o.noise.unwrap_or(bound);
                 if noise
                     .iter()
-                    .zip(design.noise_bound)
+                    .zip(bound)
                     .any(|(n, b)| !(n.is_finite() && *n >= 0.0 && *n <= b))
                 {
                     return Err(src.error(
@@ -438,7 +447,7 @@ impl Scenario {
                         ),
                     ));
                 }
-                supervisor::observer::Observer::new(&plant, o.measured, design)
+                supervisor::observer::Observer::new(&plant, o.measured, design.clone())
                     .map_err(|e| src.error("observer.design", e.to_string()))?;
                 // Section 3.4: under possible false alarms the current mode stays in M*.
                 supervisor.keep_current = true;

@@ -235,7 +235,7 @@ fn window_s_without_sliding_reference() {
 
 /// The loop rate the committed bank needs: one tick within its shortest dwell.
 fn min_rate_hz(bank: &Path) -> f64 {
-    let bank = supervisor::Bank::load(bank).expect("the copied bank loads");
+    let bank = supervisor::Bank::<4>::load(bank).expect("the copied bank loads");
     let max_growth = bank
         .controllers
         .iter()

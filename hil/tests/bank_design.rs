@@ -102,7 +102,7 @@ fn assert_close(what: &str, got: &[f64], want: &[f64]) {
 #[test]
 fn committed_bank_matches_a_fresh_library_design() {
     let root = workspace();
-    let committed = Bank::load(&config("bank.toml")).expect("the committed bank loads");
+    let committed = Bank::<4>::load(&config("bank.toml")).expect("the committed bank loads");
     let plant = PlantConfig::load(&config("plant.toml")).expect("the plant file loads");
     let (settings, _) = runtime::config::load::<SettingsFile>(&config("design.toml"))
         .expect("config/design.toml loads");
@@ -192,7 +192,7 @@ fn committed_bank_matches_a_fresh_library_design() {
 #[test]
 fn committed_bank_round_trips_through_to_toml() {
     let text = read(&config("bank.toml"));
-    let bank = Bank::parse(Path::new("config/bank.toml"), &text).expect("parses");
+    let bank = Bank::<4>::parse(Path::new("config/bank.toml"), &text).expect("parses");
     assert_eq!(
         bank.to_toml(),
         text,
@@ -206,7 +206,7 @@ fn committed_bank_round_trips_through_to_toml() {
 /// ends of b in F1: every closed-loop eigenvalue has a negative real part.
 #[test]
 fn no_controller_is_destabilized_by_the_friction_fault() {
-    let bank = Bank::load(&config("bank.toml")).unwrap();
+    let bank = Bank::<4>::load(&config("bank.toml")).unwrap();
     let plant = PlantConfig::load(&config("plant.toml")).unwrap();
     let friction = &plant.modes[0];
     for p in friction.vertices(&plant.nominal) {
@@ -233,7 +233,7 @@ fn no_controller_is_destabilized_by_the_friction_fault() {
 /// global certificate of the same V_i, and u5's regional decay is what lets law (6) see case 1.
 #[test]
 fn shipped_bank_has_regional_and_global_certificates() {
-    let bank = Bank::load(&config("bank.toml")).unwrap();
+    let bank = Bank::<4>::load(&config("bank.toml")).unwrap();
     let p = bank.premise.expect("the shipped bank has a premise");
     assert_eq!(p.theta_l_max, 1.0);
     assert!(p.guard > 0.0 && p.guard < 0.1);

@@ -52,7 +52,7 @@ fn every_shipped_config_file_parses() {
             ("scenarios", _) => Scenario::load(f).map(|_| ()),
             ("campaigns", _) => hil::campaign::Campaign::load(f).map(|_| ()),
             (_, "plant.toml") => plant_emulator::config::PlantConfig::load(f).map(|_| ()),
-            (_, "bank.toml") => supervisor::Bank::load(f).map(|_| ()),
+            (_, "bank.toml") => supervisor::Bank::<4>::load(f).map(|_| ()),
             (_, "design.toml") => runtime::config::load::<DesignFile>(f).map(|(d, src)| {
                 if let Err((key, msg)) = d.design.validate() {
                     panic!("{}", src.error(&format!("design.{key}"), msg));

@@ -60,7 +60,7 @@ fn files() -> Vec<(Loader, PathBuf, String)> {
 fn load(loader: Loader, path: &Path, text: &str) -> Result<(), runtime::config::ConfigError> {
     match loader {
         Loader::Plant => plant_emulator::config::PlantConfig::from_str(path, text).map(|_| ()),
-        Loader::Bank => supervisor::Bank::parse(path, text).map(|_| ()),
+        Loader::Bank => supervisor::Bank::<4>::parse(path, text).map(|_| ()),
         Loader::Scenario => hil::scenario::Scenario::parse(path, text).map(|_| ()),
     }
 }

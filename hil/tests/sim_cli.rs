@@ -195,7 +195,7 @@ fn paper_case1_writes_summary_and_trajectory() {
 
     // The first row's V_i and torque follow from the committed bank: V_i = x0' H_i x0,
     // torque = -K_active x0.
-    let bank = supervisor::Bank::load(&config("bank.toml")).expect("committed bank loads");
+    let bank = supervisor::Bank::<4>::load(&config("bank.toml")).expect("committed bank loads");
     let x0 = nalgebra::Vector4::new(1.0, 0.4, 0.5, 0.1);
     for (i, c) in bank.controllers.iter().enumerate() {
         let v = c.lyapunov(&x0);

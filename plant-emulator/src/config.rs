@@ -20,7 +20,9 @@ use runtime::config::{self, ConfigError, Source};
 use serde::Deserialize;
 
 use crate::disturbance::DisturbanceSpec;
-use crate::model::{Params, SpringSign, SIN_SECTOR_MIN};
+use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
+
+use crate::model::{self, Params, PlantModel, Sector, SpringSign, MAX_THETA, SIN_SECTOR_MIN};
 
 /// Relative tolerance of [`ModeSpec::contains`], so that a value written as `11.36` lies in an
 /// interval computed as `0.25 * 45.44`.
@@ -165,9 +167,189 @@ impl PlantConfig {
     }
 }
 
+/// The flexible joint behind the plant interface: `N = 4`, theta = (b, k, c), the sector
+/// `sin(theta_l)/theta_l` on `theta_l`, the disturbance on the `omega_l` equation.
+impl PlantModel<4> for PlantConfig {
+    type Params = Params;
+
+    fn model_name(&self) -> &'static str {
+        FLEXIBLE_JOINT
+    }
+
+    fn state_names(&self) -> [&'static str; 4] {
+        ["theta_m", "omega_m", "theta_l", "omega_l"]
+    }
+
+    fn state_units(&self) -> [&'static str; 4] {
+        ["rad", "rad/s", "rad", "rad/s"]
+    }
+
+    fn nominal(&self) -> Params {
+        self.nominal
+    }
+
+    #[inline]
+    fn derivative(&self, p: &Params, x: &SVector<f64, 4>, u: f64, d: f64) -> SVector<f64, 4> {
+        model::derivative(p, self.spring_sign, x, u, d)
+    }
+
+    fn linear(&self, p: &Params, sigma: f64) -> (Matrix4<f64>, Vector4<f64>) {
+        model::linear(p, self.spring_sign, sigma)
+    }
+
+    fn disturbance_input(&self) -> Vector4<f64> {
+        Vector4::new(0.0, 0.0, 0.0, 1.0)
+    }
+
+    fn sector(&self) -> Option<Sector> {
+        Some(Sector {
+            state_index: 2,
+            state_name: "theta_l",
+            global: [SIN_SECTOR_MIN, 1.0],
+            sigma: model::sinc,
+        })
+    }
+
+    fn sector_global(&self) -> [f64; 2] {
+        [self.sector_min, 1.0]
+    }
+
+    /// `cos(theta_l)` in `[-1, 1]`.
+    fn slope_range(&self) -> [f64; 2] {
+        [-1.0, 1.0]
+    }
+
+    fn dbar(&self) -> f64 {
+        self.dbar
+    }
+
+    fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    fn theta_names(&self) -> &'static [&'static str] {
+        &["b", "k", "c"]
+    }
+
+    fn with_theta(&self, theta: &[f64; MAX_THETA]) -> Params {
+        Params {
+            b: theta[0],
+            k: theta[1],
+            c: theta[2],
+            ..self.nominal
+        }
+    }
+
+    fn mode_count(&self) -> usize {
+        self.modes.len()
+    }
+
+    fn mode_name(&self, mode: usize) -> &str {
+        &self.modes[mode].name
+    }
+
+    fn mode_box(&self, mode: usize) -> [[f64; 2]; MAX_THETA] {
+        let m = &self.modes[mode];
+        [m.b, m.k, m.c, [0.0; 2]]
+    }
+
+    fn healthy_mode(&self) -> usize {
+        PlantConfig::healthy_mode(self)
+    }
+
+    fn mode_vertices(&self, mode: usize) -> Vec<Params> {
+        self.modes[mode].vertices(&self.nominal)
+    }
+
+    fn mode_center(&self, mode: usize) -> Params {
+        self.modes[mode].center(&self.nominal)
+    }
+
+    /// f is affine in b, k and c (through `1/Jm`, `1/Jl`).
+    fn regressor(&self, q: usize, x: &Vector4<f64>, u: f64) -> Vector4<f64> {
+        let n = &self.nominal;
+        match q {
+            0 => Vector4::new(0.0, -x[1] / n.jm, 0.0, 0.0),
+            1 => {
+                let spring = x[2] - x[0];
+                Vector4::new(
+                    0.0,
+                    self.spring_sign.factor() * spring / n.jm,
+                    0.0,
+                    -spring / n.jl,
+                )
+            }
+            _ => Vector4::new(0.0, u / n.jm, 0.0, 0.0),
+        }
+    }
+
+    /// 0 for c: the torque is known exactly.
+    fn regressor_growth(&self, q: usize, v: &Vector4<f64>) -> Vector4<f64> {
+        let n = &self.nominal;
+        match q {
+            0 => Vector4::new(0.0, v[1] / n.jm, 0.0, 0.0),
+            1 => Vector4::new(0.0, (v[0] + v[2]) / n.jm, 0.0, (v[0] + v[2]) / n.jl),
+            _ => Vector4::zeros(),
+        }
+    }
+
+    fn jacobian_abs_bound(&self) -> SMatrix<f64, 4, 4> {
+        let n = &self.nominal;
+        let (mut kmax, mut bmax) = (n.k, n.b);
+        for mode in &self.modes {
+            kmax = kmax.max(mode.k[1]);
+            bmax = bmax.max(mode.b[1]);
+        }
+        #[rustfmt::skip]
+        let jabs = Matrix4::new(
+            0.0,           1.0,          0.0,                     0.0,
+            kmax / n.jm,   bmax / n.jm,  kmax / n.jm,             0.0,
+            0.0,           0.0,          0.0,                     1.0,
+            kmax / n.jl,   0.0,          (kmax + n.mgh) / n.jl,   0.0,
+        );
+        jabs
+    }
+}
+
+/// The plant models a plant file can name (`model = ".."`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantKind {
+    /// `"flexible-joint"` (the default when the key is absent): [`PlantConfig`], N = 4.
+    FlexibleJoint,
+    /// `"two-mass"`: [`crate::two_mass::TwoMassConfig`], N = 3.
+    TwoMass,
+}
+
+/// Which model the plant file at `path` names (its `model` key; absent: the flexible joint),
+/// so the executors can monomorphize on it before reading the file with its own schema.
+pub fn model_of(path: &Path) -> Result<PlantKind, ConfigError> {
+    /// Only the `model` key; every other key is left to the model's own schema.
+    #[derive(Deserialize)]
+    struct Head {
+        model: Option<String>,
+    }
+    let (head, src) = config::load::<Head>(path)?;
+    match head.model.as_deref() {
+        None | Some(FLEXIBLE_JOINT) => Ok(PlantKind::FlexibleJoint),
+        Some(crate::two_mass::TWO_MASS) => Ok(PlantKind::TwoMass),
+        Some(other) => Err(src.error(
+            "model",
+            format!(
+                "unknown plant model `{other}`; expected `{FLEXIBLE_JOINT}` or `{}`",
+                crate::two_mass::TWO_MASS
+            ),
+        )),
+    }
+}
+
+/// `model = ".."` of the flexible joint's plant file (the default when the key is absent).
+pub const FLEXIBLE_JOINT: &str = "flexible-joint";
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPlant {
+    #[serde(default = "flexible_joint")]
+    model: String,
     #[serde(default)]
     spring_sign: SpringSign,
     #[serde(default = "one")]
@@ -181,6 +363,10 @@ struct RawPlant {
 
 fn one() -> u32 {
     1
+}
+
+fn flexible_joint() -> String {
+    FLEXIBLE_JOINT.to_string()
 }
 
 #[derive(Debug, Deserialize)]
@@ -231,6 +417,15 @@ fn check_param(src: &Source, key: &str, v: f64, sign: Sign) -> Result<(), Config
 
 impl RawPlant {
     fn convert(self, src: &Source) -> Result<PlantConfig, ConfigError> {
+        if self.model != FLEXIBLE_JOINT {
+            return Err(src.error(
+                "model",
+                format!(
+                    "is `{}`; this file has the flexible joint's schema, model = \"{FLEXIBLE_JOINT}\"",
+                    self.model
+                ),
+            ));
+        }
         let n = &self.nominal;
         check_param(src, "nominal.jm", n.jm, Sign::Positive)?;
         check_param(src, "nominal.jl", n.jl, Sign::Positive)?;

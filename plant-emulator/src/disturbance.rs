@@ -5,6 +5,8 @@
 //! `|d(t)| <= dbar`; what is injected here may exceed that bound (the paper's link-mass error
 //! does for `|theta_l| > ~0.53 rad`), which is then a test of robustness, not of the theory.
 
+use nalgebra::SVector;
+#[cfg(test)]
 use nalgebra::Vector4;
 use serde::{Deserialize, Serialize};
 
@@ -99,6 +101,8 @@ enum Kind {
     /// `d = gain sin(theta_l)`, `gain = fraction mgh/Jl` (nominal).
     LinkMass {
         gain: f64,
+        /// The state component of `theta_l`.
+        index: usize,
     },
     Constant(f64),
     Random {
@@ -118,10 +122,17 @@ const SLOT_EPS: f64 = 1e-9;
 impl Disturbance {
     /// Builds the disturbance of `spec`; the link-mass error uses `nominal`'s mgh/Jl.
     pub fn new(spec: &DisturbanceSpec, nominal: &Params) -> Self {
+        Self::with_link_mass(spec, nominal.mgh / nominal.jl, 2)
+    }
+
+    /// Builds the disturbance of `spec` for any model: the link-mass error is
+    /// `fraction * scale * sin(x[index])` (a model without one rejects that kind in its file).
+    pub fn with_link_mass(spec: &DisturbanceSpec, scale: f64, index: usize) -> Self {
         let kind = match *spec {
             DisturbanceSpec::None => Kind::Zero,
             DisturbanceSpec::LinkMassError { fraction } => Kind::LinkMass {
-                gain: fraction * nominal.mgh / nominal.jl,
+                gain: fraction * scale,
+                index,
             },
             DisturbanceSpec::Constant { value } => Kind::Constant(value),
             DisturbanceSpec::Random {
@@ -146,10 +157,10 @@ impl Disturbance {
 
     /// `d(t, x)`.
     #[inline]
-    pub fn value(&mut self, t: f64, x: &Vector4<f64>) -> f64 {
+    pub fn value<const N: usize>(&mut self, t: f64, x: &SVector<f64, N>) -> f64 {
         match &mut self.kind {
             Kind::Zero => 0.0,
-            Kind::LinkMass { gain } => *gain * x[2].sin(),
+            Kind::LinkMass { gain, index } => *gain * x[*index].sin(),
             Kind::Constant(v) => *v,
             Kind::Random {
                 bound,

@@ -6,20 +6,37 @@
 use runtime::drive::server::Axis;
 use runtime::drive::{Drive, DriveError, DriveHealth};
 
+use crate::config::PlantConfig;
+use crate::model::PlantModel;
 use crate::plant::Plant;
+
+/// The most states the drive interface carries (the UDP frame's payload): a plant model with
+/// more states runs on the `emulator` backend only through a wider frame.
+pub const MAX_DRIVE_STATE: usize = 4;
+
+/// `x` in the drive interface's 4 entries (zero-padded; `N <= MAX_DRIVE_STATE`, checked when
+/// the plant process starts).
+#[inline]
+pub fn drive_state<const N: usize>(x: &nalgebra::SVector<f64, N>) -> [f64; MAX_DRIVE_STATE] {
+    let mut out = [0.0; MAX_DRIVE_STATE];
+    for (o, v) in out.iter_mut().zip(x.iter()) {
+        *o = *v;
+    }
+    out
+}
 
 /// The in-process backend: the plant stepped by the plant process itself.
 #[derive(Debug, Clone)]
-pub struct EmulatorDrive {
-    plant: Plant,
+pub struct EmulatorDrive<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    plant: Plant<N, M>,
     dt: f64,
     enabled: bool,
     stopped: bool,
 }
 
-impl EmulatorDrive {
+impl<const N: usize, M: PlantModel<N>> EmulatorDrive<N, M> {
     /// A drive over `plant`, integrating `dt` per tick; starts disabled.
-    pub fn new(plant: Plant, dt: f64) -> EmulatorDrive {
+    pub fn new(plant: Plant<N, M>, dt: f64) -> EmulatorDrive<N, M> {
         EmulatorDrive {
             plant,
             dt,
@@ -28,12 +45,12 @@ impl EmulatorDrive {
         }
     }
 
-    pub fn plant(&self) -> &Plant {
+    pub fn plant(&self) -> &Plant<N, M> {
         &self.plant
     }
 }
 
-impl Drive for EmulatorDrive {
+impl<const N: usize, M: PlantModel<N>> Drive for EmulatorDrive<N, M> {
     fn enable(&mut self) -> Result<(), DriveError> {
         self.enabled = true;
         self.stopped = false;
@@ -55,7 +72,7 @@ impl Drive for EmulatorDrive {
     }
 
     fn read_state(&mut self, _k: u64, _deadline_ns: u64) -> Result<Option<[f64; 4]>, DriveError> {
-        Ok(Some(self.plant.state().into()))
+        Ok(Some(drive_state(&self.plant.state())))
     }
 
     fn write_torque(&mut self, _k: u64, torque: f64) -> Result<(), DriveError> {
@@ -78,14 +95,14 @@ impl Drive for EmulatorDrive {
 
 /// The plant as the axis of a drive (one control period per step).
 #[derive(Debug, Clone)]
-pub struct PlantAxis {
-    pub plant: Plant,
+pub struct PlantAxis<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    pub plant: Plant<N, M>,
     pub dt: f64,
 }
 
-impl Axis for PlantAxis {
+impl<const N: usize, M: PlantModel<N>> Axis for PlantAxis<N, M> {
     fn state(&self) -> [f64; 4] {
-        self.plant.state().into()
+        drive_state(&self.plant.state())
     }
 
     fn step(&mut self, torque: f64) {

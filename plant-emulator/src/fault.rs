@@ -35,13 +35,13 @@ pub struct FaultSpec {
 
 /// A resolved fault: from `onset_s` on, the plant runs with `params` (mode `mode`, 0-based).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FaultSchedule {
-    /// 0-based index into [`PlantConfig::modes`].
+pub struct FaultSchedule<P = Params> {
+    /// 0-based index into the model's modes ([`PlantConfig::modes`]).
     pub mode: usize,
     /// Onset time (s).
     pub onset_s: f64,
     /// The faulty plant's parameters.
-    pub params: Params,
+    pub params: P,
 }
 
 impl FaultSpec {

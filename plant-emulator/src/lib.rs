@@ -1,7 +1,10 @@
 //! The one-link flexible-joint manipulator of Yang, Jiang and Staroswiecki (Automatica 2009,
 //! section 5), emulated for the hardware-in-the-loop runtime.
 //!
-//! **For:** the plant model ([`model`]: equations, the sector-linear form used by design),
+//! **For:** the plant interface ([`PlantModel`]: dimensions, derivative, the affine/sector form,
+//! parameter boxes per fault mode, state names; every plant behind it, [`PlantConfig`] for the
+//! flexible joint and [`two_mass::TwoMassConfig`] for a two-mass drive train), the plant model
+//! ([`model`]: equations, the sector-linear form used by design),
 //! its configuration ([`PlantConfig`], [`ModeSpec`]: nominal parameters, the certified
 //! disturbance bound `dbar` and the fault modes 1..5 of the paper), fault injection
 //! ([`FaultSpec`] → [`FaultSchedule`]), the injected disturbance ([`Disturbance`]) and the
@@ -34,9 +37,10 @@ pub mod model;
 pub mod node;
 pub mod plant;
 pub mod process;
+pub mod two_mass;
 
-pub use config::{ModeSpec, PlantConfig};
+pub use config::{model_of, ModeSpec, PlantConfig, PlantKind};
 pub use disturbance::{Disturbance, DisturbanceSpec};
 pub use fault::{FaultSchedule, FaultSpec};
-pub use model::{Params, SpringSign, SIN_SECTOR_MIN};
-pub use plant::{rk4_step, GroundTruth, Plant};
+pub use model::{Params, PlantModel, Sector, SpringSign, MAX_THETA, SIN_SECTOR_MIN};
+pub use plant::{rk4, rk4_step, GroundTruth, Plant};

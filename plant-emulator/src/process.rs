@@ -26,12 +26,15 @@ use runtime::clock::{monotonic_ns, CyclicClock};
 use runtime::drive::{Drive, DriveError, DriveHealth};
 use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports, Topic};
-use runtime::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use runtime::samples::{
+    StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE, MAX_STATE,
+};
 use runtime::signals;
 use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
+use crate::drive::MAX_DRIVE_STATE;
 use crate::node::{Actuator, Reenable, TorqueIn};
 
 /// The plant's latency streams, in this order (`link_round_trip`: setpoint frame out to the
@@ -149,15 +152,22 @@ impl From<PortError> for PlantError {
 }
 
 /// Runs the plant loop to the end of the run (or a stop signal). `torque_limit` is the
-/// actuator's limit (`f64::INFINITY`: none).
+/// actuator's limit (`f64::INFINITY`: none); `dim` is the plant model's state dimension N
+/// (the drive delivers `x[..dim]`, `dim <= MAX_DRIVE_STATE`), carried in every state sample.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     timing: &Timing,
     drive: &mut dyn Drive,
+    dim: usize,
     ports: &Ports,
     recorders: &mut [Recorder; 5],
     progress: &AtomicU64,
     torque_limit: f64,
 ) -> Result<PlantReport, PlantError> {
+    assert!(
+        dim <= MAX_DRIVE_STATE && dim <= MAX_STATE,
+        "a {dim}-state plant does not fit the drive interface ({MAX_DRIVE_STATE} states)"
+    );
     let mut states = ports.publisher::<StateSample>(Topic::State)?;
     let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
     let period = timing.period_ns();
@@ -280,9 +290,9 @@ pub fn run(
             seq: k,
             t_pub_ns: t_pub,
             t_grid_ns: t_grid,
-            x,
+            x: sample_state(&x, dim),
             flags: actuator.flags(),
-            _pad: 0,
+            dim: dim as u32,
         })?;
         report.states_published += 1;
 
@@ -398,11 +408,19 @@ pub fn run(
         seq: k,
         t_pub_ns: monotonic_ns(),
         t_grid_ns: 0,
-        x,
+        x: sample_state(&x, dim),
         flags: FLAG_LAST | (actuator.flags() & FLAG_SAFE_STATE),
-        _pad: 0,
+        dim: dim as u32,
     })?;
     drive.finish()?;
     report.drive = drive.health();
     Ok(report)
+}
+
+/// The drive's `x[..dim]` as a sample's zero-padded state.
+#[inline]
+fn sample_state(x: &[f64; MAX_DRIVE_STATE], dim: usize) -> [f64; MAX_STATE] {
+    let mut out = [0.0; MAX_STATE];
+    out[..dim].copy_from_slice(&x[..dim]);
+    out
 }

@@ -13,6 +13,33 @@ use iceoryx2::prelude::ZeroCopySend;
 
 pub use crate::clock::monotonic_ns;
 
+/// The largest state dimension a [`StateSample`] or [`Command`] can carry: a plant model with
+/// `N <= MAX_STATE` states writes `x[..N]` and `dim = N` (entries past `dim` are 0); a
+/// receiver checks `dim` against its own model's `N` ([`state_of`]).
+pub const MAX_STATE: usize = 8;
+
+/// The state `x[..N]` of a sample whose `dim` is `N`; `None` when the sample carries another
+/// dimension (a peer running another plant model) or `N > MAX_STATE`.
+#[inline]
+pub fn state_of<const N: usize>(x: &[f64; MAX_STATE], dim: u32) -> Option<[f64; N]> {
+    if dim as usize != N || N > MAX_STATE {
+        return None;
+    }
+    let mut out = [0.0; N];
+    out.copy_from_slice(&x[..N]);
+    Some(out)
+}
+
+/// `x` padded to [`MAX_STATE`] entries with zeros, and its dimension (for a sample's `x` and
+/// `dim`). Panics when `N > MAX_STATE` (a model too large for the samples; checked when the
+/// executors start).
+#[inline]
+pub fn padded<const N: usize>(x: &[f64; N]) -> ([f64; MAX_STATE], u32) {
+    let mut out = [0.0; MAX_STATE];
+    out[..N].copy_from_slice(x);
+    (out, N as u32)
+}
+
 /// The largest controller bank a [`TorqueSample`] can carry.
 pub const MAX_CANDIDATES: usize = 16;
 
@@ -45,7 +72,7 @@ pub const EVENT_EXHAUSTED: u32 = 64;
 /// Plant → bank and supervisor: the measured state x_k of tick `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil::StateSample.v2")]
+#[type_name("hil::StateSample.v3")]
 pub struct StateSample {
     /// The tick index k; contiguous, starting at 0.
     pub seq: u64,
@@ -54,18 +81,18 @@ pub struct StateSample {
     /// The tick's instant t_k on the plant's absolute grid (0 in lockstep and on the
     /// handshake tick): peers sleep to shortly before `t_grid_ns + period` (a polling window).
     pub t_grid_ns: u64,
-    /// The state x_k.
-    pub x: [f64; 4],
+    /// The state x_k in `x[..dim]` (entries past `dim` are 0).
+    pub x: [f64; MAX_STATE],
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// Explicit padding; write 0.
-    pub _pad: u32,
+    /// The state dimension N of the plant model (`<= MAX_STATE`).
+    pub dim: u32,
 }
 
 /// Supervisor → bank: which controller is active for the state `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hil::Command.v2")]
+#[type_name("hil::Command.v3")]
 pub struct Command {
     /// The state seq this command answers.
     pub seq: u64,
@@ -76,16 +103,16 @@ pub struct Command {
     /// When the supervisor published this command.
     pub t_pub_ns: u64,
     /// The state the controllers act on: the sample itself, or the observer's estimate
-    /// (section 3.4) when only some components are measured.
-    pub x: [f64; 4],
+    /// (section 3.4) when only some components are measured; `x[..dim]`, the rest 0.
+    pub x: [f64; MAX_STATE],
     /// The index of the active controller.
     pub active: u32,
     /// `EVENT_*` bits of what the supervisor did on this tick.
     pub event: u32,
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// Explicit padding; write 0.
-    pub _pad: u32,
+    /// The state dimension N of the plant model (`<= MAX_STATE`).
+    pub dim: u32,
 }
 
 /// Bank → plant and supervisor: the torque to apply over [t_k, t_k+1) and every candidate.
@@ -141,8 +168,14 @@ mod tests {
 
     #[test]
     fn layouts_have_no_implicit_padding() {
-        assert_eq!(core::mem::size_of::<StateSample>(), 3 * 8 + 32 + 8);
-        assert_eq!(core::mem::size_of::<Command>(), 4 * 8 + 32 + 4 * 4);
+        assert_eq!(
+            core::mem::size_of::<StateSample>(),
+            3 * 8 + MAX_STATE * 8 + 8
+        );
+        assert_eq!(
+            core::mem::size_of::<Command>(),
+            4 * 8 + MAX_STATE * 8 + 4 * 4
+        );
         assert_eq!(
             core::mem::size_of::<TorqueSample>(),
             6 * 8 + 2 * 4 + MAX_CANDIDATES * 8 + 2 * 4
@@ -152,10 +185,20 @@ mod tests {
     #[test]
     fn type_names_are_stable() {
         unsafe {
-            assert_eq!(StateSample::type_name(), "hil::StateSample.v2");
-            assert_eq!(Command::type_name(), "hil::Command.v2");
+            assert_eq!(StateSample::type_name(), "hil::StateSample.v3");
+            assert_eq!(Command::type_name(), "hil::Command.v3");
             assert_eq!(TorqueSample::type_name(), "hil::TorqueSample.v1");
         }
+    }
+
+    #[test]
+    fn states_round_trip_with_their_dimension_checked() {
+        let (x, dim) = padded(&[1.0, 2.0, 3.0]);
+        assert_eq!(dim, 3);
+        assert_eq!(&x[3..], &[0.0; MAX_STATE - 3]);
+        assert_eq!(state_of::<3>(&x, dim), Some([1.0, 2.0, 3.0]));
+        assert_eq!(state_of::<4>(&x, dim), None);
+        assert_eq!(state_of::<3>(&x, 4), None);
     }
 
     #[test]

@@ -71,9 +71,9 @@ fn state(seq: u64) -> StateSample {
         seq,
         t_pub_ns: monotonic_ns(),
         t_grid_ns: 0,
-        x: [seq as f64, -1.0, 0.5, 1e-3],
+        x: runtime::samples::padded(&[seq as f64, -1.0, 0.5, 1e-3]).0,
         flags: 0,
-        _pad: 0,
+        dim: 4,
     }
 }
 
@@ -120,11 +120,11 @@ fn round_trip_of_each_sample_type_between_two_nodes() {
             t_state_ns: x.t_pub_ns,
             t_recv_ns: 5,
             t_pub_ns: 6,
-            x: [0.0; 4],
+            x: [0.0; runtime::samples::MAX_STATE],
             active: 2,
             event: EVENT_DETECTED | EVENT_SWITCHED,
             flags: 0,
-            _pad: 0,
+            dim: 4,
         };
         c_pub.send(&c).unwrap();
         assert_eq!(c_sub.wait(&Wait::Event, None).unwrap(), Some(c));

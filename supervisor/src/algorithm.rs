@@ -40,7 +40,7 @@
 //! chained (the regional bound at the exit instant is the global bound's start value). Back
 //! inside the region while monitoring, the regional certificates return with a fresh reference.
 
-use nalgebra::{Matrix4, RowVector4, Vector4};
+use nalgebra::{RowSVector, SMatrix, SVector};
 
 use crate::bank::{Bank, Premise, MAX_CONTROLLERS};
 use crate::certificate::Certificate;
@@ -253,13 +253,13 @@ struct Episode {
 
 /// The supervisor state machine.
 #[derive(Debug, Clone)]
-pub struct Supervisor {
+pub struct Supervisor<const N: usize = 4> {
     cfg: SupervisorConfig,
     m: usize,
     dt: f64,
     beta: f64,
     chi: f64,
-    h: [Matrix4<f64>; MAX_CONTROLLERS],
+    h: [SMatrix<f64, N, N>; MAX_CONTROLLERS],
     /// Regional certificates (valid on the premise), or the only ones without a premise.
     certs: [Certificate; MAX_CONTROLLERS],
     /// Global certificates of the same V_i.
@@ -301,10 +301,10 @@ pub struct Supervisor {
     n_events: usize,
 }
 
-impl Supervisor {
+impl<const N: usize> Supervisor<N> {
     /// Builds the supervisor for `bank`; fails when beta is not admissible for the search
     /// (Theorem 1, with the size of M*) or a dwell cannot be realized at `cfg.rate_hz`.
-    pub fn new(bank: &Bank, cfg: SupervisorConfig) -> Result<Supervisor, SupervisorError> {
+    pub fn new(bank: &Bank<N>, cfg: SupervisorConfig) -> Result<Supervisor<N>, SupervisorError> {
         let m = bank.len();
         let beta = cfg.beta.unwrap_or(bank.beta);
         let candidates = if cfg.keep_current { m } else { m - 1 };
@@ -348,7 +348,7 @@ impl Supervisor {
                 });
             }
         }
-        let mut h = [Matrix4::zeros(); MAX_CONTROLLERS];
+        let mut h = [SMatrix::<f64, N, N>::zeros(); MAX_CONTROLLERS];
         let zero = Certificate {
             decay: 1.0,
             growth: 1.0,
@@ -496,12 +496,14 @@ impl Supervisor {
     ///
     /// The cost `J_i(t_k)` used by the policies covers the samples before this one (see
     /// [`Supervisor::add_cost_sample`]), so a decision at `t_k` needs only `x_k`.
-    pub fn step(&mut self, x: &Vector4<f64>) -> Decision<'_> {
+    pub fn step(&mut self, x: &SVector<f64, N>) -> Decision<'_> {
         let mut v = [0.0; MAX_CONTROLLERS];
         for (vi, h) in v.iter_mut().zip(&self.h).take(self.m) {
             *vi = x.dot(&(h * x));
         }
-        let theta_l = x[Premise::STATE_INDEX];
+        // The premise's state (theta_l for the flexible joint); without a premise nothing
+        // is checked.
+        let theta_l = self.premise.map_or(0.0, |p: Premise| x[p.state_index]);
         self.step_inner(&v[..self.m], Some(theta_l));
         self.decision()
     }
@@ -518,7 +520,7 @@ impl Supervisor {
 
     /// [`Supervisor::step`] then [`Supervisor::add_cost_sample`] for the same sample: one whole
     /// tick when the candidate torques `u_i(x_k)` are at hand (the simulator, benchmarks).
-    pub fn tick(&mut self, x: &Vector4<f64>, candidates: &[f64]) -> Decision<'_> {
+    pub fn tick(&mut self, x: &SVector<f64, N>, candidates: &[f64]) -> Decision<'_> {
         self.step(x);
         self.add_cost_sample(x.norm_squared(), candidates);
         self.decision()
@@ -945,7 +947,11 @@ impl Supervisor {
 
 /// Every candidate torque `u_i(x) = -K_i x` of a bank, into a preallocated slice.
 #[inline]
-pub fn candidate_torques(gains: &[RowVector4<f64>], x: &Vector4<f64>, out: &mut [f64]) {
+pub fn candidate_torques<const N: usize>(
+    gains: &[RowSVector<f64, N>],
+    x: &SVector<f64, N>,
+    out: &mut [f64],
+) {
     for (u, k) in out.iter_mut().zip(gains) {
         *u = -(k * x)[0];
     }

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use nalgebra::{Cholesky, Matrix4, RowVector4, Vector4};
+use nalgebra::{Cholesky, RowSVector, SMatrix, SVector};
 use runtime::config::{self, ConfigError, Source};
 use serde::{Deserialize, Serialize};
 
@@ -18,15 +18,15 @@ pub const MAX_CONTROLLERS: usize = 16;
 
 /// One pre-computed controller `u_i` and its certificate.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Controller {
+pub struct Controller<const N: usize = 4> {
     /// The paper's name, `u1`, `u2`, ...
     pub name: String,
     /// The fault mode it is designed for (a mode name of the plant file).
     pub mode: String,
     /// `K_i`: `u_i(x) = -K_i x`.
-    pub gain: RowVector4<f64>,
+    pub gain: RowSVector<f64, N>,
     /// `H_i` of `V_i(x) = x' H_i x`, symmetric positive definite.
-    pub h: Matrix4<f64>,
+    pub h: SMatrix<f64, N, N>,
     pub certificate: Certificate,
     /// Worst-case rate of `V_i` under `u_i` in each mode j (row i of the design's rate table).
     pub rates: Vec<f64>,
@@ -45,19 +45,23 @@ pub struct GlobalCertificate {
     pub prune_rates: Vec<f64>,
 }
 
-/// The premise of the regional certificates: `|theta_l| <= theta_l_max`, checked by the
-/// supervisor on every sample with a guard band (`|theta_l| <= theta_l_max - guard`) that
-/// covers the motion between two samples.
+/// The premise of the regional certificates: `|x_s| <= theta_l_max` on the state component
+/// `s` of the model's sector (for the flexible joint `theta_l`, s = 2), checked by the
+/// supervisor on every sample with a guard band (`|x_s| <= theta_l_max - guard`) that covers
+/// the motion between two samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Premise {
-    /// In rad.
+    /// The bound of `|x_s|` (rad for the flexible joint).
     pub theta_l_max: f64,
-    /// In rad.
+    /// In the unit of `x_s`.
     pub guard: f64,
+    /// Index `s` of the state component (`premise_state` in bank files; default 2, the
+    /// flexible joint's theta_l).
+    pub state_index: usize,
 }
 
 impl Premise {
-    /// Index of theta_l in the state.
+    /// The flexible joint's premise state (theta_l), the default of `premise_state`.
     pub const STATE_INDEX: usize = 2;
 
     /// Whether the sample `theta_l` lies inside the region, guard band included.
@@ -72,24 +76,24 @@ impl Premise {
     }
 }
 
-impl Controller {
+impl<const N: usize> Controller<N> {
     /// `u_i(x) = -K_i x`.
     #[inline]
-    pub fn torque(&self, x: &Vector4<f64>) -> f64 {
+    pub fn torque(&self, x: &SVector<f64, N>) -> f64 {
         -(self.gain * x)[0]
     }
 
     /// `V_i(x) = x' H_i x`.
     #[inline]
-    pub fn lyapunov(&self, x: &Vector4<f64>) -> f64 {
+    pub fn lyapunov(&self, x: &SVector<f64, N>) -> f64 {
         x.dot(&(self.h * x))
     }
 }
 
 /// The bank with the parameters the switching algorithms need.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Bank {
-    pub controllers: Vec<Controller>,
+pub struct Bank<const N: usize = 4> {
+    pub controllers: Vec<Controller<N>>,
     /// Index (0-based) of the controller of the healthy mode (the paper's u_M).
     pub healthy: usize,
     /// chi of Assumption 2 (12); 1 for exponential bounds.
@@ -127,6 +131,8 @@ struct BankHeader {
     premise_theta_l_max: Option<f64>,
     #[serde(default)]
     premise_guard: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    premise_state: Option<usize>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -147,8 +153,8 @@ struct GlobalFile {
 struct ControllerFile {
     name: String,
     mode: String,
-    k: [f64; 4],
-    h: [[f64; 4]; 4],
+    k: Vec<f64>,
+    h: Vec<Vec<f64>>,
     decay: f64,
     growth: f64,
     prune: f64,
@@ -185,7 +191,7 @@ fn check_certificate(c: &Certificate) -> Result<(), (&'static str, String)> {
     Ok(())
 }
 
-impl Bank {
+impl<const N: usize> Bank<N> {
     pub fn len(&self) -> usize {
         self.controllers.len()
     }
@@ -195,18 +201,18 @@ impl Bank {
     }
 
     /// Reads and validates a bank file; errors name the file, line and key.
-    pub fn load(path: &Path) -> Result<Bank, ConfigError> {
+    pub fn load(path: &Path) -> Result<Bank<N>, ConfigError> {
         let (file, src) = config::load::<BankFile>(path)?;
         Self::from_file(file, &src)
     }
 
     /// Parses a bank from text (tests, embedded banks).
-    pub fn parse(path: &Path, text: &str) -> Result<Bank, ConfigError> {
+    pub fn parse(path: &Path, text: &str) -> Result<Bank<N>, ConfigError> {
         let (file, src) = config::parse::<BankFile>(path, text)?;
         Self::from_file(file, &src)
     }
 
-    fn from_file(file: BankFile, src: &Source) -> Result<Bank, ConfigError> {
+    fn from_file(file: BankFile, src: &Source) -> Result<Bank<N>, ConfigError> {
         let m = file.controller.len();
         if !(3..=MAX_CONTROLLERS).contains(&m) {
             return Err(src.error(
@@ -217,7 +223,19 @@ impl Bank {
         let mut controllers = Vec::with_capacity(m);
         for (i, c) in file.controller.into_iter().enumerate() {
             let key = |k: &str| format!("controller[{i}].{k}");
-            let h = Matrix4::from_fn(|r, col| c.h[r][col]);
+            if c.k.len() != N {
+                return Err(src.error(
+                    &key("k"),
+                    format!("has {} gains; this plant model has {N} states", c.k.len()),
+                ));
+            }
+            if c.h.len() != N || c.h.iter().any(|row| row.len() != N) {
+                return Err(src.error(
+                    &key("h"),
+                    format!("must be {N} rows of {N} entries (the plant model's states)"),
+                ));
+            }
+            let h = SMatrix::<f64, N, N>::from_fn(|r, col| c.h[r][col]);
             if let Some(j) = c.k.iter().position(|v| !v.is_finite()) {
                 return Err(src.error(
                     &key("k"),
@@ -290,7 +308,7 @@ impl Bank {
             controllers.push(Controller {
                 name: c.name,
                 mode: c.mode,
-                gain: RowVector4::from_row_slice(&c.k),
+                gain: RowSVector::<f64, N>::from_row_slice(&c.k),
                 h,
                 certificate,
                 rates: c.rates,
@@ -340,9 +358,17 @@ impl Bank {
                         format!("must be in [0, premise_theta_l_max), got {guard}"),
                     ));
                 }
+                let state_index = file.bank.premise_state.unwrap_or(Premise::STATE_INDEX);
+                if state_index >= N {
+                    return Err(src.error(
+                        "bank.premise_state",
+                        format!("is {state_index}; this plant model has {N} states"),
+                    ));
+                }
                 Some(Premise {
                     theta_l_max: t,
                     guard,
+                    state_index,
                 })
             }
             (None, Some(_)) => {
@@ -406,6 +432,9 @@ impl Bank {
             );
             let _ = writeln!(w, "premise_theta_l_max = {:?}", p.theta_l_max);
             let _ = writeln!(w, "premise_guard = {:?}", p.guard);
+            if p.state_index != Premise::STATE_INDEX {
+                let _ = writeln!(w, "premise_state = {}", p.state_index);
+            }
         }
         let _ = writeln!(w);
         let _ = writeln!(w, "[design]");
@@ -418,7 +447,7 @@ impl Bank {
             let _ = writeln!(w, "mode = {:?}", c.mode);
             let _ = writeln!(w, "k = {}", fmt_row(c.gain.iter()));
             let _ = writeln!(w, "h = [");
-            for r in 0..4 {
+            for r in 0..N {
                 let _ = writeln!(w, "  {},", fmt_row(c.h.row(r).iter()));
             }
             let _ = writeln!(w, "]");

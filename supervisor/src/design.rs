@@ -26,9 +26,8 @@
 //! regional certificate with a monitored premise is this project's addition, needed because the
 //! global sector of sin leaves u5's certified decay too loose to see case 1 (docs/results.md).
 
-use nalgebra::{Matrix4, Vector4};
-use plant_emulator::config::PlantConfig;
-use plant_emulator::model::{self, Params};
+use nalgebra::{RowSVector, SMatrix, SVector};
+use plant_emulator::PlantModel;
 use serde::{Deserialize, Serialize};
 use std::fmt::{self, Write as _};
 
@@ -47,8 +46,8 @@ pub struct DesignSettings {
     pub method: String,
     /// Prescribed degree of stability alpha [1/s] of the LQR (the CARE is solved for A + alpha I).
     pub alpha: f64,
-    /// Diagonal of the state weight Q.
-    pub q: [f64; 4],
+    /// Diagonal of the state weight Q (one entry per state of the plant model).
+    pub q: Vec<f64>,
     /// Input weight R.
     pub r: f64,
     /// Share of the certified decay traded against the disturbance: eps_i = split * (-r_ii).
@@ -111,6 +110,9 @@ impl DesignSettings {
         if let Some(t) = self.region_theta_l_max {
             let _ = writeln!(s, "region_theta_l_max = {t:?}");
             let _ = writeln!(s, "premise_guard = {:?}", self.premise_guard);
+        }
+        // The GEVP's own settings, with or without a region (a bank records its recipe).
+        if self.region_theta_l_max.is_some() || self.method == Self::METHOD_GEVP {
             let _ = writeln!(
                 s,
                 "global_decay_fraction = {:?}",
@@ -205,6 +207,11 @@ pub enum DesignError {
         message: String,
     },
     TooManyModes(usize),
+    /// `q` does not have one weight per state of the plant model.
+    StateWeights {
+        given: usize,
+        states: usize,
+    },
     /// The Riccati equation of a mode has no stabilizing solution.
     Riccati {
         mode: String,
@@ -223,6 +230,10 @@ impl fmt::Display for DesignError {
         match self {
             DesignError::Settings { key, message } => write!(f, "design setting `{key}`: {message}"),
             DesignError::TooManyModes(n) => write!(f, "{n} modes; a bank holds at most {MAX_CONTROLLERS}"),
+            DesignError::StateWeights { given, states } => write!(
+                f,
+                "design setting `q`: {given} weights given; the plant model has {states} states"
+            ),
             DesignError::Riccati { mode } => write!(f, "no stabilizing Riccati solution for mode `{mode}`"),
             DesignError::NotCertified { controller, mode, rate } => write!(
                 f,
@@ -238,12 +249,12 @@ impl std::error::Error for DesignError {}
 
 /// Worst-case rate of `V = x'Hx` along `x' = (A(p, s) - B(p) K) x` over the vertices `ps` and
 /// the sector ends `sector`.
-fn worst_rate(
-    plant: &PlantConfig,
-    ps: &[Params],
+fn worst_rate<const N: usize, M: PlantModel<N>>(
+    plant: &M,
+    ps: &[M::Params],
     sector: [f64; 2],
-    gain: &nalgebra::RowVector4<f64>,
-    h: &Matrix4<f64>,
+    gain: &RowSVector<f64, N>,
+    h: &SMatrix<f64, N, N>,
 ) -> f64 {
     let mut worst = f64::NEG_INFINITY;
     for a in closed_loops(plant, ps, sector, gain) {
@@ -253,16 +264,16 @@ fn worst_rate(
 }
 
 /// The closed-loop matrices at every vertex of `ps` times both sector ends.
-fn closed_loops(
-    plant: &PlantConfig,
-    ps: &[Params],
+fn closed_loops<const N: usize, M: PlantModel<N>>(
+    plant: &M,
+    ps: &[M::Params],
     sector: [f64; 2],
-    gain: &nalgebra::RowVector4<f64>,
-) -> Vec<Matrix4<f64>> {
+    gain: &RowSVector<f64, N>,
+) -> Vec<SMatrix<f64, N, N>> {
     let mut out = Vec::with_capacity(2 * ps.len());
     for p in ps {
         for s in sector {
-            let (a, b) = model::linear(p, plant.spring_sign, s);
+            let (a, b) = plant.linear(p, s);
             out.push(a - b * gain);
         }
     }
@@ -271,12 +282,11 @@ fn closed_loops(
 
 /// Upper end of the bisection: no common H decays faster than twice the smallest distance of
 /// a vertex's eigenvalues to the imaginary axis.
-fn rate_ceiling(loops: &[Matrix4<f64>]) -> f64 {
+fn rate_ceiling<const N: usize>(loops: &[SMatrix<f64, N, N>]) -> f64 {
     loops
         .iter()
         .map(|a| {
-            -2.0 * a
-                .complex_eigenvalues()
+            -2.0 * linalg::eigenvalues(a)
                 .iter()
                 .map(|l| l.re)
                 .fold(f64::NEG_INFINITY, f64::max)
@@ -287,23 +297,24 @@ fn rate_ceiling(loops: &[Matrix4<f64>]) -> f64 {
 /// `H_i` of the `"lqr-gevp"` method: the best regional decay on mode i's box, keeping
 /// `global_decay_fraction` of the best global decay, every growth rate of (5) at most
 /// `growth_cap` and every rate of Assumption 3 at most `prune_cap` (global sector).
-fn gevp_h(
-    plant: &PlantConfig,
+#[allow(clippy::too_many_arguments)]
+fn gevp_h<const N: usize, M: PlantModel<N>>(
+    plant: &M,
     settings: &DesignSettings,
-    vertices: &[Vec<Params>],
-    gains: &[nalgebra::RowVector4<f64>],
+    vertices: &[Vec<M::Params>],
+    gains: &[RowSVector<f64, N>],
     i: usize,
     local: [f64; 2],
     global: [f64; 2],
-) -> Result<Matrix4<f64>, DesignError> {
+) -> Result<SMatrix<f64, N, N>, DesignError> {
     let m = gains.len();
     let not_certified = || DesignError::NotCertified {
         controller: format!("u{}", i + 1),
-        mode: plant.modes[i].name.clone(),
+        mode: plant.mode_name(i).to_string(),
         rate: 0.0,
     };
     let (cap, prune_cap) = (-settings.growth_cap, -settings.prune_cap);
-    let mut caps: Vec<(Matrix4<f64>, f64)> = Vec::new();
+    let mut caps: Vec<(SMatrix<f64, N, N>, f64)> = Vec::new();
     for j in (0..m).filter(|j| *j != i) {
         // (5): V_i under u_i in mode j.  Assumption 3: V_i in mode i under u_j.
         for a in closed_loops(plant, &vertices[j], global, &gains[i]) {
@@ -323,7 +334,8 @@ fn gevp_h(
     Ok(best.h)
 }
 
-/// The sector `[sin(t)/t, 1]` of `|theta_l| <= t`.
+/// The flexible joint's sector `[sin(t)/t, 1]` of `|theta_l| <= t` (the model's own:
+/// [`PlantModel::sector_on_region`]).
 pub fn region_sector(theta_max: f64) -> f64 {
     theta_max.sin() / theta_max
 }
@@ -332,7 +344,7 @@ pub fn region_sector(theta_max: f64) -> f64 {
 /// mismatched rates, and the disturbance split (see `certificate`).
 fn certificate(
     settings: &DesignSettings,
-    h44: f64,
+    hdd: f64,
     dbar2: f64,
     own: f64,
     others_growth: f64,
@@ -346,46 +358,58 @@ fn certificate(
         decay,
         growth,
         prune,
-        gamma: h44 * dbar2 / (eps * decay),
-        gamma_growth: h44 * dbar2 / (eps * growth),
-        gamma_prune: h44 * dbar2 / (eps * prune),
+        gamma: hdd * dbar2 / (eps * decay),
+        gamma_growth: hdd * dbar2 / (eps * growth),
+        gamma_prune: hdd * dbar2 / (eps * prune),
     }
 }
 
-/// Designs the bank for every mode of the plant file. Deterministic: the same inputs give
-/// the same bank, bit for bit, on the same platform.
-pub fn design(
-    plant: &PlantConfig,
+/// Designs the bank for every mode of the plant model, through the plant interface only
+/// (its affine/sector form, its parameter boxes, its disturbance input). Deterministic: the
+/// same inputs give the same bank, bit for bit, on the same platform.
+pub fn design<const N: usize, M: PlantModel<N>>(
+    plant: &M,
     plant_label: &str,
     settings: &DesignSettings,
-) -> Result<Bank, DesignError> {
+) -> Result<Bank<N>, DesignError> {
     settings
         .validate()
         .map_err(|(key, message)| DesignError::Settings { key, message })?;
-    let m = plant.modes.len();
+    if settings.q.len() != N {
+        return Err(DesignError::StateWeights {
+            given: settings.q.len(),
+            states: N,
+        });
+    }
+    if settings.region_theta_l_max.is_some() && plant.sector().is_none() {
+        return Err(DesignError::Settings {
+            key: "region_theta_l_max",
+            message: format!(
+                "the plant model `{}` has no sector nonlinearity: a region has no premise",
+                plant.model_name()
+            ),
+        });
+    }
+    let m = plant.mode_count();
     if m > MAX_CONTROLLERS {
         return Err(DesignError::TooManyModes(m));
     }
     dwell::check_parameters(m, settings.beta, 1.0).map_err(DesignError::Beta)?;
-    let q = Matrix4::from_diagonal(&Vector4::from(settings.q));
-    let shift = Matrix4::identity() * settings.alpha;
-    let vertices: Vec<Vec<Params>> = plant
-        .modes
-        .iter()
-        .map(|mode| mode.vertices(&plant.nominal))
-        .collect();
-    let global = [plant.sector_min, 1.0];
+    let q = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_fn(|j, _| settings.q[j]));
+    let shift = SMatrix::<f64, N, N>::identity() * settings.alpha;
+    let vertices: Vec<Vec<M::Params>> = (0..m).map(|i| plant.mode_vertices(i)).collect();
+    let global = plant.sector_global();
     let local = match settings.region_theta_l_max {
-        Some(t) => [region_sector(t).max(plant.sector_min), 1.0],
+        Some(t) => plant.sector_on_region(t),
         None => global,
     };
 
     let mut laws = Vec::with_capacity(m);
-    for mode in &plant.modes {
-        let (a, b) = model::linear(&mode.center(&plant.nominal), plant.spring_sign, 1.0);
+    for i in 0..m {
+        let (a, b) = plant.linear(&plant.mode_center(i), 1.0);
         let p =
             linalg::care(&(a + shift), &b, &q, settings.r).ok_or_else(|| DesignError::Riccati {
-                mode: mode.name.clone(),
+                mode: plant.mode_name(i).to_string(),
             })?;
         let gain = b.transpose() * p / settings.r;
         laws.push((gain, p));
@@ -418,7 +442,8 @@ pub fn design(
     let (rates, cross) = table(local);
     let (grates, gcross) = table(global);
 
-    let dbar2 = plant.dbar * plant.dbar;
+    let dbar2 = plant.dbar() * plant.dbar();
+    let bd = plant.disturbance_input();
     let mut controllers = Vec::with_capacity(m);
     for i in 0..m {
         let name = format!("u{}", i + 1);
@@ -434,15 +459,16 @@ pub fn design(
             if own >= 0.0 {
                 return Err(DesignError::NotCertified {
                     controller: name,
-                    mode: plant.modes[i].name.clone(),
+                    mode: plant.mode_name(i).to_string(),
                     rate: own,
                 });
             }
         }
-        let h44 = h[(3, 3)];
+        // b_d' H b_d (H[(3, 3)] for the flexible joint's e4).
+        let hdd = bd.dot(&(h * bd));
         let cert = certificate(
             settings,
-            h44,
+            hdd,
             dbar2,
             rates[i][i],
             others(&rates[i]),
@@ -450,7 +476,7 @@ pub fn design(
         );
         let gcert = certificate(
             settings,
-            h44,
+            hdd,
             dbar2,
             grates[i][i],
             others(&grates[i]),
@@ -458,7 +484,7 @@ pub fn design(
         );
         controllers.push(Controller {
             name,
-            mode: plant.modes[i].name.clone(),
+            mode: plant.mode_name(i).to_string(),
             gain,
             h,
             certificate: cert,
@@ -476,10 +502,13 @@ pub fn design(
         healthy: plant.healthy_mode(),
         chi: 1.0,
         beta: settings.beta,
-        dbar: plant.dbar,
+        dbar: plant.dbar(),
         premise: settings.region_theta_l_max.map(|t| Premise {
             theta_l_max: t,
             guard: settings.premise_guard,
+            state_index: plant
+                .sector()
+                .map_or(Premise::STATE_INDEX, |s| s.state_index),
         }),
         design: settings.clone(),
         plant: plant_label.to_string(),

@@ -14,7 +14,9 @@
 //! θ̂_s' = P_Θs{ Γ Ω_s' ε_s },   Ω_s' = -λ Ω_s + ∂f/∂θ (y, u)     (filtered regressor)
 //! ```
 //!
-//! with f the known nonlinear model (`plant_emulator::model::derivative`) and θ = (b, k, c):
+//! with f the known nonlinear model (the plant interface's [`PlantModel::derivative`],
+//! regressors [`PlantModel::regressor`]) and θ the model's uncertain parameters (for the
+//! flexible joint θ = (b, k, c)):
 //! a class adapts the parameters its box (`[[modes]]` of the plant file) leaves uncertain
 //! (b in F1, k in F2 and F3, c in F4), projected onto the box, starting from the box center;
 //! parameters fixed by the box keep their value. The FD estimator uses the healthy box (the
@@ -82,9 +84,10 @@
 //! If every class is excluded (a fault outside every box), the nominal controller stays and
 //! [`IsolationSupervisor::unidentified`] is true. Nothing allocates after construction.
 
-use nalgebra::{Matrix4, Vector4};
-use plant_emulator::model::derivative;
-use plant_emulator::{rk4_step, Params, PlantConfig, SpringSign};
+use std::sync::Arc;
+
+use nalgebra::{SMatrix, SVector};
+use plant_emulator::{rk4, PlantConfig, PlantModel, MAX_THETA};
 use serde::{Deserialize, Serialize};
 
 use crate::algorithm::{Decision, Event, Why, MAX_EVENTS};
@@ -93,13 +96,8 @@ use crate::bank::{Bank, MAX_CONTROLLERS};
 /// Most fault classes (one per faulty plant mode).
 pub const MAX_CLASSES: usize = MAX_CONTROLLERS;
 
-/// Parameter slots of θ: motor friction b, joint stiffness k, actuator gain c.
-const B: usize = 0;
-const K: usize = 1;
-const C: usize = 2;
-
 /// Every bound and gain of the FDI scheme (a scenario table, once wired).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IsolationConfig {
     /// λ (1/s) of `Λ = λ I`: estimator pole and threshold filter (default 10).
@@ -107,8 +105,8 @@ pub struct IsolationConfig {
     /// Adaptation gain Γ (`Γ = gamma I`, per unit of each parameter; default 1000).
     pub gamma: f64,
     /// Measurement-noise bound `|y_j - x_j| <= noise_bound[j]` (default 0: the emulator
-    /// publishes the exact state).
-    pub noise_bound: [f64; 4],
+    /// publishes the exact state; empty: 0 for every component, else one entry per state).
+    pub noise_bound: Vec<f64>,
     /// `d̄` of `|d| <= d̄` on the omega_l equation; `None` (default): the plant file's dbar.
     pub model_error_bound: Option<f64>,
     /// Extra bound on `|x_j(0) - x̂_j(0)|` beyond the noise (default 0: `x̂(0) = y(0)`).
@@ -123,7 +121,7 @@ impl Default for IsolationConfig {
         IsolationConfig {
             lambda: 10.0,
             gamma: 1000.0,
-            noise_bound: [0.0; 4],
+            noise_bound: Vec::new(),
             model_error_bound: None,
             initial_error_bound: 0.0,
             integration_error_bound: 1e-8,
@@ -172,124 +170,114 @@ impl std::fmt::Display for IsolationError {
 impl std::error::Error for IsolationError {}
 
 /// What the estimators know of the plant: the model and the bounds, fixed at construction.
-#[derive(Debug, Clone, Copy)]
-struct Model {
-    nominal: Params,
-    sign: SpringSign,
+/// The model is shared (`Arc`): a per-tick copy of this struct costs a reference count, no
+/// allocation.
+#[derive(Debug, Clone)]
+struct Model<const N: usize, M: PlantModel<N>> {
+    plant: Arc<M>,
     dt: f64,
     /// `a = e^{-λ dt}`.
     a: f64,
     gamma: f64,
-    nbar: Vector4<f64>,
+    nbar: SVector<f64, N>,
     dbar: f64,
     iota: f64,
-    jabs: Matrix4<f64>,
-    s: Matrix4<f64>,
+    jabs: SMatrix<f64, N, N>,
+    s: SMatrix<f64, N, N>,
+    /// `|b_d|`: where the disturbance enters.
+    bd: SVector<f64, N>,
 }
 
-impl Model {
-    fn params(&self, theta: &[f64; 3]) -> Params {
-        Params {
-            b: theta[B],
-            k: theta[K],
-            c: theta[C],
-            ..self.nominal
-        }
+impl<const N: usize, M: PlantModel<N>> Model<N, M> {
+    fn params(&self, theta: &[f64; MAX_THETA]) -> M::Params {
+        self.plant.with_theta(theta)
     }
 
-    /// `∂f/∂θ_p (x, u)` (f is affine in b, k and c).
-    fn regressor(&self, p: usize, x: &Vector4<f64>, u: f64) -> Vector4<f64> {
-        let n = &self.nominal;
-        match p {
-            B => Vector4::new(0.0, -x[1] / n.jm, 0.0, 0.0),
-            K => {
-                let spring = x[2] - x[0];
-                Vector4::new(0.0, self.sign.factor() * spring / n.jm, 0.0, -spring / n.jl)
-            }
-            _ => Vector4::new(0.0, u / n.jm, 0.0, 0.0),
-        }
+    /// `∂f/∂θ_p (x, u)`.
+    #[inline]
+    fn regressor(&self, p: usize, x: &SVector<f64, N>, u: f64) -> SVector<f64, N> {
+        self.plant.regressor(p, x, u)
     }
 
-    /// `|G_p| v`, G_p the Jacobian of `∂f/∂θ_p` in x (0 for c: the torque is known exactly).
-    fn regressor_growth(&self, p: usize, v: &Vector4<f64>) -> Vector4<f64> {
-        let n = &self.nominal;
-        match p {
-            B => Vector4::new(0.0, v[1] / n.jm, 0.0, 0.0),
-            K => Vector4::new(0.0, (v[0] + v[2]) / n.jm, 0.0, (v[0] + v[2]) / n.jl),
-            _ => Vector4::zeros(),
-        }
+    /// `|G_p| v`, G_p the Jacobian of `∂f/∂θ_p` in x.
+    #[inline]
+    fn regressor_growth(&self, p: usize, v: &SVector<f64, N>) -> SVector<f64, N> {
+        self.plant.regressor_growth(p, v)
     }
 }
 
 /// One estimator (FD or isolation) with its adaptive threshold.
 #[derive(Debug, Clone, Copy)]
-struct Estimator {
-    lo: [f64; 3],
-    hi: [f64; 3],
+struct Estimator<const N: usize> {
+    lo: [f64; MAX_THETA],
+    hi: [f64; MAX_THETA],
     /// κ_p: box widths (0 for a fixed parameter).
-    width: [f64; 3],
-    theta: [f64; 3],
-    omega: [Vector4<f64>; 3],
-    xhat: Vector4<f64>,
-    resid: Vector4<f64>,
+    width: [f64; MAX_THETA],
+    theta: [f64; MAX_THETA],
+    omega: [SVector<f64, N>; MAX_THETA],
+    xhat: SVector<f64, N>,
+    resid: SVector<f64, N>,
     /// ē: the bound of |e| (threshold = n̄ + ē).
-    bound: Vector4<f64>,
+    bound: SVector<f64, N>,
 }
 
-impl Estimator {
-    fn new(b: [f64; 2], k: [f64; 2], c: [f64; 2]) -> Estimator {
-        let lo = [b[0], k[0], c[0]];
-        let hi = [b[1], k[1], c[1]];
+impl<const N: usize> Estimator<N> {
+    /// Over a mode's box of θ (entries past the model's θ are `[0, 0]`: fixed).
+    fn new(bx: [[f64; 2]; MAX_THETA]) -> Estimator<N> {
+        let lo = bx.map(|iv| iv[0]);
+        let hi = bx.map(|iv| iv[1]);
         Estimator {
             lo,
             hi,
-            width: [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]],
-            theta: [
-                0.5 * (lo[0] + hi[0]),
-                0.5 * (lo[1] + hi[1]),
-                0.5 * (lo[2] + hi[2]),
-            ],
-            omega: [Vector4::zeros(); 3],
-            xhat: Vector4::zeros(),
-            resid: Vector4::zeros(),
-            bound: Vector4::zeros(),
+            width: std::array::from_fn(|q| hi[q] - lo[q]),
+            theta: std::array::from_fn(|q| 0.5 * (lo[q] + hi[q])),
+            omega: [SVector::<f64, N>::zeros(); MAX_THETA],
+            xhat: SVector::<f64, N>::zeros(),
+            resid: SVector::<f64, N>::zeros(),
+            bound: SVector::<f64, N>::zeros(),
         }
     }
 
     /// Starts at `x̂ = y` with `ē = n̄ + extra`, θ̂ at the box center.
-    fn start(&mut self, m: &Model, y: &Vector4<f64>, extra: f64) {
-        for p in 0..3 {
+    fn start<M: PlantModel<N>>(&mut self, m: &Model<N, M>, y: &SVector<f64, N>, extra: f64) {
+        for p in 0..MAX_THETA {
             self.theta[p] = 0.5 * (self.lo[p] + self.hi[p]);
-            self.omega[p] = Vector4::zeros();
+            self.omega[p] = SVector::<f64, N>::zeros();
         }
         self.xhat = *y;
-        self.resid = Vector4::zeros();
+        self.resid = SVector::<f64, N>::zeros();
         self.bound = m.nbar.add_scalar(extra);
     }
 
     /// The transition `y_prev -> y` under torque `u`.
     #[inline]
-    fn advance(&mut self, m: &Model, y_prev: &Vector4<f64>, u: f64, y: &Vector4<f64>) {
+    fn advance<M: PlantModel<N>>(
+        &mut self,
+        m: &Model<N, M>,
+        y_prev: &SVector<f64, N>,
+        u: f64,
+        y: &SVector<f64, N>,
+    ) {
         let p = m.params(&self.theta);
-        let pred = rk4_step(&p, m.sign, y_prev, u, m.dt, |_, _| 0.0, 0.0);
+        let pred = rk4(&*m.plant, &p, y_prev, u, m.dt, |_, _| 0.0, 0.0);
         self.xhat = pred - (y_prev - self.xhat) * m.a;
         self.resid = y - self.xhat;
 
-        let f0 = derivative(&p, m.sign, y_prev, u, 0.0).abs();
+        let f0 = m.plant.derivative(&p, y_prev, u, 0.0).abs();
         let excursion = (pred - y_prev).abs() * 2.0 + m.jabs * (f0 * m.dt + m.nbar) * m.dt;
         let slack = m.nbar + excursion;
         let mut forcing = m.jabs * m.nbar;
-        forcing[3] += m.dbar;
-        for q in 0..3 {
+        forcing += m.bd * m.dbar;
+        for q in 0..MAX_THETA {
             if self.width[q] > 0.0 {
                 let g = m.regressor(q, y_prev, u).abs() + m.regressor_growth(q, &slack);
                 forcing += g * self.width[q];
             }
         }
-        let w = m.s * forcing + m.nbar * (1.0 - m.a) + Vector4::repeat(m.iota);
+        let w = m.s * forcing + m.nbar * (1.0 - m.a) + SVector::<f64, N>::repeat(m.iota);
         self.bound = self.bound * m.a + w;
 
-        for q in 0..3 {
+        for q in 0..MAX_THETA {
             if self.width[q] > 0.0 {
                 self.omega[q] = self.omega[q] * m.a + m.regressor(q, y_prev, u) * m.dt;
                 let next = self.theta[q] + m.gamma * m.dt * self.omega[q].dot(&self.resid);
@@ -298,14 +286,14 @@ impl Estimator {
         }
     }
 
-    fn threshold(&self, m: &Model) -> Vector4<f64> {
+    fn threshold<M: PlantModel<N>>(&self, m: &Model<N, M>) -> SVector<f64, N> {
         m.nbar + self.bound
     }
 
     /// The first component over its threshold: `(j, |ε_j|, threshold_j)`.
-    fn exceeded(&self, m: &Model) -> Option<(usize, f64, f64)> {
+    fn exceeded<M: PlantModel<N>>(&self, m: &Model<N, M>) -> Option<(usize, f64, f64)> {
         let thr = self.threshold(m);
-        (0..4)
+        (0..N)
             .find(|&j| self.resid[j].abs() > thr[j])
             .map(|j| (j, self.resid[j].abs(), thr[j]))
     }
@@ -321,16 +309,16 @@ enum Phase {
 
 /// Fault detection, then isolation by adaptive estimators, then the matching controller.
 #[derive(Debug, Clone)]
-pub struct IsolationSupervisor {
-    model: Model,
+pub struct IsolationSupervisor<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    model: Model<N, M>,
     extra0: f64,
     m: usize,
-    h: [Matrix4<f64>; MAX_CONTROLLERS],
+    h: [SMatrix<f64, N, N>; MAX_CONTROLLERS],
     v: [f64; MAX_CONTROLLERS],
     nominal: usize,
     active: usize,
-    fd: Estimator,
-    classes: [Estimator; MAX_CLASSES],
+    fd: Estimator<N>,
+    classes: [Estimator<N>; MAX_CLASSES],
     n_classes: usize,
     /// Plant mode index (0-based) of each class.
     class_mode: [usize; MAX_CLASSES],
@@ -339,7 +327,7 @@ pub struct IsolationSupervisor {
     excluded: u32,
     phase: Phase,
     tick: u64,
-    y_prev: Vector4<f64>,
+    y_prev: SVector<f64, N>,
     u_prev: f64,
     detection_tick: Option<u64>,
     isolation_tick: Option<u64>,
@@ -349,15 +337,15 @@ pub struct IsolationSupervisor {
     resync: bool,
 }
 
-impl IsolationSupervisor {
+impl<const N: usize, M: PlantModel<N>> IsolationSupervisor<N, M> {
     /// Builds the scheme for the plant file's model and modes, with `bank`'s controllers
     /// (matched to modes by name; the nominal controller is `bank.healthy`).
     pub fn new(
-        plant: &PlantConfig,
-        bank: &Bank,
+        plant: &M,
+        bank: &Bank<N>,
         cfg: IsolationConfig,
         rate_hz: f64,
-    ) -> Result<IsolationSupervisor, IsolationError> {
+    ) -> Result<IsolationSupervisor<N, M>, IsolationError> {
         if !(rate_hz > 0.0 && rate_hz.is_finite()) {
             return Err(IsolationError::BadRate(rate_hz));
         }
@@ -388,48 +376,46 @@ impl IsolationSupervisor {
                 format!("{:?}: expected finite values >= 0", cfg.noise_bound),
             ));
         }
-        let dt = 1.0 / rate_hz;
-        let n = plant.nominal;
-        let (mut kmax, mut bmax) = (n.k, n.b);
-        for mode in &plant.modes {
-            kmax = kmax.max(mode.k[1]);
-            bmax = bmax.max(mode.b[1]);
+        if !(cfg.noise_bound.is_empty() || cfg.noise_bound.len() == N) {
+            return Err(IsolationError::BadConfig(
+                "noise_bound",
+                format!(
+                    "has {} entries; expected one per state ({N}) or none",
+                    cfg.noise_bound.len()
+                ),
+            ));
         }
-        #[rustfmt::skip]
-        let jabs = Matrix4::new(
-            0.0,           1.0,          0.0,                     0.0,
-            kmax / n.jm,   bmax / n.jm,  kmax / n.jm,             0.0,
-            0.0,           0.0,          0.0,                     1.0,
-            kmax / n.jl,   0.0,          (kmax + n.mgh) / n.jl,   0.0,
-        );
+        let dt = 1.0 / rate_hz;
+        let jabs = plant.jacobian_abs_bound();
         let dt_j = dt * jabs.abs().row_sum().max();
         if dt_j >= 0.5 {
             return Err(IsolationError::TickTooLong { dt_j });
         }
         // S = sum_{n>=1} dt^n / n! |J|^{n-1}.
-        let mut s = Matrix4::zeros();
-        let mut term = Matrix4::identity() * dt;
+        let mut s = SMatrix::<f64, N, N>::zeros();
+        let mut term = SMatrix::<f64, N, N>::identity() * dt;
         for i in 1..=12 {
             s += term;
             term = jabs * term * (dt / (i as f64 + 1.0));
         }
+        let nbar =
+            SVector::<f64, N>::from_fn(|j, _| cfg.noise_bound.get(j).copied().unwrap_or(0.0));
         let model = Model {
-            nominal: n,
-            sign: plant.spring_sign,
+            plant: Arc::new(plant.clone()),
             dt,
             a: (-cfg.lambda * dt).exp(),
             gamma: cfg.gamma,
-            nbar: Vector4::from(cfg.noise_bound),
-            dbar: cfg.model_error_bound.unwrap_or(plant.dbar),
+            nbar,
+            dbar: cfg.model_error_bound.unwrap_or(plant.dbar()),
             iota: cfg.integration_error_bound,
             jabs,
             s,
+            bd: plant.disturbance_input().abs(),
         };
 
         let healthy = plant.healthy_mode();
-        let hm = &plant.modes[healthy];
-        let fd = Estimator::new(hm.b, hm.k, hm.c);
-        let faulty: Vec<usize> = (0..plant.modes.len()).filter(|&i| i != healthy).collect();
+        let fd = Estimator::new(plant.mode_box(healthy));
+        let faulty: Vec<usize> = (0..plant.mode_count()).filter(|&i| i != healthy).collect();
         if faulty.is_empty() || faulty.len() > MAX_CLASSES {
             return Err(IsolationError::Classes(faulty.len()));
         }
@@ -437,17 +423,17 @@ impl IsolationSupervisor {
         let mut class_mode = [0; MAX_CLASSES];
         let mut class_controller = [0; MAX_CLASSES];
         for (s, &i) in faulty.iter().enumerate() {
-            let mode = &plant.modes[i];
-            classes[s] = Estimator::new(mode.b, mode.k, mode.c);
+            let name = plant.mode_name(i);
+            classes[s] = Estimator::new(plant.mode_box(i));
             class_mode[s] = i;
             class_controller[s] = bank
                 .controllers
                 .iter()
-                .position(|c| c.mode == mode.name)
-                .ok_or_else(|| IsolationError::NoController(mode.name.clone()))?;
+                .position(|c| c.mode == name)
+                .ok_or_else(|| IsolationError::NoController(name.to_string()))?;
         }
         let m = bank.len();
-        let mut h = [Matrix4::zeros(); MAX_CONTROLLERS];
+        let mut h = [SMatrix::<f64, N, N>::zeros(); MAX_CONTROLLERS];
         for (hi, c) in h.iter_mut().zip(&bank.controllers) {
             *hi = c.h;
         }
@@ -467,7 +453,7 @@ impl IsolationSupervisor {
             excluded: 0,
             phase: Phase::Monitoring,
             tick: 0,
-            y_prev: Vector4::zeros(),
+            y_prev: SVector::<f64, N>::zeros(),
             u_prev: 0.0,
             detection_tick: None,
             isolation_tick: None,
@@ -492,14 +478,14 @@ impl IsolationSupervisor {
     }
 
     /// One tick: `y` is the sample `y_k`; returns the controller for `[t_k, t_k+1)`.
-    pub fn step(&mut self, y: &Vector4<f64>) -> Decision<'_> {
+    pub fn step(&mut self, y: &SVector<f64, N>) -> Decision<'_> {
         let k = self.tick;
         self.tick += 1;
         self.n_events = 0;
         for (vi, h) in self.v.iter_mut().zip(&self.h).take(self.m) {
             *vi = y.dot(&(h * y));
         }
-        let model = self.model;
+        let model = self.model.clone();
         if k == 0 {
             self.fd.start(&model, y, self.extra0);
         } else if self.resync {
@@ -541,8 +527,8 @@ impl IsolationSupervisor {
         self.decision()
     }
 
-    fn isolate(&mut self, k: u64, y_prev: &Vector4<f64>, u: f64, y: &Vector4<f64>) {
-        let model = self.model;
+    fn isolate(&mut self, k: u64, y_prev: &SVector<f64, N>, u: f64, y: &SVector<f64, N>) {
+        let model = self.model.clone();
         for s in 0..self.n_classes {
             if self.excluded & (1 << s) != 0 {
                 continue;
@@ -582,7 +568,7 @@ impl IsolationSupervisor {
     }
 
     /// [`IsolationSupervisor::step`] then [`IsolationSupervisor::add_cost_sample`].
-    pub fn tick(&mut self, y: &Vector4<f64>, candidates: &[f64]) -> Decision<'_> {
+    pub fn tick(&mut self, y: &SVector<f64, N>, candidates: &[f64]) -> Decision<'_> {
         self.step(y);
         self.add_cost_sample(y.norm_squared(), candidates);
         self.decision()
@@ -629,7 +615,7 @@ impl IsolationSupervisor {
     }
 
     /// The FD residual ε_0 and its threshold, componentwise, at the last tick.
-    pub fn detection_residual(&self) -> (Vector4<f64>, Vector4<f64>) {
+    pub fn detection_residual(&self) -> (SVector<f64, N>, SVector<f64, N>) {
         (self.fd.resid, self.fd.threshold(&self.model))
     }
 
@@ -654,13 +640,14 @@ impl IsolationSupervisor {
     }
 
     /// Residual and threshold of class `s` at the last tick it was updated.
-    pub fn class_residual(&self, s: usize) -> (Vector4<f64>, Vector4<f64>) {
+    pub fn class_residual(&self, s: usize) -> (SVector<f64, N>, SVector<f64, N>) {
         let c = &self.classes[s];
         (c.resid, c.threshold(&self.model))
     }
 
-    /// θ̂_s = (b, k, c) of class `s`.
-    pub fn class_estimate(&self, s: usize) -> [f64; 3] {
+    /// θ̂_s of class `s` (the model's θ in order, for the flexible joint (b, k, c); entries
+    /// past the model's θ are 0).
+    pub fn class_estimate(&self, s: usize) -> [f64; MAX_THETA] {
         self.classes[s].theta
     }
 

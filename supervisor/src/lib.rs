@@ -7,6 +7,9 @@
 //! Algorithms 1 and 2 as an allocation-free state machine ([`algorithm`]).
 //! What it is not for: simulation loops, IPC, clocks or files other than `bank.toml`; the same
 //! [`algorithm::Supervisor`] runs in the deterministic simulator and in the real-time process.
+//! It knows a plant only through `plant_emulator::PlantModel<N>`: every type on the cyclic
+//! path is generic over the state dimension N (`SVector<f64, N>`, monomorphized per plant,
+//! allocation-free), and the dense solvers of the design live in [`linalg`].
 //!
 //! | paper | here |
 //! |---|---|

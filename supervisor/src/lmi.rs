@@ -23,39 +23,53 @@
 //!
 //! and (L) is feasible iff the optimum is negative. Each centering step is a damped Newton step
 //! on `mu t - sum log det F_j(z)` with the gradient `-tr(F_j^-1 F_ji)` and the Hessian
-//! `tr(F_j^-1 F_ji F_j^-1 F_jl)`, 10 unknowns (9 for H, plus t).
+//! `tr(F_j^-1 F_ji F_j^-1 F_jl)`, `N(N+1)/2` unknowns (`N(N+1)/2 - 1` for H, plus t; 10 for
+//! the flexible joint's N = 4).
 //!
 //! This is a documented equivalent of an SDP solver (no BLAS/LAPACK needed): the solver only
 //! *proposes* `H`; the certificate is proven afterwards from the generalized eigenvalues at every
 //! vertex (`linalg::lyapunov_rate`), so an inexact solve can only cost rate, never soundness.
 //! Deterministic: the same inputs give the same `H` bit for bit on the same platform.
 
-use nalgebra::{Cholesky, SMatrix, SVector};
+use nalgebra::{Cholesky, DMatrix, DVector};
 
-use crate::linalg::{lyapunov_rate, M4};
+#[cfg(test)]
+use crate::linalg::M4;
+use crate::linalg::{lyapunov_rate, Mat};
 
-const NV: usize = 10;
+/// Unknowns: the `N(N+1)/2 - 1` free entries of H (trace fixed), plus t.
+const fn unknowns(n: usize) -> usize {
+    n * (n + 1) / 2
+}
 
-/// The nine trace-free basis matrices of H (3 diagonal, 6 off-diagonal); `H = I/4 + sum z_i E_i`.
-fn basis() -> [M4; 9] {
-    let mut out = [M4::zeros(); 9];
-    for (i, e) in out.iter_mut().enumerate().take(3) {
+/// The trace-free basis matrices of H (`N - 1` diagonal, `N(N-1)/2` off-diagonal);
+/// `H = I/N + sum z_i E_i`.
+fn basis<const N: usize>() -> Vec<Mat<N>> {
+    let mut out = Vec::with_capacity(unknowns(N) - 1);
+    for i in 0..N - 1 {
+        let mut e = Mat::<N>::zeros();
         e[(i, i)] = 1.0;
-        e[(3, 3)] = -1.0;
+        e[(N - 1, N - 1)] = -1.0;
+        out.push(e);
     }
-    let mut n = 3;
-    for r in 0..4 {
-        for c in (r + 1)..4 {
-            out[n][(r, c)] = 1.0;
-            out[n][(c, r)] = 1.0;
-            n += 1;
+    for r in 0..N {
+        for c in (r + 1)..N {
+            let mut e = Mat::<N>::zeros();
+            e[(r, c)] = 1.0;
+            e[(c, r)] = 1.0;
+            out.push(e);
         }
     }
     out
 }
 
-fn h_of(z: &SVector<f64, NV>, e: &[M4; 9]) -> M4 {
-    let mut h = M4::identity() * 0.25;
+/// `I/N`, the start and offset of H.
+fn h_start<const N: usize>() -> Mat<N> {
+    Mat::<N>::identity() * (1.0 / N as f64)
+}
+
+fn h_of<const N: usize>(z: &DVector<f64>, e: &[Mat<N>]) -> Mat<N> {
+    let mut h = h_start::<N>();
     for (zi, ei) in z.iter().zip(e) {
         h += ei * *zi;
     }
@@ -63,13 +77,13 @@ fn h_of(z: &SVector<f64, NV>, e: &[M4; 9]) -> M4 {
 }
 
 /// One LMI block `F(z) = F0 + sum z_i F_i > 0`.
-struct Block {
-    f0: M4,
-    fi: [M4; NV],
+struct Block<const N: usize> {
+    f0: Mat<N>,
+    fi: Vec<Mat<N>>,
 }
 
-impl Block {
-    fn at(&self, z: &SVector<f64, NV>) -> M4 {
+impl<const N: usize> Block<N> {
+    fn at(&self, z: &DVector<f64>) -> Mat<N> {
         let mut f = self.f0;
         for (zi, fi) in z.iter().zip(&self.fi) {
             f += fi * *zi;
@@ -79,24 +93,25 @@ impl Block {
 }
 
 /// Blocks of: `t I - (A'H + HA + delta H) > 0` for each `(A, delta)`, and `H > 0`.
-fn blocks(constraints: &[(M4, f64)], e: &[M4; 9]) -> Vec<Block> {
-    let lyap = |a: &M4, delta: f64, h: &M4| -(a.transpose() * h + h * a + h * delta);
+fn blocks<const N: usize>(constraints: &[(Mat<N>, f64)], e: &[Mat<N>]) -> Vec<Block<N>> {
+    let nv = unknowns(N);
+    let lyap = |a: &Mat<N>, delta: f64, h: &Mat<N>| -(a.transpose() * h + h * a + h * delta);
     let mut out = Vec::with_capacity(constraints.len() + 1);
     for (a, delta) in constraints {
-        let mut fi = [M4::zeros(); NV];
+        let mut fi = vec![Mat::<N>::zeros(); nv];
         for (f, ei) in fi.iter_mut().zip(e) {
             *f = lyap(a, *delta, ei);
         }
-        fi[9] = M4::identity();
+        fi[nv - 1] = Mat::<N>::identity();
         out.push(Block {
-            f0: lyap(a, *delta, &(M4::identity() * 0.25)),
+            f0: lyap(a, *delta, &h_start::<N>()),
             fi,
         });
     }
-    let mut fi = [M4::zeros(); NV];
-    fi[..9].copy_from_slice(e);
+    let mut fi = vec![Mat::<N>::zeros(); nv];
+    fi[..nv - 1].copy_from_slice(e);
     out.push(Block {
-        f0: M4::identity() * 0.25,
+        f0: h_start::<N>(),
         fi,
     });
     out
@@ -104,36 +119,42 @@ fn blocks(constraints: &[(M4, f64)], e: &[M4; 9]) -> Vec<Block> {
 
 /// `min t` of the barrier problem above, with its H; `None` if the iteration broke down.
 /// Stops early once `t < -stop_below` (feasible with margin).
-fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
-    let e = basis();
+fn minimize_t<const N: usize>(
+    constraints: &[(Mat<N>, f64)],
+    stop_below: f64,
+) -> Option<(f64, Mat<N>)> {
+    let nv = unknowns(N);
+    let t_at = nv - 1;
+    let e = basis::<N>();
     let bl = blocks(constraints, &e);
-    let mut z = SVector::<f64, NV>::zeros();
-    // Start: H = I/4, t above the largest eigenvalue of every Lyapunov block.
+    let mut z = DVector::<f64>::zeros(nv);
+    // Start: H = I/N, t above the largest eigenvalue of every Lyapunov block.
     let start_t = constraints
         .iter()
         .map(|(a, d)| {
-            let h = M4::identity() * 0.25;
+            let h = h_start::<N>();
             let m = a.transpose() * h + h * a + h * *d;
-            nalgebra::SymmetricEigen::new((m + m.transpose()) * 0.5)
-                .eigenvalues
-                .max()
+            crate::linalg::sym_eigenvalues(&((m + m.transpose()) * 0.5)).max()
         })
         .fold(f64::NEG_INFINITY, f64::max);
-    z[9] = start_t.max(0.0) + 1.0;
-    let nblocks = bl.len() as f64 * 4.0;
+    z[t_at] = start_t.max(0.0) + 1.0;
+    let nblocks = bl.len() as f64 * N as f64;
     let mut mu = 1.0;
+    let mut p: Vec<Mat<N>> = vec![Mat::<N>::zeros(); nv];
     for _outer in 0..40 {
         for _newton in 0..60 {
-            let mut g = SVector::<f64, NV>::zeros();
-            g[9] = mu;
-            let mut hess = SMatrix::<f64, NV, NV>::zeros();
+            let mut g = DVector::<f64>::zeros(nv);
+            g[t_at] = mu;
+            let mut hess = DMatrix::<f64>::zeros(nv, nv);
             for b in &bl {
                 let f = b.at(&z);
                 let inv = Cholesky::new(f)?.inverse();
-                let p: Vec<M4> = b.fi.iter().map(|fi| inv * fi).collect();
-                for i in 0..NV {
+                for (pi, fi) in p.iter_mut().zip(&b.fi) {
+                    *pi = inv * fi;
+                }
+                for i in 0..nv {
                     g[i] -= p[i].trace();
-                    for l in i..NV {
+                    for l in i..nv {
                         let v = (p[i] * p[l]).trace();
                         hess[(i, l)] += v;
                         if l != i {
@@ -142,7 +163,7 @@ fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
                     }
                 }
             }
-            let step = hess.cholesky()?.solve(&(-g));
+            let step = hess.cholesky()?.solve(&(-&g));
             let decrement = -g.dot(&step);
             if !decrement.is_finite() {
                 return None;
@@ -151,8 +172,8 @@ fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
                 break;
             }
             // Backtracking line search inside the feasible set.
-            let phi = |z: &SVector<f64, NV>| -> Option<f64> {
-                let mut val = mu * z[9];
+            let phi = |z: &DVector<f64>| -> Option<f64> {
+                let mut val = mu * z[t_at];
                 for b in &bl {
                     let c = Cholesky::new(b.at(z))?;
                     val -= 2.0 * c.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
@@ -162,7 +183,7 @@ fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
             let f0 = phi(&z)?;
             let mut s = 1.0;
             loop {
-                let zn = z + step * s;
+                let zn = &z + &step * s;
                 if let Some(fv) = phi(&zn) {
                     if fv <= f0 - 0.25 * s * decrement {
                         z = zn;
@@ -177,8 +198,8 @@ fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
             if s < 1e-12 {
                 break;
             }
-            if z[9] < -stop_below {
-                return Some((z[9], h_of(&z, &e)));
+            if z[t_at] < -stop_below {
+                return Some((z[t_at], h_of(&z, &e)));
             }
         }
         if nblocks / mu < 1e-9 {
@@ -186,14 +207,14 @@ fn minimize_t(constraints: &[(M4, f64)], stop_below: f64) -> Option<(f64, M4)> {
         }
         mu *= 8.0;
     }
-    Some((z[9], h_of(&z, &e)))
+    Some((z[t_at], h_of(&z, &e)))
 }
 
 /// The result of [`best_rate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gevp {
+pub struct Gevp<const N: usize = 4> {
     /// The Lyapunov matrix, scaled to `tr H = 1`.
-    pub h: M4,
+    pub h: Mat<N>,
     /// The decay rate certified for `H` on the bisected vertices: `-max_v lyapunov_rate(A_v, H)`.
     pub decay: f64,
 }
@@ -202,9 +223,14 @@ pub struct Gevp {
 /// own fixed rate `delta_f` (negative: a growth rate of at most `-delta_f`), on `fixed`;
 /// bisection to a relative width `rtol` in `[0, upper]`. `None` when even `delta = 0` (with
 /// the fixed set) is infeasible.
-pub fn best_rate(vertices: &[M4], fixed: &[(M4, f64)], upper: f64, rtol: f64) -> Option<Gevp> {
-    let feasible = |delta: f64| -> Option<M4> {
-        let mut cons: Vec<(M4, f64)> = vertices.iter().map(|a| (*a, delta)).collect();
+pub fn best_rate<const N: usize>(
+    vertices: &[Mat<N>],
+    fixed: &[(Mat<N>, f64)],
+    upper: f64,
+    rtol: f64,
+) -> Option<Gevp<N>> {
+    let feasible = |delta: f64| -> Option<Mat<N>> {
+        let mut cons: Vec<(Mat<N>, f64)> = vertices.iter().map(|a| (*a, delta)).collect();
         cons.extend_from_slice(fixed);
         let (t, h) = minimize_t(&cons, 1e-7)?;
         // The solver's answer is re-checked exactly: every vertex must contract at delta.

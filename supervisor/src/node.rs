@@ -18,8 +18,8 @@
 //!
 //! Nothing here allocates after construction, reads a clock or does I/O.
 
-use nalgebra::{RowVector4, Vector4};
-use plant_emulator::PlantConfig;
+use nalgebra::{RowSVector, SVector};
+use plant_emulator::{PlantConfig, PlantModel};
 use runtime::samples::{FLAG_DEGRADED, FLAG_STALE_COMMAND};
 use serde::Serialize;
 
@@ -30,11 +30,11 @@ use crate::strategy::Strategy;
 use crate::Supervisor;
 
 /// Section 3.4: which components are measured, their noise, and the observer's design.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObserverSpec {
-    pub measured: [bool; 4],
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObserverSpec<const N: usize = 4> {
+    pub measured: [bool; N],
     pub seed: u64,
-    pub noise: [f64; 4],
+    pub noise: [f64; N],
     pub design: ObserverConfig,
 }
 
@@ -52,10 +52,10 @@ pub enum PrevTorque {
 
 /// One supervisor tick, as the executors record it (`trajectory.csv`, telemetry).
 #[derive(Debug, Clone, Copy)]
-pub struct SupervisorTick {
+pub struct SupervisorTick<const N: usize = 4> {
     pub tick: u64,
     /// The state the controllers act on (the sample, or the observer's estimate).
-    pub seen: [f64; 4],
+    pub seen: [f64; N],
     pub active: usize,
     /// `V_i(x̂_k)` of every controller (NaN on a tick without a sample).
     pub v: [f64; MAX_CONTROLLERS],
@@ -79,11 +79,11 @@ const NO_EVENT: Event = Event::Detected {
 
 /// The supervisor: strategy, observer, costs.
 #[derive(Debug, Clone)]
-pub struct SupervisorNode {
-    strategy: Strategy,
-    estimator: Option<Estimator>,
-    bank: Bank,
-    gains: [RowVector4<f64>; MAX_CONTROLLERS],
+pub struct SupervisorNode<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    strategy: Strategy<N, M>,
+    estimator: Option<Estimator<N, M>>,
+    bank: Bank<N>,
+    gains: [RowSVector<f64, N>; MAX_CONTROLLERS],
     m: usize,
     /// The actuator's limit, for the observer's input model.
     torque_limit: f64,
@@ -91,19 +91,19 @@ pub struct SupervisorNode {
     u_prev: f64,
     /// The torque this node commanded on the last judged tick.
     u_commanded: f64,
-    last: SupervisorTick,
+    last: SupervisorTick<N>,
 }
 
-impl SupervisorNode {
+impl<const N: usize, M: PlantModel<N>> SupervisorNode<N, M> {
     pub fn new(
-        strategy: Strategy,
-        bank: &Bank,
-        plant: &PlantConfig,
-        observer: Option<&ObserverSpec>,
+        strategy: Strategy<N, M>,
+        bank: &Bank<N>,
+        plant: &M,
+        observer: Option<&ObserverSpec<N>>,
         torque_limit: f64,
-    ) -> Result<SupervisorNode, String> {
+    ) -> Result<SupervisorNode<N, M>, String> {
         let m = bank.len().min(MAX_CONTROLLERS);
-        let mut gains = [RowVector4::zeros(); MAX_CONTROLLERS];
+        let mut gains = [RowSVector::<f64, N>::zeros(); MAX_CONTROLLERS];
         for (g, c) in gains.iter_mut().zip(&bank.controllers) {
             *g = c.gain;
         }
@@ -112,7 +112,7 @@ impl SupervisorNode {
             .transpose()?;
         let last = SupervisorTick {
             tick: 0,
-            seen: [0.0; 4],
+            seen: [0.0; N],
             active: strategy.active(),
             v: [f64::NAN; MAX_CONTROLLERS],
             threshold: f64::NAN,
@@ -135,7 +135,7 @@ impl SupervisorNode {
         })
     }
 
-    pub fn strategy(&self) -> &Strategy {
+    pub fn strategy(&self) -> &Strategy<N, M> {
         &self.strategy
     }
 
@@ -150,7 +150,7 @@ impl SupervisorNode {
 
     /// Tick `k` on the measured sample `x`; `prev` is what the plant applied over the
     /// previous tick. Returns the command (active controller and the state acted on).
-    pub fn step(&mut self, k: u64, x: &Vector4<f64>, prev: PrevTorque) -> &SupervisorTick {
+    pub fn step(&mut self, k: u64, x: &SVector<f64, N>, prev: PrevTorque) -> &SupervisorTick<N> {
         let dt = self.strategy.dt();
         let t = k as f64 * dt;
         match prev {
@@ -206,7 +206,7 @@ impl SupervisorNode {
     /// A tick whose sample never arrived (or was rejected): time advances in the state
     /// machine, nothing is judged (`Supervisor::skip_tick`); the row repeats the last state
     /// acted on, with NaN where nothing was measured.
-    pub fn skip(&mut self, k: u64) -> &SupervisorTick {
+    pub fn skip(&mut self, k: u64) -> &SupervisorTick<N> {
         let d = self.strategy.skip_tick();
         let n_events = d.events.len();
         let active = d.active;
@@ -224,7 +224,7 @@ impl SupervisorNode {
 
     fn window_ticks(&self) -> u64 {
         match &self.strategy {
-            Strategy::Switching(s) => Supervisor::activation(s).1,
+            Strategy::Switching(s) => Supervisor::<N>::activation(s).1,
             Strategy::Isolation(_) => self.last.tick + 1,
         }
     }
@@ -233,10 +233,10 @@ impl SupervisorNode {
 /// Section 3.4 on the controller side: measured components with seeded noise, an observer,
 /// and the eps margin of the detection threshold.
 #[derive(Debug, Clone)]
-struct Estimator {
-    observer: Observer,
-    noise: SensorNoise,
-    measured: [bool; 4],
+struct Estimator<const N: usize, M: PlantModel<N>> {
+    observer: Observer<N, M>,
+    noise: SensorNoise<N>,
+    measured: [bool; N],
     /// `c_H` of every controller (precomputed).
     c_h: [f64; MAX_CONTROLLERS],
     /// eps at the active controller's activation (or the detector's last rebase).
@@ -246,9 +246,10 @@ struct Estimator {
     first: bool,
 }
 
-impl Estimator {
-    fn new(o: &ObserverSpec, plant: &PlantConfig, bank: &Bank) -> Result<Estimator, String> {
-        let observer = Observer::new(plant, o.measured, o.design).map_err(|e| e.to_string())?;
+impl<const N: usize, M: PlantModel<N>> Estimator<N, M> {
+    fn new(o: &ObserverSpec<N>, plant: &M, bank: &Bank<N>) -> Result<Estimator<N, M>, String> {
+        let observer =
+            Observer::new(plant, o.measured, o.design.clone()).map_err(|e| e.to_string())?;
         let mut c_h = [0.0; MAX_CONTROLLERS];
         for (c, ctrl) in c_h.iter_mut().zip(&bank.controllers) {
             *c = observer.h_gain(&ctrl.h);
@@ -264,7 +265,7 @@ impl Estimator {
         })
     }
 
-    fn update(&mut self, x: &Vector4<f64>, u_prev: f64) -> Vector4<f64> {
+    fn update(&mut self, x: &SVector<f64, N>, u_prev: f64) -> SVector<f64, N> {
         let mut y = self.noise.apply(x);
         for (yj, m) in y.iter_mut().zip(self.measured) {
             if !m {
@@ -275,7 +276,7 @@ impl Estimator {
             // Start from the measured components (unmeasured ones at 0): the design's
             // initial_error_bound covers the rest.
             self.first = false;
-            self.observer.set_initial(Vector4::from(y));
+            self.observer.set_initial(SVector::<f64, N>::from(y));
         }
         let dt = self.observer.dt();
         self.observer.update(&y, u_prev, dt)
@@ -284,7 +285,7 @@ impl Estimator {
     /// Once the observer's certified error is within twice its asymptote, restart law (6)'s
     /// reference there: the margin from the activation instant (the transient's huge eps)
     /// would otherwise blind the detector for seconds.
-    fn rebase_when_converged(&mut self, sup: &mut Supervisor, bank: &Bank, t: f64) {
+    fn rebase_when_converged(&mut self, sup: &mut Supervisor<N>, bank: &Bank<N>, t: f64) {
         if self.rebased || self.observer.x_norm_bound(t) > 2.0 * self.observer.x_norm_bound(1e6) {
             return;
         }
@@ -295,13 +296,13 @@ impl Estimator {
         }
     }
 
-    fn eps(&self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) -> f64 {
+    fn eps(&self, i: usize, bank: &Bank<N>, xh: &SVector<f64, N>, t: f64) -> f64 {
         let v_hat = bank.controllers[i].lyapunov(xh);
         eps_from(self.c_h[i], self.observer.x_norm_bound(t), v_hat)
     }
 
     /// eps(t) + e^{-l tau} eps(t_ik) for the active controller, before the tick's decision.
-    fn margin(&self, sup: &Supervisor, bank: &Bank, t: f64) -> f64 {
+    fn margin(&self, sup: &Supervisor<N>, bank: &Bank<N>, t: f64) -> f64 {
         let i = sup.active();
         let (_, age) = sup.activation();
         let xh = self.observer.estimate();
@@ -314,7 +315,7 @@ impl Estimator {
         )
     }
 
-    fn activated(&mut self, i: usize, bank: &Bank, xh: &Vector4<f64>, t: f64) {
+    fn activated(&mut self, i: usize, bank: &Bank<N>, xh: &SVector<f64, N>, t: f64) {
         self.eps_ref = self.eps(i, bank, xh, t);
     }
 }
@@ -337,10 +338,10 @@ pub struct BankCounters {
 
 /// The command of one tick, as the bank received it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CommandIn {
+pub struct CommandIn<const N: usize = 4> {
     pub active: u32,
     /// The state the controllers act on (`Command::x`).
-    pub x: [f64; 4],
+    pub x: [f64; N],
 }
 
 /// The bank's answer for one tick.
@@ -361,8 +362,8 @@ pub struct Selection {
 /// The controller bank: `u_i(x) = -K_i x` for every controller, and the one the command
 /// selects.
 #[derive(Debug, Clone)]
-pub struct BankNode {
-    gains: [RowVector4<f64>; MAX_CONTROLLERS],
+pub struct BankNode<const N: usize = 4> {
+    gains: [RowSVector<f64, N>; MAX_CONTROLLERS],
     m: usize,
     active: usize,
     late_in_a_row: u32,
@@ -370,10 +371,10 @@ pub struct BankNode {
     pub counters: BankCounters,
 }
 
-impl BankNode {
-    pub fn new(bank: &Bank, initial: usize, degraded_after: u32) -> BankNode {
+impl<const N: usize> BankNode<N> {
+    pub fn new(bank: &Bank<N>, initial: usize, degraded_after: u32) -> BankNode<N> {
         let m = bank.len().min(MAX_CONTROLLERS);
-        let mut gains = [RowVector4::zeros(); MAX_CONTROLLERS];
+        let mut gains = [RowSVector::<f64, N>::zeros(); MAX_CONTROLLERS];
         for (g, c) in gains.iter_mut().zip(&bank.controllers) {
             *g = c.gain;
         }
@@ -399,7 +400,7 @@ impl BankNode {
     /// Tick `k`: `x` is the raw sample, `command` the supervisor's answer for it (`None`:
     /// late). A sound command selects `u_active(x̂_k)`; a late or unknown one keeps the last
     /// active controller on the raw sample, flagged stale.
-    pub fn select(&mut self, k: u64, x: &[f64; 4], command: Option<CommandIn>) -> Selection {
+    pub fn select(&mut self, k: u64, x: &[f64; N], command: Option<CommandIn<N>>) -> Selection {
         let mut flags = 0;
         let mut degraded_now = false;
         let mut recovered_now = false;
@@ -432,7 +433,7 @@ impl BankNode {
         let mut candidates = [0.0; MAX_CONTROLLERS];
         candidate_torques(
             &self.gains[..self.m],
-            &Vector4::from(acted_on),
+            &SVector::<f64, N>::from(acted_on),
             &mut candidates[..self.m],
         );
         let u = candidates[self.active];

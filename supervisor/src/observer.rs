@@ -51,25 +51,27 @@
 //! bound, `|phi1(V(x(t_ik))) - phi1(V(x̂(t_ik)))| <= e^{-l τ} eps(t_ik)`, so the sound margin of
 //! the modified law is [`threshold_margin`] `= eps(t) + e^{-l τ} eps(t_ik) <= 2 max eps`.
 
-use nalgebra::{Cholesky, Matrix4, SymmetricEigen, Vector4};
-use plant_emulator::model::linear;
-use plant_emulator::{rk4_step, Params, PlantConfig, SpringSign};
+use nalgebra::{Cholesky, SMatrix, SVector};
+use plant_emulator::{rk4, PlantConfig, PlantModel};
 use serde::{Deserialize, Serialize};
 
 use crate::linalg;
 
 /// Observer settings and bounds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+///
+/// The three per-state lists have one entry per state of the plant model (checked by
+/// [`Observer::new`]); the defaults are the flexible joint's (N = 4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserverConfig {
     /// Loop rate (Hz); the certificate is for this tick (default 1000).
     pub rate_hz: f64,
     /// Q of the gain design, per tick (default [1e-8, 1e-4, 1e-8, 1e-4]).
-    pub process_weight: [f64; 4],
+    pub process_weight: Vec<f64>,
     /// R of the gain design, for measured components (default 1e-6 each).
-    pub measurement_weight: [f64; 4],
+    pub measurement_weight: Vec<f64>,
     /// `|y_j - x_j| <= noise_bound[j]` on measured components (default 1e-4 rad).
-    pub noise_bound: [f64; 4],
+    pub noise_bound: Vec<f64>,
     /// `d̄`; `None` (default): the plant file's dbar.
     pub model_error_bound: Option<f64>,
     /// `|x_0 - x̂_0| <= initial_error_bound` (Euclidean; default 2.0).
@@ -82,9 +84,9 @@ impl Default for ObserverConfig {
     fn default() -> Self {
         ObserverConfig {
             rate_hz: 1000.0,
-            process_weight: [1e-8, 1e-4, 1e-8, 1e-4],
-            measurement_weight: [1e-6; 4],
-            noise_bound: [1e-4; 4],
+            process_weight: vec![1e-8, 1e-4, 1e-8, 1e-4],
+            measurement_weight: vec![1e-6; 4],
+            noise_bound: vec![1e-4; 4],
             model_error_bound: None,
             initial_error_bound: 2.0,
             integration_error_bound: 1e-8,
@@ -128,21 +130,21 @@ impl std::error::Error for ObserverError {}
 
 /// The observer with its certified error bound.
 #[derive(Debug, Clone)]
-pub struct Observer {
-    nominal: Params,
-    sign: SpringSign,
+pub struct Observer<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    model: M,
+    nominal: M::Params,
     dt: f64,
-    measured: [bool; 4],
-    gain: Matrix4<f64>,
+    measured: [bool; N],
+    gain: SMatrix<f64, N, N>,
     /// Lyapunov matrix X of the error and `X = R R'` (R lower triangular).
-    x: Matrix4<f64>,
+    x: SMatrix<f64, N, N>,
     rho: f64,
     /// Per-tick input of the bound in the X norm, and z_0.
     r: f64,
     z0: f64,
     /// `1 / sqrt(λmin(X))`.
     to_euclid: f64,
-    xhat: Vector4<f64>,
+    xhat: SVector<f64, N>,
     /// Ticks since the first update (`None` before it).
     ticks: Option<u64>,
     /// False once `update` ran with another dt than the certificate's.
@@ -150,8 +152,8 @@ pub struct Observer {
 }
 
 /// Jacobian of one RK4 step for stage Jacobians `j[0..4]`.
-fn rk4_jacobian(j: &[Matrix4<f64>; 4], h: f64) -> Matrix4<f64> {
-    let i = Matrix4::identity();
+fn rk4_jacobian<const N: usize>(j: &[SMatrix<f64, N, N>; 4], h: f64) -> SMatrix<f64, N, N> {
+    let i = SMatrix::<f64, N, N>::identity();
     let d1 = j[0];
     let d2 = j[1] * (i + d1 * (0.5 * h));
     let d3 = j[2] * (i + d2 * (0.5 * h));
@@ -160,59 +162,26 @@ fn rk4_jacobian(j: &[Matrix4<f64>; 4], h: f64) -> Matrix4<f64> {
 }
 
 /// Spectral norm.
-fn norm2(m: &Matrix4<f64>) -> f64 {
-    SymmetricEigen::new(m.transpose() * m)
-        .eigenvalues
+fn norm2<const N: usize>(m: &SMatrix<f64, N, N>) -> f64 {
+    linalg::sym_eigenvalues(&(m.transpose() * m))
         .max()
         .max(0.0)
         .sqrt()
-}
-
-/// Stabilizing solution of `X = A' X (I + G X)^{-1} A + H` by structure-preserving doubling.
-fn dare_sda(a: &Matrix4<f64>, g: &Matrix4<f64>, h: &Matrix4<f64>) -> Option<Matrix4<f64>> {
-    let (mut a, mut g, mut h) = (*a, *g, *h);
-    let i = Matrix4::identity();
-    for _ in 0..200 {
-        let winv = (i + g * h).try_inverse()?;
-        let a_next = a * winv * a;
-        let g_next = g + a * winv * g * a.transpose();
-        let h_next = h + a.transpose() * h * winv * a;
-        let done = (h_next - h).norm() <= 1e-14 * h_next.norm();
-        a = a_next;
-        g = (g_next + g_next.transpose()) * 0.5;
-        h = (h_next + h_next.transpose()) * 0.5;
-        if done {
-            return h.iter().all(|v| v.is_finite()).then_some(h);
-        }
-    }
-    None
-}
-
-/// Solves `M' X M - X + Q = 0` (Kronecker form).
-fn discrete_lyapunov(m: &Matrix4<f64>, q: &Matrix4<f64>) -> Option<Matrix4<f64>> {
-    use nalgebra::{SMatrix, SVector};
-    let mt = m.transpose();
-    let kron = mt.kronecker(&mt) - SMatrix::<f64, 16, 16>::identity();
-    let big: SMatrix<f64, 16, 16> = SMatrix::from_iterator(kron.iter().copied());
-    let rhs: SVector<f64, 16> = SVector::from_iterator((-q).iter().copied());
-    let v = big.lu().solve(&rhs)?;
-    let x = Matrix4::from_iterator(v.iter().copied());
-    Some((x + x.transpose()) * 0.5)
 }
 
 /// Fractions of the nominal error rate tried as the Lyapunov function's design rate.
 const CERTIFIED_RATE_FRACTIONS: [f64; 5] = [0.1, 0.25, 0.5, 0.75, 0.9];
 
 /// One candidate certificate: `X`, its worst-case contraction and the bound's constants.
-struct Certificate {
-    x: Matrix4<f64>,
+struct Certificate<const N: usize> {
+    x: SMatrix<f64, N, N>,
     rho: f64,
     r: f64,
     z0: f64,
     to_euclid: f64,
 }
 
-impl Certificate {
+impl<const N: usize> Certificate<N> {
     /// The asymptotic radius of the Euclidean error bound.
     fn radius(&self) -> f64 {
         self.r / (1.0 - self.rho) * self.to_euclid
@@ -222,17 +191,17 @@ impl Certificate {
 /// `X` from `(M0/t)' X (M0/t) - X + I = 0` (so `|M0|_X <= t`), then the vertex check and the
 /// per-tick input of the bound; `None` when a vertex does not contract.
 #[allow(clippy::too_many_arguments)]
-fn certify(
-    m0: &Matrix4<f64>,
+fn certify<const N: usize>(
+    m0: &SMatrix<f64, N, N>,
     target: f64,
-    vertices: &[Matrix4<f64>],
-    gain: &Matrix4<f64>,
-    ilc: &Matrix4<f64>,
-    wbar: &Vector4<f64>,
-    measured: &[bool; 4],
+    vertices: &[SMatrix<f64, N, N>],
+    gain: &SMatrix<f64, N, N>,
+    ilc: &SMatrix<f64, N, N>,
+    wbar: &SVector<f64, N>,
+    measured: &[bool; N],
     cfg: &ObserverConfig,
-) -> Option<Certificate> {
-    let x = discrete_lyapunov(&(m0 / target), &Matrix4::identity())?;
+) -> Option<Certificate<N>> {
+    let x = linalg::discrete_lyapunov(&(m0 / target), &SMatrix::<f64, N, N>::identity())?;
     let rt = Cholesky::new(x)?.l().transpose(); // |v|_X = |rt v|
     let rt_inv = rt.try_inverse()?;
     let rho = vertices
@@ -242,14 +211,14 @@ fn certify(
     if rho.is_nan() || rho >= 1.0 {
         return None;
     }
-    let col_norm = |m: &Matrix4<f64>, j: usize| (rt * m.column(j)).norm();
-    let r_w: f64 = (0..4).map(|j| wbar[j] * col_norm(ilc, j)).sum();
-    let r_n: f64 = (0..4)
+    let col_norm = |m: &SMatrix<f64, N, N>, j: usize| (rt * m.column(j)).norm();
+    let r_w: f64 = (0..N).map(|j| wbar[j] * col_norm(ilc, j)).sum();
+    let r_n: f64 = (0..N)
         .filter(|&j| measured[j])
         .map(|j| cfg.noise_bound[j] * col_norm(gain, j))
         .sum();
     let z0 = norm2(&(rt * ilc)) * cfg.initial_error_bound + r_n;
-    let lmin = SymmetricEigen::new(x).eigenvalues.min();
+    let lmin = linalg::sym_eigenvalues(&x).min();
     Some(Certificate {
         x,
         rho,
@@ -259,24 +228,37 @@ fn certify(
     })
 }
 
-impl Observer {
+impl<const N: usize, M: PlantModel<N>> Observer<N, M> {
     /// Designs the observer for `plant`'s nominal model and the `measured` components
-    /// (`[theta_m, omega_m, theta_l, omega_l]`); the estimate starts at zero.
+    /// (for the flexible joint `[theta_m, omega_m, theta_l, omega_l]`); the estimate starts
+    /// at zero.
     pub fn new(
-        plant: &PlantConfig,
-        measured: [bool; 4],
+        plant: &M,
+        measured: [bool; N],
         cfg: ObserverConfig,
-    ) -> Result<Observer, ObserverError> {
+    ) -> Result<Observer<N, M>, ObserverError> {
         let bad = |k: &'static str, m: String| Err(ObserverError::BadConfig(k, m));
         if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0) {
             return bad("rate_hz", format!("is {}; expected > 0", cfg.rate_hz));
+        }
+        for (k, v) in [
+            ("process_weight", &cfg.process_weight),
+            ("measurement_weight", &cfg.measurement_weight),
+            ("noise_bound", &cfg.noise_bound),
+        ] {
+            if v.len() != N {
+                return bad(
+                    k,
+                    format!("has {} entries; the plant model has {N} states", v.len()),
+                );
+            }
         }
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !cfg.process_weight.iter().all(|&v| nonneg(v)) {
             return bad("process_weight", format!("{:?}", cfg.process_weight));
         }
-        if !(0..4).all(|j| !measured[j] || pos(cfg.measurement_weight[j])) {
+        if !(0..N).all(|j| !measured[j] || pos(cfg.measurement_weight[j])) {
             return bad(
                 "measurement_weight",
                 format!("{:?}: must be > 0", cfg.measurement_weight),
@@ -298,24 +280,29 @@ impl Observer {
             return Err(ObserverError::NothingMeasured);
         }
         let dt = 1.0 / cfg.rate_hz;
-        let n = plant.nominal;
-        let sign = plant.spring_sign;
-        let dbar = cfg.model_error_bound.unwrap_or(plant.dbar);
-        let jac = |cos: f64| linear(&n, sign, cos).0;
-        let f0 = rk4_jacobian(&[jac(0.0); 4], dt);
-        let sel =
-            Matrix4::from_diagonal(&Vector4::from_fn(|j, _| f64::from(u8::from(measured[j]))));
-        let rinv = Matrix4::from_diagonal(&Vector4::from_fn(|j, _| {
+        let n = plant.nominal();
+        let dbar = cfg.model_error_bound.unwrap_or(plant.dbar());
+        // The Jacobian is affine in the slope (cos(theta_l) for the flexible joint); the
+        // gain is designed at the center of its range, the certificate covers both ends.
+        let [lo, hi] = plant.slope_range();
+        let jac = |slope: f64| plant.jacobian(&n, slope);
+        let f0 = rk4_jacobian(&[jac(0.5 * (lo + hi)); 4], dt);
+        let sel = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_fn(|j, _| {
+            f64::from(u8::from(measured[j]))
+        }));
+        let rinv = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_fn(|j, _| {
             if measured[j] {
                 1.0 / cfg.measurement_weight[j]
             } else {
                 0.0
             }
         }));
-        let q = Matrix4::from_diagonal(&Vector4::from(cfg.process_weight));
+        let q = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_fn(|j, _| {
+            cfg.process_weight[j]
+        }));
         let g = sel * rinv * sel;
-        let p = dare_sda(&f0.transpose(), &g, &q).ok_or(ObserverError::Riccati)?;
-        let i4 = Matrix4::identity();
+        let p = linalg::dare_sda(&f0.transpose(), &g, &q).ok_or(ObserverError::Riccati)?;
+        let i4 = SMatrix::<f64, N, N>::identity();
         let res =
             f0 * p * (i4 + g * p).try_inverse().ok_or(ObserverError::Riccati)? * f0.transpose() + q
                 - p;
@@ -323,7 +310,7 @@ impl Observer {
             return Err(ObserverError::Riccati);
         }
         // L = P C'(C P C' + R)^{-1} C, written with the selector (unmeasured columns zero).
-        let rfull = Matrix4::from_diagonal(&Vector4::from_fn(|j, _| {
+        let rfull = SMatrix::<f64, N, N>::from_diagonal(&SVector::<f64, N>::from_fn(|j, _| {
             if measured[j] {
                 cfg.measurement_weight[j]
             } else {
@@ -336,30 +323,30 @@ impl Observer {
         let gain = p * sel * sinv * sel;
         let ilc = i4 - gain * sel;
         let m0 = ilc * f0;
-        // The disturbance through one tick: S e4 dbar + iota, |J| over cos in [-1, 1].
-        let jabs = jac(1.0).abs().zip_map(&jac(-1.0).abs(), f64::max);
-        let mut s = Matrix4::zeros();
-        let mut term = Matrix4::identity() * dt;
+        // The disturbance through one tick: S |b_d| dbar + iota, |J| over the slope range.
+        let jabs = jac(hi).abs().zip_map(&jac(lo).abs(), f64::max);
+        let mut s = SMatrix::<f64, N, N>::zeros();
+        let mut term = SMatrix::<f64, N, N>::identity() * dt;
         for k in 1..=12 {
             s += term;
             term = jabs * term * (dt / (k as f64 + 1.0));
         }
-        let wbar = s.column(3) * dbar + Vector4::repeat(cfg.integration_error_bound);
-        let vertices: Vec<Matrix4<f64>> = (0..16u32)
+        let wbar = s * plant.disturbance_input().abs() * dbar
+            + SVector::<f64, N>::repeat(cfg.integration_error_bound);
+        let vertices: Vec<SMatrix<f64, N, N>> = (0..16u32)
             .map(|v| {
-                let c = |b: u32| if v & (1 << b) != 0 { 1.0 } else { -1.0 };
+                let c = |b: u32| if v & (1 << b) != 0 { hi } else { lo };
                 ilc * rk4_jacobian(&[jac(c(0)), jac(c(1)), jac(c(2)), jac(c(3))], dt)
             })
             .collect();
-        let radius = m0
-            .complex_eigenvalues()
+        let radius = linalg::eigenvalues(&m0)
             .iter()
             .map(|z| z.norm())
             .fold(0.0, f64::max);
         if radius.is_nan() || radius >= 1.0 {
             return Err(ObserverError::NotContracting { rho: radius });
         }
-        let mut best: Option<Certificate> = None;
+        let mut best: Option<Certificate<N>> = None;
         for frac in CERTIFIED_RATE_FRACTIONS {
             let Some(c) = certify(
                 &m0,
@@ -379,8 +366,8 @@ impl Observer {
         }
         let c = best.ok_or(ObserverError::NotContracting { rho: radius })?;
         Ok(Observer {
+            model: plant.clone(),
             nominal: n,
-            sign,
             dt,
             measured,
             gain,
@@ -389,7 +376,7 @@ impl Observer {
             r: c.r,
             z0: c.z0,
             to_euclid: c.to_euclid,
-            xhat: Vector4::zeros(),
+            xhat: SVector::<f64, N>::zeros(),
             ticks: None,
             certified: true,
         })
@@ -397,7 +384,7 @@ impl Observer {
 
     /// Sets the estimate before the first update (default 0); `initial_error_bound` must
     /// bound `|x_0 - x̂_0|`.
-    pub fn set_initial(&mut self, xhat0: Vector4<f64>) {
+    pub fn set_initial(&mut self, xhat0: SVector<f64, N>) {
         self.xhat = xhat0;
         self.ticks = None;
     }
@@ -406,19 +393,27 @@ impl Observer {
     /// over the last tick of length `dt`; returns `x̂⁺_k`. The first call only corrects
     /// (there is no last tick; `u` and `dt` are ignored). A `dt` other than the design's
     /// voids the certificate ([`Observer::error_bound`] is then `+inf`). Allocation-free.
-    pub fn update(&mut self, y: &[f64; 4], u: f64, dt: f64) -> Vector4<f64> {
+    pub fn update(&mut self, y: &[f64; N], u: f64, dt: f64) -> SVector<f64, N> {
         match self.ticks {
             None => self.ticks = Some(0),
             Some(k) => {
                 if (dt - self.dt).abs() > 1e-12 * self.dt {
                     self.certified = false;
                 }
-                self.xhat = rk4_step(&self.nominal, self.sign, &self.xhat, u, dt, |_, _| 0.0, 0.0);
+                self.xhat = rk4(
+                    &self.model,
+                    &self.nominal,
+                    &self.xhat,
+                    u,
+                    dt,
+                    |_, _| 0.0,
+                    0.0,
+                );
                 self.ticks = Some(k + 1);
             }
         }
-        let mut innov = Vector4::zeros();
-        for j in 0..4 {
+        let mut innov = SVector::<f64, N>::zeros();
+        for j in 0..N {
             if self.measured[j] {
                 innov[j] = y[j] - self.xhat[j];
             }
@@ -428,12 +423,12 @@ impl Observer {
     }
 
     /// The current estimate.
-    pub fn estimate(&self) -> Vector4<f64> {
+    pub fn estimate(&self) -> SVector<f64, N> {
         self.xhat
     }
 
-    /// The observer gain L (4x4, zero columns for unmeasured components).
-    pub fn gain(&self) -> &Matrix4<f64> {
+    /// The observer gain L (N x N, zero columns for unmeasured components).
+    pub fn gain(&self) -> &SMatrix<f64, N, N> {
         &self.gain
     }
 
@@ -467,13 +462,13 @@ impl Observer {
     }
 
     /// `c_H` with `|e|_H <= c_H |e|_X` (precompute once per controller for the per-tick path).
-    pub fn h_gain(&self, h: &Matrix4<f64>) -> f64 {
+    pub fn h_gain(&self, h: &SMatrix<f64, N, N>) -> f64 {
         linalg::generalized_extremes(h, &self.x).1.max(0.0).sqrt()
     }
 
     /// `eps` bounding `|V(x) - V(x̂)|` at `t` for `V = x'Hx`, given `v_hat = V(x̂(t))`
     /// (or any upper bound of it, for a constant eps as in the paper).
-    pub fn eps_for(&self, h: &Matrix4<f64>, v_hat: f64, t: f64) -> f64 {
+    pub fn eps_for(&self, h: &SMatrix<f64, N, N>, v_hat: f64, t: f64) -> f64 {
         eps_from(self.h_gain(h), self.x_norm_bound(t), v_hat)
     }
 }
@@ -498,14 +493,14 @@ pub fn threshold_margin(eps_now: f64, eps_ref: f64, decay: f64, tau: f64) -> f64
 /// Seeded uniform measurement noise in `±bound` per component, deterministic per seed
 /// (splitmix64 of `(seed, sample, component)`, as the plant's random disturbance).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorNoise {
-    pub bound: [f64; 4],
+pub struct SensorNoise<const N: usize = 4> {
+    pub bound: [f64; N],
     pub seed: u64,
     sample: u64,
 }
 
-impl SensorNoise {
-    pub fn new(bound: [f64; 4], seed: u64) -> SensorNoise {
+impl<const N: usize> SensorNoise<N> {
+    pub fn new(bound: [f64; N], seed: u64) -> SensorNoise<N> {
         SensorNoise {
             bound,
             seed,
@@ -514,11 +509,11 @@ impl SensorNoise {
     }
 
     /// `x + n`, `|n_j| <= bound[j]`; a new draw per call.
-    pub fn apply(&mut self, x: &Vector4<f64>) -> [f64; 4] {
-        let mut y = [0.0; 4];
+    pub fn apply(&mut self, x: &SVector<f64, N>) -> [f64; N] {
+        let mut y = [0.0; N];
         let base = splitmix64(self.seed);
         for (j, yj) in y.iter_mut().enumerate() {
-            let h = splitmix64(base ^ self.sample.wrapping_mul(4).wrapping_add(j as u64));
+            let h = splitmix64(base ^ self.sample.wrapping_mul(N as u64).wrapping_add(j as u64));
             let unit = (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
             *yj = x[j] + self.bound[j] * (2.0 * unit - 1.0);
         }

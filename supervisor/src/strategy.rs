@@ -4,8 +4,8 @@
 //! (`isolation`). Both take one sample per tick and return a [`Decision`]; both allocate
 //! nothing per tick.
 
-use nalgebra::Vector4;
-use plant_emulator::PlantConfig;
+use nalgebra::SVector;
+use plant_emulator::{PlantConfig, PlantModel};
 
 use crate::algorithm::{Algorithm, Decision, Supervisor, SupervisorConfig};
 use crate::bank::Bank;
@@ -63,21 +63,21 @@ impl std::str::FromStr for Choice {
 
 /// A running strategy.
 #[derive(Debug, Clone)]
-pub enum Strategy {
-    Switching(Box<Supervisor>),
-    Isolation(Box<IsolationSupervisor>),
+pub enum Strategy<const N: usize = 4, M: PlantModel<N> = PlantConfig> {
+    Switching(Box<Supervisor<N>>),
+    Isolation(Box<IsolationSupervisor<N, M>>),
 }
 
-impl Strategy {
+impl<const N: usize, M: PlantModel<N>> Strategy<N, M> {
     /// Builds `choice`; `cfg` carries the rate, the initial controller and the policy (the
     /// algorithm field is overridden by `choice`), `isolation` the baseline's bounds.
     pub fn new(
         choice: Choice,
-        plant: &PlantConfig,
-        bank: &Bank,
+        plant: &M,
+        bank: &Bank<N>,
         cfg: SupervisorConfig,
         isolation: &IsolationConfig,
-    ) -> Result<Strategy, String> {
+    ) -> Result<Strategy<N, M>, String> {
         match choice {
             Choice::Algorithm1 | Choice::Algorithm2 => {
                 let algorithm = if choice == Choice::Algorithm1 {
@@ -89,13 +89,15 @@ impl Strategy {
                     .map(|s| Strategy::Switching(Box::new(s)))
                     .map_err(|e| e.to_string())
             }
-            Choice::StandardFi => IsolationSupervisor::new(plant, bank, *isolation, cfg.rate_hz)
-                .map(|s| Strategy::Isolation(Box::new(s)))
-                .map_err(|e| e.to_string()),
+            Choice::StandardFi => {
+                IsolationSupervisor::new(plant, bank, isolation.clone(), cfg.rate_hz)
+                    .map(|s| Strategy::Isolation(Box::new(s)))
+                    .map_err(|e| e.to_string())
+            }
         }
     }
 
-    pub fn step(&mut self, x: &Vector4<f64>) -> Decision<'_> {
+    pub fn step(&mut self, x: &SVector<f64, N>) -> Decision<'_> {
         match self {
             Strategy::Switching(s) => s.step(x),
             Strategy::Isolation(s) => s.step(x),
@@ -118,7 +120,7 @@ impl Strategy {
         }
     }
 
-    pub fn tick(&mut self, x: &Vector4<f64>, candidates: &[f64]) -> Decision<'_> {
+    pub fn tick(&mut self, x: &SVector<f64, N>, candidates: &[f64]) -> Decision<'_> {
         match self {
             Strategy::Switching(s) => s.tick(x, candidates),
             Strategy::Isolation(s) => s.tick(x, candidates),

@@ -50,7 +50,7 @@ fn paper_bank() -> Bank {
         design: DesignSettings {
             method: DesignSettings::METHOD.into(),
             alpha: 1.0,
-            q: [1.0; 4],
+            q: vec![1.0; 4],
             r: 1.0,
             disturbance_split: 0.1,
             growth_floor: 0.1,
@@ -750,6 +750,7 @@ fn regional_bank() -> Bank {
     bank.premise = Some(supervisor::Premise {
         theta_l_max: 1.0,
         guard: 0.01,
+        state_index: supervisor::Premise::STATE_INDEX,
     });
     for c in &mut bank.controllers {
         c.global.certificate.decay = 0.5;

@@ -21,7 +21,7 @@ fn plant() -> PlantConfig {
 }
 
 fn bank() -> Bank {
-    Bank::load(Path::new(concat!(
+    Bank::<4>::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../config/bank.toml"
     )))

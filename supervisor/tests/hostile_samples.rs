@@ -98,9 +98,9 @@ fn state(seq: u64, t_pub_ns: u64, x: [f64; 4]) -> StateSample {
         seq,
         t_pub_ns,
         t_grid_ns: 0,
-        x,
+        x: runtime::samples::padded(&x).0,
         flags: 0,
-        _pad: 0,
+        dim: 4,
     }
 }
 
@@ -217,7 +217,7 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
     let hlog = run.hlog("bank");
     let bank_file = config("bank.toml");
     let worker = std::thread::spawn(move || {
-        let bank = Bank::load(&bank_file).expect("bank.toml");
+        let bank = Bank::<4>::load(&bank_file).expect("bank.toml");
         let ports = Ports::open(&id, "bank").expect("bank ports");
         let (w, mut rec) = recorders(&hlog, bank::STREAMS);
         let r = bank::run(&timing(), &bank, 0, guards(), &ports, &mut rec);
@@ -269,7 +269,7 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
                 seq: s.seq,
                 t_state_ns: s.t_pub_ns,
                 t_pub_ns: monotonic_ns(),
-                x: [0.0; 4],
+                dim: 4,
                 active,
                 ..Default::default()
             })
@@ -334,7 +334,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     let (rows_tx, rows_rx) = bounded::<supervise::Row>(4096);
     let worker = std::thread::spawn(move || {
         let plant = plant_emulator::config::PlantConfig::load(&config("plant.toml")).unwrap();
-        let bank = Bank::load(&config("bank.toml")).expect("bank.toml");
+        let bank = Bank::<4>::load(&config("bank.toml")).expect("bank.toml");
         let cfg = SupervisorConfig {
             algorithm: supervisor::Algorithm::One,
             policy: Policy::Pessimistic,

@@ -17,7 +17,7 @@ const RATE: f64 = 1000.0;
 fn configs() -> (PlantConfig, Bank) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let plant = PlantConfig::load(&root.join("config/plant.toml")).unwrap();
-    let bank = Bank::load(&root.join("config/bank.toml")).unwrap();
+    let bank = Bank::<4>::load(&root.join("config/bank.toml")).unwrap();
     (plant, bank)
 }
 
@@ -128,7 +128,7 @@ fn paper_scenario_detects_and_isolates_friction() {
     let out = run(
         &plant,
         &bank,
-        cfg,
+        cfg.clone(),
         x0,
         Some(fault),
         &plant.disturbance,
@@ -156,14 +156,14 @@ fn paper_scenario_detects_and_isolates_friction() {
 
     // The same with a measurement-noise bound (and noise within it).
     let cfg = IsolationConfig {
-        noise_bound: [1e-3, 1e-2, 1e-3, 1e-2],
+        noise_bound: vec![1e-3, 1e-2, 1e-3, 1e-2],
         ..IsolationConfig::default()
     };
-    let noise = SensorNoise::new(cfg.noise_bound, 7);
+    let noise = SensorNoise::new(cfg.noise_bound.as_slice().try_into().unwrap(), 7);
     let out = run(
         &plant,
         &bank,
-        cfg,
+        cfg.clone(),
         x0,
         Some(fault),
         &plant.disturbance,
@@ -229,14 +229,14 @@ fn no_detection_without_fault() {
     }
     // With sensor noise inside the configured bound.
     let cfg = IsolationConfig {
-        noise_bound: [1e-3, 1e-2, 1e-3, 1e-2],
+        noise_bound: vec![1e-3, 1e-2, 1e-3, 1e-2],
         ..IsolationConfig::default()
     };
     for seed in 0..4 {
         let out = run(
             &plant,
             &bank,
-            cfg,
+            cfg.clone(),
             Vector4::new(1.0, 0.4, 0.5, 0.1),
             None,
             &DisturbanceSpec::Random {
@@ -244,7 +244,10 @@ fn no_detection_without_fault() {
                 seed,
                 hold_s: 0.01,
             },
-            Some(SensorNoise::new(cfg.noise_bound, seed)),
+            Some(SensorNoise::new(
+                cfg.noise_bound.as_slice().try_into().unwrap(),
+                seed,
+            )),
             4.0,
             |_, _| {},
         );
@@ -271,7 +274,7 @@ fn construction_checks() {
     };
     assert!(IsolationSupervisor::new(&plant, &bank, bad, RATE).is_err());
     let bad = IsolationConfig {
-        noise_bound: [0.0, f64::NAN, 0.0, 0.0],
+        noise_bound: vec![0.0, f64::NAN, 0.0, 0.0],
         ..IsolationConfig::default()
     };
     assert!(IsolationSupervisor::new(&plant, &bank, bad, RATE).is_err());
@@ -295,10 +298,10 @@ proptest! {
         let (plant, bank) = configs();
         let fault = fault_in_box(&plant, s, r, onset);
         let cfg = IsolationConfig {
-            noise_bound: if noisy { [1e-3, 1e-2, 1e-3, 1e-2] } else { [0.0; 4] },
+            noise_bound: if noisy { vec![1e-3, 1e-2, 1e-3, 1e-2] } else { vec![0.0; 4] },
             ..IsolationConfig::default()
         };
-        let noise = noisy.then(|| SensorNoise::new(cfg.noise_bound, seed));
+        let noise = noisy.then(|| SensorNoise::new(cfg.noise_bound.as_slice().try_into().unwrap(), seed));
         let d = DisturbanceSpec::Random { bound: dfrac * plant.dbar, seed, hold_s: hold };
         let onset_tick = (onset * RATE - 1e-9).ceil() as u64;
         let out = run(&plant, &bank, cfg, Vector4::from(x0), Some(fault), &d, noise, 3.0, |_, _| {});

@@ -60,7 +60,7 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
 }
 
 fn bank() -> Bank {
-    Bank::load(Path::new(concat!(
+    Bank::<4>::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../config/bank.toml"
     )))

@@ -16,7 +16,7 @@ const ANGLES: [bool; 4] = [true, false, true, false];
 fn configs() -> (PlantConfig, Bank) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let plant = PlantConfig::load(&root.join("config/plant.toml")).unwrap();
-    let bank = Bank::load(&root.join("config/bank.toml")).unwrap();
+    let bank = Bank::<4>::load(&root.join("config/bank.toml")).unwrap();
     (plant, bank)
 }
 
@@ -42,9 +42,10 @@ fn run(
     seed: u64,
     seconds: f64,
 ) -> Worst {
-    let mut obs = Observer::new(plant_cfg, measured, cfg).unwrap();
+    let mut obs = Observer::new(plant_cfg, measured, cfg.clone()).unwrap();
     let mut plant = Plant::new(plant_cfg, x0, None, Disturbance::new(d, &plant_cfg.nominal));
-    let mut noise = SensorNoise::new(cfg.noise_bound, seed);
+    let bound: [f64; 4] = cfg.noise_bound.as_slice().try_into().unwrap();
+    let mut noise = SensorNoise::new(bound, seed);
     let hs: Vec<Matrix4<f64>> = bank.controllers.iter().map(|c| c.h).collect();
     let ch: Vec<f64> = hs.iter().map(|h| obs.h_gain(h)).collect();
     let k = bank.controllers[bank.healthy].gain;
@@ -84,7 +85,7 @@ fn run(
 fn design_is_certified_and_bound_converges() {
     let (plant, bank) = configs();
     let cfg = ObserverConfig::default();
-    let obs = Observer::new(&plant, ANGLES, cfg).unwrap();
+    let obs = Observer::new(&plant, ANGLES, cfg.clone()).unwrap();
     let rho = obs.contraction();
     let rate = -rho.ln() / obs.dt();
     eprintln!(
@@ -107,13 +108,13 @@ fn design_is_certified_and_bound_converges() {
     assert!(obs.error_bound(5.0) < obs.error_bound(0.0));
     assert!(obs.error_bound(0.0) >= cfg.initial_error_bound * 0.0);
     // Full-state measurement is certified too; nothing measured is an error.
-    assert!(Observer::new(&plant, [true; 4], cfg).is_ok());
+    assert!(Observer::new(&plant, [true; 4], cfg.clone()).is_ok());
     assert_eq!(
-        Observer::new(&plant, [false; 4], cfg).unwrap_err(),
+        Observer::new(&plant, [false; 4], cfg.clone()).unwrap_err(),
         ObserverError::NothingMeasured
     );
     let bad = ObserverConfig {
-        noise_bound: [-1.0; 4],
+        noise_bound: vec![-1.0; 4],
         ..cfg
     };
     assert!(Observer::new(&plant, ANGLES, bad).is_err());

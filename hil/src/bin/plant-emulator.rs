@@ -50,6 +50,7 @@ fn main() -> ExitCode {
         let result = plant_emulator::process::run(
             &setup.timing,
             drive.as_mut(),
+            sc.x0.len(),
             &ports,
             &mut recorders,
             &PROGRESS,

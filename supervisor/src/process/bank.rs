@@ -25,7 +25,7 @@ use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
-use super::guard::{Guards, Rejections, StateGuard, Verdict};
+use super::guard::{state, Guards, Rejections, StateGuard, Verdict};
 use crate::bank::Bank;
 use crate::node::{BankNode, CommandIn};
 
@@ -143,9 +143,9 @@ impl From<PortError> for BankError {
 }
 
 /// Runs the bank until the plant's final sample (or a stop signal).
-pub fn run(
+pub fn run<const N: usize>(
     timing: &Timing,
-    bank: &Bank,
+    bank: &Bank<N>,
     initial: usize,
     guards: Guards,
     ports: &Ports,
@@ -177,7 +177,7 @@ pub fn run(
     }
 
     let mut node = BankNode::new(bank, initial, timing.degraded_after);
-    let mut guard = StateGuard::new(guards);
+    let mut guard = StateGuard::new(guards).with_dim(N);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
     let mut next_grid_ns = 0u64;
@@ -288,10 +288,10 @@ pub fn run(
         let t_compute = monotonic_ns();
         let sel = node.select(
             s.seq,
-            &s.x,
+            &state::<N>(&s.x),
             cmd.map(|c| CommandIn {
                 active: c.active,
-                x: c.x,
+                x: state::<N>(&c.x),
             }),
         );
         compute.record(monotonic_ns().saturating_sub(t_compute));
@@ -342,7 +342,7 @@ pub fn run(
 }
 
 /// The node's counters into the process report.
-fn node_counters(report: &mut BankReport, node: &BankNode) {
+fn node_counters<const N: usize>(report: &mut BankReport, node: &BankNode<N>) {
     let c = &node.counters;
     report.commands_late = c.commands_late;
     report.commands_rejected = c.commands_rejected;

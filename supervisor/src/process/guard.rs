@@ -59,6 +59,8 @@ pub struct Rejections {
     pub seq_implausible: u64,
     /// Publication time below the last accepted one (rejected).
     pub time_backwards: u64,
+    /// A state of another dimension than this process's plant model (rejected).
+    pub wrong_dim: u64,
 }
 
 impl Rejections {
@@ -70,6 +72,7 @@ impl Rejections {
             + self.seq_repeats
             + self.seq_implausible
             + self.time_backwards
+            + self.wrong_dim
     }
 }
 
@@ -88,6 +91,8 @@ pub enum Verdict {
 #[derive(Debug, Clone)]
 pub struct StateGuard {
     guards: Guards,
+    /// The state dimension samples must carry (`None`: not checked).
+    dim: Option<u32>,
     last_seq: Option<u64>,
     last_t_ns: u64,
     pub counts: Rejections,
@@ -97,10 +102,17 @@ impl StateGuard {
     pub fn new(guards: Guards) -> StateGuard {
         StateGuard {
             guards,
+            dim: None,
             last_seq: None,
             last_t_ns: 0,
             counts: Rejections::default(),
         }
+    }
+
+    /// Rejects samples whose `dim` is not `n` (the plant model's state dimension).
+    pub fn with_dim(mut self, n: usize) -> StateGuard {
+        self.dim = Some(n as u32);
+        self
     }
 
     /// The last sequence number whose header was accepted.
@@ -130,7 +142,10 @@ impl StateGuard {
         }
         self.last_seq = Some(s.seq);
         self.last_t_ns = s.t_pub_ns;
-        if s.x.iter().any(|v| v.is_nan()) {
+        if self.dim.is_some_and(|d| d != s.dim) {
+            self.counts.wrong_dim += 1;
+            Verdict::BadValues
+        } else if s.x.iter().any(|v| v.is_nan()) {
             self.counts.nan += 1;
             Verdict::BadValues
         } else if s.x.iter().any(|v| v.is_infinite()) {
@@ -150,13 +165,14 @@ mod tests {
     use super::*;
 
     fn s(seq: u64, t: u64, x: [f64; 4]) -> StateSample {
+        let (x, dim) = runtime::samples::padded(&x);
         StateSample {
             seq,
             t_pub_ns: t,
             t_grid_ns: 0,
             x,
             flags: 0,
-            _pad: 0,
+            dim,
         }
     }
 
@@ -165,7 +181,8 @@ mod tests {
         let mut g = StateGuard::new(Guards {
             state_bound: 10.0,
             max_gap: 5,
-        });
+        })
+        .with_dim(4);
         let ok = [0.1, 0.2, 0.3, 0.4];
         assert_eq!(g.check(&s(0, 100, ok)), Verdict::Accept);
         assert_eq!(
@@ -185,6 +202,9 @@ mod tests {
         assert_eq!(g.check(&s(4, 350, ok)), Verdict::BadHeader);
         assert_eq!(g.check(&s(100, 600, ok)), Verdict::BadHeader);
         assert_eq!(g.check(&s(6, 600, ok)), Verdict::Accept);
+        let mut three = s(7, 700, ok);
+        three.dim = 3;
+        assert_eq!(g.check(&three), Verdict::BadValues);
         assert_eq!(
             g.counts,
             Rejections {
@@ -195,9 +215,16 @@ mod tests {
                 seq_jumps: 1,
                 seq_implausible: 1,
                 time_backwards: 1,
+                wrong_dim: 1,
             }
         );
-        assert_eq!(g.counts.rejected(), 7);
-        assert_eq!(g.last_seq(), Some(6));
+        assert_eq!(g.counts.rejected(), 8);
+        assert_eq!(g.last_seq(), Some(7));
     }
+}
+
+/// The first `N` entries of a sample's state (its `dim` checked by [`StateGuard::with_dim`]).
+#[inline]
+pub fn state<const N: usize>(x: &[f64; runtime::samples::MAX_STATE]) -> [f64; N] {
+    std::array::from_fn(|j| x[j])
 }

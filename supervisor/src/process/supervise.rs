@@ -20,10 +20,12 @@
 //! blocks and counts what it drops.
 
 use crossbeam_channel::Sender;
-use nalgebra::Vector4;
+use nalgebra::SVector;
+use plant_emulator::PlantModel;
 use runtime::clock::monotonic_ns;
 use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports, Topic};
+use runtime::samples::padded;
 use runtime::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
     EVENT_PREMISE, EVENT_PRUNED, EVENT_REJECTED, EVENT_SWITCHED, FLAG_HELD_TORQUE, FLAG_LAST,
@@ -34,7 +36,7 @@ use runtime::telemetry::Recorder;
 use runtime::timing::{Mode, Timing};
 use serde::Serialize;
 
-use super::guard::{Guards, Rejections, StateGuard, Verdict};
+use super::guard::{state, Guards, Rejections, StateGuard, Verdict};
 use crate::algorithm::Event;
 use crate::bank::Bank;
 use crate::node::{PrevTorque, SupervisorNode, SupervisorTick};
@@ -49,10 +51,10 @@ pub const STREAMS: [&str; 3] = [
 /// One tick as the supervisor saw it, for the trajectory and the summary: the measured
 /// sample and the node's tick.
 #[derive(Debug, Clone, Copy)]
-pub struct Row {
+pub struct Row<const N: usize = 4> {
     /// The measured sample (the last one on a tick without a sample).
-    pub x: [f64; 4],
-    pub node: SupervisorTick,
+    pub x: [f64; N],
+    pub node: SupervisorTick<N>,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -155,7 +157,12 @@ fn event_bits(events: &[Event]) -> u32 {
     })
 }
 
-fn emit(timing: &Timing, rows: &Sender<Row>, report: &mut SupervisorReport, row: Row) {
+fn emit<const N: usize>(
+    timing: &Timing,
+    rows: &Sender<Row<N>>,
+    report: &mut SupervisorReport,
+    row: Row<N>,
+) {
     let sent = match timing.mode {
         Mode::Lockstep => rows.send(row).is_ok(),
         Mode::Realtime => rows.try_send(row).is_ok(),
@@ -179,15 +186,15 @@ fn prev_torque(flags: u32) -> PrevTorque {
 /// Runs the supervisor until the plant's final sample (or a stop signal). `make` builds the
 /// node from the initial controller (the bank's, when this supervisor re-attaches).
 #[allow(clippy::too_many_arguments)] // the process's whole context, passed once by its main
-pub fn run(
+pub fn run<const N: usize, M: PlantModel<N>>(
     timing: &Timing,
-    bank: &Bank,
+    bank: &Bank<N>,
     initial: usize,
-    make: impl FnOnce(usize) -> Result<SupervisorNode, String>,
+    make: impl FnOnce(usize) -> Result<SupervisorNode<N, M>, String>,
     guards: Guards,
     ports: &Ports,
     recorders: &mut [Recorder; 3],
-    rows: &Sender<Row>,
+    rows: &Sender<Row<N>>,
 ) -> Result<SupervisorReport, ProcessError> {
     let mut states = ports.subscriber::<StateSample>(Topic::State)?;
     let mut torques = ports.subscriber::<TorqueSample>(Topic::Torque)?;
@@ -240,8 +247,8 @@ pub fn run(
 
     // The next tick this supervisor expects (None until the first state sample).
     let mut expected: Option<u64> = None;
-    let mut last_x = [0.0; 4];
-    let mut guard = StateGuard::new(guards);
+    let mut last_x = [0.0; N];
+    let mut guard = StateGuard::new(guards).with_dim(N);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
     // The grid instant of the next tick (realtime, once known): a polling window opens
@@ -325,7 +332,11 @@ pub fn run(
         let finite = verdict == Verdict::Accept;
         let t0 = monotonic_ns();
         let tick = if finite {
-            *node.step(s.seq, &Vector4::from(s.x), prev_torque(s.flags))
+            *node.step(
+                s.seq,
+                &SVector::<f64, N>::from(state::<N>(&s.x)),
+                prev_torque(s.flags),
+            )
         } else {
             // Rejected (counted by the guard) and treated as a missing sample: never judged.
             report.late.record(LateKind::StateMissed, s.seq);
@@ -338,11 +349,11 @@ pub fn run(
             t_state_ns: s.t_pub_ns,
             t_recv_ns: t_recv,
             t_pub_ns: monotonic_ns(),
-            x: tick.seen,
+            x: padded(&tick.seen).0,
             active: tick.active as u32,
             event: event_bits(&tick.events[..tick.n_events]),
             flags: 0,
-            _pad: 0,
+            dim: N as u32,
         })?;
         report.commands_published += 1;
         // The bank's torque samples: only their transport is measured here (the costs use
@@ -352,7 +363,7 @@ pub fn run(
             hop_torque.record(monotonic_ns().saturating_sub(t.t_pub_ns));
         }
         if finite {
-            last_x = s.x;
+            last_x = state::<N>(&s.x);
         }
         emit(
             timing,
