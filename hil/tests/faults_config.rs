@@ -51,6 +51,10 @@ fn every_shipped_config_file_parses() {
         let result = match (parent.as_str(), name.as_str()) {
             ("scenarios", _) => Scenario::load(f).map(|_| ()),
             ("campaigns", _) => hil::campaign::Campaign::load(f).map(|_| ()),
+            ("two-mass", "plant.toml") => {
+                plant_emulator::two_mass::TwoMassConfig::load(f).map(|_| ())
+            }
+            ("two-mass", "bank.toml") => supervisor::Bank::<3>::load(f).map(|_| ()),
             (_, "plant.toml") => plant_emulator::config::PlantConfig::load(f).map(|_| ()),
             (_, "bank.toml") => supervisor::Bank::<4>::load(f).map(|_| ()),
             (_, "design.toml") => runtime::config::load::<DesignFile>(f).map(|(d, src)| {

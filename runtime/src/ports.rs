@@ -987,7 +987,7 @@ mod tests {
     fn topics() {
         assert_eq!(Topic::State.service_name(), "hil/state");
         assert_eq!(Topic::Torque.event_name(), "hil/torque/event");
-        assert_eq!(Topic::Command.type_name(), "hil::Command.v2");
+        assert_eq!(Topic::Command.type_name(), "hil::Command.v3");
         for t in Topic::ALL {
             assert_eq!(t.service_name(), format!("hil/{t}"));
             assert_eq!(t.event_name(), format!("hil/{t}/event"));
