@@ -164,8 +164,10 @@ pub fn run(
     progress: &AtomicU64,
     torque_limit: f64,
 ) -> Result<PlantReport, PlantError> {
+    // MAX_DRIVE_STATE <= MAX_STATE: a state the drive delivers fits a sample.
+    const _: () = assert!(MAX_DRIVE_STATE <= MAX_STATE);
     assert!(
-        dim <= MAX_DRIVE_STATE && dim <= MAX_STATE,
+        dim <= MAX_DRIVE_STATE,
         "a {dim}-state plant does not fit the drive interface ({MAX_DRIVE_STATE} states)"
     );
     let mut states = ports.publisher::<StateSample>(Topic::State)?;

@@ -160,6 +160,12 @@ impl StateGuard {
     }
 }
 
+/// The first `N` entries of a sample's state (its `dim` checked by [`StateGuard::with_dim`]).
+#[inline]
+pub fn state<const N: usize>(x: &[f64; runtime::samples::MAX_STATE]) -> [f64; N] {
+    std::array::from_fn(|j| x[j])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,10 +227,4 @@ mod tests {
         assert_eq!(g.counts.rejected(), 8);
         assert_eq!(g.last_seq(), Some(7));
     }
-}
-
-/// The first `N` entries of a sample's state (its `dim` checked by [`StateGuard::with_dim`]).
-#[inline]
-pub fn state<const N: usize>(x: &[f64; runtime::samples::MAX_STATE]) -> [f64; N] {
-    std::array::from_fn(|j| x[j])
 }
