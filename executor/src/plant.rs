@@ -23,6 +23,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use drive::{Drive, DriveError, DriveHealth};
+use protocol::samples::MAX_STATE;
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
@@ -32,6 +33,7 @@ use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
+use plant_emulator::drive::MAX_DRIVE_STATE;
 use plant_emulator::node::{Actuator, Reenable, TorqueIn};
 
 /// The plant's latency streams, in this order (`link_round_trip`: setpoint frame out to the
@@ -149,15 +151,24 @@ impl From<PortError> for PlantError {
 }
 
 /// Runs the plant loop to the end of the run (or a stop signal). `torque_limit` is the
-/// actuator's limit (`f64::INFINITY`: none).
+/// actuator's limit (`f64::INFINITY`: none); `dim` is the plant model's state dimension N
+/// (the drive delivers `x[..dim]`, `dim <= MAX_DRIVE_STATE`), carried in every state sample.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     timing: &Timing,
     drive: &mut dyn Drive,
+    dim: usize,
     ports: &Ports,
     recorders: &mut [LatencyHistogram; 5],
     progress: &AtomicU64,
     torque_limit: f64,
 ) -> Result<PlantReport, PlantError> {
+    // MAX_DRIVE_STATE <= MAX_STATE: a state the drive delivers fits a sample.
+    const _: () = assert!(MAX_DRIVE_STATE <= MAX_STATE);
+    assert!(
+        dim <= MAX_DRIVE_STATE,
+        "a {dim}-state plant does not fit the drive interface ({MAX_DRIVE_STATE} states)"
+    );
     let mut states = ports.publisher::<StateSample>()?;
     let mut torques = ports.subscriber::<TorqueSample>()?;
     let period = timing.period_ns();
@@ -282,9 +293,9 @@ pub fn run(
             seq: k,
             t_pub_ns: t_pub,
             t_grid_ns: t_grid,
-            x,
+            x: sample_state(&x, dim),
             flags: actuator.flags(),
-            _pad: 0,
+            dim: dim as u32,
         })?;
         report.states_published += 1;
 
@@ -400,11 +411,19 @@ pub fn run(
         seq: k,
         t_pub_ns: monotonic_ns(),
         t_grid_ns: 0,
-        x,
+        x: sample_state(&x, dim),
         flags: FLAG_LAST | (actuator.flags() & FLAG_SAFE_STATE),
-        _pad: 0,
+        dim: dim as u32,
     })?;
     drive.finish()?;
     report.drive = drive.health();
     Ok(report)
+}
+
+/// The drive's `x[..dim]` as a sample's zero-padded state.
+#[inline]
+fn sample_state(x: &[f64; MAX_DRIVE_STATE], dim: usize) -> [f64; MAX_STATE] {
+    let mut out = [0.0; MAX_STATE];
+    out[..dim].copy_from_slice(&x[..dim]);
+    out
 }

@@ -10,6 +10,9 @@
 //! What it is not for: simulation loops, processes, IPC, clocks or files other than
 //! `bank.toml`; the same nodes run in the deterministic simulator (`hil sim`) and in the
 //! real-time processes, whose cycles are the `executor` crate's.
+//! It knows a plant only through `plant_emulator::PlantModel<N>`: every type on the cyclic
+//! path is generic over the state dimension N (`SVector<f64, N>`, monomorphized per plant,
+//! allocation-free), and the dense solvers of the design live in [`linalg`].
 //!
 //! | paper | here |
 //! |---|---|

@@ -18,7 +18,7 @@ use test_support::counted;
 static GLOBAL: test_support::CountingAllocator = test_support::CountingAllocator;
 
 fn bank() -> Bank {
-    Bank::load(Path::new(concat!(
+    Bank::<4>::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../config/bank.toml"
     )))

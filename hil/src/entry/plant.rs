@@ -40,6 +40,7 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
     let result = executor::plant::run(
         &setup.timing,
         drive.as_mut(),
+        sc.x0.len(),
         &ports,
         &mut recorders,
         &PROGRESS,
