@@ -14,12 +14,12 @@
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
+use protocol::late::{LateKind, LateLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;

@@ -23,10 +23,10 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use drive::{Drive, DriveError, DriveHealth};
+use protocol::late::{LateKind, LateLog};
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
-use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;

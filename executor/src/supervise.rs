@@ -21,6 +21,7 @@
 
 use crossbeam_channel::Sender;
 use nalgebra::Vector4;
+use protocol::late::{LateKind, LateLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
     EVENT_PREMISE, EVENT_PRUNED, EVENT_REJECTED, EVENT_SWITCHED, FLAG_HELD_TORQUE, FLAG_LAST,
@@ -28,7 +29,6 @@ use protocol::samples::{
 };
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;

@@ -231,7 +231,7 @@ pub fn finish_with<R: Serialize, const N: usize>(
 
 /// A process's own end-of-run line (for hand-started processes: the launcher's verdict joins
 /// all three): what it counted, its late ticks by kind, and its verdict on them.
-pub fn print_end(setup: &Setup, what: &str, late: &runtime::late::LateLog) {
+pub fn print_end(setup: &Setup, what: &str, late: &protocol::late::LateLog) {
     let limits = setup.scenario.budget.resolve(1e6 / setup.timing.rate_hz);
     let verdict = match setup.timing.mode {
         Mode::Lockstep => "n/a (lockstep)".to_string(),

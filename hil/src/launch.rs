@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
+use protocol::late::{LateKind, LateLog};
 use protocol::timing::Mode;
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
-use runtime::late::{LateKind, LateLog};
 use runtime::ports::{Ports, RunId};
 use runtime::telemetry::Percentiles;
 use serde::Serialize;

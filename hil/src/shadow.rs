@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use runtime::late::LateLog;
+use protocol::late::LateLog;
 use serde::Serialize;
 
 use crate::scenario::Scenario;

@@ -1,7 +1,7 @@
 //! The budget verdict of a real-time run: every late tick counted by kind and attributed,
 //! the latency percentiles against the budget, PASS or FAIL.
 //!
-//! A late tick is one that did not run on time, of any kind (`runtime::late::LateKind`): the
+//! A late tick is one that did not run on time, of any kind (`protocol::late::LateKind`): the
 //! plant's torque deadline missed, a grid point its clock skipped, a command the bank served
 //! stale, a state the supervisor never saw. A tick late in two ways counts once in `total`.
 //! Each burst of consecutive late ticks (one stall) is attributed to the machine when the host
@@ -9,7 +9,7 @@
 //! SCHED_FIFO thread kept off the CPU by a non-preemptible kernel), else it is `unexplained`:
 //! the loop's own cause (at SCHED_OTHER, preemption by other load is the loop's exposure).
 
-use runtime::late::{LateKind, LateLog};
+use protocol::late::{LateKind, LateLog};
 use runtime::telemetry::Percentiles;
 use serde::Serialize;
 

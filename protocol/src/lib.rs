@@ -7,10 +7,13 @@
 //! Algorithm 2's `EVENT_*` bits, the largest bank a torque sample carries
 //! ([`samples::MAX_CANDIDATES`]), and the timing contract every process of a run agrees on
 //! ([`timing::Timing`]: deadlines, `safe_state_after`, `degraded_after`, timeouts;
-//! [`timing::Mode`]: lockstep or realtime).
+//! [`timing::Mode`]: lockstep or realtime), and the late ticks each process records by kind
+//! without allocating ([`late::LateLog`], [`late::LateKind`]: torque deadline, grid skipped,
+//! command stale, state missed).
 //!
 //! **Not for:** transport, clocks or waiting (that is [`runtime`]), the drive link (the `drive`
-//! crate), the plant model or the controllers. No I/O, no allocation.
+//! crate), the plant model or the controllers. No I/O; nothing allocates on the cyclic path
+//! (a [`late::LateLog`] allocates its capacity up front).
 //!
 //! **Interface boundary.** The sample types are laid out in shared memory between processes:
 //! changing a field, its order or its meaning is an interface change (see [`samples`]).
@@ -24,5 +27,6 @@
 //! assert!(service_name_of::<StateSample>().starts_with("hil::StateSample.v"));
 //! ```
 
+pub mod late;
 pub mod samples;
 pub mod timing;

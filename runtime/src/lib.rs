@@ -5,8 +5,7 @@
 //! any zero-copy payload, the service named after the payload's type ([`ports::Ports`],
 //! [`ports::Publisher`], [`ports::Subscriber`], [`ports::RunId`], `cleanup_run`); the cyclic
 //! clock on absolute deadlines ([`clock::CyclicClock`]) and the wait strategies
-//! ([`wait::Wait`], with the time-triggered [`wait::Wait::Window`]); late ticks recorded
-//! without allocating ([`late`]); real-time setup and SCHED_FIFO permission ([`rt`]);
+//! ([`wait::Wait`], with the time-triggered [`wait::Wait::Window`]); real-time setup and SCHED_FIFO permission ([`rt`]);
 //! SIGINT/SIGTERM as a stop flag ([`signals`]); latency histograms recorded in the loop and
 //! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
@@ -15,7 +14,7 @@
 //!
 //! **Not for:** anything about the plant, the controllers, the supervisor or their protocol;
 //! this crate knows no paper symbol, no sample type and no topic. The application's samples,
-//! flags and timing contract are the `protocol` crate's, the drive link the `drive` crate's;
+//! flags, timing contract and late-tick kinds are the `protocol` crate's, the drive link the `drive` crate's;
 //! `tests/layering.rs` fails if this crate ever depends on them, on the control crates or on
 //! nalgebra. Crates define their own `#[serde(deny_unknown_fields)]` schemas and use
 //! [`config::Source::error`] to report semantic errors at the offending key.
@@ -35,7 +34,6 @@
 pub mod clock;
 pub mod config;
 pub mod host;
-pub mod late;
 pub mod lifeline;
 pub mod ports;
 pub mod rt;
