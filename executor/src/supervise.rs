@@ -22,6 +22,7 @@
 use crossbeam_channel::Sender;
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
+use protocol::late::{LateKind, LateLog};
 use protocol::samples::padded;
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
@@ -30,7 +31,6 @@ use protocol::samples::{
 };
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::late::{LateKind, LateLog};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
