@@ -421,7 +421,13 @@ fn realtime_accounting_at_1khz() {
     let checks = v["checks"].as_array().expect("checks");
     let mut names: Vec<&str> = checks.iter().filter_map(|c| c["name"].as_str()).collect();
     names.sort_unstable();
-    let mut want = vec!["late_ticks", "round_trip_p999_us", "supervisor_p99_us"];
+    let mut want = vec![
+        "drive_faults",
+        "late_ticks",
+        "round_trip_p999_us",
+        "safe_state_latched",
+        "supervisor_p99_us",
+    ];
     for optional in ["round_trip_p99_us", "round_trip_max_us"] {
         if !v["limits"][optional].is_null() {
             want.push(optional);
@@ -429,6 +435,25 @@ fn realtime_accounting_at_1khz() {
     }
     want.sort_unstable();
     assert_eq!(names, want, "checks: {checks:?}");
+    // The safety checks say what the plant's counters say.
+    let check = |name: &str| {
+        checks
+            .iter()
+            .find(|c| c["name"] == name)
+            .and_then(|c| c["value"].as_f64())
+            .unwrap_or_else(|| panic!("check {name}"))
+    };
+    let latched = !plant["counters"]["safe_state_at"].is_null();
+    assert_eq!(check("safe_state_latched"), f64::from(u8::from(latched)));
+    assert_eq!(
+        v["safety"]["safe_state_at"],
+        plant["counters"]["safe_state_at"]
+    );
+    assert_eq!(
+        check("drive_faults"),
+        0.0,
+        "the in-process drive never faults"
+    );
     let all_pass = checks.iter().all(|c| c["pass"] == Value::Bool(true));
     assert_eq!(verdict == "PASS", all_pass, "verdict vs checks: {v}");
     assert_eq!(v["reasons"].as_array().map(Vec::is_empty), Some(all_pass));
