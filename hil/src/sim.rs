@@ -44,7 +44,8 @@ impl Row {
 /// The columns of a scenario's `trajectory.csv`: the plant's state names and the bank's
 /// controllers.
 pub fn trajectory_layout(scenario: &Scenario) -> Layout {
-    Layout::flexible_joint(scenario.bank.len())
+    use plant_emulator::PlantModel;
+    Layout::new(&scenario.plant.state_names(), scenario.bank.len())
 }
 
 /// Writes `rows` as `trajectory.csv` at `path`, the ticks the scenario records
