@@ -1,11 +1,12 @@
 #!/bin/bash
 # Link round trip over loopback and a veth pair (two netns) at 1 kHz, beside the iceoryx2 hop.
 set -e
-cd /work/main
+cd "$(dirname "$0")/.."
+ROOT=$(pwd)
 H=target/release/hil
 D=${DUR:-20}  # seconds per run
 rm -rf /tmp/meas && mkdir -p /tmp/meas
-sed -e 's#"../plant.toml"#"/work/main/config/plant.toml"#' -e 's#"../bank.toml"#"/work/main/config/bank.toml"#' config/scenarios/paper-case1-udp.toml > /tmp/meas/lo.toml
+sed -e "s#\"../plant.toml\"#\"$ROOT/config/plant.toml\"#" -e "s#\"../bank.toml\"#\"$ROOT/config/bank.toml\"#" config/scenarios/paper-case1-udp.toml > /tmp/meas/lo.toml
 sed -i "s/watchdog_periods = 5/watchdog_periods = 50/" /tmp/meas/lo.toml
 sed -e 's#127.0.0.1:9000#10.77.200.2:9000#' -e 's#127.0.0.1:0#10.77.200.1:0#' -e 's#spawn_emulator = true#spawn_emulator = true\nemulator_netns = "meas-b"#' /tmp/meas/lo.toml > /tmp/meas/veth.toml
 ip netns add meas-a; ip netns add meas-b
