@@ -18,14 +18,18 @@
 //! rejected (counted, the held torque goes out): the drive never sees a NaN.
 //!
 //! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
-//! [`LatencyHistogram`]s, progress to an atomic.
+//! [`LatencyHistogram`]s, progress to an atomic, and (when recording) one fixed-size
+//! [`PlantTick`] per published tick to a bounded crossbeam queue that a writer thread drains
+//! (lockstep waits for room, so every tick is recorded; realtime never waits and counts what
+//! it drops in `ticks_dropped`).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use crossbeam_channel::Sender;
 use drive::{Drive, DriveError, DriveHealth};
 use protocol::late::{LateKind, LateLog};
-use protocol::samples::MAX_STATE;
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use protocol::samples::{MAX_CANDIDATES, MAX_STATE};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
 use runtime::ports::{PortError, Ports};
@@ -48,6 +52,32 @@ pub const STREAMS: [&str; 5] = [
 
 /// Switch instants the plant keeps (ticks where the torque's controller changed).
 pub const MAX_SWITCHES: usize = 256;
+
+/// One published tick as the plant saw it, for the recording (`run.mcap`'s `/state`,
+/// `/torque/*`, `/latency`): fixed size, handed to the writer thread by value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantTick {
+    pub tick: u64,
+    /// The state x_k published, `x[..dim]`.
+    pub x: [f64; MAX_DRIVE_STATE],
+    /// The torque applied over `[t_k, t_k+1)`.
+    pub torque: f64,
+    /// The controller whose torque arrived (0-based); `None`: none arrived in time.
+    pub controller: Option<u32>,
+    /// The actuator's `FLAG_HELD_TORQUE` / `FLAG_SAFE_STATE` after this tick.
+    pub flags: u32,
+    /// Every candidate of the torque sample (`n_candidates` valid; none if none arrived).
+    pub candidates: [f64; MAX_CANDIDATES],
+    pub n_candidates: u32,
+    /// State published to torque received [ns] (0: not measured, e.g. tick 0).
+    pub round_trip_ns: u64,
+    /// State published to the supervisor's command published [ns].
+    pub state_to_command_ns: u64,
+    /// Command received to torque published by the bank [ns].
+    pub bank_compute_ns: u64,
+    /// Torque published to received here [ns].
+    pub torque_hop_ns: u64,
+}
 
 /// What the plant process counted.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -93,6 +123,10 @@ pub struct PlantReport {
     pub grid_t0_ns: Option<u64>,
     /// Late ticks by kind (`torque_deadline`, `grid_skipped`), with their indices.
     pub late: LateLog,
+    /// Recorded ticks handed to the recording's writer thread.
+    pub ticks_recorded: u64,
+    /// Ticks the recording's queue had no room for (realtime only; never waited for).
+    pub ticks_dropped: u64,
 }
 
 /// Errors that end the plant's loop.
@@ -153,6 +187,7 @@ impl From<PortError> for PlantError {
 /// Runs the plant loop to the end of the run (or a stop signal). `torque_limit` is the
 /// actuator's limit (`f64::INFINITY`: none); `dim` is the plant model's state dimension N
 /// (the drive delivers `x[..dim]`, `dim <= MAX_DRIVE_STATE`), carried in every state sample.
+/// `recording`: where each published tick goes for the recording (`None`: not recorded).
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     timing: &Timing,
@@ -162,6 +197,7 @@ pub fn run(
     recorders: &mut [LatencyHistogram; 5],
     progress: &AtomicU64,
     torque_limit: f64,
+    recording: Option<&Sender<PlantTick>>,
 ) -> Result<PlantReport, PlantError> {
     // MAX_DRIVE_STATE <= MAX_STATE: a state the drive delivers fits a sample.
     const _: () = assert!(MAX_DRIVE_STATE <= MAX_STATE);
@@ -309,9 +345,11 @@ pub fn run(
             }
             report.torques_stale += 1;
         }
+        let mut t_arrived = 0;
         let input = match got {
             Some(t) => {
                 let now = monotonic_ns();
+                t_arrived = now;
                 // Tick 0 is the start-up handshake (peers entering their loops), not a
                 // round trip of the running loop: it stays out of the histograms.
                 if k > 0 && t.torque.is_finite() {
@@ -370,6 +408,22 @@ pub fn run(
             }
         }
         drive.write_torque(k, torque)?;
+        if let Some(queue) = recording {
+            let tick = PlantTick::new(
+                k,
+                &x,
+                torque,
+                actuator.flags(),
+                got.as_ref(),
+                t_pub,
+                t_arrived,
+            );
+            if offer(queue, timing.mode, tick) {
+                report.ticks_recorded += 1;
+            } else {
+                report.ticks_dropped += 1;
+            }
+        }
         if let (Some(clock), 0) = (clock.as_mut(), k) {
             let t1 = monotonic_ns() + period;
             clock.start_at(t1);
@@ -418,6 +472,59 @@ pub fn run(
     drive.finish()?;
     report.drive = drive.health();
     Ok(report)
+}
+
+/// Hands a tick to the recording's writer: lockstep waits for room (every tick recorded, the
+/// run deterministic), realtime never waits. False: dropped (queue full, or the writer gone).
+/// Allocates nothing (tested: `tests/no_alloc_recording.rs`).
+#[inline]
+pub fn offer<T>(queue: &Sender<T>, mode: Mode, tick: T) -> bool {
+    match mode {
+        Mode::Lockstep => queue.send(tick).is_ok(),
+        Mode::Realtime => queue.try_send(tick).is_ok(),
+    }
+}
+
+impl PlantTick {
+    /// The recording's view of tick k: what was published (`t_pub`) and applied, and the
+    /// torque sample's stamps (`got`, received at `t_arrived`) as per-tick latencies (tick 0,
+    /// the handshake, is not measured).
+    #[inline]
+    pub fn new(
+        k: u64,
+        x: &[f64; MAX_DRIVE_STATE],
+        torque: f64,
+        flags: u32,
+        got: Option<&TorqueSample>,
+        t_pub: u64,
+        t_arrived: u64,
+    ) -> PlantTick {
+        let mut tick = PlantTick {
+            tick: k,
+            x: *x,
+            torque,
+            controller: None,
+            flags,
+            candidates: [0.0; MAX_CANDIDATES],
+            n_candidates: 0,
+            round_trip_ns: 0,
+            state_to_command_ns: 0,
+            bank_compute_ns: 0,
+            torque_hop_ns: 0,
+        };
+        if let Some(t) = got {
+            tick.controller = Some(t.active);
+            tick.candidates = t.candidates;
+            tick.n_candidates = t.n_candidates.min(MAX_CANDIDATES as u32);
+            if k > 0 {
+                tick.round_trip_ns = t_arrived.saturating_sub(t_pub);
+                tick.state_to_command_ns = t.t_cmd_pub_ns.saturating_sub(t.t_state_ns);
+                tick.bank_compute_ns = t.t_pub_ns.saturating_sub(t.t_cmd_recv_ns);
+                tick.torque_hop_ns = t_arrived.saturating_sub(t.t_pub_ns);
+            }
+        }
+        tick
+    }
 }
 
 /// The drive's `x[..dim]` as a sample's zero-padded state.

@@ -55,6 +55,8 @@ pub struct Row<const N: usize = 4> {
     /// The measured sample (the last one on a tick without a sample).
     pub x: [f64; N],
     pub node: SupervisorTick<N>,
+    /// The node's step [ns] (0 on a tick filled without a sample).
+    pub compute_ns: u64,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -163,11 +165,7 @@ fn emit<const N: usize>(
     report: &mut SupervisorReport,
     row: Row<N>,
 ) {
-    let sent = match timing.mode {
-        Mode::Lockstep => rows.send(row).is_ok(),
-        Mode::Realtime => rows.try_send(row).is_ok(),
-    };
-    if !sent {
+    if !crate::plant::offer(rows, timing.mode, row) {
         report.rows_dropped += 1;
     }
 }
@@ -327,7 +325,16 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             let t = *node.skip(missed);
             report.ticks_filled += 1;
             report.late.record(LateKind::StateMissed, missed);
-            emit(timing, rows, &mut report, Row { x: last_x, node: t });
+            emit(
+                timing,
+                rows,
+                &mut report,
+                Row {
+                    x: last_x,
+                    node: t,
+                    compute_ns: 0,
+                },
+            );
         }
         let finite = verdict == Verdict::Accept;
         let t0 = monotonic_ns();
@@ -372,6 +379,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             Row {
                 x: last_x,
                 node: tick,
+                compute_ns: if finite { t1.saturating_sub(t0) } else { 0 },
             },
         );
         expected = Some(s.seq + 1);

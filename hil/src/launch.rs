@@ -50,6 +50,8 @@ pub struct RunRequest {
     pub keep_going: bool,
     /// Replay a real-time run through the in-process executor and compare (`runtime.shadow`).
     pub shadow: bool,
+    /// Record run.mcap (docs/recording.md); false passes `--no-mcap` to the processes.
+    pub mcap: bool,
 }
 
 /// How one process ended.
@@ -274,6 +276,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         if role == Role::Plant && req.progress {
             cmd.arg("--progress");
         }
+        if !req.mcap {
+            cmd.arg("--no-mcap");
+        }
         let child = cmd.spawn().map_err(|e| {
             kill_all(&mut children, libc::SIGKILL);
             format!("cannot start {}: {e}", role.binary())
@@ -357,6 +362,12 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
             (None, None)
         }
     };
+    if req.mcap {
+        let late = joined_late(&process_reports(&dir));
+        if let Err(e) = crate::recording::finish_run(&dir, &sc, &late) {
+            eprintln!("hil run: warning: run.mcap: {e}");
+        }
+    }
     Ok(RunOutcome {
         run_id,
         dir,
@@ -396,6 +407,27 @@ fn percentiles(report: &Value, stream: &str) -> Percentiles {
         .unwrap_or_default()
 }
 
+/// The three process reports (`<process>.json`: plant, bank, supervisor; `null` if missing).
+fn process_reports(dir: &Path) -> [Value; 3] {
+    [Role::Plant, Role::Bank, Role::Supervisor]
+        .map(|r| read_json(&dir.join(format!("{}.json", r.binary()))).unwrap_or(Value::Null))
+}
+
+/// Every process's late ticks, joined (a tick late in two ways is one late tick).
+fn joined_late(reports: &[Value; 3]) -> LateLog {
+    let mut late = LateLog::default();
+    for report in reports {
+        if let Some(log) = report
+            .get("counters")
+            .and_then(|c| c.get("late"))
+            .and_then(|l| serde_json::from_value::<LateLog>(l.clone()).ok())
+        {
+            late.merge(&log);
+        }
+    }
+    late
+}
+
 /// Merges the process reports into `summary.json`, computes the verdict and (realtime) runs
 /// the shadow simulation.
 fn merge(
@@ -406,9 +438,7 @@ fn merge(
     shadow: bool,
     host: &Host,
 ) -> Result<(Verdict, Option<Shadow>), String> {
-    let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
-    let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
-    let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
+    let [plant, bank, sup] = process_reports(dir);
     let drive_emulator = read_json(&dir.join("drive-emulator.json")).unwrap_or(Value::Null);
     // The supervisor's text is kept as written: serde_json (without `float_roundtrip`) may
     // parse a float one ULP off, so a parse-and-rewrite would change the record.
@@ -432,17 +462,7 @@ fn merge(
     };
     let deadline_misses = counters(&plant, "deadline_misses");
     let ticks = counters(&plant, "states_published") + counters(&plant, "clock_skipped");
-    // Every process's late ticks, joined (a tick late in two ways is one late tick).
-    let mut late = LateLog::default();
-    for report in [&plant, &bank, &sup] {
-        if let Some(log) = report
-            .get("counters")
-            .and_then(|c| c.get("late"))
-            .and_then(|l| serde_json::from_value::<LateLog>(l.clone()).ok())
-        {
-            late.merge(&log);
-        }
-    }
+    let late = joined_late(&[plant.clone(), bank.clone(), sup.clone()]);
     let grid_t0_ns = plant
         .get("counters")
         .and_then(|c| c.get("grid_t0_ns"))

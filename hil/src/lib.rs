@@ -11,6 +11,7 @@ pub mod drivelink;
 pub mod entry;
 pub mod launch;
 pub mod progress;
+pub mod recording;
 pub mod runconfig;
 pub mod scenario;
 pub mod shadow;

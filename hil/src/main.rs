@@ -32,7 +32,7 @@ enum Command {
     Dwell(cmd::dwell::Args),
     /// Run a scenario through the three processes (plant emulator, controller bank,
     /// supervisor) over iceoryx2; writes the run directory (summary.json with the budget
-    /// verdict, trajectory.csv, one .hlog and .json per process).
+    /// verdict, trajectory.csv, run.mcap, one .hlog and .json per process).
     Run(cmd::run::Args),
     /// Render a run directory (or several, DIR or DIR=LABEL) as the paper's Fig. 2 (V of the
     /// active controller and the threshold), Fig. 3 (the four states, every run on one set of
@@ -43,8 +43,10 @@ enum Command {
     Compare(cmd::compare::Args),
     /// Run a campaign grid in the deterministic simulator, in parallel.
     Campaign(cmd::campaign::Args),
-    /// Run a scenario on a simulated clock; writes summary.json and trajectory.csv.
+    /// Run a scenario on a simulated clock; writes summary.json, trajectory.csv and run.mcap.
     Sim(cmd::sim::Args),
+    /// Summarise an MCAP recording (run.mcap): channels, schemas, message counts, log times.
+    McapInfo(cmd::mcap_info::Args),
     /// Create a key file for the udp drive link (`[runtime.drive] key_file`): 32 random
     /// bytes as 64 hex digits, mode 0600; never overwrites. Copy it to the drive.
     DriveKey { file: PathBuf },
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => cmd::compare::run(a),
         Command::Campaign(a) => cmd::campaign::run(a),
         Command::Run(a) => cmd::run::run(a),
+        Command::McapInfo(a) => cmd::mcap_info::run(a),
     };
     match result {
         Ok(code) => code,

@@ -6,7 +6,8 @@
 use nalgebra::Vector4;
 use plant_emulator::node::{Actuator, TorqueIn};
 use plant_emulator::{Disturbance, Plant};
-use supervisor::node::{BankNode, CommandIn, PrevTorque, SupervisorNode};
+use protocol::samples::{FLAG_HELD_TORQUE, FLAG_SAFE_STATE};
+use supervisor::node::{BankNode, CommandIn, PrevTorque, SupervisorNode, SupervisorTick};
 use supervisor::{Choice, Event, Why, MAX_CONTROLLERS};
 
 use crate::scenario::Scenario;
@@ -66,9 +67,26 @@ pub fn write_trajectory(
     )
 }
 
+/// Everything of one simulated tick: the row, the supervisor node's tick, every candidate
+/// and what the actuator applied (what `run.mcap` records).
+pub struct SimTick<'a> {
+    pub row: Row,
+    pub node: &'a SupervisorTick,
+    pub candidates: &'a [f64; MAX_CONTROLLERS],
+    pub applied: f64,
+    /// The controller whose torque arrived (0-based).
+    pub controller: Option<usize>,
+    pub held: bool,
+    pub safe_state: bool,
+}
+
 /// Where a simulation's per-tick output goes.
 pub trait TrajectorySink {
     fn row(&mut self, row: &Row);
+    /// The whole tick; a sink that needs only the row keeps this default.
+    fn tick(&mut self, tick: &SimTick) {
+        self.row(&tick.row);
+    }
 }
 
 /// Records nothing (benchmarks, campaigns).
@@ -115,7 +133,6 @@ pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn Trajector
             x: out.seen,
         };
         tracker.sample(k >= onset_tick, &x, out.active, k);
-        sink.row(&row);
         let sel = nodes.bank.select(k, &x.into(), Some(command));
         let input = match sel.torque {
             Some(torque) => TorqueIn::Arrived {
@@ -125,6 +142,16 @@ pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn Trajector
             None => TorqueIn::Missing,
         };
         let applied = nodes.actuator.apply(k, input);
+        let flags = nodes.actuator.flags();
+        sink.tick(&SimTick {
+            row,
+            node: &out,
+            candidates: &sel.candidates,
+            applied: applied.torque,
+            controller: sel.torque.map(|_| sel.active),
+            held: flags & FLAG_HELD_TORQUE != 0,
+            safe_state: flags & FLAG_SAFE_STATE != 0,
+        });
         nodes.plant.step(applied.torque, dt);
     }
     tracker.finish(scenario, choice, nodes.supervisor.active(), ticks)

@@ -3,7 +3,8 @@
 //!
 //! For: the files of a run directory, [`summary::Summary`] (`summary.json`) and the trajectory
 //! ([`trajectory`]: `trajectory.csv`, one row per recorded tick), and a campaign's
-//! [`campaign::RunRow`] (`runs.csv`). The CSV files are written and read with the `csv` crate
+//! [`campaign::RunRow`] (`runs.csv`), and the recording [`mcap`] (`run.mcap`, every tick on
+//! every channel for Foxglove and PlotJuggler). The CSV files are written and read with the `csv` crate
 //! and serde, floats in shortest round-trip form (exponents for tiny and huge magnitudes:
 //! `4e-103`, `1e20`; Rust's `{:?}` in the trajectory, ryu in `runs.csv`), so a value read back
 //! is the value written, bit for bit, and any CSV tool reads them.
@@ -16,12 +17,14 @@
 //! caller ([`trajectory::Layout`]), so the record does not know the plant.
 //!
 //! Main types: [`summary::Summary`], [`trajectory::Layout`], [`trajectory::Writer`],
-//! [`trajectory::Reader`], [`trajectory::Trajectory`], [`campaign::RunRow`], [`RecordError`].
+//! [`trajectory::Reader`], [`trajectory::Trajectory`], [`campaign::RunRow`],
+//! [`mcap::McapWriter`], [`RecordError`].
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub mod campaign;
+pub mod mcap;
 pub mod summary;
 pub mod trajectory;
 

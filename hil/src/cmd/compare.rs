@@ -14,23 +14,25 @@ pub struct Args {
     /// Output directory (default runs/compare-<scenario>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Do not record each run's run.mcap (docs/recording.md).
+    #[arg(long)]
+    no_mcap: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
-    cmd_compare(&a.scenario, a.out)
+    cmd_compare(&a.scenario, a.out, !a.no_mcap)
 }
 
-fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
+fn cmd_compare(path: &Path, out: Option<PathBuf>, mcap: bool) -> Result<ExitCode, String> {
     let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
     let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/compare-{}", scenario.name)));
     let mut runs = Vec::new();
     println!("| strategy | detection [s] | switching sequence | final | set at [s] | peak abs(x) after onset | settle [s] |");
     println!("|---|---|---|---|---|---|---|");
     for choice in Choice::ALL {
-        let mut rows = Vec::with_capacity(scenario.ticks() as usize);
-        let s = sim::run(&scenario, Some(choice), &mut rows);
         let sub = dir.join(choice.as_str());
         std::fs::create_dir_all(&sub).map_err(|e| format!("{}: {e}", sub.display()))?;
+        let (s, rows) = hil::recording::simulate(&scenario, Some(choice), &sub, mcap)?;
         s.write(&sub.join("summary.json"))
             .map_err(|e| e.to_string())?;
         sim::write_trajectory(&sub.join("trajectory.csv"), &scenario, &rows)

@@ -6,6 +6,7 @@ pub mod compare;
 pub mod design;
 pub mod drive_key;
 pub mod dwell;
+pub mod mcap_info;
 pub mod plot;
 pub mod run;
 pub mod sim;

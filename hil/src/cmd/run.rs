@@ -44,6 +44,9 @@ pub struct Args {
     /// Skip the shadow simulation after a real-time run.
     #[arg(long)]
     no_shadow: bool,
+    /// Do not record run.mcap (docs/recording.md).
+    #[arg(long)]
+    no_mcap: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
@@ -72,6 +75,7 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         run_id: a.run_id,
         keep_going: a.keep_going,
         shadow: !a.no_shadow,
+        mcap: !a.no_mcap,
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());

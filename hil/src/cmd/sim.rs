@@ -18,20 +18,27 @@ pub struct Args {
     /// Output directory (default runs/<scenario>-<strategy>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Do not record run.mcap (docs/recording.md).
+    #[arg(long)]
+    no_mcap: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
-    cmd_sim(&a.scenario, a.algorithm.as_deref(), a.out)
+    cmd_sim(&a.scenario, a.algorithm.as_deref(), a.out, !a.no_mcap)
 }
 
-fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result<ExitCode, String> {
+fn cmd_sim(
+    path: &Path,
+    algorithm: Option<&str>,
+    out: Option<PathBuf>,
+    mcap: bool,
+) -> Result<ExitCode, String> {
     let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
     let choice = algorithm.map(|a| a.parse::<Choice>()).transpose()?;
-    let mut rows = Vec::with_capacity(scenario.ticks() as usize);
-    let summary = sim::run(&scenario, choice, &mut rows);
-    let dir = out
-        .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", scenario.name, summary.strategy)));
+    let strategy = choice.unwrap_or(scenario.choice).as_str();
+    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", scenario.name, strategy)));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let (summary, rows) = hil::recording::simulate(&scenario, choice, &dir, mcap)?;
     summary
         .write(&dir.join("summary.json"))
         .map_err(|e| e.to_string())?;
@@ -40,7 +47,7 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
     super::print_summary(&summary);
     let every = scenario.record_every();
     println!(
-        "wrote {}/summary.json and trajectory.csv ({} rows{})",
+        "wrote {}/summary.json, trajectory.csv ({} rows{}){}",
         dir.display(),
         rows.iter()
             .filter(|r| trajectory::keep_row(r.tick, every))
@@ -49,7 +56,8 @@ fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result
             format!(", every {every}th of {} ticks", rows.len())
         } else {
             String::new()
-        }
+        },
+        if mcap { " and run.mcap" } else { "" }
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -58,6 +58,9 @@ pub struct ProcessArgs {
     /// Show a progress bar on a terminal (the plant does, when launched by `hil run`).
     #[arg(long)]
     pub progress: bool,
+    /// Do not write this process's part of run.mcap (`plant.mcap`, `supervisor.mcap`).
+    #[arg(long)]
+    pub no_mcap: bool,
 }
 
 pub mod bank;
@@ -102,6 +105,8 @@ pub struct Setup {
     pub out: PathBuf,
     pub rt_warnings: Vec<String>,
     pub start_ns: u64,
+    /// Write this process's part of the recording (`--no-mcap`: not).
+    pub mcap: bool,
 }
 
 /// Loads the scenario with the overrides and applies the real-time settings of `role`.
@@ -159,6 +164,7 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
         out,
         rt_warnings,
         start_ns: monotonic_ns(),
+        mcap: !args.no_mcap,
     })
 }
 

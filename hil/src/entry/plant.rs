@@ -37,6 +37,20 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
     let progress = args
         .progress
         .then(|| crate::progress::ticks(setup.timing.ticks, &PROGRESS));
+    // The recording's queue, preallocated; its writer thread is SCHED_OTHER and sleeps
+    // between drains (crate::recording).
+    let (recording, writer_thread) = if setup.mcap {
+        let layout = crate::recording::layout(sc)?;
+        let path = setup.out.join(crate::recording::PLANT_PART);
+        let (tx, rx) = crossbeam_channel::bounded(crate::recording::QUEUE);
+        let t = runtime::rt::spawn_other("mcap-writer", move || {
+            crate::recording::write_plant_part(&path, &layout, &rx)
+        })
+        .map_err(|e| format!("mcap writer: {e}"))?;
+        (Some(tx), Some(t))
+    } else {
+        (None, None)
+    };
     let result = executor::plant::run(
         &setup.timing,
         drive.as_mut(),
@@ -45,8 +59,17 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
         &mut recorders,
         &PROGRESS,
         torque_limit,
+        recording.as_ref(),
     )
     .map_err(|e| e.to_string());
+    drop(recording);
+    if let Some(t) = writer_thread {
+        match t.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => eprintln!("plant-emulator: warning: {e}"),
+            Err(_) => eprintln!("plant-emulator: warning: the mcap writer panicked"),
+        }
+    }
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.

@@ -1,5 +1,6 @@
 //! The supervisor process: detector and Algorithm 1 or 2 on every state sample; writes the
-//! run's trajectory.csv and summary.json from a writer thread (SCHED_OTHER, off the loop).
+//! run's trajectory.csv, summary.json and its part of run.mcap (`supervisor.mcap`) from a
+//! writer thread (SCHED_OTHER, off the loop).
 //! Cycle: `supervisor/src/process/supervise.rs`.
 
 use executor::supervise;
@@ -21,9 +22,15 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     let dt = setup.timing.dt();
     let ticks = setup.timing.ticks;
     let scw = sc.clone();
+    let part = if setup.mcap {
+        let path = setup.out.join(crate::recording::SUPERVISOR_PART);
+        Some(crate::recording::SupervisorPart::create(&path, &sc)?)
+    } else {
+        None
+    };
     // SCHED_OTHER (the loop may be SCHED_FIFO) and sleeping between drains.
     let writer_thread = runtime::rt::spawn_other("trajectory-writer", move || {
-        write_rows(&scw, &out, dt, ticks, &rx)
+        write_rows(&scw, &out, dt, ticks, &rx, part)
     });
     let result = supervise::run(
         &setup.timing,
@@ -78,6 +85,7 @@ fn write_rows(
     dt: f64,
     ticks: u64,
     rx: &crossbeam_channel::Receiver<supervise::Row>,
+    mut part: Option<crate::recording::SupervisorPart>,
 ) -> Result<Summary, String> {
     let path = out.join("trajectory.csv");
     let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -122,6 +130,16 @@ fn write_rows(
             }
             rows += 1;
             last_active = n.active;
+            // A recording that cannot be written stops; trajectory.csv and the summary go on.
+            if let Some(p) = part.as_mut() {
+                if let Err(e) = p.row(&r) {
+                    eprintln!(
+                        "supervisor: warning: {e}; run.mcap stops at tick {}",
+                        n.tick
+                    );
+                    part = None;
+                }
+            }
         }
         w.flush().map_err(|e| e.to_string())?;
         if disconnected {
@@ -130,5 +148,8 @@ fn write_rows(
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     w.flush().map_err(|e| e.to_string())?;
+    if let Some(Err(e)) = part.map(|p| p.finish()) {
+        eprintln!("supervisor: warning: {e}");
+    }
     Ok(tracker.finish(sc, sc.choice, last_active, rows.min(ticks)))
 }
