@@ -145,7 +145,7 @@ pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn Trajector
         let flags = nodes.actuator.flags();
         sink.tick(&SimTick {
             row,
-            node: &out,
+            node: out,
             candidates: &sel.candidates,
             applied: applied.torque,
             controller: sel.torque.map(|_| sel.active),

@@ -40,6 +40,8 @@ fn three_minutes_at_10_khz_stay_under_60_mb() {
         scn.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        // This test is about trajectory.csv; run.mcap of 1.8 M ticks is ~0.5 GB.
+        "--no-mcap",
     ]));
     let csv = out.join("trajectory.csv");
     let bytes = std::fs::metadata(&csv).unwrap().len();

@@ -649,11 +649,10 @@ pub fn merge(
                     let e = r.next().expect("peeked").expect_err("peeked an error");
                     return Err(mcap_error(p, e));
                 }
-                Some(Ok(m)) => {
-                    if best.is_none_or(|(_, t)| m.log_time < t) {
-                        best = Some((i, m.log_time));
-                    }
+                Some(Ok(m)) if best.is_none_or(|(_, t)| m.log_time < t) => {
+                    best = Some((i, m.log_time));
                 }
+                Some(Ok(_)) => {}
             }
         }
         let Some((i, _)) = best else { break };
