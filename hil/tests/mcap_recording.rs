@@ -33,6 +33,13 @@ const SIM_TOPICS: [&str; 6] = [
 ];
 const STATES: [&str; 4] = ["theta_m", "omega_m", "theta_l", "omega_l"];
 
+/// The run left nothing in /dev/shm.
+fn assert_no_run_files(id: &str) {
+    let id: runtime::ports::RunId = id.parse().expect("run id");
+    let left = runtime::ports::Ports::run_files(&id);
+    assert!(left.is_empty(), "files of run {id} left behind: {left:#?}");
+}
+
 fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
@@ -299,6 +306,7 @@ fn lockstep_run_records_what_sim_records_plus_latencies() {
         assert!(line.contains("json; jsonschema schema"), "{line}");
     }
     assert!(info.contains("zstd"), "{info}");
+    assert_no_run_files(&id);
 }
 
 #[test]
