@@ -13,6 +13,7 @@ use protocol::late::{LateKind, LateLog};
 use protocol::timing::Mode;
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
 use runtime::ports::{Ports, RunId};
+use runtime::stall::{StallProbe, StallProbeConfig, Stalls};
 use runtime::telemetry::Percentiles;
 use serde::Serialize;
 use serde_json::Value;
@@ -50,6 +51,8 @@ pub struct RunRequest {
     pub keep_going: bool,
     /// Replay a real-time run through the in-process executor and compare (`runtime.shadow`).
     pub shadow: bool,
+    /// Realtime: run the stall probe (`runtime::stall`) in the launcher beside the loop.
+    pub stall_probe: bool,
 }
 
 /// How one process ended.
@@ -295,6 +298,14 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
     })
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
     .ok();
+    // Realtime: a probe thread per CPU that sees the vCPU stop (runtime::stall), since
+    // /proc/stat's 10 ms steal resolution misses the host's shorter stalls.
+    let probe = (sc.runtime.mode == Mode::Realtime && req.stall_probe)
+        .then(|| StallProbe::start(StallProbeConfig::default()))
+        .and_then(|p| {
+            p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
+                .ok()
+        });
     let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
@@ -346,9 +357,11 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
     }
     let series = sampler.map(HostSampler::stop);
+    let stalls = probe.map(StallProbe::stop);
     let host = Host {
         facts: &facts,
         series: series.as_ref(),
+        stalls: stalls.as_ref(),
     };
     let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow, &host) {
         Ok((v, s)) => (Some(v), s),
@@ -447,7 +460,10 @@ fn merge(
         .get("counters")
         .and_then(|c| c.get("grid_t0_ns"))
         .and_then(Value::as_u64);
-    let late_ticks = attribute(&late, ticks, sc, grid_t0_ns, host);
+    let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host);
+    if sc.runtime.mode == Mode::Realtime {
+        write_late_records(dir, &late, &named, sc.rate_hz, grid_t0_ns, host.stalls)?;
+    }
     let shortest_dwell_s = summary
         .get("switches")
         .and_then(Value::as_array)
@@ -532,6 +548,7 @@ fn merge(
         "host": {
             "facts": host.facts,
             "sampled": host.series.map(|s| s.summary()),
+            "stalls": host.stalls.map(|s| s.summary()),
         },
         "shadow": shadow,
         "detections": detections,
@@ -558,6 +575,8 @@ fn merge(
 struct Host<'a> {
     facts: &'a HostFacts,
     series: Option<&'a HostSeries>,
+    /// vCPU stalls seen by the probe (realtime runs).
+    stalls: Option<&'a Stalls>,
 }
 
 /// Counts the late ticks and attributes each burst of consecutive late ticks (one stall)
@@ -570,10 +589,17 @@ fn attribute(
     sc: &Scenario,
     grid_t0_ns: Option<u64>,
     host: &Host,
-) -> LateTicks {
+) -> (LateTicks, Vec<(u64, Cause)>) {
     let period = (1e9 / sc.rate_hz).round() as u64;
     let (Some(series), Some(t0)) = (host.series, grid_t0_ns) else {
-        return LateTicks::of(late, ticks, |_| Cause::Unexplained);
+        let named = late
+            .distinct_ticks()
+            .into_iter()
+            .map(|k| (k, Cause::Unexplained));
+        return (
+            LateTicks::of(late, ticks, |_| Cause::Unexplained),
+            named.collect(),
+        );
     };
     let fifo = |role: Role| sc.runtime.priorities[role as usize].is_some();
     let steal_margin = 1_000_000_000 / runtime::host::clock_ticks_per_s();
@@ -588,14 +614,16 @@ fn attribute(
         }
         let (a, b) = (distinct[i], distinct[j]);
         // Which processes could have made it late: the plant for its own wake-up; the chain
-        // (bank, supervisor) for a torque or a command that came late.
+        // (plant, supervisor, bank) for a torque or a command that came late.
         let kinds = late.kinds_of(a);
         let mut suspects = Vec::with_capacity(3);
         if kinds.contains(&LateKind::GridSkipped) {
             suspects.push(Role::Plant);
         }
         if kinds.contains(&LateKind::TorqueDeadline) || kinds.contains(&LateKind::CommandStale) {
-            suspects.extend([Role::Supervisor, Role::Bank]);
+            // The plant too: a state published late (a wake-up late by less than a period,
+            // so no grid point skipped) starts the whole chain late.
+            suspects.extend([Role::Plant, Role::Supervisor, Role::Bank]);
         }
         if kinds.contains(&LateKind::StateMissed) {
             suspects.extend([Role::Plant, Role::Supervisor]);
@@ -605,6 +633,16 @@ fn attribute(
         let cause = suspects
             .iter()
             .map(|&role| {
+                // The vCPU the role runs on stopped for at least half the burst (from the
+                // period before it, when the work that came late began): the machine. A
+                // stall began up to one probe interval before the probe saw it.
+                let cpu = sc.runtime.cores[role as usize];
+                if host.stalls.is_some_and(|s| {
+                    let seen = s.stalled_between(due.saturating_sub(period), ran, cpu);
+                    s.fifo && seen > 0 && 2 * (seen + s.interval_ns) >= ran - due
+                }) {
+                    return Cause::Steal;
+                }
                 let c = series.attribute(
                     due,
                     ran,
@@ -641,9 +679,56 @@ fn attribute(
         }
         i = j + 1;
     }
-    LateTicks::of(late, ticks, |k| {
-        causes.get(&k).copied().unwrap_or(Cause::Unexplained)
-    })
+    let mut named = Vec::with_capacity(distinct.len());
+    let counts = LateTicks::of(late, ticks, |k| {
+        let c = causes.get(&k).copied().unwrap_or(Cause::Unexplained);
+        named.push((k, c));
+        c
+    });
+    (counts, named)
+}
+
+/// `late.csv`: every late tick of the run with its kinds and the cause it was given, and
+/// `stalls.csv`: every vCPU stall the probe saw; times in s from the grid's t_0.
+fn write_late_records(
+    dir: &Path,
+    late: &LateLog,
+    named: &[(u64, Cause)],
+    rate_hz: f64,
+    grid_t0_ns: Option<u64>,
+    stalls: Option<&Stalls>,
+) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut text = String::from("tick,time_s,kinds,cause\n");
+    for &(k, c) in named {
+        let kinds: Vec<&str> = late.kinds_of(k).iter().map(|k| k.as_str()).collect();
+        let _ = writeln!(
+            text,
+            "{k},{},{},{}",
+            k as f64 / rate_hz,
+            kinds.join("+"),
+            c.as_str()
+        );
+    }
+    let path = dir.join("late.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let (Some(stalls), Some(t0)) = (stalls, grid_t0_ns) else {
+        return Ok(());
+    };
+    let mut text = String::from("cpu,due_s,woke_s,len_us\n");
+    let s = |t: u64| (t as i128 - t0 as i128) as f64 / 1e9;
+    for st in &stalls.stalls {
+        let _ = writeln!(
+            text,
+            "{},{},{},{}",
+            st.cpu,
+            s(st.due_ns),
+            s(st.woke_ns),
+            st.len_ns() as f64 / 1e3
+        );
+    }
+    let path = dir.join("stalls.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// `text` (a pretty-printed JSON object) with `"key": value` appended as its last member,
@@ -655,4 +740,64 @@ fn append_key(text: &str, key: &str, value: &Value) -> Option<String> {
         .replace('\n', "\n  ");
     let sep = if body.ends_with('{') { "" } else { "," };
     Some(format!("{body}{sep}\n  \"{key}\": {value}\n}}\n"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::late::LateKind;
+    use runtime::stall::Stall;
+
+    fn scenario() -> Scenario {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/paper-case1.toml");
+        Scenario::load(&path).unwrap()
+    }
+
+    /// A burst the probe saw the vCPU stop through is the machine's (steal); a late tick with
+    /// no stall and no counter behind it stays unexplained; a probe that was not SCHED_FIFO
+    /// explains nothing.
+    #[test]
+    fn stalls_seen_by_the_probe_explain_late_ticks() {
+        let sc = scenario();
+        let (t0, ms) = (1_000_000_000u64, 1_000_000u64);
+        let mut late = LateLog::with_capacity(16);
+        for k in 100..=104 {
+            late.record(LateKind::GridSkipped, k);
+        }
+        late.record(LateKind::TorqueDeadline, 200);
+        let stalls = Stalls {
+            fifo: true,
+            interval_ns: 500_000,
+            stalls: vec![Stall {
+                cpu: 0,
+                due_ns: t0 + 100 * ms + 400_000,
+                woke_ns: t0 + 105 * ms + 100_000,
+            }],
+            ..Stalls::default()
+        };
+        let facts = HostFacts::read();
+        let series = HostSeries::empty();
+        let host = Host {
+            facts: &facts,
+            series: Some(&series),
+            stalls: Some(&stalls),
+        };
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host);
+        assert_eq!((counts.steal, counts.unexplained, counts.total), (5, 1, 6));
+        assert_eq!(named.len(), 6);
+        assert_eq!(named[5], (200, Cause::Unexplained));
+        assert!(named[..5].iter().all(|&(_, c)| c == Cause::Steal));
+
+        let not_fifo = Stalls {
+            fifo: false,
+            ..stalls.clone()
+        };
+        let host = Host {
+            stalls: Some(&not_fifo),
+            ..host
+        };
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        assert_eq!((counts.steal, counts.unexplained), (0, 6));
+    }
 }

@@ -57,6 +57,18 @@ pub enum Cause {
     Unexplained,
 }
 
+impl Cause {
+    /// The name `late.csv` gives it, as in `late_ticks`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Cause::Steal => "steal",
+            Cause::Throttling => "throttling",
+            Cause::Preempted => "preempted",
+            Cause::Unexplained => "unexplained",
+        }
+    }
+}
+
 impl LateTicks {
     /// Joins the processes' logs; `cause` attributes one late tick (by index).
     pub fn of(log: &LateLog, ticks: u64, mut cause: impl FnMut(u64) -> Cause) -> LateTicks {

@@ -480,6 +480,38 @@ fn realtime_accounting_at_1khz() {
         kind("steal") + kind("throttling") + kind("preempted") + kind("unexplained"),
         total
     );
+    // late.csv names every late tick once, with the cause the verdict counted.
+    let named = read(&dir.join("late.csv"));
+    let mut lines = named.lines();
+    assert_eq!(lines.next(), Some("tick,time_s,kinds,cause"));
+    let mut by_cause = std::collections::BTreeMap::<String, u64>::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 4, "{line}");
+        assert!(
+            seen.insert(f[0].parse::<u64>().unwrap()),
+            "tick twice: {line}"
+        );
+        *by_cause.entry(f[3].to_string()).or_default() += 1;
+    }
+    assert_eq!(
+        seen.len() as u64,
+        total,
+        "late.csv rows vs late_ticks.total"
+    );
+    for cause in ["steal", "throttling", "preempted", "unexplained"] {
+        assert_eq!(
+            by_cause.get(cause).copied().unwrap_or(0),
+            kind(cause),
+            "{cause}"
+        );
+    }
+    // The stall probe ran beside the loop and stalls.csv lists what it counted.
+    let stalls = &summary["runtime"]["host"]["stalls"];
+    assert!(stalls["wakeups"].as_u64().unwrap() > 0, "{stalls}");
+    let listed = read(&dir.join("stalls.csv")).lines().count() as u64 - 1;
+    assert_eq!(listed, stalls["stalls"].as_u64().unwrap(), "{stalls}");
     // The bank's stale commands are also in the trajectory: its rows never record NaN
     // torque for a tick the supervisor judged.
     for row in &rows {

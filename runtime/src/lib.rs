@@ -10,7 +10,7 @@
 //! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
 //! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
-//! model, RT throttling).
+//! model, RT throttling; [`stall`]: a probe thread per CPU that sees the vCPU stop).
 //!
 //! **Not for:** anything about the plant, the controllers, the supervisor or their protocol;
 //! this crate knows no paper symbol, no sample type and no topic. The application's samples,
@@ -38,5 +38,6 @@ pub mod lifeline;
 pub mod ports;
 pub mod rt;
 pub mod signals;
+pub mod stall;
 pub mod telemetry;
 pub mod wait;

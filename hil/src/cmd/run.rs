@@ -44,6 +44,10 @@ pub struct Args {
     /// Skip the shadow simulation after a real-time run.
     #[arg(long)]
     no_shadow: bool,
+    /// Do not run the stall probe beside a real-time run (its late ticks are then attributed
+    /// from /proc/stat and schedstat only; for measuring what the probe costs).
+    #[arg(long)]
+    no_stall_probe: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
@@ -72,6 +76,7 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         run_id: a.run_id,
         keep_going: a.keep_going,
         shadow: !a.no_shadow,
+        stall_probe: !a.no_stall_probe,
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());

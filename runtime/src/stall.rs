@@ -1,0 +1,415 @@
+//! A probe that sees the vCPU stop: one thread per CPU, woken every millisecond, that records
+//! each wake-up the machine delivered late while the guest's scheduler had nothing to do with it.
+//!
+//! Why: `/proc/stat` counts steal in USER_HZ ticks (10 ms), so a vCPU the host stops for 3 ms
+//! often shows no steal at all, and a late tick it caused looks like the loop's own fault. On
+//! this project's Firecracker VM the host also stops both vCPUs together once the VM has used
+//! its CPU quota, until the host's 100 ms CFS period refreshes (measured: every stall ends at
+//! one phase of CLOCK_MONOTONIC modulo 100 ms; docs/performance-matrix.md).
+//!
+//! Measured with a spinning SCHED_FIFO thread per CPU beside two CPU hogs (2026-12-17): every
+//! gap lasted n x ~1.006 ms - ~90 us (n = 1..15), the host resuming the vCPU on its own 1 ms
+//! tick, and 80-90 % of them ended in one 1 ms bin of CLOCK_MONOTONIC modulo 100 ms.
+//!
+//! How (cyclictest's idea, plus a check): each probe thread sleeps on an absolute
+//! CLOCK_MONOTONIC grid at the lowest SCHED_FIFO priority (1: above every SCHED_OTHER task,
+//! below the loop), pinned to its CPU. A wake-up later than `threshold_ns` is a *stall* only if
+//! the thread's own run-queue wait (`/proc/thread-self/schedstat`) over that wake-up is under
+//! half the lateness: then the timer itself fired late (the vCPU did not run, or the kernel
+//! held interrupts off), not a higher-priority task of the guest (the loop, a kernel thread:
+//! those make the probe wait on the run queue). Stalls go into a preallocated list; the probe
+//! never touches the loop's threads.
+//!
+//! **Not for:** the cyclic path. The probe runs in a supervising process (the launcher); it
+//! costs two short wake-ups per millisecond on a 2-CPU machine.
+
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use serde::{Deserialize, Serialize};
+
+use crate::clock::{monotonic_ns, sleep_until_ns};
+
+/// What a [`StallProbe`] watches and how.
+#[derive(Debug, Clone)]
+pub struct StallProbeConfig {
+    /// The CPUs to watch (one thread each); empty: every online CPU up to 16.
+    pub cpus: Vec<usize>,
+    /// Wake-up period, ns (default 500 us: a stall began at most this long before the probe saw
+    /// it; the host's stalls measured here last n x 1 ms - 80 us, n >= 1, so every one is seen).
+    pub interval_ns: u64,
+    /// A wake-up later than this is examined, ns (default 100 us).
+    pub threshold_ns: u64,
+    /// The most stalls kept per CPU (then counted in `dropped`).
+    pub capacity: usize,
+}
+
+impl Default for StallProbeConfig {
+    fn default() -> Self {
+        StallProbeConfig {
+            cpus: Vec::new(),
+            interval_ns: 500_000,
+            threshold_ns: 100_000,
+            capacity: 1 << 14,
+        }
+    }
+}
+
+/// One late wake-up of a probe thread: the vCPU did not run from `due_ns` (at the latest) to
+/// `woke_ns`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stall {
+    pub cpu: u16,
+    /// When the probe's timer was due, CLOCK_MONOTONIC ns.
+    pub due_ns: u64,
+    /// When the probe ran, CLOCK_MONOTONIC ns.
+    pub woke_ns: u64,
+}
+
+impl Stall {
+    pub fn len_ns(&self) -> u64 {
+        self.woke_ns.saturating_sub(self.due_ns)
+    }
+}
+
+/// What one probe thread saw.
+#[derive(Debug, Clone, Default)]
+struct CpuRecord {
+    cpu: usize,
+    stalls: Vec<Stall>,
+    /// Late wake-ups with a run-queue wait of at least half their lateness: the guest's own
+    /// scheduling (a higher-priority task), not the machine.
+    preempted: u64,
+    wakeups: u64,
+    dropped: u64,
+    fifo: bool,
+    pinned: bool,
+}
+
+/// The running probe; [`StallProbe::stop`] gives its [`Stalls`].
+pub struct StallProbe {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<CpuRecord>>,
+    interval_ns: u64,
+    threshold_ns: u64,
+}
+
+impl StallProbe {
+    /// Starts one thread per CPU. A thread that may not be SCHED_FIFO (no permission) still
+    /// runs, but its late wake-ups are load, not stalls: it records none ([`Stalls::fifo`]).
+    pub fn start(config: StallProbeConfig) -> std::io::Result<StallProbe> {
+        let cpus = if config.cpus.is_empty() {
+            (0..crate::rt::core_count().min(16)).collect()
+        } else {
+            config.cpus.clone()
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::with_capacity(cpus.len());
+        for cpu in cpus {
+            let stop = stop.clone();
+            let cfg = config.clone();
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("stall-probe-{cpu}"))
+                    .spawn(move || probe(cpu, &cfg, &stop))?,
+            );
+        }
+        Ok(StallProbe {
+            stop,
+            threads,
+            interval_ns: config.interval_ns,
+            threshold_ns: config.threshold_ns,
+        })
+    }
+
+    /// Stops the threads and joins them.
+    pub fn stop(self) -> Stalls {
+        self.stop.store(true, Ordering::Relaxed);
+        let mut out = Stalls {
+            interval_ns: self.interval_ns,
+            threshold_ns: self.threshold_ns,
+            fifo: true,
+            ..Stalls::default()
+        };
+        for t in self.threads {
+            if let Ok(r) = t.join() {
+                out.cpus.push(r.cpu);
+                out.fifo &= r.fifo;
+                out.pinned_all &= r.pinned;
+                out.wakeups += r.wakeups;
+                out.preempted += r.preempted;
+                out.dropped += r.dropped;
+                out.stalls.extend(r.stalls);
+            }
+        }
+        out.stalls.sort_by_key(|s| (s.due_ns, s.cpu));
+        out
+    }
+}
+
+fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
+    let mut rec = CpuRecord {
+        cpu,
+        stalls: Vec::with_capacity(cfg.capacity),
+        ..CpuRecord::default()
+    };
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET and sched_setaffinity(0) act on this thread.
+    rec.pinned = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    };
+    let param = libc::sched_param { sched_priority: 1 };
+    // SAFETY: `param` is valid; pid 0 is this thread.
+    rec.fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    let schedstat = File::open("/proc/thread-self/schedstat").ok();
+    let mut buf = [0u8; 96];
+    let mut wait_ns = || -> Option<u64> {
+        let n = schedstat.as_ref()?.read_at(&mut buf, 0).ok()?;
+        let t = crate::host::parse_schedstat(std::str::from_utf8(&buf[..n]).ok()?);
+        t.valid.then_some(t.wait_ns)
+    };
+    let mut due = monotonic_ns() + cfg.interval_ns;
+    let mut wait_before = wait_ns();
+    while !stop.load(Ordering::Relaxed) {
+        sleep_until_ns(due);
+        let woke = monotonic_ns();
+        rec.wakeups += 1;
+        let late = woke.saturating_sub(due);
+        if late > cfg.threshold_ns {
+            let wait_after = wait_ns();
+            let waited = match (wait_before, wait_after) {
+                (Some(a), Some(b)) => Some(b.saturating_sub(a)),
+                _ => None,
+            };
+            wait_before = wait_after;
+            match waited {
+                Some(w) if rec.fifo && w < late / 2 => {
+                    if rec.stalls.len() < cfg.capacity {
+                        rec.stalls.push(Stall {
+                            cpu: cpu as u16,
+                            due_ns: due,
+                            woke_ns: woke,
+                        });
+                    } else {
+                        rec.dropped += 1;
+                    }
+                }
+                _ => rec.preempted += 1,
+            }
+        } else {
+            // The wait since the last reading is small by construction; re-read rarely so
+            // the probe stays cheap, yet a preemption never hides in an old baseline.
+            if rec.wakeups.is_multiple_of(64) {
+                wait_before = wait_ns();
+            }
+        }
+        // The next grid point after now: a long stall does not produce a burst of catch-up
+        // wake-ups.
+        due += cfg.interval_ns;
+        if due <= woke {
+            due = woke - (woke - due) % cfg.interval_ns + cfg.interval_ns;
+        }
+    }
+    rec
+}
+
+/// What the probe saw over a run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Stalls {
+    pub interval_ns: u64,
+    pub threshold_ns: u64,
+    /// Every probe thread ran at SCHED_FIFO (else no stall is recorded at all).
+    pub fifo: bool,
+    /// Every probe thread is pinned to its CPU.
+    pub pinned_all: bool,
+    pub cpus: Vec<usize>,
+    pub wakeups: u64,
+    /// Late wake-ups the guest's scheduler explains (run-queue wait): not stalls.
+    pub preempted: u64,
+    /// Stalls beyond the preallocated lists: counted, not kept.
+    pub dropped: u64,
+    /// Oldest first.
+    pub stalls: Vec<Stall>,
+}
+
+impl Default for Stalls {
+    fn default() -> Self {
+        Stalls {
+            interval_ns: 0,
+            threshold_ns: 0,
+            fifo: false,
+            pinned_all: true,
+            cpus: Vec::new(),
+            wakeups: 0,
+            preempted: 0,
+            dropped: 0,
+            stalls: Vec::new(),
+        }
+    }
+}
+
+/// Totals for a run's summary.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StallSummary {
+    pub fifo: bool,
+    pub interval_us: f64,
+    pub threshold_us: f64,
+    pub wakeups: u64,
+    pub stalls: u64,
+    pub dropped: u64,
+    pub preempted: u64,
+    /// Sum of the stalls' lengths over all CPUs, ms.
+    pub stalled_ms: f64,
+    pub longest_ms: f64,
+    /// The 1 ms bin of CLOCK_MONOTONIC modulo 100 ms (the host CFS period) where most stalls
+    /// end, and the fraction of stalls ending within one bin of it: near 1 when the host's CPU
+    /// quota stops the VM.
+    pub end_phase_mod_100ms: Option<u32>,
+    pub end_phase_fraction: f64,
+}
+
+impl Stalls {
+    /// The time, ns, that CPU `cpu` (any CPU: `None`) was stalled inside `[t0_ns, t1_ns]`:
+    /// the overlap of that window with the stalls, counted once where several CPUs' stalls
+    /// overlap.
+    pub fn stalled_between(&self, t0_ns: u64, t1_ns: u64, cpu: Option<usize>) -> u64 {
+        let mut covered = 0;
+        let mut reach = t0_ns;
+        for s in &self.stalls {
+            if cpu.is_some_and(|c| c != s.cpu as usize) {
+                continue;
+            }
+            if s.due_ns >= t1_ns {
+                break;
+            }
+            let (a, b) = (s.due_ns.max(reach), s.woke_ns.min(t1_ns));
+            if b > a {
+                covered += b - a;
+                reach = b;
+            }
+        }
+        covered
+    }
+
+    pub fn summary(&self) -> StallSummary {
+        let mut bins = [0u32; 100];
+        for s in &self.stalls {
+            bins[((s.woke_ns % 100_000_000) / 1_000_000) as usize] += 1;
+        }
+        let n = self.stalls.len();
+        let (phase, fraction) = match (0..100).max_by_key(|&i| bins[i]) {
+            Some(i) if n > 0 => {
+                let near = bins[(i + 99) % 100] + bins[i] + bins[(i + 1) % 100];
+                (Some(i as u32), near as f64 / n as f64)
+            }
+            _ => (None, 0.0),
+        };
+        StallSummary {
+            fifo: self.fifo,
+            interval_us: self.interval_ns as f64 / 1e3,
+            threshold_us: self.threshold_ns as f64 / 1e3,
+            wakeups: self.wakeups,
+            stalls: n as u64,
+            dropped: self.dropped,
+            preempted: self.preempted,
+            stalled_ms: self.stalls.iter().map(|s| s.len_ns()).sum::<u64>() as f64 / 1e6,
+            longest_ms: self.stalls.iter().map(|s| s.len_ns()).max().unwrap_or(0) as f64 / 1e6,
+            end_phase_mod_100ms: phase,
+            end_phase_fraction: fraction,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stalls(list: &[(u16, u64, u64)]) -> Stalls {
+        Stalls {
+            fifo: true,
+            stalls: list
+                .iter()
+                .map(|&(cpu, due_ns, woke_ns)| Stall {
+                    cpu,
+                    due_ns,
+                    woke_ns,
+                })
+                .collect(),
+            ..Stalls::default()
+        }
+    }
+
+    #[test]
+    fn stalled_between_counts_overlaps_once() {
+        // Both CPUs stopped together (the host quota), and one more stall on CPU 1 alone.
+        let s = stalls(&[(0, 100, 400), (1, 150, 450), (1, 1_000, 1_200)]);
+        assert_eq!(s.stalled_between(0, 2_000, None), 350 + 200);
+        assert_eq!(s.stalled_between(0, 2_000, Some(0)), 300);
+        assert_eq!(s.stalled_between(300, 1_100, Some(1)), 150 + 100);
+        assert_eq!(s.stalled_between(500, 900, None), 0);
+    }
+
+    #[test]
+    fn summary_finds_the_host_period_phase() {
+        let ms = 1_000_000u64;
+        let list: Vec<_> = (0..10u64)
+            .map(|i| (0u16, i * 100 * ms + 5 * ms, i * 100 * ms + 9 * ms + 300_000))
+            .chain([(1u16, 42 * ms, 43 * ms)])
+            .collect();
+        let s = stalls(&list).summary();
+        assert_eq!(s.stalls, 11);
+        assert_eq!(s.end_phase_mod_100ms, Some(9));
+        assert!((s.end_phase_fraction - 10.0 / 11.0).abs() < 1e-12);
+        assert!((s.longest_ms - 4.3).abs() < 1e-9);
+    }
+
+    /// A SCHED_FIFO task above the probe keeps its CPU for 20 ms: the probe is late, but it
+    /// waited on the run queue, so it records a preemption, not a stall.
+    #[test]
+    fn a_higher_priority_task_is_not_a_stall() {
+        let fifo_ok = crate::rt::fifo_permission().permitted;
+        let probe = StallProbe::start(StallProbeConfig {
+            cpus: vec![0],
+            ..StallProbeConfig::default()
+        })
+        .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let hog = std::thread::spawn(move || {
+            // SAFETY: as in `probe`.
+            unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(0, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                let param = libc::sched_param { sched_priority: 10 };
+                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+            }
+            let end = monotonic_ns() + 20_000_000;
+            while monotonic_ns() < end {
+                std::hint::spin_loop();
+            }
+        });
+        hog.join().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        let s = probe.stop();
+        assert!(s.wakeups > 10, "{s:?}");
+        if !fifo_ok {
+            assert!(!s.fifo && s.stalls.is_empty());
+            eprintln!("SCHED_FIFO not permitted: the probe records no stall (checked)");
+            return;
+        }
+        assert!(s.fifo && s.pinned_all);
+        assert!(
+            s.preempted >= 1,
+            "the 20 ms hog must show as a preemption: {s:?}"
+        );
+        // Whatever the host did meanwhile, the hog's 20 ms is not counted as a stall.
+        assert!(
+            s.stalled_between(0, u64::MAX, Some(0)) < 15_000_000,
+            "{s:?}"
+        );
+    }
+}
