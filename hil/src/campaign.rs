@@ -13,15 +13,15 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use nalgebra::Vector4;
-use plant_emulator::FaultSpec;
+use nalgebra::SVector;
+use plant_emulator::{FaultSpec, PlantConfig, PlantFile};
 use record::campaign::{self, RunRow};
 use record::RecordError;
 use runtime::config::{self, ConfigError};
 use serde::Deserialize;
 use supervisor::{Choice, Policy};
 
-use crate::scenario::{parse_policy, Scenario};
+use crate::scenario::{parse_policy, AnyScenario, Scenario};
 use crate::sim::{self, Row, TrajectorySink};
 
 #[derive(Debug, Deserialize)]
@@ -38,7 +38,8 @@ struct RawSpec {
     /// mode's interval).
     values: Values,
     onsets: Vec<f64>,
-    initial_states: Vec<[f64; 4]>,
+    /// One entry per state of the base scenario's plant model each.
+    initial_states: Vec<Vec<f64>>,
     strategies: Vec<String>,
     /// Cost policies of the switching strategies (the baseline has none).
     #[serde(default = "default_policies")]
@@ -76,7 +77,7 @@ pub struct Point {
     /// The fault's parameter values (those the mode changes): (name, value).
     pub value: Vec<(&'static str, f64)>,
     pub onset_s: f64,
-    pub x0: [f64; 4],
+    pub x0: Vec<f64>,
     pub choice: Choice,
     pub policy: String,
     /// The (fault, onset, initial state) combination: runs of one group differ only in
@@ -84,13 +85,34 @@ pub struct Point {
     pub group: usize,
 }
 
-/// A loaded, validated campaign.
+/// A loaded, validated campaign over a plant model `M` with `N` states.
 #[derive(Debug, Clone)]
-pub struct Campaign {
+pub struct Campaign<const N: usize = 4, M: PlantFile<N> = PlantConfig> {
     pub name: String,
-    pub base: Scenario,
+    pub base: Scenario<N, M>,
     pub points: Vec<Point>,
     seed: u64,
+}
+
+/// A campaign over whichever plant model its base scenario's plant file names.
+#[derive(Debug, Clone)]
+pub enum AnyCampaign {
+    FlexibleJoint(Campaign<4, PlantConfig>),
+    TwoMass(Campaign<3, plant_emulator::two_mass::TwoMassConfig>),
+}
+
+impl AnyCampaign {
+    pub fn load(path: &Path) -> Result<AnyCampaign, ConfigError> {
+        let (raw, src) = config::load::<RawSpec>(path)?;
+        Ok(match AnyScenario::load(&src.resolve(&raw.base))? {
+            AnyScenario::FlexibleJoint(base) => {
+                AnyCampaign::FlexibleJoint(Campaign::from_raw(raw, &src, base)?)
+            }
+            AnyScenario::TwoMass(base) => {
+                AnyCampaign::TwoMass(Campaign::from_raw(raw, &src, base)?)
+            }
+        })
+    }
 }
 
 /// What one run gave.
@@ -115,17 +137,27 @@ pub struct Outcome {
     pub settle_time_s: Option<f64>,
 }
 
-impl Campaign {
-    pub fn load(path: &Path) -> Result<Campaign, ConfigError> {
+impl<const N: usize, M: PlantFile<N>> Campaign<N, M> {
+    /// Loads a campaign whose base scenario has the plant model `M` ([`AnyCampaign::load`]:
+    /// whichever model it names).
+    pub fn load(path: &Path) -> Result<Campaign<N, M>, ConfigError> {
         let (raw, src) = config::load::<RawSpec>(path)?;
-        let mut base = Scenario::load(&src.resolve(&raw.base))?;
+        let base = Scenario::load(&src.resolve(&raw.base))?;
+        Self::from_raw(raw, &src, base)
+    }
+
+    fn from_raw(
+        raw: RawSpec,
+        src: &config::Source,
+        mut base: Scenario<N, M>,
+    ) -> Result<Campaign<N, M>, ConfigError> {
         if let Some(d) = raw.duration_s {
             if !(d.is_finite() && d > 0.0) {
                 return Err(src.error("duration_s", format!("must be positive, got {d}")));
             }
             base.duration_s = d;
         }
-        let m = base.plant.modes.len();
+        let m = base.plant.mode_count();
         let healthy = base.plant.healthy_mode() + 1;
         if raw.modes.is_empty() && !raw.fault_free {
             return Err(src.error(
@@ -171,6 +203,17 @@ impl Campaign {
                 "the grid is empty: give at least one initial state",
             ));
         }
+        if let Some(i) = raw.initial_states.iter().position(|x| x.len() != N) {
+            return Err(src.error(
+                &format!("initial_states[{i}]"),
+                format!(
+                    "has {} entries; the {} model has {N} states ({})",
+                    raw.initial_states[i].len(),
+                    base.plant.model_name(),
+                    base.plant.state_names().join(", ")
+                ),
+            ));
+        }
         if raw.initial_states.iter().flatten().any(|v| !v.is_finite()) {
             return Err(src.error("initial_states", "every component must be finite"));
         }
@@ -182,10 +225,12 @@ impl Campaign {
         }
         let mut choices = Vec::new();
         for (i, s) in raw.strategies.iter().enumerate() {
-            choices.push(
-                s.parse::<Choice>()
-                    .map_err(|e| src.error(&format!("strategies[{i}]"), e))?,
-            );
+            let choice = s
+                .parse::<Choice>()
+                .map_err(|e| src.error(&format!("strategies[{i}]"), e))?;
+            base.check_choice(choice)
+                .map_err(|e| src.error(&format!("strategies[{i}]"), e))?;
+            choices.push(choice);
         }
         for (i, p) in raw.policies.iter().enumerate() {
             parse_policy(p, raw.seed, base_priors(&base).as_deref(), base.bank.len())
@@ -197,15 +242,9 @@ impl Campaign {
         let mut points = Vec::new();
         let mut faults: Vec<FaultPoint> = Vec::new();
         for (mi, &mode) in raw.modes.iter().enumerate() {
-            let spec = &base.plant.modes[mode - 1];
-            let n = &base.plant.nominal;
+            let mode_name = base.plant.mode_name(mode - 1).to_string();
             // The parameters this mode changes, with their intervals.
-            let changed: Vec<(&'static str, [f64; 2])> =
-                [("b", spec.b, n.b), ("k", spec.k, n.k), ("c", spec.c, n.c)]
-                    .into_iter()
-                    .filter(|(_, iv, nominal)| iv[0] != iv[1] || iv[0] != *nominal)
-                    .map(|(name, iv, _)| (name, iv))
-                    .collect();
+            let changed = base.plant.mode_changes(mode - 1);
             let grid: Vec<Vec<(&'static str, f64)>> = match &raw.values {
                 Values::Count(count) => (0..*count)
                     .map(|v| {
@@ -230,7 +269,7 @@ impl Campaign {
                             {
                                 return Err(src.error(
                                     &format!("values[{vi}]"),
-                                    format!("{value} is outside mode {mode} (`{}`, modes[{mi}]): {name} in [{}, {}]", spec.name, iv[0], iv[1]),
+                                    format!("{value} is outside mode {mode} (`{mode_name}`, modes[{mi}]): {name} in [{}, {}]", iv[0], iv[1]),
                                 ));
                             }
                         }
@@ -264,7 +303,7 @@ impl Campaign {
                             mode,
                             value: value.clone(),
                             onset_s: onset,
-                            x0: *x0,
+                            x0: x0.clone(),
                             choice,
                             policy,
                             group,
@@ -282,9 +321,9 @@ impl Campaign {
     }
 
     /// The scenario of one grid point.
-    pub fn scenario(&self, p: &Point) -> Result<Scenario, String> {
+    pub fn scenario(&self, p: &Point) -> Result<Scenario<N, M>, String> {
         let mut sc = self.base.clone();
-        sc.x0 = Vector4::from(p.x0);
+        sc.x0 = SVector::from_column_slice(&p.x0);
         sc.fault = match p.mode {
             None => None,
             Some(mode) => {
@@ -294,11 +333,7 @@ impl Campaign {
                     ..Default::default()
                 };
                 for &(name, v) in &p.value {
-                    match name {
-                        "b" => spec.b = Some(v),
-                        "k" => spec.k = Some(v),
-                        _ => spec.c = Some(v),
-                    }
+                    spec.set(name, v);
                 }
                 Some(spec.resolve(&sc.plant)?)
             }
@@ -405,7 +440,7 @@ impl Campaign {
     }
 }
 
-fn base_priors(sc: &Scenario) -> Option<Vec<f64>> {
+fn base_priors<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Option<Vec<f64>> {
     match sc.supervisor.policy {
         Policy::Probability { priors } => Some(priors[..sc.bank.len()].to_vec()),
         _ => None,
@@ -420,9 +455,9 @@ struct Stats {
     cost: f64,
 }
 
-impl TrajectorySink for Stats {
-    fn row(&mut self, row: &Row) {
-        let x = Vector4::from(row.x);
+impl<const N: usize> TrajectorySink<N> for Stats {
+    fn row(&mut self, row: &Row<N>) {
+        let x = SVector::<f64, N>::from(row.x);
         self.cost += self.dt * (x.norm_squared() + 0.1 * row.torque * row.torque);
         self.samples.push((row.time_s, x.amax(), row.active));
     }
@@ -479,7 +514,12 @@ fn fmt(v: Option<f64>, unit: &str) -> String {
 }
 
 /// `summary.md`: per fault case and strategy (and policy), and the paper's claims checked.
-pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usize) -> String {
+pub fn summary_md<const N: usize, M: PlantFile<N>>(
+    c: &Campaign<N, M>,
+    outcomes: &[Outcome],
+    wall_s: f64,
+    threads: usize,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Campaign `{}`\n", c.name);
     let _ = writeln!(
@@ -525,7 +565,7 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
         let detected = rows.iter().filter(|o| real(o).is_some()).count() as f64;
         let early_n = rows.iter().filter(|o| early(o)).count();
         let case = match mode {
-            Some(m) => format!("{m} ({})", c.base.plant.modes[m - 1].name),
+            Some(m) => format!("{m} ({})", c.base.plant.mode_name(m - 1)),
             None => "fault-free".into(),
         };
         let (det_rate, false_alarms) = if mode.is_some() {
@@ -614,6 +654,6 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
 }
 
 /// Default output directory of a campaign.
-pub fn default_out(c: &Campaign) -> PathBuf {
+pub fn default_out<const N: usize, M: PlantFile<N>>(c: &Campaign<N, M>) -> PathBuf {
     PathBuf::from("runs").join(format!("campaign-{}", c.name))
 }

@@ -18,6 +18,8 @@ use protocol::timing::Timing;
 
 use crate::runconfig::{Backend, DriveSettings, RawDrive};
 use crate::scenario::Scenario;
+use plant_emulator::drive::MAX_DRIVE_STATE;
+use plant_emulator::PlantFile;
 
 /// The key file of a run without `key_file`.
 pub const RUN_KEY: &str = "drive.key";
@@ -87,7 +89,7 @@ pub fn auth(ds: &DriveSettings, out: &Path) -> Result<Auth, String> {
 
 /// Before the run directory exists: a drive emulator spawned in this network namespace needs
 /// its port free (a busy port fails here, leaving nothing behind).
-pub fn preflight(sc: &Scenario) -> Result<(), String> {
+pub fn preflight<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Result<(), String> {
     let ds = &sc.runtime.drive;
     if ds.backend != Backend::Udp || !ds.spawn_emulator || ds.emulator_netns.is_some() {
         return Ok(());
@@ -102,7 +104,10 @@ pub fn preflight(sc: &Scenario) -> Result<(), String> {
 
 /// In the new run directory: the run's key file when the launcher spawns the drive emulator
 /// and the scenario names none.
-pub fn make_run_key(sc: &Scenario, dir: &Path) -> Result<(), String> {
+pub fn make_run_key<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
+    dir: &Path,
+) -> Result<(), String> {
     let ds = &sc.runtime.drive;
     if ds.backend != Backend::Udp || !ds.spawn_emulator || ds.plaintext || ds.key_file.is_some() {
         return Ok(());
@@ -118,7 +123,11 @@ pub fn make_run_key(sc: &Scenario, dir: &Path) -> Result<(), String> {
 }
 
 /// The plant process's end of the link.
-pub fn udp_settings(sc: &Scenario, timing: &Timing, out: &Path) -> Result<UdpSettings, String> {
+pub fn udp_settings<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
+    timing: &Timing,
+    out: &Path,
+) -> Result<UdpSettings, String> {
     let ds = &sc.runtime.drive;
     let address = ds.address.ok_or("[runtime.drive] udp needs an address")?;
     let mut s = UdpSettings::new(address, ds.local, auth(ds, out)?);
@@ -127,13 +136,13 @@ pub fn udp_settings(sc: &Scenario, timing: &Timing, out: &Path) -> Result<UdpSet
     s.finish_timeout_ns = 500_000_000;
     s.lost_after_ns = timing.peer_timeout_ns;
     s.max_tick_jump = ds.max_tick_jump(timing);
-    s.state_bounds = sc.plant.limits.state;
+    s.state_bounds = drive_bounds(&sc.plant.state_limits())?;
     Ok(s)
 }
 
 /// The drive emulator's end of the link.
-pub fn server_settings(
-    sc: &Scenario,
+pub fn server_settings<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
     timing: &Timing,
     out: &Path,
 ) -> Result<ServerSettings, String> {
@@ -141,11 +150,25 @@ pub fn server_settings(
     let watchdog_ns = ds.watchdog_ns(timing);
     Ok(ServerSettings {
         watchdog_ns,
-        torque_limit: ds.torque_limit.unwrap_or(sc.plant.limits.torque),
+        torque_limit: ds.torque_limit.unwrap_or(sc.plant.torque_limit()),
         faults: ds.faults,
         idle_exit_ns: 30_000_000_000,
         auth: auth(ds, out)?,
         max_tick_jump: ds.max_tick_jump(timing),
         session_idle_ns: (10 * watchdog_ns).max(1_000_000_000),
     })
+}
+
+/// The plant's state bounds in the frame's `MAX_DRIVE_STATE` entries: a plant with fewer
+/// states pads with 0 (the padding must stay zero: anything else from the peer is refused);
+/// a plant with more states does not fit the frame.
+pub fn drive_bounds<const N: usize>(bounds: &[f64; N]) -> Result<[f64; MAX_DRIVE_STATE], String> {
+    if N > MAX_DRIVE_STATE {
+        return Err(format!(
+            "a {N}-state plant does not fit the drive frame ({MAX_DRIVE_STATE} states): use `[runtime.drive] backend = \"emulator\"`"
+        ));
+    }
+    let mut out = [0.0; MAX_DRIVE_STATE];
+    out[..N].copy_from_slice(bounds);
+    Ok(out)
 }

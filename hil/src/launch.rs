@@ -24,7 +24,8 @@ use record::Summary;
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
-use crate::scenario::Scenario;
+use crate::scenario::{AnyScenario, Scenario};
+use plant_emulator::PlantFile;
 
 /// What `hil run` was asked for.
 #[derive(Debug, Clone, Default)]
@@ -112,13 +113,20 @@ impl RunOutcome {
     }
 }
 
-/// Loads and checks the scenario with the request's overrides (everything that can be wrong
-/// is reported here, before any process starts).
-pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
+/// Loads the scenario with the plant model its plant file names.
+pub fn load(req: &RunRequest) -> Result<AnyScenario, String> {
     if !req.scenario.exists() {
         return Err(format!("{}: no such scenario file", req.scenario.display()));
     }
-    let mut sc = Scenario::load(&req.scenario).map_err(|e| e.to_string())?;
+    AnyScenario::load(&req.scenario).map_err(|e| e.to_string())
+}
+
+/// Checks the scenario with the request's overrides (everything that can be wrong is
+/// reported here, before any process starts).
+pub fn prepare<const N: usize, M: PlantFile<N>>(
+    req: &RunRequest,
+    mut sc: Scenario<N, M>,
+) -> Result<(Scenario<N, M>, PathBuf), String> {
     if let Some(rate) = req.rate {
         sc = sc.with_rate(rate)?;
     }
@@ -186,9 +194,16 @@ pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
     Ok((sc, bin_dir))
 }
 
-/// Runs the three processes to completion.
+/// Runs the three processes to completion (the scenario's plant model picked once, here).
 pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
-    let (sc, bin_dir) = prepare(req)?;
+    crate::for_plant!(load(req)?, sc => run_scenario(req, sc))
+}
+
+fn run_scenario<const N: usize, M: PlantFile<N>>(
+    req: &RunRequest,
+    sc: Scenario<N, M>,
+) -> Result<RunOutcome, String> {
+    let (sc, bin_dir) = prepare(req, sc)?;
     runtime::lifeline::sweep_dead_runs();
     let run_id = match &req.run_id {
         Some(id) => id.parse::<RunId>().map_err(|e| format!("--run-id: {e}"))?,
@@ -398,9 +413,9 @@ fn percentiles(report: &Value, stream: &str) -> Percentiles {
 
 /// Merges the process reports into `summary.json`, computes the verdict and (realtime) runs
 /// the shadow simulation.
-fn merge(
+fn merge<const N: usize, M: PlantFile<N>>(
     dir: &Path,
-    sc: &Scenario,
+    sc: &Scenario<N, M>,
     run_id: &RunId,
     processes: &[ProcessOutcome],
     shadow: bool,
@@ -564,10 +579,10 @@ struct Host<'a> {
 /// with the host's counters: steal, RT throttling, or preemption by another task, which at
 /// SCHED_FIFO only the kernel's non-preemptible sections can do (the machine's preemption
 /// model) and at SCHED_OTHER is the loop's own exposure to load (unexplained).
-fn attribute(
+fn attribute<const N: usize, M: PlantFile<N>>(
     late: &LateLog,
     ticks: u64,
-    sc: &Scenario,
+    sc: &Scenario<N, M>,
     grid_t0_ns: Option<u64>,
     host: &Host,
 ) -> LateTicks {

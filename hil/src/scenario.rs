@@ -4,10 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector4;
+use nalgebra::SVector;
 use plant_emulator::config::PlantConfig;
 use plant_emulator::disturbance::DisturbanceSpec;
 use plant_emulator::fault::{FaultSchedule, FaultSpec};
+use plant_emulator::two_mass::TwoMassConfig;
+use plant_emulator::{PlantFile, PlantKind};
 use runtime::config::{self, ConfigError, Source};
 use serde::Deserialize;
 use supervisor::{Algorithm, Bank, Policy, Reference, SupervisorConfig, MAX_CONTROLLERS};
@@ -22,7 +24,8 @@ struct RawScenario {
     bank: String,
     rate_hz: f64,
     duration_s: f64,
-    x0: [f64; 4],
+    /// One entry per state of the plant's model.
+    x0: Vec<f64>,
     #[serde(default = "default_settle_band")]
     settle_band: f64,
     /// Record every n-th tick in trajectory.csv (default: every tick up to
@@ -37,8 +40,7 @@ struct RawScenario {
     /// Section 3.4: only some states measured, an observer feeds the supervisor.
     observer: Option<RawObserver>,
     /// The standard FI baseline's bounds and gains (`[isolation]`).
-    #[serde(default)]
-    isolation: supervisor::isolation::IsolationConfig,
+    isolation: Option<supervisor::isolation::IsolationConfig>,
     #[serde(default)]
     runtime: crate::runconfig::RawRuntime,
     #[serde(default)]
@@ -128,13 +130,14 @@ fn default_reference() -> String {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawObserver {
-    /// Which of theta_m, omega_m, theta_l, omega_l are measured.
-    measured: [bool; 4],
+    /// Which states are measured (one entry per state, e.g. theta_m, omega_m, theta_l,
+    /// omega_l for the flexible joint).
+    measured: Vec<bool>,
     /// Seed of the measurement noise.
     #[serde(default)]
     seed: u64,
     /// Bound of the injected uniform noise per component (default: the design's noise bound).
-    noise: Option<[f64; 4]>,
+    noise: Option<Vec<f64>>,
     /// The observer's design and certified bounds (`supervisor::observer::ObserverConfig`).
     #[serde(default)]
     design: supervisor::observer::ObserverConfig,
@@ -143,21 +146,23 @@ struct RawObserver {
 /// The observer variant of a scenario (section 3.4), resolved.
 pub use supervisor::node::ObserverSpec;
 
-/// A loaded, validated scenario with its plant and bank.
+/// A loaded, validated scenario with its plant and bank, for a plant model `M` with `N`
+/// states (by default the flexible joint). [`AnyScenario`] is a scenario of whichever model
+/// its plant file names.
 #[derive(Debug, Clone)]
-pub struct Scenario {
+pub struct Scenario<const N: usize = 4, M: PlantFile<N> = PlantConfig> {
     pub name: String,
     pub description: String,
     pub path: PathBuf,
     pub plant_path: PathBuf,
     pub bank_path: PathBuf,
-    pub plant: PlantConfig,
-    pub bank: Bank,
+    pub plant: M,
+    pub bank: Bank<N>,
     pub rate_hz: f64,
     pub duration_s: f64,
-    pub x0: Vector4<f64>,
+    pub x0: SVector<f64, N>,
     pub settle_band: f64,
-    pub fault: Option<FaultSchedule>,
+    pub fault: Option<FaultSchedule<M::Params>>,
     pub disturbance: DisturbanceSpec,
     pub supervisor: SupervisorConfig,
     /// The policy as written (`pessimistic`, ...), for reports.
@@ -165,11 +170,15 @@ pub struct Scenario {
     /// The reference policy as written, for reports.
     pub reference_name: String,
     /// Section 3.4: the supervisor sees an observer's estimate from the measured components.
-    pub observer: Option<ObserverSpec>,
+    pub observer: Option<ObserverSpec<N>>,
     /// The supervision strategy (Algorithm 1, 2 or the standard FI baseline).
     pub choice: supervisor::Choice,
     /// The baseline's configuration (`[isolation]`), used when `choice` is standard FI.
     pub isolation: supervisor::isolation::IsolationConfig,
+    /// Why the standard FI baseline cannot run this scenario (its default bounds do not hold
+    /// for this plant at this rate); `None`: it can. Set only when the scenario neither
+    /// chooses the baseline nor configures `[isolation]` (then the error is the load's).
+    pub isolation_unavailable: Option<String>,
     /// How the three-process runtime runs this scenario (`[runtime]`).
     pub runtime: crate::runconfig::RuntimeSettings,
     /// The budget of the run summary's verdict (`[budget]`).
@@ -178,32 +187,93 @@ pub struct Scenario {
     pub record_every: u64,
 }
 
-impl Scenario {
-    /// Loads a scenario and the plant and bank files it names (relative to the scenario file).
-    pub fn load(path: &Path) -> Result<Scenario, ConfigError> {
+/// A scenario of whichever plant model its plant file names (`model = ".."`): the one place
+/// the executors dispatch on the model, then run monomorphized ([`for_plant!`]).
+#[derive(Debug, Clone)]
+pub enum AnyScenario {
+    FlexibleJoint(Scenario<4, PlantConfig>),
+    TwoMass(Scenario<3, TwoMassConfig>),
+}
+
+/// Runs `$body` with `$sc` bound to the typed scenario inside an [`AnyScenario`] (a
+/// `Scenario<N, M>` of the plant file's model): the dispatch at the top of every executor.
+#[macro_export]
+macro_rules! for_plant {
+    ($any:expr, $sc:ident => $body:expr) => {
+        match $any {
+            $crate::scenario::AnyScenario::FlexibleJoint($sc) => $body,
+            $crate::scenario::AnyScenario::TwoMass($sc) => $body,
+        }
+    };
+}
+
+impl AnyScenario {
+    /// Loads a scenario with the plant model its plant file names.
+    pub fn load(path: &Path) -> Result<AnyScenario, ConfigError> {
         let (raw, src) = config::load::<RawScenario>(path)?;
         Self::from_raw(raw, &src)
     }
 
-    pub fn parse(path: &Path, text: &str) -> Result<Scenario, ConfigError> {
+    pub fn parse(path: &Path, text: &str) -> Result<AnyScenario, ConfigError> {
         let (raw, src) = config::parse::<RawScenario>(path, text)?;
         Self::from_raw(raw, &src)
     }
 
-    fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario, ConfigError> {
+    fn from_raw(raw: RawScenario, src: &Source) -> Result<AnyScenario, ConfigError> {
+        // The plant file's `model` key picks the model (a missing file: its path, "cannot read").
+        let plant_path = src.resolve(&raw.plant);
+        Ok(match plant_emulator::model_of(&plant_path)? {
+            PlantKind::FlexibleJoint => AnyScenario::FlexibleJoint(Scenario::from_raw(raw, src)?),
+            PlantKind::TwoMass => AnyScenario::TwoMass(Scenario::from_raw(raw, src)?),
+        })
+    }
+
+    /// The scenario's name (for messages before the dispatch).
+    pub fn name(&self) -> &str {
+        for_plant!(self, sc => &sc.name)
+    }
+}
+
+impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
+    /// Loads a scenario of the plant model `M` and the plant and bank files it names
+    /// (relative to the scenario file); a plant file of another model is refused by `M`'s
+    /// schema. [`AnyScenario::load`] takes whichever model the file names.
+    pub fn load(path: &Path) -> Result<Scenario<N, M>, ConfigError> {
+        let (raw, src) = config::load::<RawScenario>(path)?;
+        Self::from_raw(raw, &src)
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<Scenario<N, M>, ConfigError> {
+        let (raw, src) = config::parse::<RawScenario>(path, text)?;
+        Self::from_raw(raw, &src)
+    }
+
+    fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario<N, M>, ConfigError> {
         check_name(&raw.name).map_err(|m| src.error("name", m))?;
         let plant_path = src.resolve(&raw.plant);
         let bank_path = src.resolve(&raw.bank);
-        let plant = PlantConfig::load(&plant_path)?;
-        let bank = Bank::<4>::load(&bank_path)?;
-        if bank.len() != plant.modes.len() {
+        let plant = M::load(&plant_path)?;
+        let bank = Bank::<N>::load(&bank_path)?;
+        if bank.len() != plant.mode_count() {
             return Err(src.error(
                 "bank",
                 format!(
                     "the bank has {} controllers but the plant file {} has {} modes; regenerate it with `hil design`",
                     bank.len(),
                     plant_path.display(),
-                    plant.modes.len()
+                    plant.mode_count()
+                ),
+            ));
+        }
+        if raw.x0.len() != N {
+            return Err(src.error(
+                "x0",
+                format!(
+                    "has {} entries; the {} model of {} has {N} states ({})",
+                    raw.x0.len(),
+                    plant.model_name(),
+                    plant_path.display(),
+                    plant.state_names().join(", ")
                 ),
             ));
         }
@@ -240,8 +310,8 @@ impl Scenario {
                 ));
             }
         }
-        let bounds = plant.limits.state;
-        if let Some(i) = (0..4).find(|&i| raw.x0[i].abs() > bounds[i]) {
+        let bounds = plant.state_limits();
+        if let Some(i) = (0..N).find(|&i| raw.x0[i].abs() > bounds[i]) {
             return Err(src.error(
                 "x0",
                 format!(
@@ -276,10 +346,13 @@ impl Scenario {
                 ));
             }
         }
-        let disturbance = raw.disturbance.unwrap_or(plant.disturbance);
+        let disturbance = raw.disturbance.unwrap_or(plant.default_disturbance());
         if let Err((key, msg)) = disturbance.validate() {
             return Err(src.error(&format!("disturbance.{key}"), msg));
         }
+        plant
+            .disturbance(&disturbance)
+            .map_err(|msg| src.error("disturbance.kind", msg))?;
         let sup = &raw.supervisor;
         let algorithm = match sup.algorithm {
             1 => Algorithm::One,
@@ -382,7 +455,7 @@ impl Scenario {
         let mut runtime = crate::runconfig::resolve_runtime(&raw.runtime)
             .map_err(|(key, msg)| src.error(key, msg))?;
         // Limits by default: the plant's actuator limit unless the scenario sets a lower one.
-        let limit = plant.limits.torque;
+        let limit = plant.torque_limit();
         match runtime.drive.torque_limit {
             Some(l) if l > limit => {
                 return Err(src.error(
@@ -407,7 +480,16 @@ impl Scenario {
         let observer = match &raw.observer {
             None => None,
             Some(o) => {
-                if !o.measured.iter().any(|m| *m) {
+                let measured: [bool; N] = o.measured.as_slice().try_into().map_err(|_| {
+                    src.error(
+                        "observer.measured",
+                        format!(
+                            "has {} entries; the plant model has {N} states",
+                            o.measured.len()
+                        ),
+                    )
+                })?;
+                if !measured.iter().any(|m| *m) {
                     return Err(src.error(
                         "observer.measured",
                         "at least one component must be measured",
@@ -424,16 +506,24 @@ impl Scenario {
                 }
                 let mut design = o.design.clone();
                 design.rate_hz = raw.rate_hz;
-                let bound: [f64; 4] = design.noise_bound.as_slice().try_into().map_err(|_| {
+                let bound: [f64; N] = design.noise_bound.as_slice().try_into().map_err(|_| {
                     src.error(
                         "observer.design.noise_bound",
                         format!(
-                            "has {} entries; the plant model has 4 states",
+                            "has {} entries; the plant model has {N} states",
                             design.noise_bound.len()
                         ),
                     )
                 })?;
-                let noise = o.noise.unwrap_or(bound);
+                let noise: [f64; N] = match &o.noise {
+                    None => bound,
+                    Some(v) => v.as_slice().try_into().map_err(|_| {
+                        src.error(
+                            "observer.noise",
+                            format!("has {} entries; the plant model has {N} states", v.len()),
+                        )
+                    })?,
+                };
                 if noise
                     .iter()
                     .zip(bound)
@@ -447,32 +537,39 @@ impl Scenario {
                         ),
                     ));
                 }
-                supervisor::observer::Observer::new(&plant, o.measured, design.clone())
+                supervisor::observer::Observer::new(&plant, measured, design.clone())
                     .map_err(|e| src.error("observer.design", e.to_string()))?;
                 // Section 3.4: under possible false alarms the current mode stays in M*.
                 supervisor.keep_current = true;
                 check(supervisor)?;
                 Some(ObserverSpec {
-                    measured: o.measured,
+                    measured,
                     seed: o.seed,
                     noise,
                     design,
                 })
             }
         };
-        supervisor::Strategy::new(
+        let isolation = raw.isolation.clone().unwrap_or_default();
+        let isolation_unavailable = match supervisor::Strategy::new(
             supervisor::Choice::StandardFi,
             &plant,
             &bank,
             supervisor,
-            &raw.isolation,
-        )
-        .map_err(|e| src.error("isolation", e))?;
+            &isolation,
+        ) {
+            Ok(_) => None,
+            Err(e) if raw.isolation.is_some() || choice == supervisor::Choice::StandardFi => {
+                return Err(src.error("isolation", e))
+            }
+            Err(e) => Some(e),
+        };
         Ok(Scenario {
             record_every: raw.record_every.unwrap_or(0),
             observer,
             choice,
-            isolation: raw.isolation,
+            isolation,
+            isolation_unavailable,
             runtime,
             budget,
             name: raw.name,
@@ -484,7 +581,7 @@ impl Scenario {
             bank,
             rate_hz: raw.rate_hz,
             duration_s: raw.duration_s,
-            x0: Vector4::from(raw.x0),
+            x0: SVector::from_column_slice(&raw.x0),
             settle_band: raw.settle_band,
             fault,
             disturbance,
@@ -496,7 +593,7 @@ impl Scenario {
 
     /// The same scenario at another loop rate, re-checked (a dwell must still be at least one
     /// tick); the error names the rate.
-    pub fn with_rate(&self, rate_hz: f64) -> Result<Scenario, String> {
+    pub fn with_rate(&self, rate_hz: f64) -> Result<Scenario<N, M>, String> {
         if !(rate_hz.is_finite() && (100.0..=20_000.0).contains(&rate_hz)) {
             return Err(format!(
                 "--rate must be within 100..=20000 Hz, got {rate_hz}"
@@ -516,12 +613,24 @@ impl Scenario {
         Ok(s)
     }
 
+    /// Whether `choice` can run this scenario: the standard FI baseline may not (see
+    /// [`Scenario::isolation_unavailable`]); the switching strategies always can.
+    pub fn check_choice(&self, choice: supervisor::Choice) -> Result<(), String> {
+        match (&self.isolation_unavailable, choice) {
+            (Some(why), supervisor::Choice::StandardFi) => Err(format!(
+                "{}: the standard FI baseline cannot run it: {why}",
+                self.path.display()
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// The scenario's strategy, built (validated when the scenario was loaded).
     pub fn strategy(
         &self,
         choice: Option<supervisor::Choice>,
         initial: Option<usize>,
-    ) -> Result<supervisor::Strategy, String> {
+    ) -> Result<supervisor::Strategy<N, M>, String> {
         let mut cfg = self.supervisor;
         if let Some(i) = initial {
             cfg.initial = i;
@@ -539,7 +648,12 @@ impl Scenario {
     /// bound (`[limits] state`), gaps up to the peer timeout.
     pub fn guards(&self, timing: &protocol::timing::Timing) -> executor::guard::Guards {
         let mut g = executor::guard::Guards::for_timing(timing);
-        g.state_bound = self.plant.limits.state.iter().copied().fold(0.0, f64::max);
+        g.state_bound = self
+            .plant
+            .state_limits()
+            .iter()
+            .copied()
+            .fold(0.0, f64::max);
         g
     }
 
@@ -594,16 +708,18 @@ pub fn check_name(name: &str) -> Result<(), String> {
 /// The key a fault resolution message is about (its first word, e.g. `b = 9: ...`).
 fn fault_key(msg: &str) -> &'static str {
     for key in [
-        "mode", "onset_s", "b_scale", "k_scale", "c_scale", "b", "k", "c",
+        "mode", "onset_s", "b_scale", "bm_scale", "k_scale", "c_scale", "b", "bm", "k", "c",
     ] {
         if msg.starts_with(key) && msg[key.len()..].starts_with([' ', ':', '=']) {
             return match key {
                 "mode" => "fault.mode",
                 "onset_s" => "fault.onset_s",
                 "b_scale" => "fault.b_scale",
+                "bm_scale" => "fault.bm_scale",
                 "k_scale" => "fault.k_scale",
                 "c_scale" => "fault.c_scale",
                 "b" => "fault.b",
+                "bm" => "fault.bm",
                 "k" => "fault.k",
                 _ => "fault.c",
             };

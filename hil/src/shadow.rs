@@ -20,6 +20,7 @@ use record::Summary;
 
 use crate::scenario::Scenario;
 use crate::sim::{self, Row};
+use plant_emulator::PlantFile;
 
 /// The comparison, for `runtime.shadow` in summary.json.
 #[derive(Debug, Clone, Serialize)]
@@ -53,8 +54,13 @@ pub struct Detection {
 }
 
 /// Replays `sc` and compares it with the run in `dir`; `late` is the run's joined late log.
-pub fn compare(sc: &Scenario, dir: &Path, late: &LateLog, run: &Summary) -> Result<Shadow, String> {
-    let mut rows: Vec<Row> = Vec::with_capacity(sc.ticks() as usize);
+pub fn compare<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
+    dir: &Path,
+    late: &LateLog,
+    run: &Summary,
+) -> Result<Shadow, String> {
+    let mut rows: Vec<Row<N>> = Vec::with_capacity(sc.ticks() as usize);
     let replay = sim::run(sc, None, &mut rows);
     let path = dir.join("trajectory.csv");
     let mut reader = Reader::open(&path).map_err(|e| e.to_string())?;
@@ -119,7 +125,11 @@ pub fn compare(sc: &Scenario, dir: &Path, late: &LateLog, run: &Summary) -> Resu
 }
 
 /// Labels every detection of the run.
-pub fn label_detections(sc: &Scenario, run: &Summary, late: &LateLog) -> Vec<Detection> {
+pub fn label_detections<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
+    run: &Summary,
+    late: &LateLog,
+) -> Vec<Detection> {
     let onset = sc.fault.map(|_| sim::onset_tick(sc));
     let late_ticks = late.distinct_ticks();
     run.detection_ticks
@@ -163,7 +173,7 @@ fn switch_ticks(s: &Summary) -> Vec<(u64, &str, &str)> {
 
 /// A recorded row equals the replay's: the same tick and every value the same bits (NaN
 /// equal to NaN: the file keeps no NaN payload).
-fn same_row(got: &RowOwned, want: &Row, m: usize, rate_hz: f64) -> bool {
+fn same_row<const N: usize>(got: &RowOwned, want: &Row<N>, m: usize, rate_hz: f64) -> bool {
     let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
     let all =
         |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(*x, *y));

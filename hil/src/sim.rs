@@ -3,9 +3,9 @@
 //! run (see `supervisor::node`): at tick k the supervisor decides on `x_k` (or the observer's
 //! estimate), the bank answers `u_active`, the actuator applies it over `[t_k, t_k+1)`.
 
-use nalgebra::Vector4;
+use nalgebra::SVector;
 use plant_emulator::node::{Actuator, TorqueIn};
-use plant_emulator::{Disturbance, Plant};
+use plant_emulator::{Plant, PlantConfig, PlantFile};
 use supervisor::node::{BankNode, CommandIn, PrevTorque, SupervisorNode};
 use supervisor::{Choice, Event, Why, MAX_CONTROLLERS};
 
@@ -13,12 +13,12 @@ use crate::scenario::Scenario;
 use record::trajectory::{self, Layout};
 use record::{FaultSummary, RecordError, Summary, SwitchRecord};
 
-/// One row of `trajectory.csv`.
+/// One row of `trajectory.csv` of a plant with `N` states.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Row {
+pub struct Row<const N: usize = 4> {
     pub tick: u64,
     pub time_s: f64,
-    pub x: [f64; 4],
+    pub x: [f64; N],
     /// Active controller, 0-based.
     pub active: usize,
     /// `V_i(x)` of every controller (first `m` entries).
@@ -27,7 +27,7 @@ pub struct Row {
     pub torque: f64,
 }
 
-impl Row {
+impl<const N: usize> Row<N> {
     /// The row as the record writes it, with the first `m` values of `V`.
     pub fn record(&self, m: usize) -> trajectory::Row<'_> {
         trajectory::Row {
@@ -43,17 +43,16 @@ impl Row {
 
 /// The columns of a scenario's `trajectory.csv`: the plant's state names and the bank's
 /// controllers.
-pub fn trajectory_layout(scenario: &Scenario) -> Layout {
-    use plant_emulator::PlantModel;
+pub fn trajectory_layout<const N: usize, M: PlantFile<N>>(scenario: &Scenario<N, M>) -> Layout {
     Layout::new(&scenario.plant.state_names(), scenario.bank.len())
 }
 
 /// Writes `rows` as `trajectory.csv` at `path`, the ticks the scenario records
 /// (`record_every`).
-pub fn write_trajectory(
+pub fn write_trajectory<const N: usize, M: PlantFile<N>>(
     path: &std::path::Path,
-    scenario: &Scenario,
-    rows: &[Row],
+    scenario: &Scenario<N, M>,
+    rows: &[Row<N>],
 ) -> Result<(), RecordError> {
     let m = scenario.bank.len();
     let every = scenario.record_every();
@@ -67,19 +66,19 @@ pub fn write_trajectory(
 }
 
 /// Where a simulation's per-tick output goes.
-pub trait TrajectorySink {
-    fn row(&mut self, row: &Row);
+pub trait TrajectorySink<const N: usize = 4> {
+    fn row(&mut self, row: &Row<N>);
 }
 
 /// Records nothing (benchmarks, campaigns).
 pub struct Discard;
 
-impl TrajectorySink for Discard {
-    fn row(&mut self, _: &Row) {}
+impl<const N: usize> TrajectorySink<N> for Discard {
+    fn row(&mut self, _: &Row<N>) {}
 }
 
-impl TrajectorySink for Vec<Row> {
-    fn row(&mut self, row: &Row) {
+impl<const N: usize> TrajectorySink<N> for Vec<Row<N>> {
+    fn row(&mut self, row: &Row<N>) {
         self.push(*row);
     }
 }
@@ -87,7 +86,11 @@ impl TrajectorySink for Vec<Row> {
 /// The in-process executor: runs `scenario` (optionally with another strategy) through the
 /// same nodes the processes run (`supervisor::node`, `plant_emulator::node`) on a simulated
 /// clock, and returns its summary.
-pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn TrajectorySink) -> Summary {
+pub fn run<const N: usize, M: PlantFile<N>>(
+    scenario: &Scenario<N, M>,
+    choice: Option<Choice>,
+    sink: &mut dyn TrajectorySink<N>,
+) -> Summary {
     let choice = choice.unwrap_or(scenario.choice);
     let mut nodes =
         Nodes::new(scenario, Some(choice), None).expect("validated when the scenario was loaded");
@@ -131,20 +134,20 @@ pub fn run(scenario: &Scenario, choice: Option<Choice>, sink: &mut dyn Trajector
 }
 
 /// The nodes of one run, built from a scenario: what both executors drive.
-pub struct Nodes {
-    pub plant: Plant,
-    pub supervisor: SupervisorNode,
-    pub bank: BankNode,
+pub struct Nodes<const N: usize = 4, M: PlantFile<N> = PlantConfig> {
+    pub plant: Plant<N, M>,
+    pub supervisor: SupervisorNode<N, M>,
+    pub bank: BankNode<N>,
     pub actuator: Actuator,
 }
 
-impl Nodes {
+impl<const N: usize, M: PlantFile<N>> Nodes<N, M> {
     /// `initial` overrides the scenario's initial controller (a re-attached supervisor).
     pub fn new(
-        scenario: &Scenario,
+        scenario: &Scenario<N, M>,
         choice: Option<Choice>,
         initial: Option<usize>,
-    ) -> Result<Nodes, String> {
+    ) -> Result<Nodes<N, M>, String> {
         let strategy = scenario.strategy(choice, initial)?;
         let supervisor = SupervisorNode::new(
             strategy,
@@ -153,8 +156,7 @@ impl Nodes {
             scenario.observer.as_ref(),
             scenario.torque_limit(),
         )?;
-        let disturbance = Disturbance::new(&scenario.disturbance, &scenario.plant.nominal);
-        let plant = Plant::new(&scenario.plant, scenario.x0, scenario.fault, disturbance);
+        let plant = new_plant(scenario)?;
         let initial = initial.unwrap_or(scenario.supervisor.initial);
         let timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
         Ok(Nodes {
@@ -167,8 +169,22 @@ impl Nodes {
     }
 }
 
+/// The scenario's plant at t = 0: its initial state, fault and disturbance (what the
+/// simulator, the plant process, the drive emulator and the shadow replay all step).
+pub fn new_plant<const N: usize, M: PlantFile<N>>(
+    scenario: &Scenario<N, M>,
+) -> Result<Plant<N, M>, String> {
+    let disturbance = scenario.plant.disturbance(&scenario.disturbance)?;
+    Ok(Plant::new(
+        &scenario.plant,
+        scenario.x0,
+        scenario.fault,
+        disturbance,
+    ))
+}
+
 /// The first tick at or after the fault onset (0 without a fault).
-pub fn onset_tick(scenario: &Scenario) -> u64 {
+pub fn onset_tick<const N: usize, M: PlantFile<N>>(scenario: &Scenario<N, M>) -> u64 {
     scenario
         .fault
         .map(|f| (f.onset_s * scenario.rate_hz - 1e-9).ceil().max(0.0) as u64)
@@ -177,7 +193,7 @@ pub fn onset_tick(scenario: &Scenario) -> u64 {
 
 /// Running statistics for the summary, fed tick by tick (the simulator and the supervisor
 /// process use the same one, so their summaries agree).
-pub struct Tracker {
+pub struct Tracker<const N: usize = 4> {
     dt: f64,
     band: f64,
     names: Vec<String>,
@@ -185,14 +201,14 @@ pub struct Tracker {
     detections: u32,
     detection_ticks: Vec<u64>,
     switches: Vec<SwitchRecord>,
-    max_abs: [f64; 4],
+    max_abs: [f64; N],
     /// First tick of the current run of samples inside the settle band.
     settled_since: Option<u64>,
     last_switch_tick: u64,
 }
 
-impl Tracker {
-    pub fn new(scenario: &Scenario, dt: f64) -> Tracker {
+impl<const N: usize> Tracker<N> {
+    pub fn new<M: PlantFile<N>>(scenario: &Scenario<N, M>, dt: f64) -> Tracker<N> {
         Tracker {
             dt,
             band: scenario.settle_band,
@@ -206,7 +222,7 @@ impl Tracker {
             detections: 0,
             detection_ticks: Vec::new(),
             switches: Vec::new(),
-            max_abs: [0.0; 4],
+            max_abs: [0.0; N],
             settled_since: None,
             last_switch_tick: 0,
         }
@@ -251,7 +267,7 @@ impl Tracker {
         }
     }
 
-    pub fn sample(&mut self, after_onset: bool, x: &Vector4<f64>, _active: usize, k: u64) {
+    pub fn sample(&mut self, after_onset: bool, x: &SVector<f64, N>, _active: usize, k: u64) {
         if after_onset {
             for (m, v) in self.max_abs.iter_mut().zip(x.iter()) {
                 *m = m.max(v.abs());
@@ -264,29 +280,21 @@ impl Tracker {
         }
     }
 
-    pub fn finish(
+    pub fn finish<M: PlantFile<N>>(
         self,
-        scenario: &Scenario,
+        scenario: &Scenario<N, M>,
         choice: Choice,
         final_active: usize,
         ticks: u64,
     ) -> Summary {
         let fault = scenario.fault.map(|f| {
-            let mode = &scenario.plant.modes[f.mode];
-            let n = &scenario.plant.nominal;
             let mut value = serde_json::Map::new();
-            for (name, faulty, nominal) in [
-                ("b", f.params.b, n.b),
-                ("k", f.params.k, n.k),
-                ("c", f.params.c, n.c),
-            ] {
-                if faulty != nominal {
-                    value.insert(name.into(), faulty.into());
-                }
+            for (name, faulty) in scenario.plant.changed_theta(&f.params) {
+                value.insert(name.into(), faulty.into());
             }
             FaultSummary {
                 mode: f.mode + 1,
-                name: mode.name.clone(),
+                name: scenario.plant.mode_name(f.mode).to_string(),
                 value,
                 onset_s: f.onset_s,
             }

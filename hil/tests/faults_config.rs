@@ -49,8 +49,8 @@ fn every_shipped_config_file_parses() {
             .to_string_lossy()
             .into_owned();
         let result = match (parent.as_str(), name.as_str()) {
-            ("scenarios", _) => Scenario::load(f).map(|_| ()),
-            ("campaigns", _) => hil::campaign::Campaign::load(f).map(|_| ()),
+            ("scenarios", _) => hil::scenario::AnyScenario::load(f).map(|_| ()),
+            ("campaigns", _) => hil::campaign::AnyCampaign::load(f).map(|_| ()),
             ("two-mass", "plant.toml") => {
                 plant_emulator::two_mass::TwoMassConfig::load(f).map(|_| ())
             }
@@ -76,7 +76,7 @@ fn every_shipped_config_file_parses() {
 fn scenario_err(extra: &str) -> (runtime::config::ConfigError, String) {
     let path = config("scenarios/paper-case1.toml");
     let text = format!("{}\n{extra}", read(&path));
-    let err = Scenario::parse(&path, &text).expect_err("the edit must be refused");
+    let err = Scenario::<4>::parse(&path, &text).expect_err("the edit must be refused");
     (err, text)
 }
 
@@ -98,7 +98,7 @@ fn assert_at(extra: &str, key: &str, needle: &str, message: &str) {
 #[test]
 fn unedited_paper_scenario_parses() {
     let path = config("scenarios/paper-case1.toml");
-    Scenario::parse(&path, &read(&path)).expect("shipped text");
+    Scenario::<4>::parse(&path, &read(&path)).expect("shipped text");
 }
 
 #[test]

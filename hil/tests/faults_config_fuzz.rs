@@ -22,7 +22,7 @@ const KNOWN_PANICS: [&str; 0] = [];
 fn huge_detector_window_is_refused() {
     let path = common::config("scenarios/bench-switching.toml");
     let text = common::read(&path).replace("window_s = 0.25", "window_s = 1e308");
-    let err = hil::scenario::Scenario::parse(&path, &text).expect_err("refused");
+    let err = hil::scenario::Scenario::<4>::parse(&path, &text).expect_err("refused");
     assert_eq!(err.key.as_deref(), Some("detector.window_s"), "{err}");
 }
 
@@ -61,7 +61,7 @@ fn load(loader: Loader, path: &Path, text: &str) -> Result<(), runtime::config::
     match loader {
         Loader::Plant => plant_emulator::config::PlantConfig::from_str(path, text).map(|_| ()),
         Loader::Bank => supervisor::Bank::<4>::parse(path, text).map(|_| ()),
-        Loader::Scenario => hil::scenario::Scenario::parse(path, text).map(|_| ()),
+        Loader::Scenario => hil::scenario::AnyScenario::parse(path, text).map(|_| ()),
     }
 }
 

@@ -42,7 +42,7 @@ fn scenario() -> std::path::PathBuf {
 }
 
 fn timing() -> protocol::timing::Timing {
-    let sc = hil::scenario::Scenario::load(&scenario()).expect("scenario");
+    let sc = hil::scenario::Scenario::<4>::load(&scenario()).expect("scenario");
     assert_eq!(sc.rate_hz, RATE);
     sc.runtime.timing(sc.rate_hz, sc.ticks())
 }
@@ -96,7 +96,7 @@ fn supervisor_killed_bank_degrades_and_a_restarted_supervisor_reattaches() {
     let plant_pid = run.pid_of("plant-emulator");
     let mut obs = Observer::attach(&id);
     // Re-attach must find a controller other than the initial one: wait for the switch.
-    let initial = hil::scenario::Scenario::load(&scenario())
+    let initial = hil::scenario::Scenario::<4>::load(&scenario())
         .unwrap()
         .supervisor
         .initial;

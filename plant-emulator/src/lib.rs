@@ -7,7 +7,8 @@
 //! ([`model`]: equations, the sector-linear form used by design),
 //! its configuration ([`PlantConfig`], [`ModeSpec`]: nominal parameters, the certified
 //! disturbance bound `dbar` and the fault modes 1..5 of the paper), fault injection
-//! ([`FaultSpec`] → [`FaultSchedule`]), the injected disturbance ([`Disturbance`]), the
+//! ([`FaultSpec`] → [`FaultSchedule`]), what a scenario needs of a plant file ([`PlantFile`]:
+//! limits, admissible disturbances, fault parameters by name), the injected disturbance ([`Disturbance`]), the
 //! stepping plant ([`Plant`], [`rk4_step`]), the plant side's per-tick actuator node
 //! ([`node::Actuator`]: limit, held torque, safe state) and the model behind the drive
 //! interface ([`drive::EmulatorDrive`]).
@@ -36,6 +37,7 @@ pub mod config;
 pub mod disturbance;
 pub mod drive;
 pub mod fault;
+pub mod file;
 pub mod model;
 pub mod node;
 pub mod plant;
@@ -44,5 +46,6 @@ pub mod two_mass;
 pub use config::{model_of, ModeSpec, PlantConfig, PlantKind};
 pub use disturbance::{Disturbance, DisturbanceSpec};
 pub use fault::{FaultSchedule, FaultSpec};
+pub use file::PlantFile;
 pub use model::{Params, PlantModel, Sector, SpringSign, MAX_THETA, SIN_SECTOR_MIN};
 pub use plant::{rk4, rk4_step, GroundTruth, Plant};

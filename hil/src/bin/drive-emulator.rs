@@ -17,8 +17,8 @@ use clap::Parser;
 use drive_emulator::server::{DriveServer, ServerReport};
 use drive_emulator::PlantAxis;
 use hil::runconfig::Role;
-use hil::scenario::Scenario;
-use plant_emulator::{Disturbance, Plant};
+use hil::scenario::{AnyScenario, Scenario};
+use plant_emulator::PlantFile;
 use protocol::timing::Mode;
 use serde::Serialize;
 
@@ -57,64 +57,8 @@ fn main() -> ExitCode {
     runtime::lifeline::die_with_parent();
     let args = Args::parse();
     let run = || -> Result<(), String> {
-        let mut sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
-        if let Some(rate) = args.rate {
-            sc = sc.with_rate(rate)?;
-        }
-        if let Some(m) = &args.mode {
-            sc.runtime.mode = m.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
-        }
-        if let Some(d) = args.duration {
-            sc.duration_s = d;
-        }
-        let ds = sc.runtime.drive.clone();
-        let listen = args
-            .listen
-            .or(ds.address)
-            .ok_or("no address: give --listen or [runtime.drive] address")?;
-        let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
-        let sock = UdpSocket::bind(listen).map_err(|e| format!("bind {listen}: {e}"))?;
-        // The emulator stands in for a drive, whose cycle runs on its own hardware: it gets the
-        // plant process's scheduling (SCHED_FIFO priority, core), or a CPU hog beside the loop
-        // starves it past its own watchdog and the drive faults for a reason no drive has.
-        for w in runtime::rt::apply(&sc.runtime.rt(Role::Plant)).map_err(|e| e.to_string())? {
-            eprintln!("drive-emulator: warning: {w}");
-        }
-        runtime::signals::install();
-        let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
-        let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
-        let axis = PlantAxis {
-            plant,
-            dt: timing.dt(),
-        };
-        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
-        let settings = hil::drivelink::server_settings(&sc, &timing, &out)?;
-        eprintln!(
-            "drive-emulator: listening on {listen} ({}, watchdog {} ms, {})",
-            timing.mode.as_str(),
-            settings.watchdog_ns as f64 / 1e6,
-            if settings.auth.is_plaintext() {
-                "PLAINTEXT"
-            } else {
-                "HMAC-SHA256"
-            }
-        );
-        let mut server = DriveServer::new(sock, axis, settings);
-        let result = server
-            .run(&runtime::signals::stop_requested)
-            .map(|_| ())
-            .map_err(|e| format!("drive-emulator: {e}"));
-        std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-        let report = Report {
-            process: "drive-emulator",
-            listen: listen.to_string(),
-            mode: timing.mode.as_str(),
-            ok: result.is_ok(),
-            error: result.as_ref().err().cloned(),
-            counters: &server.report,
-        };
-        hil::entry::write_json(&out.join("drive-emulator.json"), &report)?;
-        result
+        let any = AnyScenario::load(&args.scenario).map_err(|e| e.to_string())?;
+        hil::for_plant!(any, sc => serve(&args, sc))
     };
     match run() {
         Ok(()) => ExitCode::SUCCESS,
@@ -123,4 +67,69 @@ fn main() -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// Serves the scenario's plant (of the model its plant file names) until the run ends.
+fn serve<const N: usize, M: PlantFile<N>>(
+    args: &Args,
+    mut sc: Scenario<N, M>,
+) -> Result<(), String> {
+    if let Some(rate) = args.rate {
+        sc = sc.with_rate(rate)?;
+    }
+    if let Some(m) = &args.mode {
+        sc.runtime.mode = m.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
+    }
+    if let Some(d) = args.duration {
+        sc.duration_s = d;
+    }
+    let ds = sc.runtime.drive.clone();
+    let listen = args
+        .listen
+        .or(ds.address)
+        .ok_or("no address: give --listen or [runtime.drive] address")?;
+    let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
+    let sock = UdpSocket::bind(listen).map_err(|e| format!("bind {listen}: {e}"))?;
+    // The emulator stands in for a drive, whose cycle runs on its own hardware: it gets the
+    // plant process's scheduling (SCHED_FIFO priority, core), or a CPU hog beside the loop
+    // starves it past its own watchdog and the drive faults for a reason no drive has.
+    for w in runtime::rt::apply(&sc.runtime.rt(Role::Plant)).map_err(|e| e.to_string())? {
+        eprintln!("drive-emulator: warning: {w}");
+    }
+    runtime::signals::install();
+    // The frame carries at most MAX_DRIVE_STATE states (refused with a clear error).
+    hil::drivelink::drive_bounds(&sc.plant.state_limits())?;
+    let plant = hil::sim::new_plant(&sc)?;
+    let axis = PlantAxis {
+        plant,
+        dt: timing.dt(),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("."));
+    let settings = hil::drivelink::server_settings(&sc, &timing, &out)?;
+    eprintln!(
+        "drive-emulator: listening on {listen} ({}, watchdog {} ms, {})",
+        timing.mode.as_str(),
+        settings.watchdog_ns as f64 / 1e6,
+        if settings.auth.is_plaintext() {
+            "PLAINTEXT"
+        } else {
+            "HMAC-SHA256"
+        }
+    );
+    let mut server = DriveServer::new(sock, axis, settings);
+    let result = server
+        .run(&runtime::signals::stop_requested)
+        .map(|_| ())
+        .map_err(|e| format!("drive-emulator: {e}"));
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let report = Report {
+        process: "drive-emulator",
+        listen: listen.to_string(),
+        mode: timing.mode.as_str(),
+        ok: result.is_ok(),
+        error: result.as_ref().err().cloned(),
+        counters: &server.report,
+    };
+    hil::entry::write_json(&out.join("drive-emulator.json"), &report)?;
+    result
 }

@@ -3,6 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use hil::campaign::{AnyCampaign, Campaign};
+use plant_emulator::PlantFile;
+
 #[derive(clap::Args)]
 pub struct Args {
     spec: PathBuf,
@@ -23,7 +26,17 @@ fn cmd_campaign(
     out: Option<PathBuf>,
     threads: Option<usize>,
 ) -> Result<ExitCode, String> {
-    let c = hil::campaign::Campaign::load(spec).map_err(|e| e.to_string())?;
+    match AnyCampaign::load(spec).map_err(|e| e.to_string())? {
+        AnyCampaign::FlexibleJoint(c) => run_campaign(c, out, threads),
+        AnyCampaign::TwoMass(c) => run_campaign(c, out, threads),
+    }
+}
+
+fn run_campaign<const N: usize, M: PlantFile<N>>(
+    c: Campaign<N, M>,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+) -> Result<ExitCode, String> {
     let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())

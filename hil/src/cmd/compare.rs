@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use hil::scenario::Scenario;
+use hil::scenario::{AnyScenario, Scenario};
 use hil::sim;
+use plant_emulator::PlantFile;
 use supervisor::Choice;
 
 #[derive(clap::Args)]
@@ -21,12 +22,23 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
 }
 
 fn cmd_compare(path: &Path, out: Option<PathBuf>) -> Result<ExitCode, String> {
-    let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    let any = AnyScenario::load(path).map_err(|e| e.to_string())?;
+    hil::for_plant!(any, sc => compare_scenario(sc, out))
+}
+
+fn compare_scenario<const N: usize, M: PlantFile<N>>(
+    scenario: Scenario<N, M>,
+    out: Option<PathBuf>,
+) -> Result<ExitCode, String> {
     let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/compare-{}", scenario.name)));
     let mut runs = Vec::new();
     println!("| strategy | detection [s] | switching sequence | final | set at [s] | peak abs(x) after onset | settle [s] |");
     println!("|---|---|---|---|---|---|---|");
     for choice in Choice::ALL {
+        if let Err(why) = scenario.check_choice(choice) {
+            println!("| {} | not run: {why} | | | | | |", choice.label());
+            continue;
+        }
         let mut rows = Vec::with_capacity(scenario.ticks() as usize);
         let s = sim::run(&scenario, Some(choice), &mut rows);
         let sub = dir.join(choice.as_str());

@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use hil::scenario::Scenario;
+use hil::scenario::{AnyScenario, Scenario};
 use hil::sim;
+use plant_emulator::PlantFile;
 use record::trajectory;
 use supervisor::Choice;
 
@@ -25,8 +26,17 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
 }
 
 fn cmd_sim(path: &Path, algorithm: Option<&str>, out: Option<PathBuf>) -> Result<ExitCode, String> {
-    let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    let any = AnyScenario::load(path).map_err(|e| e.to_string())?;
+    hil::for_plant!(any, sc => sim_scenario(sc, algorithm, out))
+}
+
+fn sim_scenario<const N: usize, M: PlantFile<N>>(
+    scenario: Scenario<N, M>,
+    algorithm: Option<&str>,
+    out: Option<PathBuf>,
+) -> Result<ExitCode, String> {
     let choice = algorithm.map(|a| a.parse::<Choice>()).transpose()?;
+    scenario.check_choice(choice.unwrap_or(scenario.choice))?;
     let mut rows = Vec::with_capacity(scenario.ticks() as usize);
     let summary = sim::run(&scenario, choice, &mut rows);
     let dir = out

@@ -1,9 +1,11 @@
 //! The controller-bank process: every candidate torque, and the one the supervisor selects.
-//! Cycle: `supervisor/src/process/bank.rs`.
+//! Cycle: `executor/src/bank.rs`.
+
+use plant_emulator::PlantFile;
 
 use super::Setup;
 
-pub fn run(setup: &Setup) -> Result<(), String> {
+pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), String> {
     let sc = &setup.scenario;
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;

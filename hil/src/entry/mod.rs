@@ -5,7 +5,8 @@
 //! (`<process>.json` next to `<process>.hlog` in the run directory), error printing and the
 //! exit code. What differs per role is in [`plant`], [`bank`] and [`supervisor`]: which node
 //! cycle runs and what its end-of-run line says. The cycles themselves are
-//! `plant-emulator/src/process.rs`, `supervisor/src/process/{bank,supervise}.rs`.
+//! `executor/src/{plant,bank,supervise}.rs`. The plant model is chosen once, when the
+//! scenario is loaded ([`crate::for_plant!`]): everything after runs monomorphized on it.
 //!
 //! Exit codes of the process binaries: 0 the loop ended normally; 1 it failed (a peer gone,
 //! an I/O error: the message says which, and `<process>.json` keeps the counters); 2 bad
@@ -22,8 +23,10 @@ use runtime::telemetry::{HlogWriter, LatencyHistogram, Percentiles};
 use runtime::wait::Wait;
 use serde::Serialize;
 
+use plant_emulator::PlantFile;
+
 use crate::runconfig::Role;
-use crate::scenario::Scenario;
+use crate::scenario::{AnyScenario, Scenario};
 
 /// The command line of every process; `hil run` passes all of it, by hand the run id and the
 /// scenario suffice (the three terminals must use the same run id).
@@ -71,8 +74,23 @@ pub fn main(role: Role) -> ExitCode {
     // First: a process whose launcher died must not run on (and keep its shared memory).
     runtime::lifeline::die_with_parent();
     let args = ProcessArgs::parse();
+    match AnyScenario::load(&args.scenario) {
+        Ok(any) => crate::for_plant!(any, sc => main_with(role, &args, sc)),
+        Err(e) => {
+            eprintln!("{}: error: {e}", role.binary());
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// [`main`] after the dispatch on the plant model.
+fn main_with<const N: usize, M: PlantFile<N>>(
+    role: Role,
+    args: &ProcessArgs,
+    scenario: Scenario<N, M>,
+) -> ExitCode {
     let name = role.binary();
-    let setup = match setup(role, &args) {
+    let setup = match setup(role, args, scenario) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{name}: error: {e}");
@@ -80,7 +98,7 @@ pub fn main(role: Role) -> ExitCode {
         }
     };
     let result = match role {
-        Role::Plant => plant::run(&setup, &args),
+        Role::Plant => plant::run(&setup, args),
         Role::Bank => bank::run(&setup),
         Role::Supervisor => supervisor::run(&setup),
     };
@@ -94,9 +112,9 @@ pub fn main(role: Role) -> ExitCode {
 }
 
 /// A process, ready to open its ports and run.
-pub struct Setup {
+pub struct Setup<const N: usize = 4, M: PlantFile<N> = plant_emulator::PlantConfig> {
     pub role: Role,
-    pub scenario: Scenario,
+    pub scenario: Scenario<N, M>,
     pub timing: Timing,
     pub run: RunId,
     pub out: PathBuf,
@@ -104,13 +122,16 @@ pub struct Setup {
     pub start_ns: u64,
 }
 
-/// Loads the scenario with the overrides and applies the real-time settings of `role`.
-pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
+/// The loaded scenario with the overrides; applies the real-time settings of `role`.
+pub fn setup<const N: usize, M: PlantFile<N>>(
+    role: Role,
+    args: &ProcessArgs,
+    mut scenario: Scenario<N, M>,
+) -> Result<Setup<N, M>, String> {
     let run = args
         .run_id
         .parse::<RunId>()
         .map_err(|e| format!("--run-id: {e}"))?;
-    let mut scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
     if let Some(rate) = args.rate {
         scenario = scenario.with_rate(rate)?;
     }
@@ -162,7 +183,7 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
     })
 }
 
-impl Setup {
+impl<const N: usize, M: PlantFile<N>> Setup<N, M> {
     pub fn ports(&self) -> Result<Ports, String> {
         // A process restarted into a running loop (after a crash): its dead predecessor holds
         // the topic's publisher slot until its stale resources are removed. A fresh run has
@@ -188,14 +209,14 @@ impl Setup {
     }
 
     /// The `.hlog` writer and one recorder per stream.
-    pub fn telemetry<const N: usize>(
+    pub fn telemetry<const S: usize>(
         &self,
-        streams: [&str; N],
-    ) -> Result<(HlogWriter, [LatencyHistogram; N]), String> {
+        streams: [&str; S],
+    ) -> Result<(HlogWriter, [LatencyHistogram; S]), String> {
         let path = self.out.join(format!("{}.hlog", self.role.binary()));
         let (writer, recorders) = HlogWriter::start(&path, &streams, self.start_ns)
             .map_err(|e| format!("{}: {e}", path.display()))?;
-        let recorders: [LatencyHistogram; N] = recorders
+        let recorders: [LatencyHistogram; S] = recorders
             .try_into()
             .map_err(|_| "one recorder per stream".to_string())?;
         Ok((writer, recorders))
@@ -218,24 +239,24 @@ pub struct ProcessReport<R: Serialize> {
 }
 
 /// Flushes the recorders and the writer and writes `<process>.json`.
-pub fn finish<R: Serialize, const N: usize>(
-    setup: &Setup,
+pub fn finish<R: Serialize, const S: usize, const N: usize, M: PlantFile<N>>(
+    setup: &Setup<N, M>,
     writer: HlogWriter,
-    recorders: [LatencyHistogram; N],
+    recorders: [LatencyHistogram; S],
     result: Result<R, String>,
 ) -> Result<(), String> {
     match result {
         Ok(r) => finish_with(setup, writer, recorders, Some(r), None),
-        Err(e) => finish_with::<R, N>(setup, writer, recorders, None, Some(e)),
+        Err(e) => finish_with::<R, S, N, M>(setup, writer, recorders, None, Some(e)),
     }
 }
 
 /// [`finish`] with the counters kept when the loop ended in an error that carries them (a
 /// peer gone: what was counted up to then is part of the record).
-pub fn finish_with<R: Serialize, const N: usize>(
-    setup: &Setup,
+pub fn finish_with<R: Serialize, const S: usize, const N: usize, M: PlantFile<N>>(
+    setup: &Setup<N, M>,
     writer: HlogWriter,
-    recorders: [LatencyHistogram; N],
+    recorders: [LatencyHistogram; S],
     counters: Option<R>,
     error: Option<String>,
 ) -> Result<(), String> {
@@ -273,7 +294,11 @@ pub fn finish_with<R: Serialize, const N: usize>(
 
 /// A process's own end-of-run line (for hand-started processes: the launcher's verdict joins
 /// all three): what it counted, its late ticks by kind, and its verdict on them.
-pub fn print_end(setup: &Setup, what: &str, late: &protocol::late::LateLog) {
+pub fn print_end<const N: usize, M: PlantFile<N>>(
+    setup: &Setup<N, M>,
+    what: &str,
+    late: &protocol::late::LateLog,
+) {
     let limits = setup.scenario.budget.resolve(1e6 / setup.timing.rate_hz);
     let verdict = match setup.timing.mode {
         Mode::Lockstep => "n/a (lockstep)".to_string(),

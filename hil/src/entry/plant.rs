@@ -1,13 +1,13 @@
 //! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
 //! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
-//! (docs/drive.md). Cycle: `plant-emulator/src/process.rs`.
+//! (docs/drive.md). Cycle: `executor/src/plant.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use drive::udp::UdpDrive;
 use drive::Drive;
-use plant_emulator::drive::EmulatorDrive;
-use plant_emulator::{Disturbance, Plant};
+use plant_emulator::drive::{EmulatorDrive, MAX_DRIVE_STATE};
+use plant_emulator::PlantFile;
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
@@ -15,12 +15,20 @@ use crate::runconfig::Backend;
 /// The loop's tick count, read by the progress thread.
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
 
-pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
+pub fn run<const N: usize, M: PlantFile<N>>(
+    setup: &Setup<N, M>,
+    args: &ProcessArgs,
+) -> Result<(), String> {
     let sc = &setup.scenario;
+    if N > MAX_DRIVE_STATE {
+        return Err(format!(
+            "the {} model has {N} states; the drive interface carries at most {MAX_DRIVE_STATE}",
+            sc.plant.model_name()
+        ));
+    }
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::plant::STREAMS)?;
-    let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
-    let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
+    let plant = crate::sim::new_plant(sc)?;
     let ds = &sc.runtime.drive;
     let mut drive: Box<dyn Drive> = match ds.backend {
         Backend::Emulator => Box::new(EmulatorDrive::new(plant, setup.timing.dt())),

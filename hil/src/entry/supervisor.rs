@@ -1,9 +1,10 @@
 //! The supervisor process: detector and Algorithm 1 or 2 on every state sample; writes the
 //! run's trajectory.csv and summary.json from a writer thread (SCHED_OTHER, off the loop).
-//! Cycle: `supervisor/src/process/supervise.rs`.
+//! Cycle: `executor/src/supervise.rs`.
 
 use executor::supervise;
-use nalgebra::Vector4;
+use nalgebra::SVector;
+use plant_emulator::PlantFile;
 use record::trajectory::{self, Writer};
 use record::Summary;
 use supervisor::node::SupervisorNode;
@@ -12,11 +13,11 @@ use super::Setup;
 use crate::scenario::Scenario;
 use crate::sim::{self, onset_tick, Row, Tracker};
 
-pub fn run(setup: &Setup) -> Result<(), String> {
+pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), String> {
     let sc = setup.scenario.clone();
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
-    let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
+    let (tx, rx) = crossbeam_channel::bounded::<supervise::Row<N>>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
     let ticks = setup.timing.ticks;
@@ -72,12 +73,12 @@ pub fn run(setup: &Setup) -> Result<(), String> {
 
 /// The writer thread: trajectory.csv row by row and the summary's tracker, until the loop
 /// drops its sender.
-fn write_rows(
-    sc: &Scenario,
+fn write_rows<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
     out: &std::path::Path,
     dt: f64,
     ticks: u64,
-    rx: &crossbeam_channel::Receiver<supervise::Row>,
+    rx: &crossbeam_channel::Receiver<supervise::Row<N>>,
 ) -> Result<Summary, String> {
     let path = out.join("trajectory.csv");
     let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -106,7 +107,7 @@ fn write_rows(
             for e in &n.events[..n.n_events] {
                 tracker.event(n.tick, e);
             }
-            let x = Vector4::from(r.x);
+            let x = SVector::<f64, N>::from(r.x);
             tracker.sample(n.tick >= onset, &x, n.active, n.tick);
             let row = Row {
                 tick: n.tick,
