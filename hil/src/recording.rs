@@ -15,7 +15,7 @@
 
 use std::path::{Path, PathBuf};
 
-use plant_emulator::PlantModel;
+use plant_emulator::PlantFile;
 use protocol::late::{LateKind, LateLog};
 use record::mcap::{EventRecord, Layout, McapWriter, SupervisorRecord, Topic};
 use record::RecordError;
@@ -59,7 +59,9 @@ pub const SUPERVISOR_TOPICS: [Topic; 4] = [
 ];
 
 /// The channels' names: the plant's states and units, the bank's controllers, the rate.
-pub fn layout(scenario: &Scenario) -> Result<Layout, String> {
+pub fn layout<const N: usize, M: PlantFile<N>>(
+    scenario: &Scenario<N, M>,
+) -> Result<Layout, String> {
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     let names: Vec<String> = scenario
         .bank
@@ -258,19 +260,19 @@ pub fn write_supervisor_tick<const N: usize>(
 }
 
 /// `hil sim`'s sink: the rows for trajectory.csv, and every tick into `run.mcap`.
-pub struct McapSink<'a> {
-    pub rows: &'a mut Vec<crate::sim::Row>,
+pub struct McapSink<'a, const N: usize = 4> {
+    pub rows: &'a mut Vec<crate::sim::Row<N>>,
     writer: McapWriter,
     track: SupervisorTrack,
     error: Option<RecordError>,
 }
 
-impl<'a> McapSink<'a> {
-    pub fn create(
+impl<'a, const N: usize> McapSink<'a, N> {
+    pub fn create<M: PlantFile<N>>(
         path: &Path,
-        scenario: &Scenario,
-        rows: &'a mut Vec<crate::sim::Row>,
-    ) -> Result<McapSink<'a>, String> {
+        scenario: &Scenario<N, M>,
+        rows: &'a mut Vec<crate::sim::Row<N>>,
+    ) -> Result<McapSink<'a, N>, String> {
         let writer =
             McapWriter::create(path, &layout(scenario)?, &SIM_TOPICS).map_err(|e| e.to_string())?;
         Ok(McapSink {
@@ -289,7 +291,7 @@ impl<'a> McapSink<'a> {
         self.writer.finish().map_err(|e| e.to_string())
     }
 
-    fn record(&mut self, t: &SimTick) -> Result<(), RecordError> {
+    fn record(&mut self, t: &SimTick<N>) -> Result<(), RecordError> {
         let w = &mut self.writer;
         let n = w.layout().state_names.len();
         let m = w.layout().controllers.len();
@@ -306,12 +308,12 @@ impl<'a> McapSink<'a> {
     }
 }
 
-impl TrajectorySink for McapSink<'_> {
-    fn row(&mut self, row: &crate::sim::Row) {
+impl<const N: usize> TrajectorySink<N> for McapSink<'_, N> {
+    fn row(&mut self, row: &crate::sim::Row<N>) {
         self.rows.push(*row);
     }
 
-    fn tick(&mut self, t: &SimTick) {
+    fn tick(&mut self, t: &SimTick<N>) {
         self.rows.push(t.row);
         if self.error.is_none() {
             if let Err(e) = self.record(t) {
@@ -323,7 +325,11 @@ impl TrajectorySink for McapSink<'_> {
 
 /// After `hil run`: writes the joined late ticks as `/events`, merges the processes' parts
 /// into `run.mcap` and removes them. Returns the message count of the joined file.
-pub fn finish_run(dir: &Path, scenario: &Scenario, late: &LateLog) -> Result<u64, String> {
+pub fn finish_run<const N: usize, M: PlantFile<N>>(
+    dir: &Path,
+    scenario: &Scenario<N, M>,
+    late: &LateLog,
+) -> Result<u64, String> {
     let layout = layout(scenario)?;
     let launcher = dir.join(LAUNCHER_PART);
     let mut w =
@@ -379,12 +385,12 @@ pub fn finish_run(dir: &Path, scenario: &Scenario, late: &LateLog) -> Result<u64
 
 /// `hil sim`'s and `hil compare`'s run: the rows for trajectory.csv, and `dir/run.mcap`
 /// unless `mcap` is false.
-pub fn simulate(
-    scenario: &Scenario,
+pub fn simulate<const N: usize, M: PlantFile<N>>(
+    scenario: &Scenario<N, M>,
     choice: Option<supervisor::Choice>,
     dir: &Path,
     mcap: bool,
-) -> Result<(record::Summary, Vec<crate::sim::Row>), String> {
+) -> Result<(record::Summary, Vec<crate::sim::Row<N>>), String> {
     let mut rows = Vec::with_capacity(scenario.ticks() as usize);
     let summary = if mcap {
         let mut sink = McapSink::create(&dir.join(RUN_FILE), scenario, &mut rows)?;
@@ -483,7 +489,10 @@ pub struct SupervisorPart {
 }
 
 impl SupervisorPart {
-    pub fn create(path: &Path, scenario: &Scenario) -> Result<SupervisorPart, String> {
+    pub fn create<const N: usize, M: PlantFile<N>>(
+        path: &Path,
+        scenario: &Scenario<N, M>,
+    ) -> Result<SupervisorPart, String> {
         let writer = McapWriter::create(path, &layout(scenario)?, &SUPERVISOR_TOPICS)
             .map_err(|e| e.to_string())?;
         Ok(SupervisorPart {
@@ -492,7 +501,7 @@ impl SupervisorPart {
         })
     }
 
-    pub fn row(&mut self, r: &executor::supervise::Row) -> Result<(), String> {
+    pub fn row<const N: usize>(&mut self, r: &executor::supervise::Row<N>) -> Result<(), String> {
         write_supervisor_tick(&mut self.writer, &mut self.track, &r.node)
             .and_then(|()| {
                 if r.node.judged {

@@ -47,6 +47,10 @@ pub struct Args {
     /// Do not record run.mcap (docs/recording.md).
     #[arg(long)]
     no_mcap: bool,
+    /// Do not run the stall probe beside a real-time run (its late ticks are then attributed
+    /// from /proc/stat and schedstat only; for measuring what the probe costs).
+    #[arg(long)]
+    no_stall_probe: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
@@ -76,6 +80,7 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         keep_going: a.keep_going,
         shadow: !a.no_shadow,
         mcap: !a.no_mcap,
+        stall_probe: !a.no_stall_probe,
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());

@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use hil::scenario::Scenario;
+use hil::scenario::{AnyScenario, Scenario};
 use hil::sim;
+use plant_emulator::PlantFile;
 use record::trajectory;
 use supervisor::Choice;
 
@@ -33,10 +34,21 @@ fn cmd_sim(
     out: Option<PathBuf>,
     mcap: bool,
 ) -> Result<ExitCode, String> {
-    let scenario = Scenario::load(path).map_err(|e| e.to_string())?;
+    let any = AnyScenario::load(path).map_err(|e| e.to_string())?;
+    hil::for_plant!(any, sc => sim_scenario(sc, algorithm, out, mcap))
+}
+
+fn sim_scenario<const N: usize, M: PlantFile<N>>(
+    scenario: Scenario<N, M>,
+    algorithm: Option<&str>,
+    out: Option<PathBuf>,
+    mcap: bool,
+) -> Result<ExitCode, String> {
     let choice = algorithm.map(|a| a.parse::<Choice>()).transpose()?;
-    let strategy = choice.unwrap_or(scenario.choice).as_str();
-    let dir = out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", scenario.name, strategy)));
+    let strategy = choice.unwrap_or(scenario.choice);
+    scenario.check_choice(strategy)?;
+    let dir = out
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}", scenario.name, strategy.as_str())));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let (summary, rows) = hil::recording::simulate(&scenario, choice, &dir, mcap)?;
     summary
