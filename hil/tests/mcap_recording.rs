@@ -239,6 +239,47 @@ fn sim_records_every_tick_as_the_trajectory_and_the_summary_say() {
 }
 
 #[test]
+fn two_mass_sim_records_the_models_three_states() {
+    let tmp = TempDir::new("mcap-2m");
+    let dir = tmp.join("sim");
+    let scenario = common::config("scenarios/two-mass-shaft-stiffness.toml");
+    ok(&hil(["sim", path(&scenario), "--out", path(&dir)]));
+    let s = Summary::read(&dir.join("summary.json")).unwrap();
+    let rec = read(&dir.join("run.mcap")).unwrap();
+    let ticks: Vec<u64> = (0..s.ticks).collect();
+    check_channels(&rec, &SIM_TOPICS, &SIM_TOPICS[..5], &ticks);
+    // /state: t, tick and the two-mass model's own state names, nothing of the joint's.
+    let state = &rec.channels["/state"];
+    let schema = &state.schema.as_ref().unwrap().2;
+    let mut fields: Vec<&str> = schema["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .filter(|k| !matches!(*k, "t" | "tick"))
+        .collect();
+    fields.sort_unstable();
+    assert_eq!(fields, ["omega_l", "omega_m", "phi"]);
+    // Each message carries the three states as trajectory.csv has them.
+    let csv = Trajectory::read(&dir.join("trajectory.csv")).unwrap();
+    assert_eq!(csv.layout.states, ["phi", "omega_m", "omega_l"]);
+    for (r, &t) in csv.t.iter().enumerate() {
+        let k = (t * 1000.0).round() as usize;
+        let m = &state.messages[k].value;
+        assert_eq!(m.as_object().unwrap().len(), 5, "t, tick and 3 states: {m}");
+        for (i, name) in csv.layout.states.iter().enumerate() {
+            assert_eq!(num(&m[name.as_str()]), csv.x[r][i], "{name} at tick {k}");
+        }
+    }
+    // The two-mass bank's four controllers on /lyapunov.
+    let lyap = &rec.channels["/lyapunov"].schema.as_ref().unwrap().2["properties"];
+    for n in ["u1", "u2", "u3", "u4"] {
+        assert!(lyap.get(format!("V_{n}")).is_some(), "V_{n}: {lyap}");
+    }
+    assert!(lyap.get("V_u5").is_none(), "{lyap}");
+}
+
+#[test]
 fn lockstep_run_records_what_sim_records_plus_latencies() {
     let tmp = TempDir::new("mcap-ls");
     let (d_run, d_sim) = (tmp.join("run"), tmp.join("sim"));
