@@ -1,13 +1,20 @@
 //! `hil campaign SPEC.toml`: a grid of deterministic simulations (every fault case x fault
 //! values across its interval x onset times x initial states x strategy and cost policy, plus
 //! fault-free runs), in parallel over the machine's cores, with a progress line. Writes
-//! `runs.csv` (one row per run, `record::campaign::RunRow`) and `summary.md` (per fault case
-//! and strategy).
+//! `runs.csv` (one row per run, `record::campaign::RunRow`), `summary.md` (per fault case
+//! and strategy) and `shard.json` (`record::campaign::ShardRecord`).
 //!
 //! Every run is the scenario `base` with the grid point's fault, onset, initial state,
 //! strategy and policy substituted, simulated by [`sim::run`]: a row equals a single `hil sim`
 //! of the same parameters (tested).
+//!
+//! On a cluster: `--shard I/N` ([`Shard`], 0-based) runs the grid points whose index `i` has
+//! `i % N == I` (strided, so the expensive corners of a grid spread over every shard); a run's
+//! seed and name come from its grid index alone, so a shard's rows are those of the unsharded
+//! run. [`merge`] joins the shards' directories into the `runs.csv` and `summary.md` of one
+//! unsharded run, byte for byte (tested), after checking they are every shard of one spec.
 
+use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -15,10 +22,10 @@ use std::sync::Mutex;
 
 use nalgebra::Vector4;
 use plant_emulator::FaultSpec;
-use record::campaign::{self, RunRow};
-use record::RecordError;
+use record::campaign::{self, RunRow, ShardRecord};
 use runtime::config::{self, ConfigError};
 use serde::Deserialize;
+use sha2::{Digest, Sha256};
 use supervisor::{Choice, Policy};
 
 use crate::scenario::{parse_policy, Scenario};
@@ -91,6 +98,79 @@ pub struct Campaign {
     pub base: Scenario,
     pub points: Vec<Point>,
     seed: u64,
+    /// SHA-256 (hex) of the spec and the files it loads ([`spec_hash`]).
+    pub spec_hash: String,
+}
+
+/// One of `count` deterministic slices of a grid, 0-based (`--shard I/N`, as Slurm's
+/// `SLURM_ARRAY_TASK_ID` and Kubernetes' `JOB_COMPLETION_INDEX` count): the points whose grid
+/// index `i` has `i % count == index`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole grid: shard 0 of 1.
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// Whether grid point `grid_index` belongs to this shard.
+    pub fn holds(self, grid_index: usize) -> bool {
+        grid_index % self.count == self.index
+    }
+
+    /// How many of a grid of `grid_size` points this shard holds.
+    pub fn len(self, grid_size: usize) -> usize {
+        grid_size / self.count + usize::from(grid_size % self.count > self.index)
+    }
+
+    pub fn is_empty(self, grid_size: usize) -> bool {
+        self.len(grid_size) == 0
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Shard, String> {
+        let usage = "expected I/N with 0 <= I < N, shards numbered from 0 (e.g. 0/4 .. 3/4)";
+        let (i, n) = s.split_once('/').ok_or_else(|| format!("`{s}`: {usage}"))?;
+        let parse = |v: &str, what: &str| {
+            v.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("`{s}`: the {what} `{v}` is not a whole number; {usage}"))
+        };
+        let (index, count) = (parse(i, "shard index")?, parse(n, "shard count")?);
+        if count == 0 {
+            return Err(format!("`{s}`: the shard count must be at least 1"));
+        }
+        if index >= count {
+            return Err(format!(
+                "`{s}`: shard {index} does not exist: shards are numbered from 0, so {count} shards are 0/{count} .. {}/{count}",
+                count - 1
+            ));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// SHA-256 (hex) of the spec file and every file it loads (the base scenario, its plant and
+/// its bank), as written, each preceded by its length: shards of one campaign agree on it, a
+/// changed file or spec gives another.
+pub fn spec_hash(spec: &Path, base: &Scenario) -> Result<String, String> {
+    let mut h = Sha256::new();
+    for path in [spec, &base.path, &base.plant_path, &base.bank_path] {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        h.update((bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// What one run gave.
@@ -273,11 +353,13 @@ impl Campaign {
                 }
             }
         }
+        let spec_hash = spec_hash(path, &base).map_err(|e| src.error("base", e))?;
         Ok(Campaign {
             name: raw.name,
             base,
             points,
             seed: raw.seed,
+            spec_hash,
         })
     }
 
@@ -317,28 +399,38 @@ impl Campaign {
         Ok(sc)
     }
 
-    /// Runs every point on `threads` workers; `progress(done, total)` is called as runs end.
+    /// The points of one shard, in grid order.
+    pub fn shard_points(&self, shard: Shard) -> Vec<&Point> {
+        self.points
+            .iter()
+            .filter(|p| shard.holds(p.index))
+            .collect()
+    }
+
+    /// Runs `points` on `threads` workers, outcomes in the order given; `progress(done,
+    /// total)` is called as runs end.
     pub fn run(
         &self,
+        points: &[&Point],
         threads: usize,
         progress: &(dyn Fn(usize, usize) + Sync),
     ) -> Result<Vec<Outcome>, String> {
         let next = AtomicUsize::new(0);
         let done = AtomicUsize::new(0);
-        let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; self.points.len()]);
+        let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; points.len()]);
         let error: Mutex<Option<String>> = Mutex::new(None);
         std::thread::scope(|s| {
             for _ in 0..threads.max(1) {
                 s.spawn(|| loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= self.points.len() {
+                    if i >= points.len() {
                         return;
                     }
-                    match self.run_point(&self.points[i]) {
+                    match self.run_point(points[i]) {
                         Ok(o) => results.lock().expect("no panics")[i] = Some(o),
                         Err(e) => *error.lock().expect("no panics") = Some(e),
                     }
-                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, self.points.len());
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, points.len());
                 });
             }
         });
@@ -462,10 +554,31 @@ pub fn run_row(o: &Outcome) -> RunRow {
     }
 }
 
-/// `runs.csv`: one [`run_row`] per outcome.
-pub fn write_csv(path: &Path, outcomes: &[Outcome]) -> Result<(), RecordError> {
-    let rows: Vec<RunRow> = outcomes.iter().map(run_row).collect();
-    campaign::write_runs(path, &rows)
+/// The `shard.json` of `shard` of this campaign, holding `runs` rows run in `wall_s` on
+/// `threads` workers.
+pub fn shard_record(
+    c: &Campaign,
+    shard: Shard,
+    runs: usize,
+    wall_s: f64,
+    threads: usize,
+) -> ShardRecord {
+    ShardRecord {
+        campaign: c.name.clone(),
+        spec_hash: c.spec_hash.clone(),
+        shard: shard.index,
+        shards: shard.count,
+        grid_size: c.points.len(),
+        runs,
+        base: c.base.name.clone(),
+        duration_s: c.base.duration_s,
+        rate_hz: c.base.rate_hz,
+        mode_names: c.base.plant.modes.iter().map(|m| m.name.clone()).collect(),
+        wall_s,
+        threads,
+        merged_from: 0,
+        hil_version: env!("CARGO_PKG_VERSION").to_string(),
+    }
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -478,54 +591,61 @@ fn fmt(v: Option<f64>, unit: &str) -> String {
         .unwrap_or_else(|| "–".into())
 }
 
-/// `summary.md`: per fault case and strategy (and policy), and the paper's claims checked.
-pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usize) -> String {
+/// A row's paper mode number, `None` for a fault-free run.
+fn row_mode(r: &RunRow) -> Option<usize> {
+    r.mode.parse().ok()
+}
+
+/// `summary.md`, per fault case and strategy (and policy), and the paper's claims checked,
+/// from the rows of `runs.csv` alone (so a merge of shards writes the unsharded run's file);
+/// `rows` in grid order. Nothing in it depends on how or where the runs ran.
+pub fn summary_md(header: &ShardRecord, rows: &[RunRow]) -> Result<String, String> {
+    let choice = |r: &RunRow| {
+        r.strategy
+            .parse::<Choice>()
+            .map_err(|e| format!("run {}: {e}", r.index))
+    };
     let mut s = String::new();
-    let _ = writeln!(s, "# Campaign `{}`\n", c.name);
+    let _ = writeln!(s, "# Campaign `{}`\n", header.campaign);
     let _ = writeln!(
         s,
-        "{} runs of `{}` ({} s each at {} Hz) in {:.2} s on {} threads: {:.0} runs/s.\n",
-        outcomes.len(),
-        c.base.name,
-        c.base.duration_s,
-        c.base.rate_hz,
-        wall_s,
-        threads,
-        outcomes.len() as f64 / wall_s.max(1e-9)
+        "{} runs of `{}` ({} s each at {} Hz).\n",
+        rows.len(),
+        header.base,
+        header.duration_s,
+        header.rate_hz,
     );
     let _ = writeln!(s, "Rates are over the runs of the row; delays and peaks are means over the runs where they exist. Setting delay = detection to the last supervisor decision; peak = max |x|_inf over that interval.\n");
     let _ = writeln!(s, "| fault case | strategy | policy | runs | detection rate | false alarms | detection delay | setting delay | switches | correct final | peak during setting | peak after onset | cost |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // An alarm before the onset is a false alarm, not a detection.
-    let early = |o: &Outcome| {
-        o.point.mode.is_some()
-            && o.detection_time_s
-                .is_some_and(|t| t < o.point.onset_s - 1e-12)
+    let early = |r: &RunRow| {
+        row_mode(r).is_some() && r.detection_time_s.is_some_and(|t| t < r.onset_s - 1e-12)
     };
-    let real = |o: &Outcome| {
-        o.detection_time_s
-            .filter(|t| o.point.mode.is_none() || *t >= o.point.onset_s - 1e-12)
+    let real = |r: &RunRow| {
+        r.detection_time_s
+            .filter(|t| row_mode(r).is_none() || *t >= r.onset_s - 1e-12)
     };
-    let mut keys: Vec<(Option<usize>, Choice, String)> = outcomes
-        .iter()
-        .map(|o| (o.point.mode, o.point.choice, o.point.policy.clone()))
-        .collect();
-    keys.sort_by(|a, b| {
-        (a.0.unwrap_or(99), a.1 as u8, &a.2).cmp(&(b.0.unwrap_or(99), b.1 as u8, &b.2))
-    });
-    keys.dedup();
-    for (mode, choice, policy) in keys {
-        let rows: Vec<&Outcome> = outcomes
-            .iter()
-            .filter(|o| {
-                o.point.mode == mode && o.point.choice == choice && o.point.policy == policy
-            })
-            .collect();
+    // Rows grouped by (fault case, fault-free last; strategy; policy), grid order kept inside.
+    let mut groups: BTreeMap<(usize, u8, &str), (Option<usize>, Choice, Vec<&RunRow>)> =
+        BTreeMap::new();
+    for r in rows {
+        let (mode, ch) = (row_mode(r), choice(r)?);
+        groups
+            .entry((mode.unwrap_or(usize::MAX), ch as u8, r.policy.as_str()))
+            .or_insert_with(|| (mode, ch, Vec::new()))
+            .2
+            .push(r);
+    }
+    for ((_, _, policy), (mode, ch, rows)) in &groups {
         let n = rows.len() as f64;
-        let detected = rows.iter().filter(|o| real(o).is_some()).count() as f64;
-        let early_n = rows.iter().filter(|o| early(o)).count();
+        let detected = rows.iter().filter(|r| real(r).is_some()).count() as f64;
+        let early_n = rows.iter().filter(|r| early(r)).count();
         let case = match mode {
-            Some(m) => format!("{m} ({})", c.base.plant.modes[m - 1].name),
+            Some(m) => format!(
+                "{m} ({})",
+                header.mode_names.get(m - 1).map_or("?", |n| n.as_str())
+            ),
             None => "fault-free".into(),
         };
         let (det_rate, false_alarms) = if mode.is_some() {
@@ -543,51 +663,55 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
         let _ = writeln!(
             s,
             "| {case} | {} | {policy} | {} | {det_rate} | {false_alarms} | {} | {} | {:.2} | {:.0} % | {} | {:.3} | {:.3} |",
-            choice.label(),
+            ch.label(),
             rows.len(),
-            fmt(mean(rows.iter().filter_map(|o| real(o).map(|t| t - o.point.onset_s))), " s"),
-            fmt(mean(rows.iter().filter_map(|o| match (o.detection_time_s, o.setting_time_s) { (Some(a), Some(b)) => Some(b - a), _ => None })), " s"),
-            mean(rows.iter().map(|o| o.switches as f64)).unwrap_or(0.0),
-            100.0 * rows.iter().filter(|o| o.correct_final).count() as f64 / n,
-            fmt(mean(rows.iter().filter(|o| o.detection_time_s.is_some()).map(|o| o.peak_during_setting)), ""),
-            mean(rows.iter().map(|o| o.peak_after_onset)).unwrap_or(0.0),
-            mean(rows.iter().map(|o| o.cost)).unwrap_or(0.0),
+            fmt(mean(rows.iter().filter_map(|r| real(r).map(|t| t - r.onset_s))), " s"),
+            fmt(mean(rows.iter().filter_map(|r| match (r.detection_time_s, r.setting_time_s) { (Some(a), Some(b)) => Some(b - a), _ => None })), " s"),
+            mean(rows.iter().map(|r| r.switches as f64)).unwrap_or(0.0),
+            100.0 * rows.iter().filter(|r| r.correct_final).count() as f64 / n,
+            fmt(mean(rows.iter().filter(|r| r.detection_time_s.is_some()).map(|r| r.peak_during_setting)), ""),
+            mean(rows.iter().map(|r| r.peak_after_onset)).unwrap_or(0.0),
+            mean(rows.iter().map(|r| r.cost)).unwrap_or(0.0),
         );
     }
     // Corollary 1: on the same grid point, Algorithm 2 reaches the correct controller no later
-    // and with |x| no larger than Algorithm 1.
+    // and with |x| no larger than Algorithm 1. The pair of a run: the first Algorithm 1 run of
+    // the same fault, value, onset, initial state and policy (a map, not a search: a cluster's
+    // grid has millions of rows).
+    fn key(r: &RunRow) -> (&str, &str, u64, &str, &str) {
+        let onset = r.onset_s.to_bits();
+        (&r.mode, &r.fault_value, onset, &r.x0, &r.policy)
+    }
+    let mut algorithm1: HashMap<_, &RunRow> = HashMap::new();
+    for r in rows {
+        if choice(r)? == Choice::Algorithm1 {
+            algorithm1.entry(key(r)).or_insert(r);
+        }
+    }
     let mut pairs = 0;
     let mut later: Vec<(usize, usize)> = Vec::new();
     let mut larger = Vec::new();
-    let mut by_policy: std::collections::BTreeMap<String, (usize, usize, usize)> =
-        Default::default();
-    for a2 in outcomes
-        .iter()
-        .filter(|o| o.point.choice == Choice::Algorithm2)
-    {
-        let Some(a1) = outcomes.iter().find(|o| {
-            o.point.choice == Choice::Algorithm1
-                && o.point.mode == a2.point.mode
-                && o.point.value == a2.point.value
-                && o.point.onset_s == a2.point.onset_s
-                && o.point.x0 == a2.point.x0
-                && o.point.policy == a2.point.policy
-        }) else {
+    let mut by_policy: BTreeMap<String, (usize, usize, usize)> = Default::default();
+    for a2 in rows {
+        if choice(a2)? != Choice::Algorithm2 {
+            continue;
+        }
+        let Some(a1) = algorithm1.get(&key(a2)) else {
             continue;
         };
         let (Some(x1), Some(x2)) = (a1.x_at_correct, a2.x_at_correct) else {
             continue;
         };
-        let t_correct = |o: &Outcome| o.setting_time_s.unwrap_or(f64::INFINITY);
+        let t_correct = |r: &RunRow| r.setting_time_s.unwrap_or(f64::INFINITY);
         pairs += 1;
-        let entry = by_policy.entry(a2.point.policy.clone()).or_default();
+        let entry = by_policy.entry(a2.policy.clone()).or_default();
         entry.0 += 1;
         if t_correct(a2) > t_correct(a1) + 1e-9 {
-            later.push((a2.point.index, a1.point.index));
+            later.push((a2.index, a1.index));
             entry.1 += 1;
         }
         if x2 > x1 + 1e-9 {
-            larger.push((a2.point.index, a1.point.index, x2, x1));
+            larger.push((a2.index, a1.index, x2, x1));
             entry.2 += 1;
         }
     }
@@ -610,10 +734,198 @@ pub fn summary_md(c: &Campaign, outcomes: &[Outcome], wall_s: f64, threads: usiz
             "- run {i2} (Algorithm 2) |x| = {x2:.4} vs run {i1} (Algorithm 1) |x| = {x1:.4}"
         );
     }
-    s
+    Ok(s)
+}
+
+/// A campaign directory written: `runs.csv` (in grid order), then `summary.md` (the whole
+/// grid only: a shard's summary would describe a slice), then `shard.json` last, so a
+/// directory with `shard.json` is complete.
+pub fn write_dir(dir: &Path, record: &ShardRecord, rows: &[RunRow]) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let shard_json = dir.join("shard.json");
+    // A directory re-used for another run is incomplete until the new shard.json lands.
+    let _ = std::fs::remove_file(&shard_json);
+    campaign::write_runs(&dir.join("runs.csv"), rows).map_err(|e| e.to_string())?;
+    let summary = dir.join("summary.md");
+    if record.shards == 1 {
+        std::fs::write(&summary, summary_md(record, rows)?)
+            .map_err(|e| format!("{}: {e}", summary.display()))?;
+    } else {
+        let _ = std::fs::remove_file(&summary);
+    }
+    record.write(&shard_json).map_err(|e| e.to_string())
+}
+
+/// The shards in `dirs` joined into one campaign: the merged record (shard 0 of 1) and every
+/// row in grid order. Refuses (naming the directories) a directory that is not a finished
+/// campaign output, shards of different specs, shard counts or grids, duplicate and missing
+/// shards, a run in a shard that does not hold it, and a run present twice or absent.
+pub fn merge(dirs: &[PathBuf]) -> Result<(ShardRecord, Vec<RunRow>), String> {
+    if dirs.is_empty() {
+        return Err("merge: give the shards' directories".into());
+    }
+    let mut shards = Vec::new();
+    for d in dirs {
+        let path = d.join("shard.json");
+        if !path.exists() {
+            return Err(format!(
+                "{}: no shard.json: not a campaign directory, or its shard did not finish",
+                d.display()
+            ));
+        }
+        shards.push((d, ShardRecord::read(&path).map_err(|e| e.to_string())?));
+    }
+    let (first_dir, first) = (&shards[0].0, shards[0].1.clone());
+    for (d, r) in &shards[1..] {
+        if r.spec_hash != first.spec_hash {
+            return Err(format!(
+                "{} is a shard of another spec (`{}`, spec hash {}) than {} (`{}`, spec hash {}): shards of one campaign share the spec and every file it loads",
+                d.display(), r.campaign, r.spec_hash, first_dir.display(), first.campaign, first.spec_hash
+            ));
+        }
+        if (r.shards, r.grid_size) != (first.shards, first.grid_size) {
+            return Err(format!(
+                "{} is shard {}/{} of a grid of {} runs, {} is {}/{} of {}: shards of one merge are cut the same way",
+                d.display(), r.shard, r.shards, r.grid_size, first_dir.display(), first.shard, first.shards, first.grid_size
+            ));
+        }
+    }
+    let n = first.shards;
+    let mut by_index: BTreeMap<usize, Vec<&PathBuf>> = BTreeMap::new();
+    for (d, r) in &shards {
+        by_index.entry(r.shard).or_default().push(d);
+    }
+    let duplicates: Vec<String> = by_index
+        .iter()
+        .filter(|(_, ds)| ds.len() > 1)
+        .map(|(i, ds)| {
+            let names: Vec<String> = ds.iter().map(|d| d.display().to_string()).collect();
+            format!("shard {i}/{n} in {}", names.join(" and "))
+        })
+        .collect();
+    if !duplicates.is_empty() {
+        return Err(format!("duplicate shards: {}", duplicates.join("; ")));
+    }
+    let missing: Vec<String> = (0..n)
+        .filter(|i| !by_index.contains_key(i))
+        .map(|i| format!("{i}/{n}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "missing shards: {} (of {n}; given {})",
+            missing.join(", "),
+            by_index
+                .keys()
+                .map(|i| format!("{i}/{n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let mut rows: Vec<Option<(RunRow, &PathBuf)>> = vec![None; first.grid_size];
+    let (mut wall_s, mut threads) = (0.0, 0);
+    for (d, r) in &shards {
+        let shard = Shard {
+            index: r.shard,
+            count: r.shards,
+        };
+        let path = d.join("runs.csv");
+        let read = campaign::read_runs(&path).map_err(|e| e.to_string())?;
+        if read.len() != r.runs || read.len() != shard.len(first.grid_size) {
+            return Err(format!(
+                "{}: {} runs, but shard.json says {} and shard {shard} of a grid of {} holds {}",
+                path.display(),
+                read.len(),
+                r.runs,
+                first.grid_size,
+                shard.len(first.grid_size)
+            ));
+        }
+        for row in read {
+            let i = row.index;
+            if i >= first.grid_size || !shard.holds(i) {
+                return Err(format!(
+                    "{}: run {i} does not belong to shard {shard} of a grid of {} runs",
+                    path.display(),
+                    first.grid_size
+                ));
+            }
+            if let Some((_, other)) = &rows[i] {
+                return Err(format!(
+                    "run {i} is in {} and in {}: overlapping shards",
+                    other.display(),
+                    d.display()
+                ));
+            }
+            rows[i] = Some((row, d));
+        }
+        wall_s += r.wall_s;
+        threads = threads.max(r.threads);
+    }
+    let absent: Vec<usize> = (0..first.grid_size)
+        .filter(|&i| rows[i].is_none())
+        .collect();
+    if let Some(&i) = absent.first() {
+        return Err(format!(
+            "{} of {} runs missing, the first run {i} (shard {}/{n})",
+            absent.len(),
+            first.grid_size,
+            i % n
+        ));
+    }
+    let rows: Vec<RunRow> = rows.into_iter().flatten().map(|(r, _)| r).collect();
+    let record = ShardRecord {
+        shard: 0,
+        shards: 1,
+        runs: rows.len(),
+        wall_s,
+        threads,
+        merged_from: n,
+        ..first
+    };
+    Ok((record, rows))
 }
 
 /// Default output directory of a campaign.
 pub fn default_out(c: &Campaign) -> PathBuf {
     PathBuf::from("runs").join(format!("campaign-{}", c.name))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Shard;
+
+    #[test]
+    fn shards_partition_every_grid() {
+        for grid in [0usize, 1, 7, 50, 1708] {
+            for count in 1..=9 {
+                let shards: Vec<Shard> = (0..count).map(|index| Shard { index, count }).collect();
+                let total: usize = shards.iter().map(|s| s.len(grid)).sum();
+                assert_eq!(total, grid, "{grid} runs in {count} shards");
+                for i in 0..grid {
+                    assert_eq!(shards.iter().filter(|s| s.holds(i)).count(), 1);
+                }
+                for s in &shards {
+                    assert_eq!(s.len(grid), (0..grid).filter(|&i| s.holds(i)).count());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn shard_parses_zero_based_and_refuses_the_rest() {
+        assert_eq!("0/4".parse::<Shard>(), Ok(Shard { index: 0, count: 4 }));
+        assert_eq!("3/4".parse::<Shard>(), Ok(Shard { index: 3, count: 4 }));
+        assert_eq!(Shard { index: 3, count: 4 }.to_string(), "3/4");
+        for (bad, why) in [
+            ("4/4", "numbered from 0"),
+            ("0/0", "at least 1"),
+            ("4", "expected I/N"),
+            ("a/4", "not a whole number"),
+            ("-1/4", "not a whole number"),
+            ("1/4/2", "not a whole number"),
+        ] {
+            let e = bad.parse::<Shard>().unwrap_err();
+            assert!(e.contains(why) && e.contains(bad), "{bad}: {e}");
+        }
+    }
 }

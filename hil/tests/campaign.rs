@@ -1,5 +1,7 @@
 //! `hil campaign`: every CSV row is the single `hil sim` of its grid point; a bad spec is
-//! refused before any run; `hil compare` and `hil plot` write non-empty figures.
+//! refused before any run; four shards merged equal one unsharded run byte for byte, and a
+//! merge refuses a missing, a duplicate and a foreign shard; `hil compare` and `hil plot`
+//! write non-empty figures.
 
 mod common;
 
@@ -119,6 +121,161 @@ fn csv_rows_equal_single_sim_runs() {
         assert_eq!(r.switches, switches, "row {i}");
         assert_eq!(r.settle_time_s, s["settle_time_s"].as_f64(), "row {i}");
         assert_eq!(r.strategy, s["strategy"].as_str().unwrap(), "row {i}");
+    }
+}
+
+/// A grid of 50 runs: 2 fault cases x 2 values + fault-free, 2 initial states, Algorithms 1
+/// and 2 under two policies (one of them random: seeded per grid group) and the baseline.
+const SHARD_GRID: &str = "duration_s = 2.0\nmodes = [1, 2]\nvalues = 2\nonsets = [0.5]\n\
+    initial_states = [[1.0, 0.4, 0.5, 0.1], [-1.0, 0.0, -0.5, 0.2]]\n\
+    strategies = [\"algorithm-1\", \"algorithm-2\", \"standard-fi\"]\n\
+    policies = [\"pessimistic\", \"random\"]\nseed = 7\n";
+
+/// `hil campaign merge DIRS --out OUT`.
+fn merge(dirs: &[&std::path::Path], out: &std::path::Path) -> std::process::Output {
+    let mut args: Vec<String> = vec!["campaign".into(), "merge".into()];
+    args.extend(dirs.iter().map(|d| d.display().to_string()));
+    args.extend(["--out".into(), out.display().to_string()]);
+    hil(args)
+}
+
+fn campaign_into(spec: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "campaign".to_string(),
+        spec.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--threads".into(),
+        "2".into(),
+    ];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    ok(&hil(args))
+}
+
+#[test]
+fn four_shards_merged_equal_one_unsharded_run_byte_for_byte() {
+    let dir = TempDir::new("campaign-shards");
+    let s = spec(&dir, SHARD_GRID);
+    let whole = dir.join("whole");
+    campaign_into(&s, &whole, &[]);
+    let mut shards = Vec::new();
+    for i in 0..4 {
+        let out = dir.join(&format!("shard{i}"));
+        // Shards run with another thread count than the whole: nothing may depend on it.
+        let text = ok(&hil([
+            "campaign",
+            s.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            "1",
+            "--shard",
+            &format!("{i}/4"),
+        ]));
+        assert!(text.contains("runs/s"), "{text}");
+        let rec: Value = serde_json::from_str(&read(&out.join("shard.json"))).unwrap();
+        assert_eq!(rec["shard"], i, "{rec}");
+        assert_eq!(rec["shards"], 4);
+        assert_eq!(rec["grid_size"], 50);
+        // Strided: 13, 13, 12, 12 runs, each the grid indices i, i + 4, ...
+        let rows = record::campaign::read_runs(&out.join("runs.csv")).unwrap();
+        assert_eq!(rows.len(), if i < 2 { 13 } else { 12 }, "shard {i}");
+        assert!(rows.iter().all(|r| r.index % 4 == i), "shard {i}");
+        assert_eq!(rec["runs"], rows.len());
+        assert!(!out.join("summary.md").exists(), "a slice has no summary");
+        shards.push(out);
+    }
+    let whole_rec: Value = serde_json::from_str(&read(&whole.join("shard.json"))).unwrap();
+    let shard_rec: Value = serde_json::from_str(&read(&shards[0].join("shard.json"))).unwrap();
+    assert_eq!(whole_rec["spec_hash"], shard_rec["spec_hash"]);
+    assert_eq!(whole_rec["spec_hash"].as_str().unwrap().len(), 64);
+    // In another order than the shards' numbers.
+    let merged = dir.join("merged");
+    let text = ok(&merge(
+        &[&shards[2], &shards[0], &shards[3], &shards[1]],
+        &merged,
+    ));
+    assert!(text.contains("merged 4 shards"), "{text}");
+    for f in ["runs.csv", "summary.md"] {
+        let (a, b) = (
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(merged.join(f)).unwrap(),
+        );
+        assert!(a.len() > 1000, "{f}: {} bytes", a.len());
+        assert!(
+            a == b,
+            "{f} differs:\n{}\n---\n{}",
+            read(&whole.join(f)),
+            read(&merged.join(f))
+        );
+    }
+    assert!(read(&merged.join("summary.md")).contains("50 runs of"));
+
+    // A missing shard is named.
+    let err = bad_input(&merge(
+        &[&shards[0], &shards[1], &shards[3]],
+        &dir.join("never1"),
+    ));
+    assert!(err.contains("missing shards: 2/4"), "{err}");
+    // So is a duplicate.
+    let copy = dir.join("copy-of-1");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["runs.csv", "shard.json"] {
+        std::fs::copy(shards[1].join(f), copy.join(f)).unwrap();
+    }
+    let err = bad_input(&merge(
+        &[&shards[0], &shards[1], &copy, &shards[2], &shards[3]],
+        &dir.join("never2"),
+    ));
+    assert!(
+        err.contains("duplicate shards: shard 1/4") && err.contains("copy-of-1"),
+        "{err}"
+    );
+    // A shard of another spec (another seed) is foreign, even with the right number.
+    let other_dir = TempDir::new("campaign-foreign");
+    let other = spec(&other_dir, &SHARD_GRID.replace("seed = 7", "seed = 8"));
+    let foreign = dir.join("foreign2");
+    campaign_into(&other, &foreign, &["--shard", "2/4"]);
+    let err = bad_input(&merge(
+        &[&shards[0], &shards[1], &foreign, &shards[3]],
+        &dir.join("never3"),
+    ));
+    assert!(
+        err.contains("foreign2") && err.contains("another spec"),
+        "{err}"
+    );
+    for n in ["never1", "never2", "never3"] {
+        assert!(!dir.join(n).exists(), "{n}: a refused merge writes nothing");
+    }
+}
+
+#[test]
+fn bad_shards_are_refused() {
+    let dir = TempDir::new("campaign-bad-shard");
+    let s = spec(&dir, SHARD_GRID);
+    for (shard, words) in [
+        ("4/4", "numbered from 0"),
+        ("0/0", "at least 1"),
+        ("x", "expected I/N"),
+        ("1/two", "not a whole number"),
+        ("-1/4", "not a whole number"),
+    ] {
+        let out = dir.join("never");
+        let o = hil([
+            "campaign",
+            s.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--shard",
+            shard,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{shard}: {}", common::stderr(&o));
+        let err = common::stderr(&o);
+        assert!(
+            err.contains(words) && err.contains("--shard"),
+            "{shard}: {err}"
+        );
+        assert!(!out.exists(), "nothing ran for {shard}");
     }
 }
 

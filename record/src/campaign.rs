@@ -1,5 +1,6 @@
 //! A campaign's `runs.csv`: one row per grid point, a flat serde record (the header is the
-//! field names), written and read by the same type.
+//! field names), written and read by the same type; and `shard.json` ([`ShardRecord`]): which
+//! slice of which grid a campaign directory holds, so shards run apart can be merged.
 //!
 //! Lists inside one field are space-separated: `fault_value` as `name=value` pairs
 //! (`b=11.69`), `x0` as the initial state's components in state order (`1.0 0.4 0.5 0.1`), so
@@ -76,6 +77,52 @@ pub fn read_runs(path: &Path) -> Result<Vec<RunRow>, RecordError> {
         .collect()
 }
 
+/// `shard.json`: what a campaign directory holds. Every campaign writes one (an unsharded run
+/// is shard 0 of 1), last, after `runs.csv`: a directory without it did not finish.
+///
+/// `spec_hash` identifies the grid: shards of one campaign agree on it, on `shards` and on
+/// `grid_size`; the rest is what `summary.md` needs to be written from the rows alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShardRecord {
+    /// The spec's `name`.
+    pub campaign: String,
+    /// SHA-256 (hex) of the spec file and every file it loads, as written.
+    pub spec_hash: String,
+    /// This directory's slice, 0-based: the runs whose grid index `i` has `i % shards == shard`.
+    pub shard: usize,
+    pub shards: usize,
+    /// Runs in the whole grid.
+    pub grid_size: usize,
+    /// Runs in this directory's `runs.csv`.
+    pub runs: usize,
+    /// The base scenario's name, duration and rate, and the plant's mode names (paper
+    /// numbering: `mode_names[m - 1]`), for `summary.md`.
+    pub base: String,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub mode_names: Vec<String>,
+    /// Wall time of the runs, s, and worker threads; in a merged directory, the sum of the
+    /// shards' wall times and the largest thread count.
+    pub wall_s: f64,
+    pub threads: usize,
+    /// Shards this directory was merged from (0: it ran them itself).
+    #[serde(default)]
+    pub merged_from: usize,
+    /// The `hil` version that ran it.
+    pub hil_version: String,
+}
+
+impl ShardRecord {
+    pub fn write(&self, path: &Path) -> Result<(), RecordError> {
+        crate::write_json(path, self)
+    }
+
+    pub fn read(path: &Path) -> Result<ShardRecord, RecordError> {
+        crate::read_json(path)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -126,6 +173,35 @@ mod tests {
             split_state("1.0 0.4 0.5 0.1").unwrap(),
             [1.0, 0.4, 0.5, 0.1]
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn shard_record_round_trips() {
+        let dir = std::env::temp_dir().join(format!("record-shard-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("shard.json");
+        let r = ShardRecord {
+            campaign: "grid".into(),
+            spec_hash: "ab".repeat(32),
+            shard: 2,
+            shards: 4,
+            grid_size: 1708,
+            runs: 427,
+            base: "demo".into(),
+            duration_s: 6.0,
+            rate_hz: 1000.0,
+            mode_names: vec!["friction".into(), "nominal".into()],
+            wall_s: 0.25,
+            threads: 2,
+            merged_from: 0,
+            hil_version: "0.1.0".into(),
+        };
+        r.write(&path).unwrap();
+        assert_eq!(ShardRecord::read(&path).unwrap(), r);
+        std::fs::write(&path, "{\"campaign\": 1}").unwrap();
+        let e = ShardRecord::read(&path).unwrap_err();
+        assert_eq!(e.path(), path);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

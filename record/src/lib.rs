@@ -77,6 +77,29 @@ impl RecordError {
     }
 }
 
+/// Writes `value` to `path` as pretty JSON with a final newline (`summary.json`,
+/// `shard.json`).
+pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), RecordError> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| RecordError::parse(path, None, e.to_string()))?;
+    std::fs::write(path, text + "\n").map_err(|e| RecordError::io(path, e))
+}
+
+/// Reads the JSON file `path`, errors at the line serde reports.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, RecordError> {
+    let text = std::fs::read_to_string(path).map_err(|e| RecordError::io(path, e))?;
+    parse_json(&text, path)
+}
+
+/// Parses `text`, the contents of `path`.
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+) -> Result<T, RecordError> {
+    serde_json::from_str(text)
+        .map_err(|e| RecordError::parse(path, Some(e.line() as u64), e.to_string()))
+}
+
 fn csv_message(kind: csv::ErrorKind) -> String {
     match kind {
         csv::ErrorKind::UnequalLengths {

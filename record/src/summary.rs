@@ -65,20 +65,16 @@ pub struct Summary {
 impl Summary {
     /// Writes `path` (pretty JSON, a final newline).
     pub fn write(&self, path: &Path) -> Result<(), RecordError> {
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| RecordError::parse(path, None, e.to_string()))?;
-        std::fs::write(path, text + "\n").map_err(|e| RecordError::io(path, e))
+        crate::write_json(path, self)
     }
 
     /// Reads `path`; a `runtime` section (from `hil run`) is ignored.
     pub fn read(path: &Path) -> Result<Summary, RecordError> {
-        let text = std::fs::read_to_string(path).map_err(|e| RecordError::io(path, e))?;
-        Summary::parse(&text, path)
+        crate::read_json(path)
     }
 
     /// Parses the text of `path`.
     pub fn parse(text: &str, path: &Path) -> Result<Summary, RecordError> {
-        serde_json::from_str(text)
-            .map_err(|e| RecordError::parse(path, Some(e.line() as u64), e.to_string()))
+        crate::parse_json(text, path)
     }
 }
