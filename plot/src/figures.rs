@@ -8,6 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use crate::latency::BudgetLine;
 use crate::render::{
     de, decimate, draw_line, extent, finite_pieces, fmt_lin, fmt_log, font, log_pow_style,
     log_ticks, pad_linear, pad_log, render, run_style, Figure, Keyed, Line, Pattern, DASHED,
@@ -19,6 +20,10 @@ const GRID: RGBAColor = RGBAColor(0, 0, 0, 0.10);
 const MARK_ONSET: RGBColor = RGBColor(117, 60, 160);
 const MARK_DETECT: RGBColor = RGBColor(0, 0, 0);
 const GREY: RGBColor = RGBColor(120, 120, 120);
+/// Late ticks: a rug of marks along the bottom of the axes.
+const MARK_LATE: RGBColor = RGBColor(204, 51, 17);
+/// The rug's height, a fraction of the axes' height.
+const RUG: f64 = 0.05;
 
 const TITLE_PX: u32 = 30;
 const CAPTION_PX: u32 = 24;
@@ -52,6 +57,45 @@ fn time_range(runs: &[&Run]) -> Option<(f64, f64)> {
 /// Vertical line at time `t` across the y range `(y0, y1)`.
 fn vline(t: f64, (y0, y1): (f64, f64)) -> Vec<(f64, f64)> {
     vec![(t, y0), (t, y1)]
+}
+
+/// The legend item of a run's late ticks (none without any).
+fn late_key(runs: &[&Run]) -> Option<(Key, String)> {
+    let n: usize = runs
+        .iter()
+        .flat_map(|r| r.late_bursts())
+        .map(|(_, len)| len)
+        .sum();
+    (n > 0).then(|| {
+        (
+            Key::Line(Line::new(MARK_LATE, 2, Pattern::Solid)),
+            format!("late tick, no sample ({n}): a gap in the data"),
+        )
+    })
+}
+
+/// Marks every burst of `run`'s late ticks inside the time range `x` by a short vertical
+/// line from `y_lo` up to `y_top`, the bottom of the axes (the data itself has a gap there).
+fn late_rug<DB, CT>(
+    chart: &mut ChartContext<'_, DB, CT>,
+    run: &Run,
+    x: (f64, f64),
+    (y_lo, y_top): (f64, f64),
+) -> Result<(), String>
+where
+    DB: DrawingBackend,
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    for (t, _) in run.late_bursts() {
+        if t >= x.0 && t <= x.1 {
+            draw_line(
+                chart,
+                vec![(t, y_lo), (t, y_top)],
+                Line::new(MARK_LATE, 2, Pattern::Solid),
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// Distinct values (to 1e-9) in order of appearance.
@@ -222,6 +266,7 @@ impl Figure for Fig2<'_> {
         if !run.switches.is_empty() {
             keys.push((Key::Line(switch_line), "supervisor decision".to_string()));
         }
+        keys.extend(late_key(&[run]));
         let area = key_band(&area, &keys)?;
         let (y0, y1) = self.y;
         let mut chart = ChartBuilder::on(&area)
@@ -258,8 +303,12 @@ impl Figure for Fig2<'_> {
         for t in distinct(run.switches.iter().map(|s| s.0)) {
             draw_line(&mut chart, vline(t, self.y), switch_line)?;
         }
+        // A late tick has no V (NaN): a gap, not a drop to the bottom of the axes.
         let va: Vec<(f64, f64)> = (0..run.t.len())
-            .map(|k| (run.t[k], run.v_active(k).max(y0)))
+            .map(|k| {
+                let v = run.v_active(k);
+                (run.t[k], if v.is_nan() { v } else { v.max(y0) })
+            })
             .collect();
         for piece in finite_pieces(&va, true) {
             draw_line(&mut chart, decimate(&piece, width), va_line)?;
@@ -279,6 +328,7 @@ impl Figure for Fig2<'_> {
         if let Some(t) = run.detection_time_s {
             draw_line(&mut chart, vline(t, self.y), detect_line)?;
         }
+        late_rug(&mut chart, run, self.x, (y0, y0 * (y1 / y0).powf(RUG)))?;
         Ok(())
     }
 }
@@ -347,6 +397,8 @@ impl Figure for Fig3<'_> {
         if !onsets.is_empty() {
             keys.push((Key::Line(Line::new(GREY, 2, DASHED)), "fault onset".into()));
         }
+        let refs: Vec<&Run> = self.runs.iter().collect();
+        keys.extend(late_key(&refs));
         let grid = key_band(&area, &keys)?;
 
         let cells = grid.split_evenly((2, 2));
@@ -391,6 +443,10 @@ impl Figure for Fig3<'_> {
                 for piece in finite_pieces(&pts, false) {
                     draw_line(&mut chart, decimate(&piece, w as usize), Line::new(c, 2, p))?;
                 }
+            }
+            let (lo, hi) = self.y[j];
+            for r in self.runs {
+                late_rug(&mut chart, r, self.x, (lo, lo + RUG * (hi - lo)))?;
             }
         }
         Ok(())
@@ -556,6 +612,8 @@ impl Figure for Active<'_> {
                 "first detection".into(),
             ));
         }
+        let refs: Vec<&Run> = self.runs.iter().collect();
+        keys.extend(late_key(&refs));
         let rows_area = key_band(&area, &keys)?;
 
         let n = self.runs.len();
@@ -615,6 +673,7 @@ impl Figure for Active<'_> {
                 pts.push((t_end, a));
             }
             draw_line(&mut chart, pts, Line::new(c, 3, Pattern::Solid))?;
+            late_rug(&mut chart, run, self.x, (y.0, y.0 + RUG * (y.1 - y.0)))?;
 
             for (t, ctl, why) in &run.switches {
                 if let Some(idx) = controller_index(ctl) {
@@ -637,6 +696,7 @@ impl Figure for Active<'_> {
 
 struct Spectrum<'a> {
     series: &'a [(String, Vec<(f64, f64)>)],
+    budgets: &'a [BudgetLine],
     title: &'a str,
     x: (f64, f64),
     y: (f64, f64),
@@ -664,6 +724,17 @@ pub fn percentile_spectrum(
     title: &str,
     out_stem: &Path,
 ) -> Result<Vec<PathBuf>, PlotError> {
+    percentile_spectrum_with_budget(series, &[], title, out_stem)
+}
+
+/// [`percentile_spectrum`] with budget lines (label, quantile q, µs): horizontal, from the
+/// column of q to the right end (the latencies at q and above must stay below it).
+pub fn percentile_spectrum_with_budget(
+    series: &[(String, Vec<(f64, f64)>)],
+    budgets: &[BudgetLine],
+    title: &str,
+    out_stem: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
     let ok = |&(q, v): &(f64, f64)| (0.0..1.0).contains(&q) && v.is_finite() && v > 0.0;
     let xs = series
         .iter()
@@ -672,7 +743,8 @@ pub fn percentile_spectrum(
         extent(xs, true).ok_or_else(|| no_data(out_stem, "no valid (q, value) point"))?;
     let ys = series
         .iter()
-        .flat_map(|(_, p)| p.iter().filter(|p| ok(p)).map(|&(_, v)| v));
+        .flat_map(|(_, p)| p.iter().filter(|p| ok(p)).map(|&(_, v)| v))
+        .chain(budgets.iter().map(|(_, _, v)| *v));
     let (ylo, yhi) =
         extent(ys, true).ok_or_else(|| no_data(out_stem, "no valid (q, value) point"))?;
     // At least up to the 99 % column so the axis reads as percentiles.
@@ -681,6 +753,7 @@ pub fn percentile_spectrum(
     render(
         &Spectrum {
             series,
+            budgets,
             title,
             x,
             y,
@@ -707,11 +780,17 @@ impl Figure for Spectrum<'_> {
                 Line::new(run_style(i).0, 2, pat)
             })
             .collect();
+        let budget_line = Line::new(MARK_LATE, 2, DASHED);
         let keys: Vec<(Key, String)> = self
             .series
             .iter()
             .zip(&lines)
             .map(|((l, _), line)| (Key::Line(*line), l.clone()))
+            .chain(
+                self.budgets
+                    .iter()
+                    .map(|(l, _, _)| (Key::Line(budget_line), l.clone())),
+            )
             .collect();
         let area = key_band(&area, &keys)?;
         // 50 %, 90 %, 99 %, ... (0 % at x = 1 is the axis origin, left unlabelled).
@@ -763,10 +842,57 @@ impl Figure for Spectrum<'_> {
             if p.len() == 1 {
                 p.push(p[0]);
             }
+            let marks: Vec<(f64, f64)> = p.clone();
             draw_line(&mut chart, p, *line)?;
+            chart
+                .draw_series(
+                    marks
+                        .into_iter()
+                        .map(|at| Circle::new(at, 4, line.color.filled())),
+                )
+                .map_err(de)?;
+        }
+        for (_, q, us) in self.budgets {
+            let from = (1.0 / (1.0 - q)).clamp(self.x.0, self.x.1);
+            draw_line(&mut chart, vec![(from, *us), (self.x.1, *us)], budget_line)?;
         }
         Ok(())
     }
+}
+
+// ---- the latency of a real-time run ---------------------------------------------------------
+
+/// The round-trip percentile spectrum of every real-time run of `runs` (p50 ... p99.999 and
+/// the max, from each run's `plant-emulator.hlog`), with the budget lines of the first one's
+/// verdict; `Ok(None)` when no run has a `.hlog` (simulations). Writes `<out_stem>.svg` and
+/// `<out_stem>.png`.
+pub fn latency(runs: &[Run], out_stem: &Path) -> Result<Option<Vec<PathBuf>>, PlotError> {
+    let mut series = Vec::new();
+    let mut budgets: Option<Vec<BudgetLine>> = None;
+    for r in runs {
+        let Some(rt) = crate::latency::round_trip(&r.dir)? else {
+            continue;
+        };
+        if budgets.is_none() {
+            budgets = Some(crate::latency::budget(&r.dir)?);
+        }
+        let label = format!(
+            "{}: {} round trips, max {} µs",
+            r.label,
+            rt.count,
+            fmt_lin(rt.max_us)
+        );
+        series.push((label, rt.points));
+    }
+    let Some(budgets) = budgets else {
+        return Ok(None);
+    };
+    let scen = distinct_strings(runs.iter().map(|r| r.scenario.as_str()));
+    let title = match scen.as_slice() {
+        [one] if !one.is_empty() => format!("Round trip (state out to torque in): {one}"),
+        _ => "Round trip (state out to torque in)".to_string(),
+    };
+    percentile_spectrum_with_budget(&series, &budgets, &title, out_stem).map(Some)
 }
 
 // ---- everything -----------------------------------------------------------------------------
@@ -790,8 +916,8 @@ fn file_label(label: &str) -> String {
 }
 
 /// Every figure of `runs` into `out_dir` (created if missing): `fig2` (the first run),
-/// `fig2-<label>` for each run when there are several, `fig3`, `active`; each as .svg and
-/// .png. Returns every file written.
+/// `fig2-<label>` for each run when there are several, `fig3`, `active`, and `latency` when a
+/// run is a real-time one (has a `.hlog`); each as .svg and .png. Returns every file written.
 pub fn all(runs: &[Run], out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     if runs.is_empty() {
         return Err(no_data(out_dir, "no runs"));
@@ -816,5 +942,10 @@ pub fn all(runs: &[Run], out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     }
     files.extend(fig3(runs, &out_dir.join("fig3"))?);
     files.extend(active_controller(runs, &out_dir.join("active"))?);
+    files.extend(
+        latency(runs, &out_dir.join("latency"))?
+            .into_iter()
+            .flatten(),
+    );
     Ok(files)
 }

@@ -9,7 +9,12 @@
 //!   supervisor's decisions marked;
 //! - [`percentile_spectrum`]: latency percentiles (x: 1/(1-q) on a log axis labelled 50 %,
 //!   90 %, 99 %, ...; y: microseconds, log);
+//! - [`latency`]: the round-trip percentile spectrum of a real-time run (p50 ... p99.999 and
+//!   the max, from its `.hlog`) with the budget lines of its verdict;
 //! - [`all`]: every figure of a set of runs into one directory.
+//!
+//! Late ticks of a real-time run (rows without a sample: NaN V, threshold and torque) are
+//! gaps in the data, marked by a rug along the bottom of the axes, never drawn as values.
 //!
 //! Every figure is written twice, `<stem>.svg` and `<stem>.png`. Text is rendered with the
 //! DejaVu Sans TTF compiled into the crate (`assets/DejaVuSans.ttf`, registered with plotters'
@@ -19,10 +24,14 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 mod figures;
+pub mod latency;
 mod render;
 mod run;
 
-pub use figures::{active_controller, all, fig2, fig3, percentile_spectrum};
+pub use figures::{
+    active_controller, all, fig2, fig3, latency, percentile_spectrum,
+    percentile_spectrum_with_budget,
+};
 pub use run::Run;
 
 /// What went wrong, always naming the file concerned.

@@ -91,6 +91,23 @@ impl Run {
         self.v.len()
     }
 
+    /// The start times [s] of the bursts of late ticks: consecutive rows with no torque (NaN),
+    /// which is how a real-time run records a tick the supervisor never saw (the row repeats
+    /// the last state, V, threshold and torque are NaN), with the burst's length in rows.
+    pub fn late_bursts(&self) -> Vec<(f64, usize)> {
+        let mut out: Vec<(f64, usize)> = Vec::new();
+        let mut in_burst = false;
+        for (&t, u) in self.t.iter().zip(&self.torque) {
+            match (u.is_nan(), in_burst) {
+                (true, true) => out.last_mut().expect("a burst").1 += 1,
+                (true, false) => out.push((t, 1)),
+                _ => {}
+            }
+            in_burst = u.is_nan();
+        }
+        out
+    }
+
     /// V of the active controller at sample k: `v[active[k]-1][k]` (NaN if out of range).
     pub fn v_active(&self, k: usize) -> f64 {
         let a = self.active[k] as usize;

@@ -303,3 +303,203 @@ fn empty_input_is_an_error_not_a_panic() {
         Err(PlotError::NoData { .. })
     ));
 }
+
+/// The plotting area of a one-chart SVG: the extent of its light grid lines (vertical ones
+/// span the area's height, horizontal ones its width), as (x0, y0, x1, y1) in pixels.
+fn plot_area(svg: &str) -> (f64, f64, f64, f64) {
+    let attr = |line: &str, name: &str| -> f64 {
+        let key = format!(" {name}=\"");
+        let i = line.find(&key).unwrap() + key.len();
+        line[i..].split('"').next().unwrap().parse().unwrap()
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for l in svg
+        .lines()
+        .filter(|l| l.starts_with("<line opacity=\"0.1\""))
+    {
+        for (x, y) in [("x1", "y1"), ("x2", "y2")] {
+            x0 = x0.min(attr(l, x));
+            x1 = x1.max(attr(l, x));
+            y0 = y0.min(attr(l, y));
+            y1 = y1.max(attr(l, y));
+        }
+    }
+    assert!(x0 < x1 && y0 < y1, "no grid lines in the SVG");
+    (x0, y0, x1, y1)
+}
+
+/// Every polyline of `stroke` (e.g. "#0072B2"), as its points.
+fn polylines(svg: &str, stroke: &str) -> Vec<Vec<(f64, f64)>> {
+    svg.lines()
+        .filter(|l| l.starts_with("<polyline") && l.contains(&format!("stroke=\"{stroke}\"")))
+        .map(|l| {
+            let i = l.find("points=\"").unwrap() + 8;
+            l[i..]
+                .split('"')
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|p| {
+                    let (x, y) = p.split_once(',').unwrap();
+                    (x.parse().unwrap(), y.parse().unwrap())
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// A run with bursts of late ticks as a real-time run records them (the row repeats the
+/// state; V, threshold and torque NaN), the plant's `.hlog` of round trips written by the
+/// runtime's own writer, and the verdict's limits in summary.json.
+fn write_realtime_run(dir: &Path) {
+    write_run(dir, 1, 1.0);
+    let path = dir.join("trajectory.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let k = i as i64 - 1;
+        if (100..110).contains(&k) || k == 300 || k == 301 || k == 450 {
+            let f: Vec<&str> = line.split(',').collect();
+            // time, 4 states, active, then V1..V3, threshold, torque.
+            let kept = f[..6].join(",");
+            writeln!(out, "{kept},NaN,NaN,NaN,NaN,NaN").unwrap();
+        } else {
+            writeln!(out, "{line}").unwrap();
+        }
+    }
+    std::fs::write(&path, out).unwrap();
+    let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    let summary = summary.trim_end().trim_end_matches('}').to_string()
+        + r#",
+  "runtime": { "verdict": { "limits": {
+    "round_trip_p999_us": 250.0, "round_trip_p99_us": 100.0, "round_trip_max_us": null,
+    "supervisor_p99_us": 10.0, "max_late_ticks": 0 } } }
+}
+"#;
+    std::fs::write(dir.join("summary.json"), summary).unwrap();
+    let (writer, mut recorders) = runtime::telemetry::HlogWriter::start(
+        &dir.join("plant-emulator.hlog"),
+        &["round_trip", "clock_lateness"],
+        0,
+    )
+    .unwrap();
+    // 20 000 round trips of 10..30 µs in two intervals, and one of 900 µs.
+    for k in 0..20_000u64 {
+        recorders[0].record(10_000 + (k * 7919) % 20_000);
+        recorders[1].record(50_000);
+        if k == 10_000 {
+            recorders[0].rotate(1_000_000_000);
+        }
+    }
+    recorders[0].record(900_000);
+    for r in recorders {
+        r.finish(2_000_000_000);
+    }
+    writer.finish().unwrap();
+}
+
+#[test]
+fn late_ticks_are_marked_gaps_inside_the_axes_and_the_latency_has_its_budget() {
+    let d = tmp("late");
+    let dir = d.join("rt");
+    write_realtime_run(&dir);
+    let run = Run::load(&dir).unwrap();
+    // write_run has one NaN torque already (tick 7).
+    assert_eq!(
+        run.late_bursts(),
+        [(0.007, 1), (0.1, 10), (0.3, 2), (0.45, 1)]
+    );
+    let out = d.join("figs");
+    let files = plot::all(&[run], &out).unwrap();
+    let svg = check_pair(&files, &out.join("fig2"));
+    let (x0, y0, x1, y1) = plot_area(&svg);
+    let inside =
+        |&(x, y): &(f64, f64)| x >= x0 - 1.0 && x <= x1 + 1.0 && y >= y0 - 1.0 && y <= y1 + 1.0;
+    // V (blue) and the threshold (vermillion): every polyline inside the axes, except the
+    // legend's samples, which are horizontal and above them.
+    let mut data = 0;
+    for stroke in ["#0072B2", "#D55E00"] {
+        for line in polylines(&svg, stroke) {
+            let legend = line.iter().all(|p| p.1 == line[0].1 && p.1 < y0);
+            if !legend {
+                assert!(
+                    line.iter().all(inside),
+                    "{stroke}: {line:?} leaves the axes {:?}",
+                    (x0, y0, x1, y1)
+                );
+                data += 1;
+            }
+        }
+    }
+    // V is cut at each burst of V-less late ticks: at least four pieces (three bursts), the threshold
+    // as well (plus its inf at the detector resets).
+    assert!(data >= 8, "{data} data polylines");
+    // The late ticks' rug: one mark per burst, at the bottom of the axes.
+    let rug: Vec<_> = polylines(&svg, "#CC3311")
+        .into_iter()
+        .filter(|l| !l.iter().all(|p| p.1 == l[0].1))
+        .collect();
+    assert_eq!(rug.len(), 4, "{rug:?}");
+    for mark in &rug {
+        assert!(mark.iter().all(inside), "{mark:?}");
+        assert!(
+            mark.iter().all(|p| p.1 >= y1 - 0.06 * (y1 - y0) - 1.0),
+            "at the bottom: {mark:?}"
+        );
+    }
+    assert!(
+        svg.contains("late tick, no sample (14)"),
+        "the legend counts them"
+    );
+    for stem in ["fig3", "active"] {
+        let s = check_pair(&files, &out.join(stem));
+        assert!(s.contains("late tick, no sample (14)"), "{stem}");
+    }
+
+    // The latency figure: p50 ... p99.99 and the max (20 001 samples: no p99.999), the
+    // budget lines of the verdict across the axes.
+    let lat = check_pair(&files, &out.join("latency"));
+    assert!(
+        lat.contains("budget p99.9 ≤ 250 µs") && lat.contains("budget p99 ≤ 100 µs"),
+        "{lat}"
+    );
+    assert!(lat.contains("20001 round trips, max 900"), "{lat}");
+    let (lx0, ly0, lx1, ly1) = plot_area(&lat);
+    let budget: Vec<_> = polylines(&lat, "#CC3311")
+        .into_iter()
+        .filter(|l| l.len() >= 2 && l[0].1 >= ly0 && l[0].1 <= ly1)
+        .collect();
+    // Two dashed lines from their percentile's column to the right end of the axes.
+    let mut ys: Vec<f64> = budget.iter().map(|l| l[0].1).collect();
+    ys.dedup();
+    assert_eq!(ys.len(), 2, "{budget:?}");
+    let span = |y: f64| {
+        let xs = budget
+            .iter()
+            .filter(|l| l[0].1 == y)
+            .flat_map(|l| l.iter().map(|p| p.0));
+        let (lo, hi) = xs.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+        (lo, hi)
+    };
+    let mut starts = Vec::new();
+    for &y in &ys {
+        let (lo, hi) = span(y);
+        assert!(
+            lo > lx0 + 100.0 && hi >= lx1 - 20.0,
+            "budget at y {y} spans {lo}..{hi} of {lx0}..{lx1}"
+        );
+        starts.push((y, lo));
+    }
+    // The higher line (smaller pixel y: 250 µs, p99.9) starts further right than p99's.
+    starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    assert!(starts[0].1 > starts[1].1 + 50.0, "{starts:?}");
+    // A simulation (no .hlog) has no latency figure.
+    std::fs::remove_file(dir.join("plant-emulator.hlog")).unwrap();
+    let files = plot::all(&[Run::load(&dir).unwrap()], &d.join("sim")).unwrap();
+    assert!(
+        !files
+            .iter()
+            .any(|f| f.to_string_lossy().contains("latency")),
+        "{files:?}"
+    );
+}
