@@ -372,8 +372,9 @@ impl UdpDrive {
             }
             if monotonic_ns() >= t_end {
                 return Err(DriveError::Power(format!(
-                    "{what}: the drive at {} did not answer (last state {known:?}) within {} ms",
+                    "{what}: the drive at {} did not answer (last state {}) within {} ms",
                     self.settings.address,
+                    known.map_or("none reported".to_string(), |s| format!("{s:?}")),
                     timeout_ns / 1_000_000
                 )));
             }

@@ -109,7 +109,7 @@ impl std::fmt::Display for BankError {
                 waited_ms,
                 ..
             } => {
-                write!(f, "no state sample for {waited_ms} ms after seq {after_seq:?}: the plant is gone; torque publishing stopped")
+                write!(f, "no state sample for {waited_ms} ms {}: the plant is gone; torque publishing stopped", crate::guard::after(*after_seq))
             }
             BankError::SupervisorGone { seq, waited_ms } => {
                 write!(

@@ -228,3 +228,12 @@ mod tests {
         assert_eq!(g.last_seq(), Some(7));
     }
 }
+
+/// "after seq 41" or, before any sample, "since the start": how a gone-plant error says
+/// where the stream stopped.
+pub fn after(last_seq: Option<u64>) -> String {
+    match last_seq {
+        Some(seq) => format!("after seq {seq}"),
+        None => "since the start (no state sample received)".into(),
+    }
+}

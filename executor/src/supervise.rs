@@ -112,7 +112,8 @@ impl std::fmt::Display for ProcessError {
             } => {
                 write!(
                     f,
-                    "no state sample for {waited_ms} ms after seq {after_seq:?}: the plant is gone"
+                    "no state sample for {waited_ms} ms {}: the plant is gone",
+                    crate::guard::after(*after_seq)
                 )
             }
             ProcessError::BankGone { seq, waited_ms } => {

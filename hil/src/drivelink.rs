@@ -149,3 +149,69 @@ pub fn server_settings(
         session_idle_ns: (10 * watchdog_ns).max(1_000_000_000),
     })
 }
+
+/// The udp link's counters of a finished run, as `hil run` prints them at the end: one line
+/// per end (the runtime's, from the plant's report; the drive emulator's, when `hil run`
+/// spawned it), every drop reason that counted something named. `runtime` is summary.json's
+/// `runtime` section; empty for another backend.
+pub fn link_lines(runtime: &serde_json::Value) -> Vec<String> {
+    use serde_json::Value;
+    if runtime["drive_backend"] != "udp" {
+        return Vec::new();
+    }
+    let n = |v: &Value, k: &str| v[k].as_u64().unwrap_or(0);
+    // "dropped 3 (unauthenticated 2, replayed 1)", or "dropped 0".
+    let dropped = |v: &Value| {
+        let reasons: Vec<(String, u64)> = v
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter_map(|(k, c)| Some((k.replace('_', " "), c.as_u64()?)))
+            .collect();
+        let total: u64 = reasons.iter().map(|(_, c)| c).sum();
+        let named: Vec<String> = reasons
+            .iter()
+            .filter(|(_, c)| *c > 0)
+            .map(|(k, c)| format!("{k} {c}"))
+            .collect();
+        if named.is_empty() {
+            format!("dropped {total}")
+        } else {
+            format!("dropped {total} ({})", named.join(", "))
+        }
+    };
+    let mut lines = Vec::new();
+    let d = &runtime["plant"]["counters"]["drive"];
+    if d.is_object() {
+        lines.push(format!(
+            "udp link, runtime end: frames sent {}, ok {}, lost {}, late {}, reordered {}, duplicated {}, corrupted {}, skipped {}; states missed {}, out of bounds {}; {}",
+            n(d, "frames_sent"),
+            n(d, "frames_ok"),
+            n(d, "frames_lost"),
+            n(d, "frames_late"),
+            n(d, "frames_reordered"),
+            n(d, "frames_duplicated"),
+            n(d, "frames_corrupted"),
+            n(d, "frames_skipped"),
+            n(d, "states_missed"),
+            n(d, "states_out_of_bounds"),
+            dropped(&d["dropped"]),
+        ));
+    }
+    let e = &runtime["drive_emulator"]["counters"];
+    if e.is_object() {
+        lines.push(format!(
+            "udp link, drive end: setpoints received {}, applied {}, lost {}, stale {}, duplicated {}, corrupted {}; state frames sent {}; watchdog trips {}; {}",
+            n(e, "setpoints_received"),
+            n(e, "setpoints_applied"),
+            n(e, "setpoints_lost"),
+            n(e, "setpoints_stale"),
+            n(e, "setpoints_duplicated"),
+            n(e, "setpoints_corrupted"),
+            n(e, "state_frames_sent"),
+            n(e, "watchdog_trips"),
+            dropped(&e["dropped"]),
+        ));
+    }
+    lines
+}

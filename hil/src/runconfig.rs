@@ -39,6 +39,10 @@ pub(crate) struct RawRuntime {
     pub safe_state_after_ms: f64,
     #[serde(default = "d_peer_timeout")]
     pub peer_timeout_ms: f64,
+    /// How long a process waits for its peers to appear (every process started by hand
+    /// waits for the other two).
+    #[serde(default = "d_connect_timeout")]
+    pub connect_timeout_ms: f64,
     #[serde(default = "d_true")]
     pub lock_memory: bool,
     #[serde(default = "d_slack")]
@@ -160,6 +164,7 @@ impl Default for RawRuntime {
             safe_state_after: None,
             safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
+            connect_timeout_ms: d_connect_timeout(),
             lock_memory: true,
             timer_slack_ns: d_slack(),
             plant: RawRole::default(),
@@ -194,6 +199,10 @@ fn d_safe_after_ms() -> f64 {
 }
 fn d_peer_timeout() -> f64 {
     1000.0
+}
+/// Long enough to start three processes by hand in three terminals.
+fn d_connect_timeout() -> f64 {
+    10_000.0
 }
 fn d_true() -> bool {
     true
@@ -367,6 +376,7 @@ pub struct RuntimeSettings {
     pub safe_state_after: Option<u32>,
     pub safe_state_after_ms: f64,
     pub peer_timeout_ns: u64,
+    pub connect_timeout_ns: u64,
     pub lock_memory: bool,
     pub timer_slack_ns: u64,
     pub cores: [Option<usize>; 3],
@@ -393,7 +403,7 @@ impl RuntimeSettings {
             safe_state_after: safe_after,
             degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
-            connect_timeout_ns: 10_000_000_000,
+            connect_timeout_ns: self.connect_timeout_ns,
         }
     }
 
@@ -507,6 +517,9 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
     if !(raw.peer_timeout_ms.is_finite() && raw.peer_timeout_ms > 0.0) {
         return Err(("runtime.peer_timeout_ms", "must be positive".into()));
     }
+    if !(raw.connect_timeout_ms.is_finite() && raw.connect_timeout_ms > 0.0) {
+        return Err(("runtime.connect_timeout_ms", "must be positive".into()));
+    }
     let cores_available = runtime::rt::core_count();
     let roles = [
         ("runtime.plant.core", &raw.plant),
@@ -564,6 +577,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         safe_state_after: raw.safe_state_after,
         safe_state_after_ms: raw.safe_state_after_ms,
         peer_timeout_ns: (raw.peer_timeout_ms * 1e6) as u64,
+        connect_timeout_ns: (raw.connect_timeout_ms * 1e6) as u64,
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
         cores,

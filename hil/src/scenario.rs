@@ -497,7 +497,12 @@ impl Scenario {
     /// The same scenario at another loop rate, re-checked (a dwell must still be at least one
     /// tick); the error names the rate.
     pub fn with_rate(&self, rate_hz: f64) -> Result<Scenario, String> {
-        if !(rate_hz.is_finite() && (100.0..=20_000.0).contains(&rate_hz)) {
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return Err(format!(
+                "--rate {rate_hz}: a loop rate is a positive frequency in Hz, within 100..=20000"
+            ));
+        }
+        if !(100.0..=20_000.0).contains(&rate_hz) {
             return Err(format!(
                 "--rate must be within 100..=20000 Hz, got {rate_hz}"
             ));

@@ -682,3 +682,74 @@ fn a_huge_file_is_refused_unread() {
         "{err}"
     );
 }
+
+/// `--rate -5` is a number, not a flag: refused as a rate, before anything starts (by `hil
+/// run`, whose processes never spawn, and by a process binary started by hand); the other
+/// numeric options take negative values the same way.
+#[test]
+fn negative_numbers_are_values_refused_with_a_reason() {
+    let scenario = config("scenarios/paper-case1.toml");
+    let tmp = TempDir::new("negative-rate");
+    let out = tmp.join("never");
+    for rate in ["-5", "-1000.5", "0"] {
+        let err = bad_input(&hil([
+            "run",
+            scenario.to_str().unwrap(),
+            "--rate",
+            rate,
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        assert!(
+            err.contains(&format!(
+                "--rate {}: a loop rate is a positive frequency",
+                rate.parse::<f64>().unwrap()
+            )),
+            "{rate}: {err}"
+        );
+        assert!(!err.contains("unexpected argument"), "{err}");
+    }
+    let err = bad_input(&hil([
+        "run",
+        scenario.to_str().unwrap(),
+        "--duration",
+        "-2",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(err.contains("--duration must be positive, got -2"), "{err}");
+    assert!(!out.exists(), "nothing started");
+    let plant = std::path::Path::new(env!("CARGO_BIN_EXE_hil"))
+        .parent()
+        .unwrap()
+        .join("plant-emulator");
+    let o = std::process::Command::new(plant)
+        .args(["--run-id", "never-started", "--scenario"])
+        .arg(&scenario)
+        .args(["--rate", "-5", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("plant-emulator: error: --rate -5: a loop rate is a positive frequency"),
+        "{err}"
+    );
+    // The dwell's numbers: a negative beta is a value too (refused by the dwell's own check).
+    let o = hil([
+        "dwell",
+        "--controllers",
+        "3",
+        "--beta",
+        "-6.5",
+        "--rates",
+        "1,2",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", common::stderr(&o));
+    assert!(
+        !common::stderr(&o).contains("unexpected argument"),
+        "{}",
+        common::stderr(&o)
+    );
+}

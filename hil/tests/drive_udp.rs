@@ -559,7 +559,7 @@ fn udp_realtime_link_faults_are_reported_as_injected() {
         "--run-id",
         id.as_str(),
     ]);
-    ok(&out);
+    let text = ok(&out);
     let s = json(&dir.join("summary.json"));
     let d = &s["runtime"]["plant"]["counters"]["drive"];
     let emu = &s["runtime"]["drive_emulator"]["counters"];
@@ -568,6 +568,31 @@ fn udp_realtime_link_faults_are_reported_as_injected() {
         v[k].as_u64()
             .unwrap_or_else(|| panic!("{k} missing in {v}"))
     };
+    // The link's counters are printed at the end of the run, both ends, as recorded.
+    let runtime_end = format!(
+        "udp link, runtime end: frames sent {}, ok {}, lost {}, late {}, reordered {}, duplicated {}, corrupted {},",
+        n(d, "frames_sent"),
+        n(d, "frames_ok"),
+        n(d, "frames_lost"),
+        n(d, "frames_late"),
+        n(d, "frames_reordered"),
+        n(d, "frames_duplicated"),
+        n(d, "frames_corrupted"),
+    );
+    assert!(
+        text.contains(&runtime_end),
+        "{runtime_end}\nnot in:\n{text}"
+    );
+    let drive_end = format!(
+        "udp link, drive end: setpoints received {}, applied {}, lost {},",
+        n(emu, "setpoints_received"),
+        n(emu, "setpoints_applied"),
+        n(emu, "setpoints_lost"),
+    );
+    assert!(text.contains(&drive_end), "{drive_end}\nnot in:\n{text}");
+    if n(&emu["dropped"], "unauthenticated") > 0 {
+        assert!(text.contains("unauthenticated "), "{text}");
+    }
     assert!(
         n(inj, "dropped") + n(inj, "corrupted") + n(inj, "duplicated") > 0,
         "{inj}"

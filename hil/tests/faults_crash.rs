@@ -473,7 +473,7 @@ fn plant_killed_bank_and_supervisor_report_it_and_stop() {
         let waited = timing.peer_timeout_ns / 1_000_000;
         assert!(
             err.contains(&format!(
-                "no state sample for {waited} ms after seq Some({last})"
+                "no state sample for {waited} ms after seq {last}:"
             )) && err.contains("the plant is gone"),
             "{p}: {err}"
         );

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{config, read, replace_once, TempDir};
+use common::{replace_once, TempDir};
 
 /// The children of `pid` (from /proc).
 fn children(pid: u32) -> Vec<u32> {
@@ -41,18 +41,7 @@ fn shm_files_of(prefix: &str) -> Vec<String> {
 }
 
 fn scenario(tmp: &TempDir, duration: &str) -> std::path::PathBuf {
-    let cfg = config("");
-    let text = read(&config("scenarios/demo-case2-switching.toml"));
-    let text = replace_once(
-        &text,
-        "plant = \"../plant.toml\"",
-        &format!("plant = {:?}", cfg.join("plant.toml").to_str().unwrap()),
-    );
-    let text = replace_once(
-        &text,
-        "bank = \"../bank.toml\"",
-        &format!("bank = {:?}", cfg.join("bank.toml").to_str().unwrap()),
-    );
+    let text = common::shipped_scenario_text("scenarios/demo-case2-switching.toml");
     let text = replace_once(
         &text,
         "duration_s = 10.0",

@@ -4,21 +4,10 @@
 
 mod common;
 
-use common::{config, hil, ok, read, replace_once, TempDir};
+use common::{hil, ok, read, replace_once, TempDir};
 
 fn scenario(tmp: &TempDir, rate: &str, duration: &str, extra: &str) -> std::path::PathBuf {
-    let cfg = config("");
-    let text = read(&config("scenarios/paper-case1.toml"));
-    let text = replace_once(
-        &text,
-        "plant = \"../plant.toml\"",
-        &format!("plant = {:?}", cfg.join("plant.toml").to_str().unwrap()),
-    );
-    let text = replace_once(
-        &text,
-        "bank = \"../bank.toml\"",
-        &format!("bank = {:?}", cfg.join("bank.toml").to_str().unwrap()),
-    );
+    let text = common::shipped_scenario_text("scenarios/paper-case1.toml");
     let text = replace_once(&text, "rate_hz = 1000.0", &format!("rate_hz = {rate}"));
     let text = replace_once(
         &text,

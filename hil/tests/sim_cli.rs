@@ -106,6 +106,18 @@ fn paper_case1_writes_summary_and_trajectory() {
     let out = tmp.join("run");
     let stdout = sim(PAPER, &out, &[]);
     assert!(stdout.contains("scenario paper-case1"), "{stdout}");
+    // Values, not Rust's debug forms (`{"b": Number(11.69)}`, `[0.1, ..]`, `Some(..)`).
+    let fault = stdout
+        .lines()
+        .find(|l| l.starts_with("fault: "))
+        .unwrap_or_else(|| panic!("no fault line: {stdout}"));
+    assert!(
+        fault.starts_with("fault: mode 1 (friction) b = ") && fault.ends_with(" at 1.5 s"),
+        "{fault}"
+    );
+    for debug in ["Number(", "{", "[", "Some(", "None", "\""] {
+        assert!(!stdout.contains(debug), "`{debug}` in:\n{stdout}");
+    }
 
     let s = summary(&out);
     assert_eq!(s["scenario"], "paper-case1");

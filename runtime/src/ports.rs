@@ -594,6 +594,33 @@ fn is_run_file(name: &str, prefix: &str) -> bool {
     hash || id || rest.starts_with("node.")
 }
 
+/// The run ids that have iceoryx2 files directly in `dir` (e.g. [`SHM_DIR`]), sorted: what a
+/// process that waits in vain for its peers can show, so a mistyped `--run-id` is seen. A
+/// file name is `<run id>_<iceoryx2's part>`; a run id may itself contain `_`, so every split
+/// is tried and the first one [`is_run_file`] accepts wins.
+pub fn runs_in(dir: &Path) -> Vec<RunId> {
+    let mut runs: Vec<RunId> = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return runs;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let run = name
+            .match_indices('_')
+            .map(|(i, _)| &name[..i])
+            .filter(|id| id.len() <= MAX_RUN_ID_LEN)
+            .find(|id| is_run_file(&name, &format!("{id}_")))
+            .and_then(|id| RunId::new(id).ok());
+        if let Some(run) = run {
+            if !runs.contains(&run) {
+                runs.push(run);
+            }
+        }
+    }
+    runs.sort();
+    runs
+}
+
 fn list_prefixed(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
@@ -933,6 +960,28 @@ mod tests {
         assert!(!is_run_file("a_node_node.details", a));
         assert!(!is_run_file("ab_node.details", a));
         assert!(!is_run_file("iox2_node.details", a));
+    }
+
+    #[test]
+    fn runs_in_names_every_run_once() {
+        let dir = std::env::temp_dir().join(format!("runs-in-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let h = "0354a209029e7d094a819e2d4030ea331e6caaf0";
+        for f in [
+            format!("a_{h}_396140984849.data"),
+            "a_node.details".to_string(),
+            format!("a_b_{h}_1.data"),
+            "a_1_316912822334980596339262359191.event".to_string(),
+            "a_node_node.details".to_string(),
+            "sem.something".to_string(),
+            "iox2_unrelated".to_string(),
+        ] {
+            std::fs::write(dir.join(f), b"").unwrap();
+        }
+        let runs: Vec<String> = runs_in(&dir).iter().map(|r| r.to_string()).collect();
+        assert_eq!(runs, ["a", "a_1", "a_b", "a_node"]);
+        assert!(runs_in(&dir.join("absent")).is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

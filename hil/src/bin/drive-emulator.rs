@@ -34,9 +34,9 @@ struct Args {
     listen: Option<SocketAddr>,
     #[arg(long)]
     mode: Option<String>,
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     rate: Option<f64>,
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Accepted for symmetry with the other processes (the emulator uses no iceoryx2).
     #[arg(long)]

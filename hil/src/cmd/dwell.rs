@@ -9,15 +9,15 @@ pub struct Args {
     /// M: controllers in the bank.
     #[arg(long, allow_negative_numbers = true)]
     controllers: i64,
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     beta: f64,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0)]
     chi: f64,
     /// Growth rates m of the candidates in the order tried, comma separated.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     rates: Vec<f64>,
     /// Detection time t_fd [s].
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     start: f64,
     #[arg(long)]
     json: bool,

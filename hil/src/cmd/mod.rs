@@ -17,10 +17,17 @@ pub fn print_summary(s: &record::Summary) {
         s.scenario, s.strategy, s.policy, s.rate_hz, s.ticks
     );
     match &s.fault {
-        Some(f) => println!(
-            "fault: mode {} ({}) {:?} at {} s",
-            f.mode, f.name, f.value, f.onset_s
-        ),
+        Some(f) => {
+            // `b = 11.69, k = 20`: the values, as the scenario file writes them.
+            let values: Vec<String> = f.value.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+            println!(
+                "fault: mode {} ({}) {} at {} s",
+                f.mode,
+                f.name,
+                values.join(", "),
+                f.onset_s
+            )
+        }
         None => println!("fault: none"),
     }
     match s.detection_time_s {
@@ -37,8 +44,11 @@ pub fn print_summary(s: &record::Summary) {
     let settle = s
         .settle_time_s
         .map_or("never".to_string(), |t| format!("{t:.3} s"));
+    let peaks: Vec<String> = s.max_abs_state.iter().map(|v| format!("{v:.4}")).collect();
     println!(
-        "final {} (matches fault: {}), max|x| after onset {:.4?}, settled {settle}",
-        s.final_controller, s.final_controller_matches_fault, s.max_abs_state
+        "final {} (matches fault: {}), max|x| after onset {}, settled {settle}",
+        s.final_controller,
+        s.final_controller_matches_fault,
+        peaks.join(" ")
     );
 }

@@ -11,7 +11,7 @@ pub struct Args {
     #[arg(long)]
     mode: Option<String>,
     /// Loop rate [Hz], 100..=20000.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     rate: Option<f64>,
     /// Output directory (default runs/<scenario>-<mode>-<run id>).
     #[arg(long)]
@@ -23,10 +23,10 @@ pub struct Args {
     #[arg(long, value_parser = ["fifo", "other"])]
     sched: Option<String>,
     /// SCHED_FIFO priority of the three cyclic threads (1..=99) with --sched fifo.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     priority: Option<i32>,
     /// Override the scenario's duration [s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
     #[arg(long, value_delimiter = ',')]
@@ -78,8 +78,20 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
     if let Some(v) = &outcome.verdict {
         hil::verdict::print(v);
     }
-    if let Ok(s) = record::Summary::read(&outcome.dir.join("summary.json")) {
+    let summary = outcome.dir.join("summary.json");
+    if let Ok(s) = record::Summary::read(&summary) {
         super::print_summary(&s);
+    }
+    // The udp link's counters (summary.json has them under runtime.plant.counters.drive and
+    // runtime.drive_emulator).
+    if let Some(runtime) = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .map(|mut v| v["runtime"].take())
+    {
+        for line in hil::drivelink::link_lines(&runtime) {
+            println!("{line}");
+        }
     }
     if let Some(sh) = &outcome.shadow {
         match (&sh.first_divergence_tick, &sh.cause) {

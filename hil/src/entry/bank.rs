@@ -1,12 +1,18 @@
 //! The controller-bank process: every candidate torque, and the one the supervisor selects.
 //! Cycle: `supervisor/src/process/bank.rs`.
 
+use executor::bank::BankError;
+
 use super::Setup;
+
+/// Who the bank waits for: the supervisor's commands, and both readers of its torques.
+const PEERS: &str = "supervisor and plant-emulator";
 
 pub fn run(setup: &Setup) -> Result<(), String> {
     let sc = &setup.scenario;
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;
+    setup.announce(PEERS);
     let result = executor::bank::run(
         &setup.timing,
         &sc.bank,
@@ -25,6 +31,16 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     }
     match result {
         Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        Err(e @ BankError::NotConnected { .. }) => {
+            super::finish_unconnected::<executor::bank::BankReport, { executor::bank::STREAMS.len() }>(
+                setup,
+                writer,
+                recorders,
+                &e.to_string(),
+                PEERS,
+                &[],
+            )
+        }
         // A peer gone: the counters up to then stay in the report.
         Err(e) => {
             let counters = e.report().cloned();

@@ -39,7 +39,7 @@ pub struct ProcessArgs {
     pub out: Option<PathBuf>,
     #[arg(long)]
     pub mode: Option<String>,
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub rate: Option<f64>,
     #[arg(long)]
     pub wait: Option<String>,
@@ -47,10 +47,10 @@ pub struct ProcessArgs {
     #[arg(long, value_parser = ["fifo", "other"])]
     pub sched: Option<String>,
     /// SCHED_FIFO priority of this process's cyclic thread (implies --sched fifo).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub priority: Option<i32>,
     /// Override the scenario's duration [s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Override the core of this process (`[runtime.<role>] core`).
     #[arg(long)]
@@ -100,6 +100,12 @@ pub struct Setup {
     pub timing: Timing,
     pub run: RunId,
     pub out: PathBuf,
+    /// Whether `out` is this process's own: the default `runs/<run id>` of a process started
+    /// by hand, or a directory it created. A run that never connected removes what it wrote
+    /// there (under a launcher, which passes its own existing `--out`, the report stays).
+    pub own_out: bool,
+    /// The directories this process created for `out`, deepest first (`runs/<id>`, `runs`).
+    pub created_dirs: Vec<PathBuf>,
     pub rt_warnings: Vec<String>,
     pub start_ns: u64,
 }
@@ -144,6 +150,12 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(run.as_str()));
+    let own_out = args.out.is_none() || !out.exists();
+    let created_dirs: Vec<PathBuf> = out
+        .ancestors()
+        .take_while(|d| !d.as_os_str().is_empty() && !d.exists())
+        .map(Path::to_path_buf)
+        .collect();
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     let warnings = runtime::rt::apply(&scenario.runtime.rt(role)).map_err(|e| e.to_string())?;
     let rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
@@ -157,12 +169,57 @@ pub fn setup(role: Role, args: &ProcessArgs) -> Result<Setup, String> {
         timing,
         run,
         out,
+        own_out,
+        created_dirs,
         rt_warnings,
         start_ns: monotonic_ns(),
     })
 }
 
 impl Setup {
+    /// The first line a process prints: its role, its run and what it waits for (`peers`),
+    /// so three processes started by hand say whether they found each other.
+    pub fn announce(&self, peers: &str) {
+        eprintln!(
+            "{}: run {} ({}, {} Hz, {} ticks, scenario {}): waiting up to {} s for {peers} with run id {}",
+            self.role.binary(),
+            self.run,
+            self.timing.mode.as_str(),
+            self.timing.rate_hz,
+            self.timing.ticks,
+            self.scenario.name,
+            self.timing.connect_timeout_ns as f64 / 1e9,
+            self.run,
+        );
+    }
+
+    /// The error of a loop that ended before its `peers` connected: what was looked for and
+    /// the run ids that are visible in /dev/shm (a mistyped `--run-id` shows there).
+    pub fn not_connected(&self, error: &str, peers: &str) -> String {
+        let others: Vec<String> = runtime::ports::runs_in(Path::new(runtime::ports::SHM_DIR))
+            .into_iter()
+            .filter(|r| *r != self.run)
+            .map(|r| format!("`{r}`"))
+            .collect();
+        let seen = if others.is_empty() {
+            format!(
+                "no other run is visible in {}: are the other processes started (same user)?",
+                runtime::ports::SHM_DIR
+            )
+        } else {
+            format!(
+                "runs visible in {}: {} (start every process of a run with the same --run-id)",
+                runtime::ports::SHM_DIR,
+                others.join(", ")
+            )
+        };
+        format!(
+            "{error}: no {peers} with run id `{}` within {} s; {seen}",
+            self.run,
+            self.timing.connect_timeout_ns as f64 / 1e9
+        )
+    }
+
     pub fn ports(&self) -> Result<Ports, String> {
         // A process restarted into a running loop (after a crash): its dead predecessor holds
         // the topic's publisher slot until its stale resources are removed. A fresh run has
@@ -269,6 +326,43 @@ pub fn finish_with<R: Serialize, const N: usize>(
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+/// [`finish`] for a loop whose `peers` never connected (`error` its message, made
+/// [`Setup::not_connected`]). Nothing ran, so a process in its own run directory
+/// ([`Setup::own_out`]) removes what it wrote (its `.hlog` and `files`) and the directory if
+/// nothing else is in it; under a launcher the report is written as for any error.
+pub fn finish_unconnected<R: Serialize, const N: usize>(
+    setup: &Setup,
+    writer: HlogWriter,
+    recorders: [LatencyHistogram; N],
+    error: &str,
+    peers: &str,
+    files: &[&str],
+) -> Result<(), String> {
+    let message = setup.not_connected(error, peers);
+    if !setup.own_out {
+        return finish_with::<R, N>(setup, writer, recorders, None, Some(message));
+    }
+    let now = monotonic_ns();
+    for r in recorders {
+        r.finish(now);
+    }
+    let _ = writer.finish();
+    let hlog = format!("{}.hlog", setup.role.binary());
+    for f in files.iter().copied().chain([hlog.as_str()]) {
+        let _ = std::fs::remove_file(setup.out.join(f));
+    }
+    // Only if empty: a peer of the same run may still write into it (and remove it last);
+    // then the parents this process created (`runs`), if nothing else is in them.
+    if std::fs::remove_dir(&setup.out).is_ok() {
+        for d in setup.created_dirs.iter().filter(|d| **d != setup.out) {
+            if std::fs::remove_dir(d).is_err() {
+                break;
+            }
+        }
+    }
+    Err(message)
 }
 
 /// A process's own end-of-run line (for hand-started processes: the launcher's verdict joins

@@ -6,11 +6,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use drive::udp::UdpDrive;
 use drive::Drive;
+use executor::plant::PlantError;
 use plant_emulator::drive::EmulatorDrive;
 use plant_emulator::{Disturbance, Plant};
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
+
+/// Who the plant waits for before tick 0.
+const PEERS: &str = "controller-bank and supervisor";
 
 /// The loop's tick count, read by the progress thread.
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
@@ -37,6 +41,7 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
     let progress = args
         .progress
         .then(|| crate::progress::ticks(setup.timing.ticks, &PROGRESS));
+    setup.announce(PEERS);
     let result = executor::plant::run(
         &setup.timing,
         drive.as_mut(),
@@ -45,8 +50,9 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
         &mut recorders,
         &PROGRESS,
         torque_limit,
-    )
-    .map_err(|e| e.to_string());
+    );
+    let unconnected = matches!(result, Err(PlantError::NotConnected { .. }));
+    let result = result.map_err(|e| e.to_string());
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.
@@ -71,5 +77,11 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
         );
         super::print_end(setup, &what, &r.late);
     }
-    super::finish(setup, writer, recorders, result)
+    match result {
+        Err(e) if unconnected => super::finish_unconnected::<
+            executor::plant::PlantReport,
+            { executor::plant::STREAMS.len() },
+        >(setup, writer, recorders, &e, PEERS, &[]),
+        result => super::finish(setup, writer, recorders, result),
+    }
 }

@@ -9,6 +9,10 @@ use record::Summary;
 use supervisor::node::SupervisorNode;
 
 use super::Setup;
+
+/// Who the supervisor waits for: the plant's states, the bank's torques and its commands'
+/// reader.
+const PEERS: &str = "plant-emulator and controller-bank";
 use crate::scenario::Scenario;
 use crate::sim::{self, onset_tick, Row, Tracker};
 
@@ -16,6 +20,7 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     let sc = setup.scenario.clone();
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
+    setup.announce(PEERS);
     let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
@@ -62,6 +67,16 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     }
     match result {
         Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        Err(e @ supervise::ProcessError::NotConnected { .. }) => {
+            super::finish_unconnected::<supervise::SupervisorReport, { supervise::STREAMS.len() }>(
+                setup,
+                writer,
+                recorders,
+                &e.to_string(),
+                PEERS,
+                &["trajectory.csv", "summary.json"],
+            )
+        }
         // A peer gone: the counters up to then stay in the report.
         Err(e) => {
             let counters = e.report().cloned();

@@ -122,6 +122,23 @@ pub fn replace_once(text: &str, from: &str, to: &str) -> String {
     text.replacen(from, to, 1)
 }
 
+/// A shipped scenario's text (`rel` under config/) with its plant and bank as absolute paths,
+/// so a copy of it runs from any directory.
+pub fn shipped_scenario_text(rel: &str) -> String {
+    let cfg = config("");
+    let text = read(&config(rel));
+    let text = replace_once(
+        &text,
+        "plant = \"../plant.toml\"",
+        &format!("plant = {:?}", cfg.join("plant.toml").to_str().unwrap()),
+    );
+    replace_once(
+        &text,
+        "bank = \"../bank.toml\"",
+        &format!("bank = {:?}", cfg.join("bank.toml").to_str().unwrap()),
+    )
+}
+
 /// 1-based line of the first line of `text` that contains `needle`.
 pub fn line_of(text: &str, needle: &str) -> usize {
     text.lines()
