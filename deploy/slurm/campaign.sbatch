@@ -20,8 +20,9 @@ set -euo pipefail
 SPEC=${SPEC:-config/campaigns/paper-grid.toml}
 HIL=${HIL:-target/release/hil}
 OUT=${OUT:-runs/campaign-${SLURM_ARRAY_JOB_ID}}
-# The array's size; a run with --array=0-15%4 still has 16 tasks.
-N=${SLURM_ARRAY_TASK_COUNT:-$((SLURM_ARRAY_TASK_MAX + 1))}
+# The shard count: the array's size (--array=0-15%4 still has 16 tasks), or SHARDS when one
+# failed task is rerun alone (--array=7 is an array of one).
+N=${SHARDS:-${SLURM_ARRAY_TASK_COUNT:-$((SLURM_ARRAY_TASK_MAX + 1))}}
 
 exec "$HIL" campaign "$SPEC" \
     --shard "${SLURM_ARRAY_TASK_ID}/${N}" \

@@ -166,6 +166,15 @@ pub fn state<const N: usize>(x: &[f64; protocol::samples::MAX_STATE]) -> [f64; N
     std::array::from_fn(|j| x[j])
 }
 
+/// "after seq 41" or, before any sample, "since the start": how a gone-plant error says
+/// where the stream stopped.
+pub fn after(last_seq: Option<u64>) -> String {
+    match last_seq {
+        Some(seq) => format!("after seq {seq}"),
+        None => "since the start (no state sample received)".into(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,14 +235,5 @@ mod tests {
         );
         assert_eq!(g.counts.rejected(), 8);
         assert_eq!(g.last_seq(), Some(7));
-    }
-}
-
-/// "after seq 41" or, before any sample, "since the start": how a gone-plant error says
-/// where the stream stopped.
-pub fn after(last_seq: Option<u64>) -> String {
-    match last_seq {
-        Some(seq) => format!("after seq {seq}"),
-        None => "since the start (no state sample received)".into(),
     }
 }

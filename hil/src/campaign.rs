@@ -627,8 +627,9 @@ pub fn summary_md(header: &ShardRecord, rows: &[RunRow]) -> Result<String, Strin
             .filter(|t| row_mode(r).is_none() || *t >= r.onset_s - 1e-12)
     };
     // Rows grouped by (fault case, fault-free last; strategy; policy), grid order kept inside.
-    let mut groups: BTreeMap<(usize, u8, &str), (Option<usize>, Choice, Vec<&RunRow>)> =
-        BTreeMap::new();
+    // (mode or usize::MAX, strategy, policy) -> (mode, strategy, the rows).
+    type Group<'a> = (Option<usize>, Choice, Vec<&'a RunRow>);
+    let mut groups: BTreeMap<(usize, u8, &str), Group> = BTreeMap::new();
     for r in rows {
         let (mode, ch) = (row_mode(r), choice(r)?);
         groups
