@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use hil::campaign::{self, Shard};
+use hil::campaign::{self, AnyCampaign, Campaign, Shard};
+use plant_emulator::PlantFile;
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -58,7 +59,18 @@ fn cmd_campaign(
     threads: Option<usize>,
     shard: Shard,
 ) -> Result<ExitCode, String> {
-    let c = campaign::Campaign::load(spec).map_err(|e| e.to_string())?;
+    match AnyCampaign::load(spec).map_err(|e| e.to_string())? {
+        AnyCampaign::FlexibleJoint(c) => run_campaign(c, out, threads, shard),
+        AnyCampaign::TwoMass(c) => run_campaign(c, out, threads, shard),
+    }
+}
+
+fn run_campaign<const N: usize, M: PlantFile<N>>(
+    c: Campaign<N, M>,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+    shard: Shard,
+) -> Result<ExitCode, String> {
     let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())

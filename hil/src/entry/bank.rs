@@ -1,5 +1,7 @@
 //! The controller-bank process: every candidate torque, and the one the supervisor selects.
-//! Cycle: `supervisor/src/process/bank.rs`.
+//! Cycle: `executor/src/bank.rs`.
+
+use plant_emulator::PlantFile;
 
 use executor::bank::BankError;
 
@@ -8,7 +10,7 @@ use super::Setup;
 /// Who the bank waits for: the supervisor's commands, and both readers of its torques.
 const PEERS: &str = "supervisor and plant-emulator";
 
-pub fn run(setup: &Setup) -> Result<(), String> {
+pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), String> {
     let sc = &setup.scenario;
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;
@@ -32,7 +34,7 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     match result {
         Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
         Err(e @ BankError::NotConnected { .. }) => {
-            super::finish_unconnected::<executor::bank::BankReport, { executor::bank::STREAMS.len() }>(
+            super::finish_unconnected::<executor::bank::BankReport, _, _, _>(
                 setup,
                 writer,
                 recorders,
