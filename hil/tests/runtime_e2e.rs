@@ -273,16 +273,20 @@ fn lockstep_equals_sim_for_every_shipped_scenario() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     names.sort();
-    let mut checked = 0;
+    let (mut checked, mut two_mass) = (0, 0);
     for p in &names {
-        if read(p).contains("backend = \"udp\"") {
+        let text = read(p);
+        if text.contains("backend = \"udp\"") {
             continue;
         }
         let stem = p.file_stem().unwrap().to_string_lossy().to_string();
         lockstep_equals_sim(&format!("ls-all-{stem}"), path(p), &[], p);
         checked += 1;
+        two_mass += usize::from(text.contains("two-mass/plant.toml"));
     }
     assert!(checked >= 6, "only {checked} scenarios checked");
+    // The second plant (N = 3) is in the loop: its processes equal its simulation too.
+    assert!(two_mass >= 2, "only {two_mass} two-mass scenarios checked");
 }
 
 #[test]
