@@ -285,38 +285,69 @@ impl Figure for Fig2<'_> {
 
 // ---- Fig. 3 ---------------------------------------------------------------------------------
 
-const STATES: [(&str, &str, &str); 4] = [
-    ("motor position", "theta_m", "θ_m [rad]"),
-    ("motor velocity", "omega_m", "ω_m [rad/s]"),
-    ("link position", "theta_l", "θ_l [rad]"),
-    ("link velocity", "omega_l", "ω_l [rad/s]"),
-];
+/// How a state column is labelled: (caption, axis description), from its name in the run
+/// record (the trajectory's header, the plant model's state names). Names of the shipped
+/// models get their words, symbol and unit; any other name is shown as it is (the record
+/// carries no units).
+fn state_label(name: &str) -> (String, String) {
+    let known = match name {
+        "theta_m" => Some(("motor position", "θ_m [rad]")),
+        "omega_m" => Some(("motor velocity", "ω_m [rad/s]")),
+        "theta_l" => Some(("link position", "θ_l [rad]")),
+        "omega_l" => Some(("link/load velocity", "ω_l [rad/s]")),
+        "phi" => Some(("shaft twist", "φ [rad]")),
+        _ => None,
+    };
+    match known {
+        Some((words, desc)) => (format!("{words} {name}"), desc.to_string()),
+        None => (name.to_string(), name.to_string()),
+    }
+}
 
 struct Fig3<'a> {
     runs: &'a [Run],
     x: (f64, f64),
-    y: [(f64, f64); 4],
+    /// One panel per state, in the record's order.
+    states: &'a [String],
+    y: Vec<(f64, f64)>,
 }
 
-/// The paper's Fig. 3 (state trajectories): theta_m, omega_m, theta_l, omega_l in a 2 x 2
-/// grid, every run on the same axes (run i: colour i; solid, dash-dot, dotted like the
-/// paper), one legend with the run labels above the grid, the fault onset marked.
+/// The paper's Fig. 3 (state trajectories): one panel per state of the run's plant, named as
+/// its record names them (theta_m, omega_m, theta_l, omega_l for the flexible joint, in a
+/// 2 x 2 grid), every run on the same axes (run i: colour i; solid, dash-dot, dotted like the
+/// paper), one legend with the run labels above the grid, the fault onset marked. The runs
+/// must have the same states.
 pub fn fig3(runs: &[Run], out_stem: &Path) -> Result<Vec<PathBuf>, PlotError> {
-    if runs.is_empty() {
+    let Some(first) = runs.first() else {
         return Err(no_data(out_stem, "no runs"));
+    };
+    let states = &first.states;
+    if let Some(r) = runs.iter().find(|r| &r.states != states) {
+        return Err(no_data(
+            out_stem,
+            format!(
+                "runs of different plants on one figure: states {:?} and {:?} ({})",
+                states,
+                r.states,
+                r.dir.display()
+            ),
+        ));
+    }
+    if states.is_empty() {
+        return Err(no_data(out_stem, "the runs have no state columns"));
     }
     let refs: Vec<&Run> = runs.iter().collect();
     let x = time_range(&refs).ok_or_else(|| no_data(out_stem, "the runs have no samples"))?;
-    let mut y = [(0.0, 0.0); 4];
-    for (j, yj) in y.iter_mut().enumerate() {
+    let mut y = Vec::with_capacity(states.len());
+    for (j, name) in states.iter().enumerate() {
         let e = extent(
             runs.iter().flat_map(|r| r.x.iter().map(move |s| s[j])),
             false,
         )
-        .ok_or_else(|| no_data(out_stem, format!("no finite {}", STATES[j].1)))?;
-        *yj = pad_linear(e, 0.06);
+        .ok_or_else(|| no_data(out_stem, format!("no finite {name}")))?;
+        y.push(pad_linear(e, 0.06));
     }
-    render(&Fig3 { runs, x, y }, out_stem)
+    render(&Fig3 { runs, x, states, y }, out_stem)
 }
 
 impl Figure for Fig3<'_> {
@@ -349,11 +380,14 @@ impl Figure for Fig3<'_> {
         }
         let grid = key_band(&area, &keys)?;
 
-        let cells = grid.split_evenly((2, 2));
-        for (j, cell) in cells.iter().enumerate() {
-            let (name, ascii, desc) = STATES[j];
+        // Two columns (one for a single state), as many rows as needed.
+        let n = self.states.len();
+        let cols = n.min(2);
+        let cells = grid.split_evenly((n.div_ceil(cols), cols));
+        for (j, cell) in cells.iter().enumerate().take(n) {
+            let (caption, desc) = state_label(&self.states[j]);
             let mut chart = ChartBuilder::on(cell)
-                .caption(format!("{name} {ascii}"), font(CAPTION_PX))
+                .caption(caption, font(CAPTION_PX))
                 .margin(14)
                 .x_label_area_size(56)
                 .y_label_area_size(84)
@@ -362,7 +396,7 @@ impl Figure for Fig3<'_> {
             chart
                 .configure_mesh()
                 .x_desc("time t [s]")
-                .y_desc(desc)
+                .y_desc(desc.as_str())
                 .x_labels(8)
                 .y_labels(7)
                 .x_label_formatter(&|v| fmt_lin(*v))

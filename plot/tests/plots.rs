@@ -303,3 +303,41 @@ fn empty_input_is_an_error_not_a_panic() {
         Err(PlotError::NoData { .. })
     ));
 }
+
+/// A run of a plant with other states (three, named as the two-mass drive train's record
+/// names them): Fig. 3 has one panel per state with the record's names, none of the flexible
+/// joint's, and refuses to draw it on one set of axes with a four-state run.
+#[test]
+fn fig3_names_the_states_of_the_runs_plant() {
+    let d = tmp("fig3-three");
+    write_run(&d.join("four"), 1, 1.0);
+    let three = d.join("three");
+    write_run(&three, 1, 1.0);
+    // Drop theta_m and rename theta_l: time_s, omega_m, phi, omega_l.
+    let csv = std::fs::read_to_string(three.join("trajectory.csv")).unwrap();
+    let csv: String = csv
+        .lines()
+        .map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            c.remove(1);
+            format!("{}\n", c.join(",").replace("theta_l", "phi"))
+        })
+        .collect();
+    std::fs::write(three.join("trajectory.csv"), csv).unwrap();
+    let run = Run::load(&three).unwrap();
+    assert_eq!(run.states, ["omega_m", "phi", "omega_l"]);
+    let stem = d.join("fig3");
+    let files = plot::fig3(std::slice::from_ref(&run), &stem).unwrap();
+    let svg = check_pair(&files, &stem);
+    for label in ["shaft twist phi", "φ [rad]", "omega_m", "omega_l"] {
+        assert!(svg.contains(label), "fig3 SVG lacks {label:?}");
+    }
+    for label in ["theta_m", "theta_l"] {
+        assert!(!svg.contains(label), "fig3 SVG names {label:?}");
+    }
+    let four = Run::load(d.join("four")).unwrap();
+    match plot::fig3(&[four, run], &d.join("mixed")) {
+        Err(e) => assert!(e.to_string().contains("different plants"), "{e}"),
+        Ok(f) => panic!("drew runs of different plants together: {f:?}"),
+    }
+}
