@@ -18,7 +18,7 @@
 //!   absolute value: `out_of_range`. Rejected (the bank publishes no torque for it, the
 //!   supervisor treats the tick as missing).
 
-use protocol::samples::StateSample;
+use protocol::samples::{StateSample, FLAG_LAST};
 use protocol::timing::Timing;
 use serde::Serialize;
 
@@ -160,6 +160,48 @@ impl StateGuard {
     }
 }
 
+/// What [`StateGuard::drain`] counted, added to a process report's counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Drained {
+    /// Samples taken from the subscriber.
+    pub received: u64,
+    /// Sound samples passed over for a newer sound one (the process fell behind).
+    pub skipped: u64,
+}
+
+impl StateGuard {
+    /// Every sample waiting, from `first` on, through the guard; returns the newest one whose
+    /// header is sound (with its verdict), stopping at the plant's final sample. `next` gives
+    /// the following sample (realtime: the subscriber's next, lockstep: none). The bank and
+    /// the supervisor both serve the tick this returns.
+    pub fn drain<E>(
+        &mut self,
+        first: StateSample,
+        mut next: impl FnMut() -> Result<Option<StateSample>, E>,
+        counted: &mut Drained,
+    ) -> Result<Option<(StateSample, Verdict)>, E> {
+        let mut served: Option<(StateSample, Verdict)> = None;
+        let mut sample = Some(first);
+        while let Some(s) = sample {
+            counted.received += 1;
+            match self.check(&s) {
+                Verdict::BadHeader => {}
+                v => {
+                    if served.is_some() {
+                        counted.skipped += 1;
+                    }
+                    served = Some((s, v));
+                }
+            }
+            if served.is_some_and(|(s, _)| s.flags & FLAG_LAST != 0) {
+                break;
+            }
+            sample = next()?;
+        }
+        Ok(served)
+    }
+}
+
 /// The first `N` entries of a sample's state (its `dim` checked by [`StateGuard::with_dim`]).
 #[inline]
 pub fn state<const N: usize>(x: &[f64; protocol::samples::MAX_STATE]) -> [f64; N] {
@@ -226,5 +268,47 @@ mod tests {
         );
         assert_eq!(g.counts.rejected(), 8);
         assert_eq!(g.last_seq(), Some(7));
+    }
+
+    /// The drain serves the newest sample with a sound header, counts every sample taken and
+    /// every sound one passed over, ignores a replayed one, and stops at the final sample
+    /// (what follows it stays in the subscriber).
+    #[test]
+    fn the_drain_serves_the_newest_sound_sample_and_counts_the_rest() {
+        let ok = [0.1, 0.2, 0.3, 0.4];
+        let mut g = StateGuard::new(Guards {
+            state_bound: 10.0,
+            max_gap: 5,
+        });
+        let mut last = s(4, 400, ok);
+        last.flags = FLAG_LAST;
+        let mut queue = vec![s(5, 500, ok), last, s(3, 300, ok), s(2, 200, ok)];
+        let mut counted = Drained::default();
+        let mut pop = || Ok::<_, ()>(queue.pop());
+        let (served, v) = g
+            .drain(s(1, 100, ok), &mut pop, &mut counted)
+            .unwrap()
+            .expect("a sample served");
+        assert_eq!((served.seq, v), (4, Verdict::Accept));
+        // 1, 2, 3 passed over for 4; 5 never taken.
+        assert_eq!(
+            counted,
+            Drained {
+                received: 4,
+                skipped: 3
+            }
+        );
+        assert_eq!(queue.len(), 1);
+        // A lone replay: taken, counted as rejected, nothing served.
+        let served = g.drain(s(2, 600, ok), || Ok::<_, ()>(None), &mut counted);
+        assert_eq!(served, Ok(None));
+        assert_eq!(
+            counted,
+            Drained {
+                received: 5,
+                skipped: 3
+            }
+        );
+        assert_eq!(g.counts.seq_repeats, 1);
     }
 }

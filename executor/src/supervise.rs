@@ -36,7 +36,7 @@ use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
-use crate::guard::{state, Guards, Rejections, StateGuard, Verdict};
+use crate::guard::{state, Drained, Guards, Rejections, StateGuard, Verdict};
 use supervisor::algorithm::Event;
 use supervisor::bank::Bank;
 use supervisor::node::{PrevTorque, SupervisorNode, SupervisorTick};
@@ -282,27 +282,17 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             });
         };
         // Every sample through the guard; serve the newest sound one (realtime: fell behind).
-        let mut served: Option<(StateSample, Verdict)> = None;
-        let mut next_sample = Some(first);
-        while let Some(s) = next_sample {
-            report.states_received += 1;
-            match guard.check(&s) {
-                Verdict::BadHeader => {}
-                v => {
-                    if served.is_some() {
-                        report.states_skipped += 1;
-                    }
-                    served = Some((s, v));
-                }
-            }
-            if served.is_some_and(|(s, _)| s.flags & FLAG_LAST != 0) {
-                break;
-            }
-            next_sample = match timing.mode {
-                Mode::Realtime => states.try_recv()?,
-                Mode::Lockstep => None,
-            };
-        }
+        let mut drained = Drained::default();
+        let served = guard.drain(
+            first,
+            || match timing.mode {
+                Mode::Realtime => states.try_recv(),
+                Mode::Lockstep => Ok(None),
+            },
+            &mut drained,
+        )?;
+        report.states_received += drained.received;
+        report.states_skipped += drained.skipped;
         report.states_rejected = guard.counts.rejected();
         report.rejections = guard.counts;
         let Some((s, verdict)) = served else {
