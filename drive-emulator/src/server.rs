@@ -159,18 +159,20 @@ pub struct ServerReport {
 /// Draws, in order: per cyclic state frame one uniform choosing at most one fault (then, for a
 /// corruption, the count of bytes and each byte's index and mask); per received cyclic
 /// setpoint, when an `rx_*` rate is set, one uniform (then, for a corruption, index and mask).
+/// Public so the EtherCAT emulator draws its faults from the same stream.
 #[derive(Debug, Clone)]
-struct Rng(Xoshiro256PlusPlus);
+pub struct Rng(Xoshiro256PlusPlus);
 
 impl Rng {
-    fn new(seed: u64) -> Rng {
+    pub fn new(seed: u64) -> Rng {
         Rng(Xoshiro256PlusPlus::seed_from_u64(seed))
     }
-    fn next(&mut self) -> u64 {
+    #[allow(clippy::should_implement_trait)]
+    pub fn next(&mut self) -> u64 {
         self.0.next_u64()
     }
     /// Uniform in [0, 1): the top 53 bits.
-    fn uniform(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
 }
