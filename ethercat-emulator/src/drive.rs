@@ -52,6 +52,9 @@ pub const ENCODER_INCREMENTS: u32 = 1 << 22;
 pub fn increments_per_rad() -> f64 {
     f64::from(ENCODER_INCREMENTS) / std::f64::consts::TAU
 }
+/// Setpoint tick (0x2001) meaning "no setpoint yet": never integrated.
+pub const NO_SETPOINT: u64 = u64::MAX;
+
 /// The only mode of operation (0x6060): cyclic synchronous torque.
 pub const MODE_CST: i8 = 10;
 
@@ -69,6 +72,8 @@ pub struct DriveCounters {
     pub setpoints_stale: u64,
     /// Setpoint ticks repeated (the same cycle's outputs again): no new period.
     pub setpoints_repeated: u64,
+    /// Setpoint tick [`NO_SETPOINT`]: the controlword is evaluated, no period passes.
+    pub setpoints_none: u64,
     /// Setpoint ticks beyond `max_tick_jump`: dropped.
     pub tick_jumps: u64,
     /// Times the real-time clock was aligned to a (new) SYNC0 grid.
@@ -272,6 +277,11 @@ impl<X: Axis> Application for DriveApp<X> {
             }
             Clock::Lockstep => {
                 let t = self.setpoint_tick;
+                if t == NO_SETPOINT {
+                    // The MainDevice has no setpoint yet (enable phase): no period passes.
+                    self.counters.setpoints_none += 1;
+                    return;
+                }
                 if t < self.next_tick {
                     if t + 1 == self.next_tick {
                         self.counters.setpoints_repeated += 1;

@@ -926,7 +926,9 @@ impl<A: Application> Esc<A> {
             let i = self.sm(1);
             let mut resp = [0u8; MBX_LEN as usize];
             let mut n = 0;
-            if matches!(al, AlState::PreOp | AlState::SafeOp | AlState::Op) {
+            if matches!(al, AlState::PreOp | AlState::SafeOp | AlState::Op)
+                && o.start + o.len <= MEM_LEN
+            {
                 let req = &self.mem[o.start..o.start + o.len];
                 n = self.app.mailbox(al, req, &mut resp);
             } else {

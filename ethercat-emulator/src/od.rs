@@ -20,6 +20,8 @@
 //! | 0x6076:00 | UDINT | rw | | rated torque [mN m] |
 //! | 0x6077:00 | INT | ro | tx | torque actual [per mille of 0x6076] |
 //! | 0x603F:00 | UINT | ro | tx | error code (0x8130 after a watchdog trip) |
+//! | 0x60E4:01 | DINT | ro | tx | additional position actual: load side (link angle) [increments] |
+//! | 0x60E5:01 | DINT | ro | tx | additional velocity actual: link velocity [increments/s] |
 //! | 0x608F:01-02 | UDINT | ro | | encoder increments per motor revolution (2^22), 1 |
 //! | 0x2000:00 | REAL64 | rw | rx | target torque [N m] (applied instead of 0x6071 when mapped) |
 //! | 0x2001:00 | ULINT | rw | rx | setpoint tick |
@@ -54,6 +56,10 @@ pub enum Object {
     VelocityActual,
     TorqueActual,
     ErrorCode,
+    /// 0x60E4:01 additional position actual (the load side: link angle) [increments].
+    LoadPosition,
+    /// 0x60E5:01 additional velocity actual (link velocity) [increments/s].
+    LoadVelocity,
     /// 0x2010:01..04.
     PlantState(u8),
     StateTick,
@@ -74,6 +80,8 @@ impl Object {
             (0x606C, 0) => VelocityActual,
             (0x6077, 0) => TorqueActual,
             (0x603F, 0) => ErrorCode,
+            (0x60E4, 1) => LoadPosition,
+            (0x60E5, 1) => LoadVelocity,
             (0x2010, s @ 1..=4) => PlantState(s),
             (0x2011, 0) => StateTick,
             _ => return None,
@@ -85,7 +93,7 @@ impl Object {
         match self {
             ModesOfOperation | ModesDisplay => 8,
             Controlword | Statusword | TargetTorque | TorqueActual | ErrorCode => 16,
-            PositionActual | VelocityActual => 32,
+            PositionActual | VelocityActual | LoadPosition | LoadVelocity => 32,
             TargetTorqueNm | SetpointTick | PlantState(_) | StateTick => 64,
         }
     }
@@ -110,7 +118,7 @@ fn exists(index: u16, sub: u8) -> bool {
             | (0x1C12 | 0x1C13, 0..=1)
             | (0x1600 | 0x1A00, 0..=16)
             | (0x608F, 0..=2)
-            | (0x2010, 0)
+            | (0x2010 | 0x60E4 | 0x60E5, 0)
     ) || Object::of(index, sub).is_some()
 }
 
@@ -240,6 +248,14 @@ impl<X: Axis> DriveApp<X> {
             Object::VelocityActual => put(
                 &mut v,
                 &((x[1] * increments_per_rad()).round() as i32).to_le_bytes(),
+            ),
+            Object::LoadPosition => put(
+                &mut v,
+                &((x[2] * increments_per_rad()).round() as i32).to_le_bytes(),
+            ),
+            Object::LoadVelocity => put(
+                &mut v,
+                &((x[3] * increments_per_rad()).round() as i32).to_le_bytes(),
             ),
             Object::TorqueActual => put(
                 &mut v,
@@ -373,6 +389,7 @@ impl<X: Axis> Dictionary for DriveApp<X> {
             (0x608F, 1) => copy(out, &ENCODER_INCREMENTS.to_le_bytes()),
             (0x608F, 2) => copy(out, &1u32.to_le_bytes()),
             (0x2010, 0) => copy(out, &[4]),
+            (0x60E4 | 0x60E5, 0) => copy(out, &[1]),
             _ => Err(abort::NO_OBJECT),
         }
     }

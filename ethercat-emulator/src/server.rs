@@ -173,6 +173,8 @@ pub struct ServerReport {
 }
 
 const MAX_DELAYED: usize = 64;
+/// After INIT following OP: exit once the MainDevice was silent this long.
+const FINISH_GRACE_NS: u64 = 100_000_000;
 
 /// What to do with an answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -346,16 +348,24 @@ impl<X: Axis> Server<X> {
         }
     }
 
-    /// Serves until `stop` or the idle timeout.
+    /// Serves until `stop`, the idle timeout, or INIT requested after OP was reached (the
+    /// MainDevice's end of the run: the answer to that request is sent first).
     pub fn run(&mut self, stop: &dyn Fn() -> bool) -> io::Result<&ServerReport> {
         let mut buf = [0u8; MAX_FRAME_LEN];
         let mut last_rx = monotonic_ns();
+        let mut reached_op = false;
+        let mut finished_at: Option<u64> = None;
+        let mut grace_until: Option<u64> = None;
         loop {
             let now = monotonic_ns();
             self.send_due(now);
             self.esc.poll(now);
             if stop() {
                 self.report.ended_by = "signal";
+                break;
+            }
+            if grace_until.is_some_and(|t| now > t) {
+                self.report.ended_by = "init after op";
                 break;
             }
             if now.saturating_sub(last_rx) > self.settings.idle_exit_ns {
@@ -394,6 +404,9 @@ impl<X: Axis> Server<X> {
             if self.esc.process(frame, now) != Verdict::Reply {
                 continue;
             }
+            let al = self.esc.al_state();
+            reached_op |= al == AlState::Op;
+            let finished = reached_op && al == AlState::Init;
             match self.faults.tx(&self.esc, frame, cyclic, now) {
                 TxAction::Send => self.raw_send(&buf[..n]),
                 TxAction::Discard => {}
@@ -410,6 +423,12 @@ impl<X: Axis> Server<X> {
                     self.report.delay_overflow += 1;
                     self.raw_send(&buf[..n]);
                 }
+            }
+            if finished {
+                // The MainDevice took the SubDevice back to INIT after OP: the run is over once
+                // it stopped asking (it polls the AL status), at most 1 s later.
+                let first = *finished_at.get_or_insert(now);
+                grace_until = Some((now + FINISH_GRACE_NS).min(first + 10 * FINISH_GRACE_NS));
             }
         }
         for i in 0..self.n_delayed {

@@ -370,3 +370,103 @@ proptest! {
         prop_assert_eq!(c.frames, c.replies + c.not_ethercat + c.malformed());
     }
 }
+
+#[test]
+fn lockstep_integrates_once_per_new_setpoint_tick_and_never_on_the_sentinel() {
+    let mut esc = op();
+    let none = ethercat_emulator::drive::NO_SETPOINT;
+    for w in [cw::SHUTDOWN, cw::SWITCH_ON, cw::ENABLE_OPERATION] {
+        lrw(&mut esc, w, 0.0, none, 0);
+    }
+    assert_eq!(esc.app.power_state(), PowerState::OperationEnabled);
+    assert_eq!((esc.app.tick(), esc.app.counters.setpoints_none), (0, 3));
+    // Tick 0 twice: one period; tick 3 next: ticks 1 and 2 lost (held torque), then 3.
+    let (i, _) = lrw(&mut esc, cw::ENABLE_OPERATION, 1.0, 0, 0);
+    assert_eq!(
+        u64::from_le_bytes(i[46..54].try_into().unwrap()),
+        0,
+        "read before applied"
+    );
+    let (i, _) = lrw(&mut esc, cw::ENABLE_OPERATION, 1.0, 0, 0);
+    assert_eq!(u64::from_le_bytes(i[46..54].try_into().unwrap()), 1);
+    lrw(&mut esc, cw::ENABLE_OPERATION, 1.0, 3, 0);
+    let c = &esc.app.counters;
+    assert_eq!(
+        (esc.app.tick(), c.setpoints_repeated, c.setpoints_lost),
+        (4, 1, 2)
+    );
+    // An older tick is never applied.
+    lrw(&mut esc, cw::ENABLE_OPERATION, 5.0, 1, 0);
+    assert_eq!(esc.app.counters.setpoints_stale, 1);
+    assert_eq!(esc.app.applied_torque(), 1.0);
+    // Four periods of 1 N m on the unit inertia.
+    let x = esc.app.axis().x;
+    assert!((x[1] - 4.0 * DT).abs() < 1e-15, "{x:?}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// A hostile MainDevice configuring anything: random writes into the sync managers, FMMUs,
+    /// AL control and SII registers, then cyclic traffic. Never a panic, never memory outside
+    /// the ESC touched, every frame answered.
+    #[test]
+    fn hostile_configuration_never_panics(
+        writes in proptest::collection::vec(
+            (prop_oneof![0x0600u16..0x0630, 0x0800u16..0x0820, 0x0120u16..0x0122,
+                         0x0500u16..0x0510, 0x0900u16..0x09B0, 0x0FF0u16..0x3010],
+             proptest::collection::vec(any::<u8>(), 1..40)),
+            1..12),
+        traffic in proptest::collection::vec((0u8..15, any::<u16>(), 1usize..200), 1..8),
+    ) {
+        let mut esc = op();
+        for (a, d) in &writes {
+            send(&mut esc, Command::Fpwr, physical(ME, *a), d, 0);
+        }
+        for (c, a, n) in &traffic {
+            let cmd = Command::from_code(*c).unwrap();
+            let addr = if matches!(cmd, Command::Lrd | Command::Lwr | Command::Lrw) {
+                u32::from(*a)
+            } else {
+                physical(ME, *a)
+            };
+            send(&mut esc, cmd, addr, &vec![0xA5; *n], 1);
+            esc.poll(2);
+        }
+        prop_assert_eq!(esc.counters.frames, esc.counters.replies);
+    }
+}
+
+#[test]
+fn real_time_integration_follows_the_sync0_grid_once_activated() {
+    use ethercat_emulator::drive::Clock;
+    let mut s = settings();
+    s.clock = Clock::RealTime {
+        period_ns: 1_000_000,
+    };
+    let mut esc = ethercat_emulator::new_subdevice(Inertia { x: [0.0; 2], dt: DT }, s);
+    assert_eq!(send(&mut esc, Command::Apwr, physical(0, 0x0010), &ME.to_le_bytes(), 0).1, 1);
+    let mut smx = sm(0x1000, 128, 0x26, true).to_vec();
+    smx.extend_from_slice(&sm(0x1080, 128, 0x22, true));
+    fpwr(&mut esc, 0x0800, &smx);
+    request(&mut esc, 2);
+    configure_process_data(&mut esc, 20, 54);
+    request(&mut esc, 4);
+    assert_eq!(request(&mut esc, 8), (AlState::Op, false, 0));
+    esc.poll(0);
+    // Its own clock first: one period per millisecond from OP on.
+    esc.poll(2_000_000);
+    assert_eq!(esc.app.tick(), 2);
+    // SYNC0 at system time 5.5 ms + n x 1 ms (offset 0: system time = local time).
+    fpwr(&mut esc, 0x0990, &5_500_000u64.to_le_bytes());
+    fpwr(&mut esc, 0x09A0, &1_000_000u32.to_le_bytes());
+    fpwr(&mut esc, 0x0981, &[0x03]);
+    esc.poll(2_100_000);
+    esc.poll(5_499_999);
+    assert_eq!(esc.app.tick(), 2, "re-aligned: nothing before the first pulse");
+    esc.poll(5_500_000);
+    assert_eq!(esc.app.tick(), 3);
+    esc.poll(7_600_000);
+    assert_eq!(esc.app.tick(), 5);
+    assert_eq!(esc.app.counters.sync0_alignments, 1);
+}
