@@ -494,6 +494,29 @@ impl Scenario {
         })
     }
 
+    /// A scenario file with a stand-alone emulator's command-line overrides (`--rate`,
+    /// `--mode`, `--duration`), as the drive emulators take them.
+    pub fn load_overridden(
+        path: &Path,
+        rate: Option<f64>,
+        mode: Option<&str>,
+        duration: Option<f64>,
+    ) -> Result<Scenario, String> {
+        let mut sc = Scenario::load(path).map_err(|e| e.to_string())?;
+        if let Some(rate) = rate {
+            sc = sc.with_rate(rate)?;
+        }
+        if let Some(m) = mode {
+            sc.runtime.mode = m
+                .parse::<protocol::timing::Mode>()
+                .map_err(|e| format!("--mode: {e}"))?;
+        }
+        if let Some(d) = duration {
+            sc.duration_s = d;
+        }
+        Ok(sc)
+    }
+
     /// The same scenario at another loop rate, re-checked (a dwell must still be at least one
     /// tick); the error names the rate.
     pub fn with_rate(&self, rate_hz: f64) -> Result<Scenario, String> {

@@ -12,6 +12,7 @@ use std::process::Command;
 
 use std::net::{SocketAddr, UdpSocket};
 
+use common::netns::Netns;
 use common::{hil, ok, read, replace_once, workspace, TempDir};
 use drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
 use runtime::ports::{Ports, RunId};
@@ -419,80 +420,6 @@ fn udp_loopback_lockstep_under_attack_equals_sim() {
         runtime,
     };
     lockstep_udp_equals_sim_attacked("udp-lo-attack", &[], &udp, &sim, false, Some(&attack));
-}
-
-/// Two network namespaces joined by a veth pair, removed on drop.
-struct Netns {
-    a: String,
-    b: String,
-    subnet: u32,
-}
-
-fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| format!("ip: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-impl Netns {
-    fn create() -> Result<Netns, String> {
-        if unsafe { libc::geteuid() } != 0 {
-            return Err("not root".into());
-        }
-        let pid = std::process::id();
-        let n = Netns {
-            a: format!("hilt-a-{pid}"),
-            b: format!("hilt-b-{pid}"),
-            subnet: pid % 250 + 1,
-        };
-        ip(&["netns", "add", &n.a])?;
-        ip(&["netns", "add", &n.b])?;
-        let (va, vb) = (format!("hva{pid}"), format!("hvb{pid}"));
-        ip(&[
-            "-n", &n.a, "link", "add", &va, "type", "veth", "peer", "name", &vb, "netns", &n.b,
-        ])?;
-        ip(&[
-            "-n",
-            &n.a,
-            "addr",
-            "add",
-            &format!("10.77.{}.1/24", n.subnet),
-            "dev",
-            &va,
-        ])?;
-        ip(&[
-            "-n",
-            &n.b,
-            "addr",
-            "add",
-            &format!("10.77.{}.2/24", n.subnet),
-            "dev",
-            &vb,
-        ])?;
-        for (ns, dev) in [(&n.a, &va), (&n.b, &vb)] {
-            ip(&["-n", ns, "link", "set", dev, "up"])?;
-            ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(n)
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        // Deleting a namespace deletes its end of the veth pair, and with it the pair.
-        let _ = ip(&["netns", "delete", &self.a]);
-        let _ = ip(&["netns", "delete", &self.b]);
-    }
 }
 
 #[test]

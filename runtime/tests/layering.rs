@@ -18,6 +18,7 @@ const FORBIDDEN: &[&str] = &[
     "protocol",
     "drive",
     "drive-emulator",
+    "ethercat-emulator",
     "bench",
     "plot",
     "nalgebra",

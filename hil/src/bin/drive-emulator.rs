@@ -19,7 +19,6 @@ use drive_emulator::PlantAxis;
 use hil::runconfig::Role;
 use hil::scenario::Scenario;
 use plant_emulator::{Disturbance, Plant};
-use protocol::timing::Mode;
 use serde::Serialize;
 
 #[derive(Parser, Debug)]
@@ -57,16 +56,12 @@ fn main() -> ExitCode {
     runtime::lifeline::die_with_parent();
     let args = Args::parse();
     let run = || -> Result<(), String> {
-        let mut sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
-        if let Some(rate) = args.rate {
-            sc = sc.with_rate(rate)?;
-        }
-        if let Some(m) = &args.mode {
-            sc.runtime.mode = m.parse::<Mode>().map_err(|e| format!("--mode: {e}"))?;
-        }
-        if let Some(d) = args.duration {
-            sc.duration_s = d;
-        }
+        let sc = Scenario::load_overridden(
+            &args.scenario,
+            args.rate,
+            args.mode.as_deref(),
+            args.duration,
+        )?;
         let ds = sc.runtime.drive.clone();
         let listen = args
             .listen
