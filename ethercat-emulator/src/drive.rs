@@ -87,6 +87,10 @@ pub struct DriveCounters {
     pub watchdog_trips: u64,
     /// The state tick at each watchdog trip.
     pub watchdog_trip_ticks: Vec<u64>,
+    /// At each trip, how long the ESC had seen no complete SM2 write [ns, its own clock].
+    pub watchdog_trip_silence_ns: Vec<u64>,
+    /// Periods integrated with a non-zero torque while the watchdog fault stood (must be 0).
+    pub torque_while_tripped: u64,
     /// Periods integrated (the state tick).
     pub ticks: u64,
     pub mailbox: MailboxCounters,
@@ -181,6 +185,9 @@ impl<X: Axis> DriveApp<X> {
     }
 
     fn integrate(&mut self, torque: f64) {
+        if self.watchdog_fault && torque != 0.0 {
+            self.counters.torque_while_tripped += 1;
+        }
         self.axis.step(torque);
         self.next_tick += 1;
         self.counters.ticks = self.next_tick;
@@ -314,10 +321,11 @@ impl<X: Axis> Application for DriveApp<X> {
 
     fn al_changed(&mut self, _from: AlState, to: AlState, cause: AlCause) {
         self.al = to;
-        if cause == AlCause::Watchdog {
+        if let AlCause::Watchdog { silence_ns } = cause {
             if self.machine.fault() {
                 self.counters.watchdog_trips += 1;
                 self.counters.watchdog_trip_ticks.push(self.next_tick);
+                self.counters.watchdog_trip_silence_ns.push(silence_ns);
             }
             self.watchdog_fault = true;
             self.error_code = cia402::ERROR_WATCHDOG;

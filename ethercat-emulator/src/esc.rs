@@ -139,8 +139,11 @@ pub enum Verdict {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AlCause {
     Requested,
-    /// The sync-manager watchdog expired (OP -> SAFE-OP with error 0x001B).
-    Watchdog,
+    /// The sync-manager watchdog expired (OP -> SAFE-OP with error 0x001B) after this long
+    /// without a complete SM2 write [ns, the ESC's clock].
+    Watchdog {
+        silence_ns: u64,
+    },
 }
 
 /// The application behind the ESC's process-data interface (the "PDI" side): here the drive.
@@ -429,7 +432,8 @@ impl<A: Application> Esc<A> {
             self.mem[reg::SM_WATCHDOG_STATUS] = 0;
             let c = &mut self.mem[reg::SM_WATCHDOG_COUNTER];
             *c = c.saturating_add(1);
-            self.enter(AlState::SafeOp, AlCause::Watchdog);
+            let silence_ns = self.now_ns - self.last_sm2_write_ns;
+            self.enter(AlState::SafeOp, AlCause::Watchdog { silence_ns });
             self.refuse(al_code::SM_WATCHDOG);
         }
     }

@@ -268,6 +268,7 @@ fn the_sm_watchdog_removes_torque_once_its_time_passed() {
     assert_eq!(esc.app.power_state(), PowerState::Fault);
     assert_eq!(esc.peek(reg::SM_WATCHDOG_STATUS), Some(0));
     assert_eq!(esc.counters.watchdog_expiries, 1);
+    assert_eq!(esc.app.counters.watchdog_trip_silence_ns, vec![wd + 1]);
     // The inputs show it: statusword fault + bit 8, error code 0x8130.
     let (i, wkc) = lrw(&mut esc, cw::ENABLE_OPERATION, 1.0, 4, last + wd + 2);
     assert_eq!(wkc, 3);
@@ -289,6 +290,7 @@ fn the_sm_watchdog_removes_torque_once_its_time_passed() {
     lrw(&mut esc, cw::FAULT_RESET, 0.0, 5, last + wd + 3);
     assert_eq!(esc.app.power_state(), PowerState::SwitchOnDisabled);
     assert_eq!(esc.app.counters.watchdog_trips, 1);
+    assert_eq!(esc.app.counters.torque_while_tripped, 0);
 }
 
 #[test]
@@ -444,8 +446,24 @@ fn real_time_integration_follows_the_sync0_grid_once_activated() {
     s.clock = Clock::RealTime {
         period_ns: 1_000_000,
     };
-    let mut esc = ethercat_emulator::new_subdevice(Inertia { x: [0.0; 2], dt: DT }, s);
-    assert_eq!(send(&mut esc, Command::Apwr, physical(0, 0x0010), &ME.to_le_bytes(), 0).1, 1);
+    let mut esc = ethercat_emulator::new_subdevice(
+        Inertia {
+            x: [0.0; 2],
+            dt: DT,
+        },
+        s,
+    );
+    assert_eq!(
+        send(
+            &mut esc,
+            Command::Apwr,
+            physical(0, 0x0010),
+            &ME.to_le_bytes(),
+            0
+        )
+        .1,
+        1
+    );
     let mut smx = sm(0x1000, 128, 0x26, true).to_vec();
     smx.extend_from_slice(&sm(0x1080, 128, 0x22, true));
     fpwr(&mut esc, 0x0800, &smx);
@@ -463,7 +481,11 @@ fn real_time_integration_follows_the_sync0_grid_once_activated() {
     fpwr(&mut esc, 0x0981, &[0x03]);
     esc.poll(2_100_000);
     esc.poll(5_499_999);
-    assert_eq!(esc.app.tick(), 2, "re-aligned: nothing before the first pulse");
+    assert_eq!(
+        esc.app.tick(),
+        2,
+        "re-aligned: nothing before the first pulse"
+    );
     esc.poll(5_500_000);
     assert_eq!(esc.app.tick(), 3);
     esc.poll(7_600_000);
