@@ -10,6 +10,10 @@ use ethercat_emulator::frame::{self, physical, Command, Malformed};
 use ethercat_emulator::SubDevice;
 use proptest::prelude::*;
 
+// Counts only the armed thread's allocations: harmless for the other tests.
+#[global_allocator]
+static GLOBAL: test_support::CountingAllocator = test_support::CountingAllocator;
+
 const ME: u16 = 0x1000;
 const MAIN: [u8; 6] = [0x10; 6];
 
@@ -491,4 +495,34 @@ fn real_time_integration_follows_the_sync0_grid_once_activated() {
     esc.poll(7_600_000);
     assert_eq!(esc.app.tick(), 5);
     assert_eq!(esc.app.counters.sync0_alignments, 1);
+}
+
+#[test]
+fn the_cyclic_path_allocates_nothing() {
+    assert!(test_support::counter_sees_allocations());
+    let mut esc = op();
+    let mut frames: Vec<Vec<u8>> = (0..100u64)
+        .map(|k| {
+            let mut d = vec![0u8; 74];
+            d[54..56].copy_from_slice(&cw::ENABLE_OPERATION.to_le_bytes());
+            d[58..66].copy_from_slice(&0.5f64.to_le_bytes());
+            d[66..74].copy_from_slice(&k.to_le_bytes());
+            frame::build(
+                MAIN,
+                &[
+                    (Command::Lrw, 1, 0, &d, 0),
+                    (Command::Fprd, 2, physical(ME, 0x0130), &[0, 0], 0),
+                    (Command::Frmw, 3, physical(ME, 0x0910), &[0; 8], 0),
+                ],
+            )
+        })
+        .collect();
+    let ((), n) = test_support::counted(|| {
+        for (k, f) in frames.iter_mut().enumerate() {
+            assert_eq!(esc.process(f, k as u64 * 1_000_000), Verdict::Reply);
+            esc.poll(k as u64 * 1_000_000 + 500_000);
+        }
+    });
+    assert_eq!(n, 0, "allocations on the cyclic path");
+    assert_eq!(esc.app.tick(), 100);
 }
