@@ -8,6 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use crate::latency::BudgetLine;
 use crate::render::{
     de, decimate, draw_line, extent, finite_pieces, fmt_lin, fmt_log, font, log_pow_style,
     log_ticks, pad_linear, pad_log, render, run_style, Figure, Keyed, Line, Pattern, DASHED,
@@ -19,6 +20,10 @@ const GRID: RGBAColor = RGBAColor(0, 0, 0, 0.10);
 const MARK_ONSET: RGBColor = RGBColor(117, 60, 160);
 const MARK_DETECT: RGBColor = RGBColor(0, 0, 0);
 const GREY: RGBColor = RGBColor(120, 120, 120);
+/// Late ticks: a rug of marks along the bottom of the axes.
+const MARK_LATE: RGBColor = RGBColor(204, 51, 17);
+/// The rug's height, a fraction of the axes' height.
+const RUG: f64 = 0.05;
 
 const TITLE_PX: u32 = 30;
 const CAPTION_PX: u32 = 24;
@@ -52,6 +57,45 @@ fn time_range(runs: &[&Run]) -> Option<(f64, f64)> {
 /// Vertical line at time `t` across the y range `(y0, y1)`.
 fn vline(t: f64, (y0, y1): (f64, f64)) -> Vec<(f64, f64)> {
     vec![(t, y0), (t, y1)]
+}
+
+/// The legend item of a run's late ticks (none without any).
+fn late_key(runs: &[&Run]) -> Option<(Key, String)> {
+    let n: usize = runs
+        .iter()
+        .flat_map(|r| r.late_bursts())
+        .map(|(_, len)| len)
+        .sum();
+    (n > 0).then(|| {
+        (
+            Key::Line(Line::new(MARK_LATE, 2, Pattern::Solid)),
+            format!("late tick, no sample ({n}): a gap in the data"),
+        )
+    })
+}
+
+/// Marks every burst of `run`'s late ticks inside the time range `x` by a short vertical
+/// line from `y_lo` up to `y_top`, the bottom of the axes (the data itself has a gap there).
+fn late_rug<DB, CT>(
+    chart: &mut ChartContext<'_, DB, CT>,
+    run: &Run,
+    x: (f64, f64),
+    (y_lo, y_top): (f64, f64),
+) -> Result<(), String>
+where
+    DB: DrawingBackend,
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    for (t, _) in run.late_bursts() {
+        if t >= x.0 && t <= x.1 {
+            draw_line(
+                chart,
+                vec![(t, y_lo), (t, y_top)],
+                Line::new(MARK_LATE, 2, Pattern::Solid),
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// Distinct values (to 1e-9) in order of appearance.
@@ -222,6 +266,7 @@ impl Figure for Fig2<'_> {
         if !run.switches.is_empty() {
             keys.push((Key::Line(switch_line), "supervisor decision".to_string()));
         }
+        keys.extend(late_key(&[run]));
         let area = key_band(&area, &keys)?;
         let (y0, y1) = self.y;
         let mut chart = ChartBuilder::on(&area)
@@ -258,8 +303,12 @@ impl Figure for Fig2<'_> {
         for t in distinct(run.switches.iter().map(|s| s.0)) {
             draw_line(&mut chart, vline(t, self.y), switch_line)?;
         }
+        // A late tick has no V (NaN): a gap, not a drop to the bottom of the axes.
         let va: Vec<(f64, f64)> = (0..run.t.len())
-            .map(|k| (run.t[k], run.v_active(k).max(y0)))
+            .map(|k| {
+                let v = run.v_active(k);
+                (run.t[k], if v.is_nan() { v } else { v.max(y0) })
+            })
             .collect();
         for piece in finite_pieces(&va, true) {
             draw_line(&mut chart, decimate(&piece, width), va_line)?;
@@ -279,44 +328,76 @@ impl Figure for Fig2<'_> {
         if let Some(t) = run.detection_time_s {
             draw_line(&mut chart, vline(t, self.y), detect_line)?;
         }
+        late_rug(&mut chart, run, self.x, (y0, y0 * (y1 / y0).powf(RUG)))?;
         Ok(())
     }
 }
 
 // ---- Fig. 3 ---------------------------------------------------------------------------------
 
-const STATES: [(&str, &str, &str); 4] = [
-    ("motor position", "theta_m", "θ_m [rad]"),
-    ("motor velocity", "omega_m", "ω_m [rad/s]"),
-    ("link position", "theta_l", "θ_l [rad]"),
-    ("link velocity", "omega_l", "ω_l [rad/s]"),
-];
+/// How a state column is labelled: (caption, axis description), from its name in the run
+/// record (the trajectory's header, the plant model's state names). Names of the shipped
+/// models get their words, symbol and unit; any other name is shown as it is (the record
+/// carries no units).
+fn state_label(name: &str) -> (String, String) {
+    let known = match name {
+        "theta_m" => Some(("motor position", "θ_m [rad]")),
+        "omega_m" => Some(("motor velocity", "ω_m [rad/s]")),
+        "theta_l" => Some(("link position", "θ_l [rad]")),
+        "omega_l" => Some(("link/load velocity", "ω_l [rad/s]")),
+        "phi" => Some(("shaft twist", "φ [rad]")),
+        _ => None,
+    };
+    match known {
+        Some((words, desc)) => (format!("{words} {name}"), desc.to_string()),
+        None => (name.to_string(), name.to_string()),
+    }
+}
 
 struct Fig3<'a> {
     runs: &'a [Run],
     x: (f64, f64),
-    y: [(f64, f64); 4],
+    /// One panel per state, in the record's order.
+    states: &'a [String],
+    y: Vec<(f64, f64)>,
 }
 
-/// The paper's Fig. 3 (state trajectories): theta_m, omega_m, theta_l, omega_l in a 2 x 2
-/// grid, every run on the same axes (run i: colour i; solid, dash-dot, dotted like the
-/// paper), one legend with the run labels above the grid, the fault onset marked.
+/// The paper's Fig. 3 (state trajectories): one panel per state of the run's plant, named as
+/// its record names them (theta_m, omega_m, theta_l, omega_l for the flexible joint, in a
+/// 2 x 2 grid), every run on the same axes (run i: colour i; solid, dash-dot, dotted like the
+/// paper), one legend with the run labels above the grid, the fault onset marked. The runs
+/// must have the same states.
 pub fn fig3(runs: &[Run], out_stem: &Path) -> Result<Vec<PathBuf>, PlotError> {
-    if runs.is_empty() {
+    let Some(first) = runs.first() else {
         return Err(no_data(out_stem, "no runs"));
+    };
+    let states = &first.states;
+    if let Some(r) = runs.iter().find(|r| &r.states != states) {
+        return Err(no_data(
+            out_stem,
+            format!(
+                "runs of different plants on one figure: states {:?} and {:?} ({})",
+                states,
+                r.states,
+                r.dir.display()
+            ),
+        ));
+    }
+    if states.is_empty() {
+        return Err(no_data(out_stem, "the runs have no state columns"));
     }
     let refs: Vec<&Run> = runs.iter().collect();
     let x = time_range(&refs).ok_or_else(|| no_data(out_stem, "the runs have no samples"))?;
-    let mut y = [(0.0, 0.0); 4];
-    for (j, yj) in y.iter_mut().enumerate() {
+    let mut y = Vec::with_capacity(states.len());
+    for (j, name) in states.iter().enumerate() {
         let e = extent(
             runs.iter().flat_map(|r| r.x.iter().map(move |s| s[j])),
             false,
         )
-        .ok_or_else(|| no_data(out_stem, format!("no finite {}", STATES[j].1)))?;
-        *yj = pad_linear(e, 0.06);
+        .ok_or_else(|| no_data(out_stem, format!("no finite {name}")))?;
+        y.push(pad_linear(e, 0.06));
     }
-    render(&Fig3 { runs, x, y }, out_stem)
+    render(&Fig3 { runs, x, states, y }, out_stem)
 }
 
 impl Figure for Fig3<'_> {
@@ -347,13 +428,18 @@ impl Figure for Fig3<'_> {
         if !onsets.is_empty() {
             keys.push((Key::Line(Line::new(GREY, 2, DASHED)), "fault onset".into()));
         }
+        let refs: Vec<&Run> = self.runs.iter().collect();
+        keys.extend(late_key(&refs));
         let grid = key_band(&area, &keys)?;
 
-        let cells = grid.split_evenly((2, 2));
-        for (j, cell) in cells.iter().enumerate() {
-            let (name, ascii, desc) = STATES[j];
+        // Two columns (one for a single state), as many rows as needed.
+        let n = self.states.len();
+        let cols = n.min(2);
+        let cells = grid.split_evenly((n.div_ceil(cols), cols));
+        for (j, cell) in cells.iter().enumerate().take(n) {
+            let (caption, desc) = state_label(&self.states[j]);
             let mut chart = ChartBuilder::on(cell)
-                .caption(format!("{name} {ascii}"), font(CAPTION_PX))
+                .caption(caption, font(CAPTION_PX))
                 .margin(14)
                 .x_label_area_size(56)
                 .y_label_area_size(84)
@@ -362,7 +448,7 @@ impl Figure for Fig3<'_> {
             chart
                 .configure_mesh()
                 .x_desc("time t [s]")
-                .y_desc(desc)
+                .y_desc(desc.as_str())
                 .x_labels(8)
                 .y_labels(7)
                 .x_label_formatter(&|v| fmt_lin(*v))
@@ -391,6 +477,10 @@ impl Figure for Fig3<'_> {
                 for piece in finite_pieces(&pts, false) {
                     draw_line(&mut chart, decimate(&piece, w as usize), Line::new(c, 2, p))?;
                 }
+            }
+            let (lo, hi) = self.y[j];
+            for r in self.runs {
+                late_rug(&mut chart, r, self.x, (lo, lo + RUG * (hi - lo)))?;
             }
         }
         Ok(())
@@ -556,6 +646,8 @@ impl Figure for Active<'_> {
                 "first detection".into(),
             ));
         }
+        let refs: Vec<&Run> = self.runs.iter().collect();
+        keys.extend(late_key(&refs));
         let rows_area = key_band(&area, &keys)?;
 
         let n = self.runs.len();
@@ -615,6 +707,7 @@ impl Figure for Active<'_> {
                 pts.push((t_end, a));
             }
             draw_line(&mut chart, pts, Line::new(c, 3, Pattern::Solid))?;
+            late_rug(&mut chart, run, self.x, (y.0, y.0 + RUG * (y.1 - y.0)))?;
 
             for (t, ctl, why) in &run.switches {
                 if let Some(idx) = controller_index(ctl) {
@@ -637,6 +730,7 @@ impl Figure for Active<'_> {
 
 struct Spectrum<'a> {
     series: &'a [(String, Vec<(f64, f64)>)],
+    budgets: &'a [BudgetLine],
     title: &'a str,
     x: (f64, f64),
     y: (f64, f64),
@@ -664,6 +758,17 @@ pub fn percentile_spectrum(
     title: &str,
     out_stem: &Path,
 ) -> Result<Vec<PathBuf>, PlotError> {
+    percentile_spectrum_with_budget(series, &[], title, out_stem)
+}
+
+/// [`percentile_spectrum`] with budget lines (label, quantile q, µs): horizontal, from the
+/// column of q to the right end (the latencies at q and above must stay below it).
+pub fn percentile_spectrum_with_budget(
+    series: &[(String, Vec<(f64, f64)>)],
+    budgets: &[BudgetLine],
+    title: &str,
+    out_stem: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
     let ok = |&(q, v): &(f64, f64)| (0.0..1.0).contains(&q) && v.is_finite() && v > 0.0;
     let xs = series
         .iter()
@@ -672,7 +777,8 @@ pub fn percentile_spectrum(
         extent(xs, true).ok_or_else(|| no_data(out_stem, "no valid (q, value) point"))?;
     let ys = series
         .iter()
-        .flat_map(|(_, p)| p.iter().filter(|p| ok(p)).map(|&(_, v)| v));
+        .flat_map(|(_, p)| p.iter().filter(|p| ok(p)).map(|&(_, v)| v))
+        .chain(budgets.iter().map(|(_, _, v)| *v));
     let (ylo, yhi) =
         extent(ys, true).ok_or_else(|| no_data(out_stem, "no valid (q, value) point"))?;
     // At least up to the 99 % column so the axis reads as percentiles.
@@ -681,6 +787,7 @@ pub fn percentile_spectrum(
     render(
         &Spectrum {
             series,
+            budgets,
             title,
             x,
             y,
@@ -707,11 +814,17 @@ impl Figure for Spectrum<'_> {
                 Line::new(run_style(i).0, 2, pat)
             })
             .collect();
+        let budget_line = Line::new(MARK_LATE, 2, DASHED);
         let keys: Vec<(Key, String)> = self
             .series
             .iter()
             .zip(&lines)
             .map(|((l, _), line)| (Key::Line(*line), l.clone()))
+            .chain(
+                self.budgets
+                    .iter()
+                    .map(|(l, _, _)| (Key::Line(budget_line), l.clone())),
+            )
             .collect();
         let area = key_band(&area, &keys)?;
         // 50 %, 90 %, 99 %, ... (0 % at x = 1 is the axis origin, left unlabelled).
@@ -763,10 +876,57 @@ impl Figure for Spectrum<'_> {
             if p.len() == 1 {
                 p.push(p[0]);
             }
+            let marks: Vec<(f64, f64)> = p.clone();
             draw_line(&mut chart, p, *line)?;
+            chart
+                .draw_series(
+                    marks
+                        .into_iter()
+                        .map(|at| Circle::new(at, 4, line.color.filled())),
+                )
+                .map_err(de)?;
+        }
+        for (_, q, us) in self.budgets {
+            let from = (1.0 / (1.0 - q)).clamp(self.x.0, self.x.1);
+            draw_line(&mut chart, vec![(from, *us), (self.x.1, *us)], budget_line)?;
         }
         Ok(())
     }
+}
+
+// ---- the latency of a real-time run ---------------------------------------------------------
+
+/// The round-trip percentile spectrum of every real-time run of `runs` (p50 ... p99.999 and
+/// the max, from each run's `plant-emulator.hlog`), with the budget lines of the first one's
+/// verdict; `Ok(None)` when no run has a `.hlog` (simulations). Writes `<out_stem>.svg` and
+/// `<out_stem>.png`.
+pub fn latency(runs: &[Run], out_stem: &Path) -> Result<Option<Vec<PathBuf>>, PlotError> {
+    let mut series = Vec::new();
+    let mut budgets: Option<Vec<BudgetLine>> = None;
+    for r in runs {
+        let Some(rt) = crate::latency::round_trip(&r.dir)? else {
+            continue;
+        };
+        if budgets.is_none() {
+            budgets = Some(crate::latency::budget(&r.dir)?);
+        }
+        let label = format!(
+            "{}: {} round trips, max {} µs",
+            r.label,
+            rt.count,
+            fmt_lin(rt.max_us)
+        );
+        series.push((label, rt.points));
+    }
+    let Some(budgets) = budgets else {
+        return Ok(None);
+    };
+    let scen = distinct_strings(runs.iter().map(|r| r.scenario.as_str()));
+    let title = match scen.as_slice() {
+        [one] if !one.is_empty() => format!("Round trip (state out to torque in): {one}"),
+        _ => "Round trip (state out to torque in)".to_string(),
+    };
+    percentile_spectrum_with_budget(&series, &budgets, &title, out_stem).map(Some)
 }
 
 // ---- everything -----------------------------------------------------------------------------
@@ -790,8 +950,8 @@ fn file_label(label: &str) -> String {
 }
 
 /// Every figure of `runs` into `out_dir` (created if missing): `fig2` (the first run),
-/// `fig2-<label>` for each run when there are several, `fig3`, `active`; each as .svg and
-/// .png. Returns every file written.
+/// `fig2-<label>` for each run when there are several, `fig3`, `active`, and `latency` when a
+/// run is a real-time one (has a `.hlog`); each as .svg and .png. Returns every file written.
 pub fn all(runs: &[Run], out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     if runs.is_empty() {
         return Err(no_data(out_dir, "no runs"));
@@ -816,5 +976,10 @@ pub fn all(runs: &[Run], out_dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     }
     files.extend(fig3(runs, &out_dir.join("fig3"))?);
     files.extend(active_controller(runs, &out_dir.join("active"))?);
+    files.extend(
+        latency(runs, &out_dir.join("latency"))?
+            .into_iter()
+            .flatten(),
+    );
     Ok(files)
 }

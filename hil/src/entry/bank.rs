@@ -3,12 +3,18 @@
 
 use plant_emulator::PlantFile;
 
+use executor::bank::BankError;
+
 use super::Setup;
+
+/// Who the bank waits for: the supervisor's commands, and both readers of its torques.
+const PEERS: &str = "supervisor and plant-emulator";
 
 pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), String> {
     let sc = &setup.scenario;
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;
+    setup.announce(PEERS);
     let result = executor::bank::run(
         &setup.timing,
         &sc.bank,
@@ -27,6 +33,16 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     }
     match result {
         Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        Err(e @ BankError::NotConnected { .. }) => {
+            super::finish_unconnected::<executor::bank::BankReport, _, _, _>(
+                setup,
+                writer,
+                recorders,
+                &e.to_string(),
+                PEERS,
+                &[],
+            )
+        }
         // A peer gone: the counters up to then stay in the report.
         Err(e) => {
             let counters = e.report().cloned();

@@ -6,11 +6,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use drive::udp::UdpDrive;
 use drive::Drive;
+use executor::plant::PlantError;
 use plant_emulator::drive::{EmulatorDrive, MAX_DRIVE_STATE};
 use plant_emulator::PlantFile;
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
+
+/// Who the plant waits for before tick 0.
+const PEERS: &str = "controller-bank and supervisor";
 
 /// The loop's tick count, read by the progress thread.
 static PROGRESS: AtomicU64 = AtomicU64::new(0);
@@ -59,6 +63,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
     } else {
         (None, None)
     };
+    setup.announce(PEERS);
     let result = executor::plant::run(
         &setup.timing,
         drive.as_mut(),
@@ -68,8 +73,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
         &PROGRESS,
         torque_limit,
         recording.as_ref(),
-    )
-    .map_err(|e| e.to_string());
+    );
     drop(recording);
     if let Some(t) = writer_thread {
         match t.join() {
@@ -78,6 +82,8 @@ pub fn run<const N: usize, M: PlantFile<N>>(
             Err(_) => eprintln!("plant-emulator: warning: the mcap writer panicked"),
         }
     }
+    let unconnected = matches!(result, Err(PlantError::NotConnected { .. }));
+    let result = result.map_err(|e| e.to_string());
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.
@@ -102,5 +108,17 @@ pub fn run<const N: usize, M: PlantFile<N>>(
         );
         super::print_end(setup, &what, &r.late);
     }
-    super::finish(setup, writer, recorders, result)
+    match result {
+        Err(e) if unconnected => {
+            super::finish_unconnected::<executor::plant::PlantReport, _, _, _>(
+                setup,
+                writer,
+                recorders,
+                &e,
+                PEERS,
+                &[],
+            )
+        }
+        result => super::finish(setup, writer, recorders, result),
+    }
 }

@@ -11,6 +11,10 @@ use record::Summary;
 use supervisor::node::SupervisorNode;
 
 use super::Setup;
+
+/// Who the supervisor waits for: the plant's states, the bank's torques and its commands'
+/// reader.
+const PEERS: &str = "plant-emulator and controller-bank";
 use crate::scenario::Scenario;
 use crate::sim::{self, onset_tick, Row, Tracker};
 
@@ -18,6 +22,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     let sc = setup.scenario.clone();
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
+    setup.announce(PEERS);
     let (tx, rx) = crossbeam_channel::bounded::<supervise::Row<N>>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
@@ -70,6 +75,16 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     }
     match result {
         Ok(r) => super::finish(setup, writer, recorders, Ok(r)),
+        Err(e @ supervise::ProcessError::NotConnected { .. }) => {
+            super::finish_unconnected::<supervise::SupervisorReport, _, _, _>(
+                setup,
+                writer,
+                recorders,
+                &e.to_string(),
+                PEERS,
+                &["trajectory.csv", "summary.json"],
+            )
+        }
         // A peer gone: the counters up to then stay in the report.
         Err(e) => {
             let counters = e.report().cloned();
