@@ -64,6 +64,46 @@ pub mod sw {
 /// Error code of a watchdog trip (CiA 301 0x8130: life guard / heartbeat error).
 pub const ERROR_WATCHDOG: u16 = 0x8130;
 
+/// The master's side of the power-up sequence: the controlword that moves a drive showing
+/// `state` one step towards "operation enabled" (transitions 2, 3, 4; 16 from quick stop).
+/// A drive in fault needs a fault reset first: an error naming the state.
+pub fn enable_step(state: Option<PowerState>) -> Result<u16, String> {
+    match state {
+        None | Some(PowerState::SwitchOnDisabled | PowerState::NotReadyToSwitchOn) => {
+            Ok(cw::SHUTDOWN)
+        }
+        Some(PowerState::ReadyToSwitchOn) => Ok(cw::SWITCH_ON),
+        Some(
+            PowerState::SwitchedOn | PowerState::QuickStopActive | PowerState::OperationEnabled,
+        ) => Ok(cw::ENABLE_OPERATION),
+        Some(s @ (PowerState::Fault | PowerState::FaultReactionActive)) => Err(format!(
+            "enable: the drive is in {s:?}: a fault reset must come first"
+        )),
+    }
+}
+
+/// The master's fault reset: the controlword of each try, disable voltage and fault reset in
+/// turn, so every second frame carries a rising edge of bit 7 (transition 15).
+pub fn fault_reset_steps() -> impl FnMut(Option<PowerState>) -> Result<u16, String> {
+    let mut edge = false;
+    move |_| {
+        edge = !edge;
+        Ok(if edge {
+            cw::DISABLE_VOLTAGE
+        } else {
+            cw::FAULT_RESET
+        })
+    }
+}
+
+/// Where a master's disable ends: the power stage off, or a fault.
+pub fn disabled(state: Option<PowerState>) -> bool {
+    matches!(
+        state,
+        Some(PowerState::SwitchOnDisabled | PowerState::Fault)
+    )
+}
+
 /// Decodes a controlword into its command (bit 7 set means fault reset; the edge is the
 /// machine's business).
 pub fn decode(controlword: u16) -> Command {

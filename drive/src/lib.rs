@@ -1,6 +1,6 @@
 //! The drive interface: what the plant process talks to, whatever is behind it (the
-//! in-process emulator, a drive on the wire speaking the UDP cyclic protocol, later an
-//! EtherCAT CiA 402 drive). See docs/drive.md.
+//! in-process emulator, a drive on the wire speaking the UDP cyclic protocol, an EtherCAT
+//! CiA 402 drive). See docs/drive.md.
 //!
 //! **For:** the [`Drive`] trait the plant cycle calls every tick, its errors
 //! ([`DriveError`]) and health counters ([`DriveHealth`]); the versioned UDP cyclic frame
@@ -23,8 +23,11 @@
 //! - [`cia402`]: the drive-side power state machine and setpoint watchdog.
 //! - [`link`]: the receive-side accounting (lost, late, duplicated, reordered, corrupted).
 //! - [`udp`]: the runtime side of the protocol ([`udp::UdpDrive`]).
+//! - [`ethercat`]: a CiA 402 drive on an EtherCAT segment ([`ethercat::EthercatDrive`], on
+//!   `ethercrab`; docs/ethercat.md).
 
 pub mod cia402;
+pub mod ethercat;
 pub mod frame;
 pub mod link;
 pub mod session;
@@ -90,7 +93,7 @@ impl From<std::io::Error> for DriveError {
 /// state as last reported. Serialized into the plant's report.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct DriveHealth {
-    /// `emulator` or `udp`.
+    /// `emulator`, `udp` or `ethercat`.
     pub backend: &'static str,
     /// Setpoint frames sent.
     pub frames_sent: u64,
@@ -117,6 +120,12 @@ pub struct DriveHealth {
     pub frames_skipped: u64,
     /// Ticks whose state frame did not arrive before the deadline (the tick is not published).
     pub states_missed: u64,
+    /// EtherCAT: exchanges whose working counter was not the one expected (a SubDevice that
+    /// did not read or write its process data): treated like a lost frame.
+    pub working_counter_errors: u64,
+    /// EtherCAT: valid exchanges during which a SubDevice was not in OP (e.g. its watchdog
+    /// took it to SAFE-OP).
+    pub subdevice_not_op: u64,
     /// State frames whose status word showed a fault (e.g. the drive's watchdog).
     pub fault_frames: u64,
     /// Ticks at which the drive was first seen in fault.

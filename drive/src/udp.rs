@@ -420,20 +420,7 @@ impl Drive for UdpDrive {
             "enable",
             0,
             self.settings.handshake_timeout_ns,
-            |s| match s {
-                None | Some(PowerState::SwitchOnDisabled | PowerState::NotReadyToSwitchOn) => {
-                    Ok(cw::SHUTDOWN)
-                }
-                Some(PowerState::ReadyToSwitchOn) => Ok(cw::SWITCH_ON),
-                Some(
-                    PowerState::SwitchedOn
-                    | PowerState::QuickStopActive
-                    | PowerState::OperationEnabled,
-                ) => Ok(cw::ENABLE_OPERATION),
-                Some(s @ (PowerState::Fault | PowerState::FaultReactionActive)) => Err(format!(
-                    "enable: the drive is in {s:?}: a fault reset must come first"
-                )),
-            },
+            crate::cia402::enable_step,
             |s| s == Some(PowerState::OperationEnabled),
         )
     }
@@ -444,25 +431,16 @@ impl Drive for UdpDrive {
             0,
             self.settings.handshake_timeout_ns,
             |_| Ok(cw::DISABLE_VOLTAGE),
-            |s| matches!(s, Some(PowerState::SwitchOnDisabled | PowerState::Fault)),
+            crate::cia402::disabled,
         )
     }
 
     fn fault_reset(&mut self) -> Result<(), DriveError> {
-        let mut edge = false;
         self.handshake(
             "fault reset",
             0,
             self.settings.handshake_timeout_ns,
-            move |_| {
-                // A rising edge of bit 7 each try: low, then high.
-                edge = !edge;
-                Ok(if edge {
-                    cw::DISABLE_VOLTAGE
-                } else {
-                    cw::FAULT_RESET
-                })
-            },
+            crate::cia402::fault_reset_steps(),
             |s| matches!(s, Some(PowerState::SwitchOnDisabled)),
         )
     }

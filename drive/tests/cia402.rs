@@ -215,3 +215,36 @@ fn watchdog_trips_once_after_the_configured_periods() {
         }
     }
 }
+
+/// The master's side (`enable_step`, used by the udp and ethercat backends): from every state
+/// but fault, feeding each controlword it chooses to the drive's machine reaches "operation
+/// enabled" in at most three frames, taking the table's transitions; in fault it refuses.
+#[test]
+fn the_masters_enable_sequence_reaches_operation_enabled() {
+    for (start, transitions) in [
+        (S::SwitchOnDisabled, vec![2, 3, 4]),
+        (S::ReadyToSwitchOn, vec![3, 4]),
+        (S::SwitchedOn, vec![4]),
+        (S::QuickStopActive, vec![16]),
+        (S::OperationEnabled, vec![]),
+    ] {
+        let mut m = machine_in(start);
+        let mut taken = Vec::new();
+        for _ in 0..3 {
+            if m.state() == S::OperationEnabled {
+                break;
+            }
+            let word = drive::cia402::enable_step(Some(m.state())).expect("not in fault");
+            let n = m.controlword(word).expect("a legal command");
+            taken.extend(n);
+        }
+        assert_eq!(m.state(), S::OperationEnabled, "from {start:?}");
+        assert_eq!(taken, transitions, "from {start:?}");
+    }
+    // Unknown state (no status word yet): shutdown first.
+    assert_eq!(drive::cia402::enable_step(None), Ok(cw::SHUTDOWN));
+    for s in [S::Fault, S::FaultReactionActive] {
+        let e = drive::cia402::enable_step(Some(s)).unwrap_err();
+        assert!(e.contains("fault reset"), "{e}");
+    }
+}

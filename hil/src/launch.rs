@@ -24,6 +24,19 @@ use record::Summary;
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
+/// The EtherCAT SubDevice emulator's binary (the same, for `backend = "ethercat"`).
+pub const ETHERCAT_EMULATOR: &str = "ethercat-emulator";
+
+/// The emulator binary `hil run` spawns for the scenario's drive, if any.
+fn spawned_emulator(sc: &Scenario) -> Option<&'static str> {
+    let ds = &sc.runtime.drive;
+    match ds.backend {
+        _ if !ds.spawn_emulator => None,
+        Backend::Udp => Some(DRIVE_EMULATOR),
+        Backend::Ethercat => Some(ETHERCAT_EMULATOR),
+        Backend::Emulator => None,
+    }
+}
 use crate::scenario::Scenario;
 
 /// What `hil run` was asked for.
@@ -169,11 +182,10 @@ pub fn prepare(req: &RunRequest) -> Result<(Scenario, PathBuf), String> {
             .map(Path::to_path_buf)
             .ok_or("cannot locate the hil binary's directory")?,
     };
-    let spawn = sc.runtime.drive.backend == Backend::Udp && sc.runtime.drive.spawn_emulator;
     let binaries = Role::ALL
         .iter()
         .map(|r| r.binary())
-        .chain(spawn.then_some(DRIVE_EMULATOR));
+        .chain(spawned_emulator(&sc));
     for binary in binaries {
         let p = bin_dir.join(binary);
         if !p.is_file() {
@@ -223,9 +235,10 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();
     let ds = &sc.runtime.drive;
-    if ds.backend == Backend::Udp && ds.spawn_emulator {
-        // The drive first: the plant's power-up handshake retries until it answers.
-        let bin = bin_dir.join(DRIVE_EMULATOR);
+    if let Some(emulator) = spawned_emulator(&sc) {
+        // The drive first: the plant's power-up handshake (udp) or bus scan (ethercat)
+        // retries until it answers.
+        let bin = bin_dir.join(emulator);
         let mut cmd = match &ds.emulator_netns {
             Some(ns) => {
                 let mut c = Command::new("ip");
@@ -246,10 +259,17 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
             .arg(sc.rate_hz.to_string())
             .arg("--duration")
             .arg(sc.duration_s.to_string());
+        if let Some(i) = ds
+            .ethercat
+            .as_ref()
+            .and_then(|e| e.emulator_interface.as_ref())
+        {
+            cmd.arg("--interface").arg(i);
+        }
         let child = cmd
             .spawn()
-            .map_err(|e| format!("cannot start {DRIVE_EMULATOR}: {e}"))?;
-        children.push((DRIVE_EMULATOR, child));
+            .map_err(|e| format!("cannot start {emulator}: {e}"))?;
+        children.push((emulator, child));
     }
     // Bank and supervisor first: the plant waits for them to connect.
     for role in [Role::Bank, Role::Supervisor, Role::Plant] {
@@ -409,7 +429,12 @@ fn merge(
     let plant = read_json(&dir.join("plant-emulator.json")).unwrap_or(Value::Null);
     let bank = read_json(&dir.join("controller-bank.json")).unwrap_or(Value::Null);
     let sup = read_json(&dir.join("supervisor.json")).unwrap_or(Value::Null);
-    let drive_emulator = read_json(&dir.join("drive-emulator.json")).unwrap_or(Value::Null);
+    let emulator_report = match sc.runtime.drive.backend {
+        Backend::Ethercat => ETHERCAT_EMULATOR,
+        _ => DRIVE_EMULATOR,
+    };
+    let drive_emulator =
+        read_json(&dir.join(format!("{emulator_report}.json"))).unwrap_or(Value::Null);
     // The supervisor's text is kept as written: serde_json (without `float_roundtrip`) may
     // parse a float one ULP off, so a parse-and-rewrite would change the record.
     let summary_text = std::fs::read_to_string(dir.join("summary.json")).ok();

@@ -8,6 +8,7 @@
 
 pub mod campaign;
 pub mod drivelink;
+pub mod ecatlink;
 pub mod entry;
 pub mod launch;
 pub mod progress;

@@ -62,7 +62,8 @@ pub(crate) struct RawRuntime {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawDrive {
-    /// `emulator` (in process) or `udp` (a drive speaking the UDP cyclic protocol).
+    /// `emulator` (in process), `udp` (a drive speaking the UDP cyclic protocol) or
+    /// `ethercat` (a CiA 402 drive on an EtherCAT segment, docs/ethercat.md).
     #[serde(default = "d_backend")]
     pub backend: String,
     /// udp: the drive's address, `ip:port`.
@@ -89,9 +90,25 @@ pub(crate) struct RawDrive {
     pub spawn_emulator: bool,
     /// udp: the network namespace the spawned drive emulator runs in (`ip netns exec`).
     pub emulator_netns: Option<String>,
-    /// udp: link faults the drive emulator injects.
+    /// udp, ethercat: link faults the drive emulator injects.
     #[serde(default)]
     pub faults: RawLinkFaults,
+    /// ethercat: the network interface of the EtherCAT segment (this side).
+    pub interface: Option<String>,
+    /// ethercat: the SubDevice's index on the bus (default 0, the first).
+    pub position: Option<u16>,
+    /// ethercat: the spawned emulator's interface (the other end of the link).
+    pub emulator_interface: Option<String>,
+    /// ethercat: `exact` (the emulator's REAL64 objects, bit-identical lockstep; default) or
+    /// `integer` (a real drive's integer objects only, scaled).
+    pub objects: Option<String>,
+    /// ethercat: the identity required of the SubDevice (default: the emulator's).
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    /// ethercat, integer objects: encoder increments per revolution of the motor and the load
+    /// encoder (default: read 0x608F, the load encoder alike).
+    pub counts_per_rev: Option<f64>,
+    pub load_counts_per_rev: Option<f64>,
 }
 
 impl Default for RawDrive {
@@ -109,6 +126,14 @@ impl Default for RawDrive {
             spawn_emulator: false,
             emulator_netns: None,
             faults: RawLinkFaults::default(),
+            interface: None,
+            position: None,
+            emulator_interface: None,
+            objects: None,
+            vendor_id: None,
+            product_code: None,
+            counts_per_rev: None,
+            load_counts_per_rev: None,
         }
     }
 }
@@ -242,6 +267,7 @@ impl Role {
 pub enum Backend {
     Emulator,
     Udp,
+    Ethercat,
 }
 
 impl Backend {
@@ -249,6 +275,7 @@ impl Backend {
         match self {
             Backend::Emulator => "emulator",
             Backend::Udp => "udp",
+            Backend::Ethercat => "ethercat",
         }
     }
 }
@@ -273,6 +300,22 @@ pub struct DriveSettings {
     pub spawn_emulator: bool,
     pub emulator_netns: Option<String>,
     pub faults: LinkFaults,
+    /// ethercat: the segment's interface, the SubDevice's position and what it must be.
+    pub ethercat: Option<EthercatKeys>,
+}
+
+/// Resolved ethercat keys of `[runtime.drive]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EthercatKeys {
+    pub interface: String,
+    pub position: u16,
+    /// The spawned emulator's interface (`spawn_emulator` only).
+    pub emulator_interface: Option<String>,
+    pub objects: drive::ethercat::pdo::Objects,
+    pub vendor_id: u32,
+    pub product_code: u32,
+    /// Motor and load encoder increments per revolution (integer objects).
+    pub counts_per_rev: Option<(f64, f64)>,
 }
 
 impl Default for DriveSettings {
@@ -290,9 +333,13 @@ impl Default for DriveSettings {
             spawn_emulator: false,
             emulator_netns: None,
             faults: LinkFaults::default(),
+            ethercat: None,
         }
     }
 }
+
+/// The longest sync-manager watchdog an ESC holds: 65535 units of 100 µs.
+pub const ETHERCAT_MAX_WATCHDOG_MS: f64 = 6553.5;
 
 impl DriveSettings {
     /// The drive's watchdog time [ns]: `watchdog_ms` (or `watchdog_periods` control periods);
@@ -306,6 +353,13 @@ impl DriveSettings {
             Mode::Realtime => t,
             Mode::Lockstep => t.max(timing.peer_timeout_ns),
         }
+    }
+
+    /// The EtherCAT sync-manager watchdog [ns]: [`Self::watchdog_ns`], at most what the
+    /// ESC's register holds (a lockstep peer timeout beyond it is cut to 6553.5 ms).
+    pub fn ethercat_watchdog_ns(&self, timing: &Timing) -> u64 {
+        self.watchdog_ns(timing)
+            .min((ETHERCAT_MAX_WATCHDOG_MS * 1e6) as u64)
     }
 
     /// The tick-jump bound: `max_tick_jump`, else one second of ticks.
@@ -578,13 +632,18 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
     let backend = match raw.backend.as_str() {
         "emulator" => Backend::Emulator,
         "udp" => Backend::Udp,
+        "ethercat" => Backend::Ethercat,
         other => {
             return Err((
                 "runtime.drive.backend",
-                format!("unknown drive backend `{other}`; expected \"emulator\" or \"udp\""),
+                format!(
+                    "unknown drive backend `{other}`; expected \"emulator\", \"udp\" or \
+                     \"ethercat\""
+                ),
             ))
         }
     };
+    let ethercat = crate::ecatlink::resolve_ethercat(raw, backend)?;
     let addr = |key: &'static str, v: &str| {
         v.parse::<SocketAddr>()
             .map_err(|e| (key, format!("`{v}` is not an ip:port address: {e}")))
@@ -618,10 +677,12 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
             ));
         }
     }
-    if raw.spawn_emulator && backend != Backend::Udp {
+    if raw.spawn_emulator && backend == Backend::Emulator {
         return Err((
             "runtime.drive.spawn_emulator",
-            "the drive emulator serves the udp backend only".into(),
+            "the emulator backend runs the model in the plant process: there is no drive \
+             emulator to spawn (udp and ethercat have one)"
+                .into(),
         ));
     }
     let f = &raw.faults;
@@ -670,6 +731,7 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
         torque_limit: raw.torque_limit,
         spawn_emulator: raw.spawn_emulator,
         emulator_netns: raw.emulator_netns.clone(),
+        ethercat,
         faults: LinkFaults {
             drop: f.drop,
             delay: f.delay,

@@ -1,9 +1,10 @@
 //! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
-//! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
-//! (docs/drive.md). Cycle: `plant-emulator/src/process.rs`.
+//! The drive is `[runtime.drive] backend`: the in-process emulator, a drive on UDP
+//! (docs/drive.md) or on EtherCAT (docs/ethercat.md). Cycle: `plant-emulator/src/process.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use drive::ethercat::EthercatDrive;
 use drive::udp::UdpDrive;
 use drive::Drive;
 use plant_emulator::drive::EmulatorDrive;
@@ -30,6 +31,13 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
             Box::new(
                 UdpDrive::open(settings)
                     .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
+            )
+        }
+        Backend::Ethercat => {
+            let settings = crate::ecatlink::ethercat_settings(sc, &setup.timing)?;
+            let at = format!("on `{}` position {}", settings.interface, settings.position);
+            Box::new(
+                EthercatDrive::open(settings).map_err(|e| format!("EtherCAT drive {at}: {e}"))?,
             )
         }
     };
