@@ -12,65 +12,11 @@ use std::process::Command;
 
 use std::net::{SocketAddr, UdpSocket};
 
-use common::{hil, ok, read, replace_once, workspace, TempDir};
+use common::link::{json, path, run_id, same_run, scenario_copy, switches, Netns};
+use common::{hil, ok, read, TempDir};
 use drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
-use runtime::ports::{Ports, RunId};
+use runtime::ports::Ports;
 use serde_json::Value;
-
-fn run_id(tag: &str) -> RunId {
-    let id = format!("t-{tag}-{}", std::process::id());
-    id.parse()
-        .unwrap_or_else(|e| panic!("test run id `{id}`: {e}"))
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 temp path")
-}
-
-fn json(p: &Path) -> Value {
-    let text = read(p);
-    serde_json::from_str(&text)
-        .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
-}
-
-/// A copy of a shipped scenario with absolute plant/bank paths, `duration_s` replaced and
-/// `extra` appended (e.g. a `[runtime.drive]` table).
-fn scenario_copy(tmp: &TempDir, shipped: &str, duration: &str, extra: &str, name: &str) -> PathBuf {
-    let cfg = workspace().join("config");
-    let text = read(&cfg.join("scenarios").join(shipped));
-    let dur_line = text
-        .lines()
-        .find(|l| l.starts_with("duration_s = "))
-        .expect("duration_s in the scenario")
-        .to_string();
-    let text = replace_once(&text, &dur_line, &format!("duration_s = {duration}"));
-    // A fault onset must lie inside the run: a shortened run gets its fault at half its length.
-    let text = match text.lines().find(|l| l.starts_with("onset_s = ")) {
-        Some(l) => {
-            let onset: f64 = l["onset_s = ".len()..].trim().parse().expect("onset_s");
-            let d: f64 = duration.parse().expect("duration");
-            if onset >= d {
-                replace_once(&text, l, &format!("onset_s = {}", d / 2.0))
-            } else {
-                text.clone()
-            }
-        }
-        None => text.clone(),
-    };
-    let text = replace_once(
-        &text,
-        "plant = \"../plant.toml\"",
-        &format!("plant = {:?}", path(&cfg.join("plant.toml"))),
-    );
-    let text = replace_once(
-        &text,
-        "bank = \"../bank.toml\"",
-        &format!("bank = {:?}", path(&cfg.join("bank.toml"))),
-    );
-    let p = tmp.join(name);
-    std::fs::write(&p, format!("{text}\n{extra}")).expect("write the scenario copy");
-    p
-}
 
 /// A UDP port free on 127.0.0.1 right now.
 fn free_port() -> u16 {
@@ -78,22 +24,6 @@ fn free_port() -> u16 {
         .and_then(|s| s.local_addr())
         .map(|a| a.port())
         .expect("a free port")
-}
-
-/// (tick, controller, why) of every switch.
-fn switches(summary: &Value) -> Vec<(u64, String, String)> {
-    summary["switches"]
-        .as_array()
-        .expect("switches")
-        .iter()
-        .map(|s| {
-            (
-                s["tick"].as_u64().expect("tick"),
-                s["controller"].to_string(),
-                s["why"].as_str().expect("why").to_string(),
-            )
-        })
-        .collect()
 }
 
 /// Runs `hil run --mode lockstep` on `udp_scenario` (through `prefix`, e.g. `ip netns exec`)
@@ -245,33 +175,7 @@ fn lockstep_udp_equals_sim_attacked(
     ok(&hil(["sim", path(sim_scenario), "--out", path(&d_sim)]));
     let sent = attacker.map(|a| a.join().expect("attacker thread"));
 
-    let (t_run, t_sim) = (
-        read(&d_run.join("trajectory.csv")),
-        read(&d_sim.join("trajectory.csv")),
-    );
-    if t_run != t_sim {
-        let (i, (a, b)) = t_run
-            .lines()
-            .zip(t_sim.lines())
-            .enumerate()
-            .find(|(_, (a, b))| a != b)
-            .unwrap_or((0, ("(length differs)", "")));
-        panic!(
-            "{tag}: trajectory.csv differs between the udp backend and hil sim ({} vs {} lines), first at line {}:\nrun: {a}\nsim: {b}",
-            t_run.lines().count(),
-            t_sim.lines().count(),
-            i + 1
-        );
-    }
-    let (s_run, s_sim) = (
-        json(&d_run.join("summary.json")),
-        json(&d_sim.join("summary.json")),
-    );
-    assert_eq!(
-        switches(&s_run),
-        switches(&s_sim),
-        "{tag}: switching sequence"
-    );
+    let (s_run, s_sim) = same_run(tag, &d_run, &d_sim);
     if must_switch {
         let whys: Vec<String> = switches(&s_sim).into_iter().map(|(_, _, w)| w).collect();
         // Issue 12: with the regional bank and the fault-episode rule the demo prunes nothing
@@ -422,79 +326,6 @@ fn udp_loopback_lockstep_under_attack_equals_sim() {
 }
 
 /// Two network namespaces joined by a veth pair, removed on drop.
-struct Netns {
-    a: String,
-    b: String,
-    subnet: u32,
-}
-
-fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| format!("ip: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-impl Netns {
-    fn create() -> Result<Netns, String> {
-        if unsafe { libc::geteuid() } != 0 {
-            return Err("not root".into());
-        }
-        let pid = std::process::id();
-        let n = Netns {
-            a: format!("hilt-a-{pid}"),
-            b: format!("hilt-b-{pid}"),
-            subnet: pid % 250 + 1,
-        };
-        ip(&["netns", "add", &n.a])?;
-        ip(&["netns", "add", &n.b])?;
-        let (va, vb) = (format!("hva{pid}"), format!("hvb{pid}"));
-        ip(&[
-            "-n", &n.a, "link", "add", &va, "type", "veth", "peer", "name", &vb, "netns", &n.b,
-        ])?;
-        ip(&[
-            "-n",
-            &n.a,
-            "addr",
-            "add",
-            &format!("10.77.{}.1/24", n.subnet),
-            "dev",
-            &va,
-        ])?;
-        ip(&[
-            "-n",
-            &n.b,
-            "addr",
-            "add",
-            &format!("10.77.{}.2/24", n.subnet),
-            "dev",
-            &vb,
-        ])?;
-        for (ns, dev) in [(&n.a, &va), (&n.b, &vb)] {
-            ip(&["-n", ns, "link", "set", dev, "up"])?;
-            ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(n)
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        // Deleting a namespace deletes its end of the veth pair, and with it the pair.
-        let _ = ip(&["netns", "delete", &self.a]);
-        let _ = ip(&["netns", "delete", &self.b]);
-    }
-}
-
 #[test]
 fn udp_veth_netns_lockstep_equals_sim_paper_and_switching() {
     let ns = match Netns::create() {

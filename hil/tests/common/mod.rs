@@ -2,6 +2,8 @@
 //! self-removing temporary directories (no `tempfile` crate in this workspace).
 #![allow(dead_code)]
 
+pub mod link;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
