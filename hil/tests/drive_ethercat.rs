@@ -294,3 +294,106 @@ fn ethercat_realtime_link_faults_are_counted_exactly_as_injected() {
     }
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
 }
+
+/// The pids of this run's processes named `binary` (their command line carries the run id).
+fn pids_of(binary: &str, run_id: &str) -> Vec<i32> {
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let named = args.first().is_some_and(|a| a.ends_with(binary.as_bytes()));
+        if named && args.contains(&run_id.as_bytes()) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+#[test]
+fn the_watchdog_removes_torque_after_the_maindevice_is_killed() {
+    let Some(ns) = setup("the_watchdog_removes_torque") else {
+        return;
+    };
+    let tmp = TempDir::new("ecat-wd");
+    // The emulator is started by hand (not by the launcher, which would stop it with the run).
+    let p = scenario_copy(&tmp, "paper-case1-ethercat.toml", "30.0", "", "wd.toml");
+    let text = read(&p);
+    let text = replace_once(
+        &text,
+        "interface = \"hilecat0\"",
+        &format!("interface = {:?}", ns.va),
+    );
+    let text = replace_once(&text, "spawn_emulator = true", "spawn_emulator = false");
+    let text = replace_once(&text, "emulator_interface = \"hilecat1\"\n", "");
+    std::fs::write(&p, text).unwrap();
+    let d_emu = tmp.join("emu");
+    let mut emulator = Command::new("ip")
+        .args(["netns", "exec", ns.b.as_str()])
+        .arg(Path::new(env!("CARGO_BIN_EXE_hil")).with_file_name("ethercat-emulator"))
+        .args([
+            "--scenario",
+            path(&p),
+            "--interface",
+            &ns.vb,
+            "--mode",
+            "realtime",
+        ])
+        .args(["--out", path(&d_emu)])
+        .spawn()
+        .expect("the emulator starts");
+    let id = run_id("ecat-wd");
+    let mut run = Command::new("ip")
+        .args(["netns", "exec", ns.a.as_str()])
+        .arg(env!("CARGO_BIN_EXE_hil"))
+        .args(["run", path(&p), "--mode", "realtime"])
+        .args(["--out", path(&tmp.join("run")), "--run-id", id.as_str()])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .spawn()
+        .expect("hil runs");
+    // Kill the MainDevice (the plant process) once it runs its cycle.
+    let t0 = std::time::Instant::now();
+    let plant = loop {
+        let pids = pids_of("plant-emulator", id.as_str());
+        let cycling =
+            tmp.join("run").join("plant-emulator.hlog").exists() || t0.elapsed().as_secs() > 8;
+        if let (Some(pid), true) = (pids.first(), cycling) {
+            break *pid;
+        }
+        assert!(
+            t0.elapsed().as_secs() < 20,
+            "the plant process never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(plant, libc::SIGKILL) };
+    let _ = run.wait();
+    // Give the watchdog its time (50 ms) many times over, then end the emulator.
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    unsafe { libc::kill(emulator.id() as i32, libc::SIGTERM) };
+    let _ = emulator.wait();
+    let r = json(&d_emu.join("ethercat-emulator.json"));
+    eprintln!("emulator: {r}");
+    let drv = &r["drive"];
+    assert_eq!(n(drv, "watchdog_trips"), 1, "{drv}");
+    let c = &r["counters"];
+    assert_eq!(c["al_status_code"].as_u64(), Some(0x001B), "{c}");
+    // The ESC measured at least the configured time of silence before it tripped, never less.
+    let silence = drv["watchdog_trip_silence_ns"][0]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no trip silence: {drv}"));
+    assert!(
+        silence >= 50_000_000,
+        "tripped after {silence} ns, before the 50 ms configured"
+    );
+    eprintln!(
+        "watchdog tripped after {:.3} ms of silence (configured 50 ms)",
+        silence as f64 / 1e6
+    );
+    assert_eq!(n(drv, "torque_while_tripped"), 0, "{drv}");
+}
