@@ -183,7 +183,9 @@ impl EthercatDrive {
         let md: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(
             pdu_loop,
             Timeouts {
-                pdu: Duration::from_millis(50),
+                // Far above our own exchange timeout: ethercrab must never resend a cyclic
+                // frame by itself (a resent frame's second reply would arrive unmatched).
+                pdu: Duration::from_nanos((2 * s.exchange_timeout_ns).max(100_000_000)),
                 state_transition: Duration::from_secs(5),
                 mailbox_response: Duration::from_secs(1),
                 wait_loop_delay: Duration::from_millis(1),
@@ -191,7 +193,7 @@ impl EthercatDrive {
             },
             MainDeviceConfig {
                 // Configuration frames are retried; cyclic ones are bounded by our deadline,
-                // far below the 50 ms PDU timeout, so they are never retried.
+                // below the PDU timeout, so they are never retried.
                 retry_behaviour: RetryBehaviour::Count(3),
                 ..MainDeviceConfig::default()
             },
@@ -291,20 +293,16 @@ impl EthercatDrive {
                 .encode(objects, &mut out)
                 .map_err(|e| bus_error("outputs", e))?;
         }
-        let rejected = self.bus.rejected;
         self.health.frames_sent += 1;
         let t0 = monotonic_ns();
         let reply = self.bus.run(group.tx_rx(self.md), deadline_ns)?;
+        // Replies ethercrab could match to no frame in flight: late ones (their exchange gave
+        // up) or malformed ones. Never used.
+        self.health.frames_late = self.bus.rejected;
         let resp = match reply {
             Some(Ok(r)) => r,
             Some(Err(_)) | None => {
-                // A frame ethercrab rejected in the meantime (a corrupted reply) explains the
-                // miss; otherwise the frame is lost.
-                if self.bus.rejected > rejected {
-                    self.health.frames_corrupted += 1;
-                } else {
-                    self.health.frames_lost += 1;
-                }
+                self.health.frames_lost += 1;
                 return Ok(Exchange::Failed);
             }
         };
