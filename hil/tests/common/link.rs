@@ -3,12 +3,11 @@
 //! veth pair.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::atomic::{AtomicU32, Ordering};
 
 use runtime::ports::RunId;
 use serde_json::Value;
 
+pub use super::netns::Netns;
 use super::{read, replace_once, workspace, TempDir};
 
 pub fn run_id(tag: &str) -> RunId {
@@ -86,87 +85,6 @@ pub fn switches(summary: &Value) -> Vec<(u64, String, String)> {
             )
         })
         .collect()
-}
-
-/// Two network namespaces joined by a veth pair (`va` in `a`, `vb` in `b`), removed on drop.
-pub struct Netns {
-    pub a: String,
-    pub b: String,
-    pub va: String,
-    pub vb: String,
-    pub subnet: u32,
-}
-
-pub fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| format!("ip: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-impl Netns {
-    /// A fresh pair of namespaces (each call of a test binary gets its own names); needs root.
-    pub fn create() -> Result<Netns, String> {
-        static N: AtomicU32 = AtomicU32::new(0);
-        if unsafe { libc::geteuid() } != 0 {
-            return Err("not root".into());
-        }
-        let pid = std::process::id();
-        let i = N.fetch_add(1, Ordering::Relaxed);
-        let n = Netns {
-            a: format!("hilt-a-{pid}-{i}"),
-            b: format!("hilt-b-{pid}-{i}"),
-            va: format!("hva{pid}x{i}"),
-            vb: format!("hvb{pid}x{i}"),
-            subnet: (pid + 37 * i) % 250 + 1,
-        };
-        ip(&["netns", "add", &n.a])?;
-        ip(&["netns", "add", &n.b])?;
-        let (va, vb) = (&n.va, &n.vb);
-        ip(&[
-            "-n", &n.a, "link", "add", va, "type", "veth", "peer", "name", vb, "netns", &n.b,
-        ])?;
-        ip(&[
-            "-n",
-            &n.a,
-            "addr",
-            "add",
-            &format!("10.77.{}.1/24", n.subnet),
-            "dev",
-            va,
-        ])?;
-        ip(&[
-            "-n",
-            &n.b,
-            "addr",
-            "add",
-            &format!("10.77.{}.2/24", n.subnet),
-            "dev",
-            vb,
-        ])?;
-        for (ns, dev) in [(&n.a, va), (&n.b, vb)] {
-            ip(&["-n", ns, "link", "set", dev, "up"])?;
-            ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(n)
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        // Deleting a namespace deletes its end of the veth pair, and with it the pair.
-        let _ = ip(&["netns", "delete", &self.a]);
-        let _ = ip(&["netns", "delete", &self.b]);
-    }
 }
 
 /// Asserts that the run in `d_run` has `hil sim`'s trajectory (byte for byte) and switching
