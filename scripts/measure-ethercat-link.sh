@@ -6,7 +6,7 @@
 set -e
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
-H=$ROOT/target/release/hil
+H=${HIL:-$ROOT/target/release/hil}
 D=${DUR:-20}
 M=/tmp/meas-ecat
 rm -rf $M && mkdir -p $M
