@@ -11,7 +11,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::link::{json, path, run_id, same_run, scenario_copy, Netns};
+use common::link::{json, path, run_id, same_run, scenario_copy};
+use common::netns::Netns;
 use common::{hil, ok, read, replace_once, TempDir};
 use runtime::ports::Ports;
 use serde_json::Value;

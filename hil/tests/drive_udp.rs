@@ -12,7 +12,8 @@ use std::process::Command;
 
 use std::net::{SocketAddr, UdpSocket};
 
-use common::link::{json, path, run_id, same_run, scenario_copy, switches, Netns};
+use common::link::{json, path, run_id, same_run, scenario_copy, switches};
+use common::netns::Netns;
 use common::{hil, ok, read, TempDir};
 use drive::frame::{crc32, Auth, Frame, Kind, FRAME_LEN, KEY_LEN, MAGIC, MODE_CST};
 use runtime::ports::Ports;

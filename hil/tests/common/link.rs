@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use runtime::ports::RunId;
 use serde_json::Value;
 
-pub use super::netns::Netns;
 use super::{read, replace_once, workspace, TempDir};
 
 pub fn run_id(tag: &str) -> RunId {
