@@ -12,7 +12,7 @@
 //! One upstream cost remains on this path: every ethercrab PDU future arms an async-io timer
 //! for its response timeout when first polled, which pushes onto async-io's preallocated timer
 //! queue and writes the reactor's eventfd (one syscall; async-io's own thread then wakes). It
-//! allocates nothing on this thread (tested: `drive/tests/ethercat_no_alloc.rs`).
+//! allocates nothing on this thread (tested: `drive/tests/ethercat_lockstep.rs`).
 
 use std::future::Future;
 use std::pin::pin;
