@@ -1,9 +1,10 @@
 //! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
-//! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
-//! (docs/drive.md). Cycle: `executor/src/plant.rs`.
+//! The drive is `[runtime.drive] backend`: the in-process emulator, a drive on UDP
+//! (docs/drive.md) or on EtherCAT (docs/ethercat.md). Cycle: `executor/src/plant.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use drive::ethercat::EthercatDrive;
 use drive::udp::UdpDrive;
 use drive::Drive;
 use executor::plant::PlantError;
@@ -42,6 +43,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(
             Box::new(
                 UdpDrive::open(settings)
                     .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
+            )
+        }
+        Backend::Ethercat => {
+            let settings = crate::ecatlink::ethercat_settings(sc, &setup.timing)?;
+            let at = format!("on `{}` position {}", settings.interface, settings.position);
+            Box::new(
+                EthercatDrive::open(settings).map_err(|e| format!("EtherCAT drive {at}: {e}"))?,
             )
         }
     };
