@@ -6,7 +6,8 @@
 //! [`ports::Publisher`], [`ports::Subscriber`], [`ports::RunId`], `cleanup_run`); the cyclic
 //! clock on absolute deadlines ([`clock::CyclicClock`]) and the wait strategies
 //! ([`wait::Wait`], with the time-triggered [`wait::Wait::Window`]); real-time setup and SCHED_FIFO permission ([`rt`]);
-//! SIGINT/SIGTERM as a stop flag ([`signals`]); latency histograms recorded in the loop and
+//! SIGINT/SIGTERM as a stop flag ([`signals`]); a single-writer sequence lock through which a
+//! loop hands a snapshot of its numbers to a non-real-time thread ([`seqlock::SeqLock`]); latency histograms recorded in the loop and
 //! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
 //! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
@@ -37,6 +38,7 @@ pub mod host;
 pub mod lifeline;
 pub mod ports;
 pub mod rt;
+pub mod seqlock;
 pub mod signals;
 pub mod telemetry;
 pub mod wait;

@@ -92,8 +92,45 @@ pub fn service_name_of<T: Payload>() -> &'static str {
     unsafe { <T as ZeroCopySend>::type_name() }
 }
 
+#[cfg(test)]
 fn event_name_of<T: Payload>() -> String {
     format!("{}/event", service_name_of::<T>())
+}
+
+/// The service of `T` for one key: `<type name>/<key>` (its event service
+/// `<type name>/<key>/event`). A key is `[A-Za-z0-9_-]{1,40}` and not `event`.
+pub fn keyed_service_name<T: Payload>(key: &str) -> Result<String, PortError> {
+    let ok = !key.is_empty()
+        && key.len() <= MAX_RUN_ID_LEN
+        && key != "event"
+        && key
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if !ok {
+        return Err(PortError::InvalidKey(key.to_string()));
+    }
+    Ok(format!("{}/{key}", service_name_of::<T>()))
+}
+
+/// A service name with a `'static` lifetime (ports and their errors carry `&'static str`):
+/// each distinct keyed name is leaked once, so the memory is bounded by the names a process
+/// uses, not by how often it opens ports.
+fn intern(name: String) -> &'static str {
+    static NAMES: std::sync::Mutex<Vec<&'static str>> = std::sync::Mutex::new(Vec::new());
+    let mut names = NAMES.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(n) = names.iter().find(|n| **n == name) {
+        return n;
+    }
+    let leaked: &'static str = Box::leak(name.into_boxed_str());
+    names.push(leaked);
+    leaked
+}
+
+/// Whether a port may create its service or only open an existing one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Open {
+    OrCreate,
+    Existing,
 }
 
 /// Why a port operation failed. `cause` strings carry iceoryx2's own error.
@@ -103,6 +140,8 @@ pub enum PortError {
     InvalidRunId(String),
     /// Not a valid iceoryx2 node name.
     InvalidProcessName(String),
+    /// Not a valid key of a keyed service (`[A-Za-z0-9_-]{1,40}`, not `event`).
+    InvalidKey(String),
     /// The run configuration could not be built.
     Config(String),
     /// The node could not be created.
@@ -180,6 +219,10 @@ impl fmt::Display for PortError {
                 "invalid run id `{s}`: expected 1 to {MAX_RUN_ID_LEN} characters of [A-Za-z0-9_-]"
             ),
             PortError::InvalidProcessName(s) => write!(f, "invalid process name `{s}`"),
+            PortError::InvalidKey(s) => write!(
+                f,
+                "invalid service key `{s}`: expected 1 to {MAX_RUN_ID_LEN} characters of [A-Za-z0-9_-], not `event`"
+            ),
             PortError::Config(c) => write!(f, "cannot build the iceoryx2 configuration: {c}"),
             PortError::Node { process, cause } => {
                 write!(f, "cannot create the iceoryx2 node of `{process}`: {cause}")
@@ -371,8 +414,46 @@ impl Ports {
 
     /// The publisher of `T`'s service (at most one per service and run).
     pub fn publisher<T: Payload>(&self) -> Result<Publisher<T>, PortError> {
-        let name = service_name_of::<T>();
-        let service = self.pubsub::<T>()?;
+        self.publisher_on(service_name_of::<T>(), Open::OrCreate)
+    }
+
+    /// A subscriber of `T`'s service (at most [`MAX_SUBSCRIBERS`] per service and run).
+    /// Receives samples published after it was created.
+    pub fn subscriber<T: Payload>(&self) -> Result<Subscriber<T>, PortError> {
+        self.subscriber_on(service_name_of::<T>(), Open::OrCreate)
+    }
+
+    /// The publisher of `T`'s service for one `key` ([`keyed_service_name::<T>(key)`](
+    /// keyed_service_name)): one publisher per key, so several processes each publish their
+    /// own stream of one payload type (for instance one status stream per process).
+    pub fn keyed_publisher<T: Payload>(&self, key: &str) -> Result<Publisher<T>, PortError> {
+        self.publisher_on(intern(keyed_service_name::<T>(key)?), Open::OrCreate)
+    }
+
+    /// A subscriber of `T`'s service for `key` (see [`keyed_publisher`](Self::keyed_publisher)).
+    pub fn keyed_subscriber<T: Payload>(&self, key: &str) -> Result<Subscriber<T>, PortError> {
+        self.subscriber_on(intern(keyed_service_name::<T>(key)?), Open::OrCreate)
+    }
+
+    /// A read-only observer of an *existing* service of `T` (`key`: a keyed one): a subscriber
+    /// that never creates a service, so observing a run that is not there (or not yet) fails
+    /// with [`PortError::Service`] instead of leaving files under the run's prefix. Like every
+    /// subscriber it cannot slow the publisher: the service's safe overflow lets the publisher
+    /// overwrite the oldest sample of a subscriber that does not read.
+    pub fn observer<T: Payload>(&self, key: Option<&str>) -> Result<Subscriber<T>, PortError> {
+        let name = match key {
+            Some(k) => intern(keyed_service_name::<T>(k)?),
+            None => service_name_of::<T>(),
+        };
+        self.subscriber_on(name, Open::Existing)
+    }
+
+    fn publisher_on<T: Payload>(
+        &self,
+        name: &'static str,
+        open: Open,
+    ) -> Result<Publisher<T>, PortError> {
+        let service = self.pubsub::<T>(name, open)?;
         let publisher =
             service
                 .publisher_builder()
@@ -383,7 +464,7 @@ impl Ports {
                     cause: format!("{e:?}"),
                 })?;
         let notifier = self
-            .event::<T>()?
+            .event(name, open)?
             .notifier_builder()
             .create()
             .map_err(|e| PortError::CreatePort {
@@ -400,11 +481,12 @@ impl Ports {
         })
     }
 
-    /// A subscriber of `T`'s service (at most [`MAX_SUBSCRIBERS`] per service and run).
-    /// Receives samples published after it was created.
-    pub fn subscriber<T: Payload>(&self) -> Result<Subscriber<T>, PortError> {
-        let name = service_name_of::<T>();
-        let service = self.pubsub::<T>()?;
+    fn subscriber_on<T: Payload>(
+        &self,
+        name: &'static str,
+        open: Open,
+    ) -> Result<Subscriber<T>, PortError> {
+        let service = self.pubsub::<T>(name, open)?;
         let subscriber = service
             .subscriber_builder()
             .buffer_size(SUBSCRIBER_BUFFER)
@@ -415,7 +497,7 @@ impl Ports {
                 cause: format!("{e:?}"),
             })?;
         let listener = self
-            .event::<T>()?
+            .event(name, open)?
             .listener_builder()
             .create()
             .map_err(|e| PortError::CreatePort {
@@ -434,10 +516,14 @@ impl Ports {
         })
     }
 
-    fn pubsub<T: Payload>(&self) -> Result<PubSubFactory<Svc, T, ()>, PortError> {
-        let name = service_name(service_name_of::<T>())?;
-        self.node
-            .service_builder(&name)
+    fn pubsub<T: Payload>(
+        &self,
+        name: &'static str,
+        open: Open,
+    ) -> Result<PubSubFactory<Svc, T, ()>, PortError> {
+        let builder = self
+            .node
+            .service_builder(&service_name(name)?)
             .publish_subscribe::<T>()
             .history_size(0)
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
@@ -445,30 +531,38 @@ impl Ports {
             .enable_safe_overflow(true)
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| PortError::Service {
-                service: service_name_of::<T>().to_string(),
-                cause: format!("{e:?}"),
-            })
+            .max_nodes(MAX_NODES);
+        let r = match open {
+            Open::OrCreate => builder.open_or_create().map_err(|e| format!("{e:?}")),
+            Open::Existing => builder.open().map_err(|e| format!("{e:?}")),
+        };
+        r.map_err(|cause| PortError::Service {
+            service: name.to_string(),
+            cause,
+        })
     }
 
-    fn event<T: Payload>(
+    fn event(
         &self,
+        name: &str,
+        open: Open,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, PortError> {
-        let event_name = event_name_of::<T>();
-        let name = service_name(&event_name)?;
-        self.node
-            .service_builder(&name)
+        let event_name = format!("{name}/event");
+        let builder = self
+            .node
+            .service_builder(&service_name(&event_name)?)
             .event()
             .max_notifiers(MAX_PUBLISHERS)
             .max_listeners(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| PortError::Service {
-                service: event_name.clone(),
-                cause: format!("{e:?}"),
-            })
+            .max_nodes(MAX_NODES);
+        let r = match open {
+            Open::OrCreate => builder.open_or_create().map_err(|e| format!("{e:?}")),
+            Open::Existing => builder.open().map_err(|e| format!("{e:?}")),
+        };
+        r.map_err(|cause| PortError::Service {
+            service: event_name.clone(),
+            cause,
+        })
     }
 
     /// Removes what `run` left behind: the stale resources of its dead nodes (through iceoryx2),
@@ -550,6 +644,63 @@ impl Ports {
             }
         }
         Ok(report)
+    }
+
+    /// The names of the live nodes of `run` (one per process or thread that opened
+    /// [`Ports`]), sorted; empty when nothing of the run is alive.
+    pub fn alive_nodes(run: &RunId) -> Result<Vec<String>, PortError> {
+        let config = run_config(run)?;
+        let mut names = Vec::new();
+        Node::<Svc>::list(&config, |state| {
+            if let NodeState::Alive(view) = state {
+                let name = iceoryx2::node::NodeView::details(&view)
+                    .as_ref()
+                    .map_or_else(|| "?".to_string(), |d| d.name().to_string());
+                names.push(name);
+            }
+            iceoryx2::prelude::CallbackProgression::Continue
+        })
+        .map_err(|e| PortError::Cleanup {
+            run: run.to_string(),
+            cause: format!("listing nodes: {e:?}"),
+        })?;
+        names.sort();
+        Ok(names)
+    }
+
+    /// The runs of this user with at least one live node, each with its live nodes' names:
+    /// found by the node files iceoryx2 writes under its root (`nodes/<id>/<prefix>node.details`),
+    /// so only runs whose prefix [`RunId::prefix`] made are seen. Sorted by run id.
+    pub fn list_runs() -> Vec<(RunId, Vec<String>)> {
+        let Ok(config) = run_config(&RunId("x".to_string())) else {
+            return Vec::new();
+        };
+        let nodes = PathBuf::from(config.global.root_path().to_string()).join("nodes");
+        let mut runs: Vec<RunId> = Vec::new();
+        for dir in std::fs::read_dir(&nodes).into_iter().flatten().flatten() {
+            for f in std::fs::read_dir(dir.path())
+                .into_iter()
+                .flatten()
+                .flatten()
+            {
+                let name = f.file_name().to_string_lossy().into_owned();
+                let Some(id) = name.strip_suffix("_node.details") else {
+                    continue;
+                };
+                if let Ok(run) = RunId::new(id) {
+                    if !runs.contains(&run) {
+                        runs.push(run);
+                    }
+                }
+            }
+        }
+        runs.sort();
+        runs.into_iter()
+            .filter_map(|run| match Ports::alive_nodes(&run) {
+                Ok(names) if !names.is_empty() => Some((run, names)),
+                _ => None,
+            })
+            .collect()
     }
 
     /// Entries of `/dev/shm` and the iceoryx2 root (recursively) whose names start with the

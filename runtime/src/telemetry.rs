@@ -8,12 +8,16 @@
 //!   HdrHistogram interval log (`.hlog`, V2 deflate), accumulates the run totals and recycles
 //!   the boxes.
 //!
+//! * [`LastIntervals`]: the percentiles of the last interval of every stream, kept by the
+//!   writer thread for a live view (a status publisher reads them; the loop never does).
+//!
 //! If the writer falls behind, the recorder keeps recording into its current histogram (the
 //! interval gets longer); nothing is dropped, and `rotations_skipped` counts it.
 
 use std::fs::File;
 use std::io;
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime};
 
@@ -60,6 +64,44 @@ impl Percentiles {
             max_us: h.max() as f64 / 1e3,
             mean_us: h.mean() / 1e3,
         }
+    }
+}
+
+/// One interval of a stream as the writer received it: CLOCK_MONOTONIC bounds and
+/// percentiles.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Interval {
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub percentiles: Percentiles,
+}
+
+/// The last interval of every stream of one [`HlogWriter`], by tag index. Shared between the
+/// writer thread and a reader off the cyclic path (a mutex between two non-real-time
+/// threads; the loop only ever hands histograms to the writer over its channels).
+#[derive(Debug, Default)]
+pub struct LastIntervals {
+    last: Mutex<Vec<Option<Interval>>>,
+}
+
+impl LastIntervals {
+    fn new(streams: usize) -> LastIntervals {
+        LastIntervals {
+            last: Mutex::new(vec![None; streams]),
+        }
+    }
+
+    fn set(&self, tag: usize, interval: Interval) {
+        let mut last = self.last.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(slot) = last.get_mut(tag) {
+            *slot = Some(interval);
+        }
+    }
+
+    /// The last interval of stream `tag` with at least one value (`None`: none yet).
+    pub fn get(&self, tag: usize) -> Option<Interval> {
+        let last = self.last.lock().unwrap_or_else(|p| p.into_inner());
+        last.get(tag).copied().flatten()
     }
 }
 
@@ -141,6 +183,7 @@ pub struct HlogWriter {
     full_tx: Sender<Full>,
     spare_txs: Vec<Sender<Box<Histogram<u64>>>>,
     thread: Option<JoinHandle<io::Result<Vec<Histogram<u64>>>>>,
+    last: Arc<LastIntervals>,
 }
 
 /// Spare histograms per stream: how many intervals may be in flight to the writer.
@@ -177,6 +220,8 @@ impl HlogWriter {
         let names: Vec<String> = tags.iter().map(|s| s.to_string()).collect();
         let thread_names = names.clone();
         let thread_spares = spare_txs.clone();
+        let last = Arc::new(LastIntervals::new(tags.len()));
+        let thread_last = last.clone();
         // SCHED_OTHER whatever the cyclic thread runs at: telemetry never competes with it.
         let thread = crate::rt::spawn_other("hlog-writer", move || {
             // Unbuffered: every interval is on disk as soon as it is written, so a process
@@ -196,6 +241,14 @@ impl HlogWriter {
                 let dur = Duration::from_nanos(msg.end_ns.saturating_sub(msg.start_ns));
                 let tag = Tag::new(&thread_names[msg.tag]);
                 if !msg.hist.is_empty() {
+                    thread_last.set(
+                        msg.tag,
+                        Interval {
+                            start_ns: msg.start_ns,
+                            end_ns: msg.end_ns,
+                            percentiles: Percentiles::of(&msg.hist),
+                        },
+                    );
                     log.write_histogram(&msg.hist, start, dur, tag)
                         .map_err(io::Error::other)?;
                     totals[msg.tag]
@@ -215,9 +268,16 @@ impl HlogWriter {
                 full_tx,
                 spare_txs,
                 thread: Some(thread),
+                last,
             },
             recorders,
         ))
+    }
+
+    /// The last interval of every stream, updated by the writer thread as intervals arrive
+    /// (index = the stream's position in `tags`).
+    pub fn last_intervals(&self) -> Arc<LastIntervals> {
+        self.last.clone()
     }
 
     /// Waits for every recorder to be finished (or dropped) and returns the run totals by tag.
@@ -227,6 +287,7 @@ impl HlogWriter {
             full_tx,
             spare_txs,
             thread,
+            ..
         } = self;
         drop(full_tx);
         drop(spare_txs);

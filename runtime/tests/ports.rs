@@ -517,3 +517,106 @@ fn window_wait_on_a_shared_grid() {
     drop((sub, ports));
     run.finish();
 }
+
+/// Keyed services: one payload type, one stream per key, each with its own publisher; an
+/// observer opens only an existing service and never creates one.
+#[test]
+fn keyed_streams_are_separate_and_observers_do_not_create_services() {
+    let run = TestRun::new();
+    {
+        let a = Ports::open(&run.id, "a").unwrap();
+        let b = Ports::open(&run.id, "b").unwrap();
+        let watcher = Ports::open(&run.id, "watcher").unwrap();
+        let err = watcher.observer::<StateSample>(Some("one")).unwrap_err();
+        assert!(
+            matches!(&err, PortError::Service { service, cause }
+                if service == "runtime-test::StateSample.v1/one" && cause.contains("DoesNotExist")),
+            "{err}"
+        );
+        for bad in ["", "event", "a/b", &"k".repeat(41)] {
+            assert!(
+                matches!(
+                    a.keyed_publisher::<StateSample>(bad),
+                    Err(PortError::InvalidKey(_))
+                ),
+                "{bad:?}"
+            );
+        }
+        let mut one = a.keyed_publisher::<StateSample>("one").unwrap();
+        let mut two = b.keyed_publisher::<StateSample>("two").unwrap();
+        assert_eq!(one.service_name(), "runtime-test::StateSample.v1/one");
+        let mut see_one = watcher.observer::<StateSample>(Some("one")).unwrap();
+        let mut see_two = watcher.keyed_subscriber::<StateSample>("two").unwrap();
+        one.send(&state(1)).unwrap();
+        two.send(&state(2)).unwrap();
+        assert_eq!(see_one.try_recv().unwrap().map(|s| s.seq), Some(1));
+        assert_eq!(see_one.try_recv().unwrap(), None);
+        assert_eq!(see_two.latest().unwrap().map(|s| s.seq), Some(2));
+        // A second publisher on a key is refused like on any service.
+        assert!(matches!(
+            b.keyed_publisher::<StateSample>("one"),
+            Err(PortError::CreatePort {
+                port: "publisher",
+                ..
+            })
+        ));
+        let names = Ports::alive_nodes(&run.id).unwrap();
+        assert_eq!(names, ["a", "b", "watcher"]);
+        assert!(Ports::list_runs()
+            .iter()
+            .any(|(r, n)| r == &run.id && n.len() == 3));
+    }
+    assert!(!Ports::list_runs().iter().any(|(r, _)| r == &run.id));
+    run.finish();
+}
+
+/// A subscriber that never reads (a stuck live view) cannot hold the publisher back: every
+/// send returns at once (safe overflow drops the observer's oldest sample), and the observer
+/// then finds exactly the newest SUBSCRIBER_BUFFER samples, in order.
+#[test]
+fn a_stuck_observer_does_not_stall_the_publisher() {
+    const SENT: u64 = 50_000;
+    let run = TestRun::new();
+    {
+        let watcher = Ports::open(&run.id, "watcher").unwrap();
+        let (created_tx, created_rx) = std::sync::mpsc::channel();
+        let (sent_tx, sent_rx) = std::sync::mpsc::channel();
+        let read_done = Arc::new(Barrier::new(2));
+        let publisher = {
+            let id = run.id.clone();
+            let read_done = read_done.clone();
+            std::thread::spawn(move || {
+                let ports = Ports::open(&id, "publisher").unwrap();
+                let mut p = ports.keyed_publisher::<StateSample>("status").unwrap();
+                created_tx.send(()).unwrap();
+                // Wait for the observer to be attached before the stream starts.
+                while p.subscriber_count() < 1 {
+                    std::thread::yield_now();
+                }
+                for k in 0..SENT {
+                    p.send(&state(k)).unwrap();
+                }
+                sent_tx.send(p.sent()).unwrap();
+                read_done.wait();
+            })
+        };
+        created_rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("publisher created");
+        let mut stuck = watcher.observer::<StateSample>(Some("status")).unwrap();
+        // The watchdog: a publisher blocked by the observer would never report.
+        let sent = sent_rx
+            .recv_timeout(std::time::Duration::from_secs(120))
+            .expect("the publisher stalled behind a subscriber that does not read");
+        assert_eq!(sent, SENT);
+        let mut got = Vec::new();
+        while let Some(s) = stuck.try_recv().unwrap() {
+            got.push(s.seq);
+        }
+        let want: Vec<u64> = (SENT - SUBSCRIBER_BUFFER as u64..SENT).collect();
+        assert_eq!(got, want, "the observer keeps the newest samples, in order");
+        read_done.wait();
+        publisher.join().unwrap();
+    }
+    run.finish();
+}
