@@ -18,6 +18,7 @@ use protocol::late::{LateKind, LateLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
+use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
 use runtime::ports::{PortError, Ports};
@@ -142,7 +143,8 @@ impl From<PortError> for BankError {
     }
 }
 
-/// Runs the bank until the plant's final sample (or a stop signal).
+/// Runs the bank until the plant's final sample (or a stop signal). `status` receives the
+/// loop's numbers once per served tick (for the status thread).
 pub fn run<const N: usize>(
     timing: &Timing,
     bank: &Bank<N>,
@@ -150,6 +152,7 @@ pub fn run<const N: usize>(
     guards: Guards,
     ports: &Ports,
     recorders: &mut [LatencyHistogram; 3],
+    status: &StatusBoard,
 ) -> Result<BankReport, BankError> {
     let mut states = ports.subscriber::<StateSample>()?;
     let mut commands = ports.subscriber::<Command>()?;
@@ -309,6 +312,13 @@ pub fn run<const N: usize>(
                 e.to.get_or_insert(s.seq);
             }
         }
+        status.publish(&LoopStatus {
+            tick: s.seq + 1,
+            active: sel.active as u32,
+            flags: sel.flags,
+            late: LoopStatus::late_of(&report.late),
+            ..LoopStatus::default()
+        });
         let Some(torque) = sel.torque else {
             continue;
         };

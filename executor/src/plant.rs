@@ -18,7 +18,8 @@
 //! rejected (counted, the held torque goes out): the drive never sees a NaN.
 //!
 //! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
-//! [`LatencyHistogram`]s, progress to an atomic.
+//! [`LatencyHistogram`]s, progress to an atomic, the live status (tick, applied controller,
+//! late ticks, safe state, drive fault) to a [`StatusBoard`] once per tick.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -26,6 +27,7 @@ use drive::{Drive, DriveError, DriveHealth};
 use protocol::late::{LateKind, LateLog};
 use protocol::samples::MAX_STATE;
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
+use protocol::status::{LoopStatus, StatusBoard, NONE_U32, NONE_U64};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
 use runtime::ports::{PortError, Ports};
@@ -153,6 +155,7 @@ impl From<PortError> for PlantError {
 /// Runs the plant loop to the end of the run (or a stop signal). `torque_limit` is the
 /// actuator's limit (`f64::INFINITY`: none); `dim` is the plant model's state dimension N
 /// (the drive delivers `x[..dim]`, `dim <= MAX_DRIVE_STATE`), carried in every state sample.
+/// `status` receives the loop's numbers once per tick (for the status thread).
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     timing: &Timing,
@@ -162,6 +165,7 @@ pub fn run(
     recorders: &mut [LatencyHistogram; 5],
     progress: &AtomicU64,
     torque_limit: f64,
+    status: &StatusBoard,
 ) -> Result<PlantReport, PlantError> {
     // MAX_DRIVE_STATE <= MAX_STATE: a state the drive delivers fits a sample.
     const _: () = assert!(MAX_DRIVE_STATE <= MAX_STATE);
@@ -218,6 +222,8 @@ pub fn run(
     };
     let mut actuator = Actuator::new(torque_limit, safe_after);
     let mut late = LateLog::with_capacity(LateLog::DEFAULT_CAPACITY);
+    // The controller whose torque was applied last (for the status).
+    let mut applied_by = NONE_U32;
     let mut k = 0u64;
     let mut t_grid = 0u64;
     let mut next_rotation = 0u64;
@@ -274,6 +280,7 @@ pub fn run(
                 drive.write_torque(k, a.torque)?;
                 k += 1;
                 progress.store(k, Ordering::Relaxed);
+                publish_status(status, k, applied_by, &actuator, &late, &report);
                 continue;
             }
         };
@@ -331,6 +338,9 @@ pub fn run(
             }
             None => TorqueIn::Missing,
         };
+        if let Some(t) = got {
+            applied_by = t.active;
+        }
         let applied = actuator.apply(k, input);
         if actuator.flags() & FLAG_HELD_TORQUE != 0 {
             late.record(LateKind::TorqueDeadline, k);
@@ -377,6 +387,7 @@ pub fn run(
         }
         k += 1;
         progress.store(k, Ordering::Relaxed);
+        publish_status(status, k, applied_by, &actuator, &late, &report);
         if k >= next_rotation {
             let now = monotonic_ns();
             for r in [
@@ -418,6 +429,27 @@ pub fn run(
     drive.finish()?;
     report.drive = drive.health();
     Ok(report)
+}
+
+/// The loop's hand-over to the status thread (atomic stores only).
+#[inline]
+fn publish_status(
+    status: &StatusBoard,
+    k: u64,
+    active: u32,
+    actuator: &Actuator,
+    late: &LateLog,
+    report: &PlantReport,
+) {
+    status.publish(&LoopStatus {
+        tick: k,
+        active,
+        flags: actuator.flags(),
+        late: LoopStatus::late_of(late),
+        safe_state_at: actuator.counters.safe_state_at.unwrap_or(NONE_U64),
+        drive_fault_at: report.drive_fault_at.unwrap_or(NONE_U64),
+        ..LoopStatus::default()
+    });
 }
 
 /// The drive's `x[..dim]` as a sample's zero-padded state.

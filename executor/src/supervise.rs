@@ -29,6 +29,7 @@ use protocol::samples::{
     EVENT_PREMISE, EVENT_PRUNED, EVENT_REJECTED, EVENT_SWITCHED, FLAG_HELD_TORQUE, FLAG_LAST,
     FLAG_SAFE_STATE,
 };
+use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
 use runtime::ports::{PortError, Ports};
@@ -184,7 +185,9 @@ fn prev_torque(flags: u32) -> PrevTorque {
 }
 
 /// Runs the supervisor until the plant's final sample (or a stop signal). `make` builds the
-/// node from the initial controller (the bank's, when this supervisor re-attaches).
+/// node from the initial controller (the bank's, when this supervisor re-attaches). `status`
+/// receives the loop's numbers once per tick (active controller, V_active and the threshold
+/// of law (6), fault episodes, late ticks) for the status thread.
 #[allow(clippy::too_many_arguments)] // the process's whole context, passed once by its main
 pub fn run<const N: usize, M: PlantModel<N>>(
     timing: &Timing,
@@ -195,6 +198,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     ports: &Ports,
     recorders: &mut [LatencyHistogram; 3],
     rows: &Sender<Row<N>>,
+    status: &StatusBoard,
 ) -> Result<SupervisorReport, ProcessError> {
     let mut states = ports.subscriber::<StateSample>()?;
     let mut torques = ports.subscriber::<TorqueSample>()?;
@@ -251,6 +255,9 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     let mut guard = StateGuard::new(guards).with_dim(N);
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
+    // Fault episodes opened so far (rising edges of the strategy's open episode).
+    let mut episodes = 0u32;
+    let mut in_episode = false;
     // The grid instant of the next tick (realtime, once known): a polling window opens
     // shortly before it.
     let mut next_grid_ns = 0u64;
@@ -375,6 +382,19 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             },
         );
         expected = Some(s.seq + 1);
+        let now_in_episode = node.strategy().in_episode();
+        episodes += u32::from(now_in_episode && !in_episode);
+        in_episode = now_in_episode;
+        status.publish(&LoopStatus {
+            tick: s.seq + 1,
+            active: tick.active as u32,
+            episodes,
+            in_episode,
+            v_active: tick.v[tick.active],
+            threshold: tick.threshold,
+            late: LoopStatus::late_of(&report.late),
+            ..LoopStatus::default()
+        });
         if report.commands_published >= next_rotation {
             for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
                 r.rotate(t1);

@@ -220,7 +220,8 @@ fn bank_rejects_each_kind_and_never_publishes_nan() {
         let bank = Bank::<4>::load(&bank_file).expect("bank.toml");
         let ports = Ports::open(&id, "bank").expect("bank ports");
         let (w, mut rec) = recorders(&hlog, bank::STREAMS);
-        let r = bank::run(&timing(), &bank, 0, guards(), &ports, &mut rec);
+        let status = protocol::status::StatusBoard::new();
+        let r = bank::run(&timing(), &bank, 0, guards(), &ports, &mut rec, &status);
         let now = monotonic_ns();
         for r in rec {
             r.finish(now);
@@ -368,6 +369,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
             &ports,
             &mut rec,
             &rows_tx,
+            &protocol::status::StatusBoard::new(),
         );
         drop(rows_tx);
         let now = monotonic_ns();

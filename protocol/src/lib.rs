@@ -9,7 +9,9 @@
 //! ([`timing::Timing`]: deadlines, `safe_state_after`, `degraded_after`, timeouts;
 //! [`timing::Mode`]: lockstep or realtime), and the late ticks each process records by kind
 //! without allocating ([`late::LateLog`], [`late::LateKind`]: torque deadline, grid skipped,
-//! command stale, state missed).
+//! command stale, state missed), and the live status each process publishes at a low rate for
+//! `hil top` ([`status::StatusSample`], handed over by the loop through a
+//! [`status::StatusBoard`] without allocating or locking).
 //!
 //! **Not for:** transport, clocks or waiting (that is [`runtime`]), the drive link (the `drive`
 //! crate), the plant model or the controllers. No I/O; nothing allocates on the cyclic path
@@ -29,4 +31,5 @@
 
 pub mod late;
 pub mod samples;
+pub mod status;
 pub mod timing;

@@ -148,6 +148,14 @@ impl<const N: usize, M: PlantModel<N>> Strategy<N, M> {
         }
     }
 
+    /// Whether a fault episode is open (the switching supervisor; the baseline has none).
+    pub fn in_episode(&self) -> bool {
+        match self {
+            Strategy::Switching(s) => s.in_episode(),
+            Strategy::Isolation(_) => false,
+        }
+    }
+
     /// The detection threshold of the last tick (law (6) or the FD estimator's).
     pub fn threshold(&self) -> f64 {
         match self {
