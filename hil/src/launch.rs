@@ -281,6 +281,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         children.push((role.binary(), child));
     }
 
+    if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        eprintln!("hil run: run {run_id} started (watch it live: hil top {run_id})");
+    }
     // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
     // thread of this (non-real-time) launcher while the run lasts.
     // In `Role` order: the attribution indexes the tasks by role.
@@ -337,13 +340,16 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
             eprintln!("hil run: {}", p.describe());
         }
     }
-    match Ports::cleanup_run(&run_id) {
+    match cleanup_after_observers(&run_id) {
         Ok(r) if r.failed_nodes > 0 => eprintln!(
             "hil run: warning: could not clean {} dead node(s)",
             r.failed_nodes
         ),
         Ok(_) => {}
-        Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
+        Err(e) => eprintln!(
+            "hil run: warning: cleanup of run {run_id}: {e} (an observer such as `hil top` that \
+             is still attached cleans the run when it detaches)"
+        ),
     }
     let series = sampler.map(HostSampler::stop);
     let host = Host {
@@ -365,6 +371,21 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome, String> {
         shadow,
         interrupted,
     })
+}
+
+/// [`Ports::cleanup_run`] once the run's processes are gone: an observer (`hil top`) may still
+/// be attached for a moment (it detaches when it sees the processes' last status samples), so
+/// a run still in use is retried for up to two seconds.
+fn cleanup_after_observers(run: &RunId) -> Result<runtime::ports::CleanupReport, String> {
+    let give_up = Instant::now() + Duration::from_secs(2);
+    loop {
+        match Ports::cleanup_run(run) {
+            Err(runtime::ports::PortError::RunInUse { .. }) if Instant::now() < give_up => {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            r => return r.map_err(|e| e.to_string()),
+        }
+    }
 }
 
 fn kill_all(children: &mut [(&'static str, Child)], _sig: i32) {

@@ -62,6 +62,7 @@ pub struct ProcessArgs {
 
 pub mod bank;
 pub mod plant;
+pub mod status;
 pub mod supervisor;
 
 /// The `main` of the process binary of `role`: parses the command line, sets up, runs the

@@ -3,11 +3,13 @@
 //! (docs/drive.md). Cycle: `plant-emulator/src/process.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use drive::udp::UdpDrive;
 use drive::Drive;
 use plant_emulator::drive::EmulatorDrive;
 use plant_emulator::{Disturbance, Plant};
+use protocol::status::StatusBoard;
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
@@ -19,6 +21,13 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
     let sc = &setup.scenario;
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::plant::STREAMS)?;
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "round_trip"), (2, "clock_lateness")],
+    );
     let disturbance = Disturbance::new(&sc.disturbance, &sc.plant.nominal);
     let plant = Plant::new(&sc.plant, sc.x0, sc.fault, disturbance);
     let ds = &sc.runtime.drive;
@@ -45,8 +54,10 @@ pub fn run(setup: &Setup, args: &ProcessArgs) -> Result<(), String> {
         &mut recorders,
         &PROGRESS,
         torque_limit,
+        &board,
     )
     .map_err(|e| e.to_string());
+    status.finish(result.is_ok());
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.

@@ -2,7 +2,10 @@
 //! run's trajectory.csv and summary.json from a writer thread (SCHED_OTHER, off the loop).
 //! Cycle: `supervisor/src/process/supervise.rs`.
 
+use std::sync::Arc;
+
 use executor::supervise;
+use protocol::status::StatusBoard;
 use nalgebra::Vector4;
 use record::trajectory::{self, Writer};
 use record::Summary;
@@ -16,6 +19,13 @@ pub fn run(setup: &Setup) -> Result<(), String> {
     let sc = setup.scenario.clone();
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "supervisor_compute"), (1, "hop_plant_to_supervisor")],
+    );
     let (tx, rx) = crossbeam_channel::bounded::<supervise::Row>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
@@ -43,7 +53,9 @@ pub fn run(setup: &Setup) -> Result<(), String> {
         &ports,
         &mut recorders,
         &tx,
+        &board,
     );
+    status.finish(result.is_ok());
     drop(tx);
     let summary = writer_thread
         .map_err(|e| format!("trajectory writer: {e}"))?
