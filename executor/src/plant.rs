@@ -226,6 +226,8 @@ pub fn run(
     let mut applied_by = NONE_U32;
     let mut k = 0u64;
     let mut t_grid = 0u64;
+    // Lockstep pacing: tick 0's start (`lockstep_tick_ns` > 0 only).
+    let mut paced_from = 0u64;
     let mut next_rotation = 0u64;
     while k < timing.ticks {
         // Realtime: tick 0 is a handshake (waited for like lockstep, up to the connect
@@ -249,6 +251,13 @@ pub fn run(
                 if k >= timing.ticks {
                     break;
                 }
+            }
+        }
+        if timing.mode == Mode::Lockstep && timing.lockstep_tick_ns > 0 {
+            // Slowed down to be watched; the sleep is before the tick, never inside it.
+            match k {
+                0 => paced_from = monotonic_ns(),
+                _ => runtime::clock::sleep_until_ns(paced_from + k * timing.lockstep_tick_ns),
             }
         }
         if signals::stop_requested() {

@@ -39,6 +39,10 @@ pub(crate) struct RawRuntime {
     pub safe_state_after_ms: f64,
     #[serde(default = "d_peer_timeout")]
     pub peer_timeout_ms: f64,
+    /// Lockstep only: run at most this fast, as a fraction of real time (1: a tick per
+    /// period, 0.25: four times slower; 0, the default: as fast as the processes go).
+    #[serde(default)]
+    pub lockstep_pace: f64,
     #[serde(default = "d_true")]
     pub lock_memory: bool,
     #[serde(default = "d_slack")]
@@ -160,6 +164,7 @@ impl Default for RawRuntime {
             safe_state_after: None,
             safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
+            lockstep_pace: 0.0,
             lock_memory: true,
             timer_slack_ns: d_slack(),
             plant: RawRole::default(),
@@ -367,6 +372,8 @@ pub struct RuntimeSettings {
     pub safe_state_after: Option<u32>,
     pub safe_state_after_ms: f64,
     pub peer_timeout_ns: u64,
+    /// `[runtime] lockstep_pace` (0: unpaced).
+    pub lockstep_pace: f64,
     pub lock_memory: bool,
     pub timer_slack_ns: u64,
     pub cores: [Option<usize>; 3],
@@ -394,6 +401,11 @@ impl RuntimeSettings {
             degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
             connect_timeout_ns: 10_000_000_000,
+            lockstep_tick_ns: if self.lockstep_pace > 0.0 {
+                (period / self.lockstep_pace) as u64
+            } else {
+                0
+            },
         }
     }
 
@@ -504,6 +516,15 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
             "must be at least 1 missed tick".into(),
         ));
     }
+    if !(raw.lockstep_pace.is_finite() && (0.0..=1000.0).contains(&raw.lockstep_pace)) {
+        return Err((
+            "runtime.lockstep_pace",
+            format!(
+                "a fraction of real time in [0, 1000] (0: unpaced), got {}",
+                raw.lockstep_pace
+            ),
+        ));
+    }
     if !(raw.peer_timeout_ms.is_finite() && raw.peer_timeout_ms > 0.0) {
         return Err(("runtime.peer_timeout_ms", "must be positive".into()));
     }
@@ -564,6 +585,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         safe_state_after: raw.safe_state_after,
         safe_state_after_ms: raw.safe_state_after_ms,
         peer_timeout_ns: (raw.peer_timeout_ms * 1e6) as u64,
+        lockstep_pace: raw.lockstep_pace,
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
         cores,

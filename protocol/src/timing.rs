@@ -56,6 +56,10 @@ pub struct Timing {
     pub peer_timeout_ns: u64,
     /// Wait this long at start for every peer to connect.
     pub connect_timeout_ns: u64,
+    /// Lockstep: the plant starts tick k no earlier than `k * lockstep_tick_ns` after tick 0
+    /// (0: as fast as the peers answer). Slows a deterministic run down to watch it
+    /// (`hil top`); what it computes does not change.
+    pub lockstep_tick_ns: u64,
 }
 
 impl Timing {
