@@ -10,6 +10,7 @@ pub mod campaign;
 pub mod drivelink;
 pub mod entry;
 pub mod launch;
+pub mod live;
 pub mod progress;
 pub mod runconfig;
 pub mod scenario;

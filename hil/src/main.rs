@@ -45,6 +45,10 @@ enum Command {
     Campaign(cmd::campaign::Args),
     /// Run a scenario on a simulated clock; writes summary.json and trajectory.csv.
     Sim(cmd::sim::Args),
+    /// Watch a running run live (read-only): active controller and fault episode, V against
+    /// the threshold, latency percentiles of the last second, late ticks, the verdict so far,
+    /// each process's liveness. Without RUN_ID: list the runs it can see.
+    Top(cmd::top::Args),
     /// Create a key file for the udp drive link (`[runtime.drive] key_file`): 32 random
     /// bytes as 64 hex digits, mode 0600; never overwrites. Copy it to the drive.
     DriveKey { file: PathBuf },
@@ -61,6 +65,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => cmd::compare::run(a),
         Command::Campaign(a) => cmd::campaign::run(a),
         Command::Run(a) => cmd::run::run(a),
+        Command::Top(a) => cmd::top::run(a),
     };
     match result {
         Ok(code) => code,

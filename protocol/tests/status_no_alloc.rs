@@ -29,7 +29,10 @@ fn status_of(k: u64) -> LoopStatus {
 
 #[test]
 fn the_loops_hand_over_does_not_allocate() {
-    assert!(counter_sees_allocations(), "the counting allocator is armed");
+    assert!(
+        counter_sees_allocations(),
+        "the counting allocator is armed"
+    );
     const TICKS: u64 = 200_000;
     let board = Arc::new(StatusBoard::new());
     let done = Arc::new(AtomicBool::new(false));

@@ -9,6 +9,7 @@ pub mod dwell;
 pub mod plot;
 pub mod run;
 pub mod sim;
+pub mod top;
 
 /// What every summary-printing command prints (`hil sim`, `hil run`).
 pub fn print_summary(s: &record::Summary) {

@@ -5,8 +5,8 @@
 use std::sync::Arc;
 
 use executor::supervise;
-use protocol::status::StatusBoard;
 use nalgebra::Vector4;
+use protocol::status::StatusBoard;
 use record::trajectory::{self, Writer};
 use record::Summary;
 use supervisor::node::SupervisorNode;
