@@ -182,6 +182,14 @@ fn safe_state_peer_timeout_spin_mode_and_wait() {
             "positive",
         );
     }
+    for v in ["-0.5", "nan", "2000.0"] {
+        assert_at(
+            &format!("[runtime]\nlockstep_pace = {v}\n"),
+            "runtime.lockstep_pace",
+            &format!("lockstep_pace = {v}"),
+            "fraction of real time",
+        );
+    }
     assert_at(
         "[runtime]\nclock_spin_us = -1.0\n",
         "runtime.clock_spin_us",
