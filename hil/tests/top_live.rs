@@ -266,6 +266,17 @@ fn a_stuck_top_does_not_hold_the_run_back() {
         assert!(Instant::now() < until, "hil top never drew a frame");
     }
     let pid = top.id() as i32;
+    // A failing assertion must not leave a stopped hil top behind.
+    struct KillOnPanic(i32);
+    impl Drop for KillOnPanic {
+        fn drop(&mut self) {
+            if std::thread::panicking() {
+                // SAFETY: our own child.
+                unsafe { libc::kill(self.0, libc::SIGKILL) };
+            }
+        }
+    }
+    let _guard = KillOnPanic(pid);
     // SAFETY: signals to our own child.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     let out = wait_ok(
