@@ -15,7 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .nth(1)
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("config/scenarios/paper-case1.toml"));
-    let scenario = Scenario::load(&path)?;
+    let scenario: Scenario = Scenario::load(&path)?;
     // Keep every row in memory (a `TrajectorySink`); `sim::Discard` keeps none.
     let mut rows: Vec<sim::Row> = Vec::new();
     let summary = sim::run(&scenario, None, &mut rows);

@@ -11,6 +11,7 @@ pub mod drivelink;
 pub mod ecatlink;
 pub mod entry;
 pub mod launch;
+pub mod live;
 pub mod progress;
 pub mod runconfig;
 pub mod scenario;

@@ -502,6 +502,7 @@ fn late_ticks_are_marked_gaps_inside_the_axes_and_the_latency_has_its_budget() {
             .any(|f| f.to_string_lossy().contains("latency")),
         "{files:?}"
     );
+}
 
 /// A run of a plant with other states (three, named as the two-mass drive train's record
 /// names them): Fig. 3 has one panel per state with the record's names, none of the flexible

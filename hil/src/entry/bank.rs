@@ -5,6 +5,10 @@ use plant_emulator::PlantFile;
 
 use executor::bank::BankError;
 
+use std::sync::Arc;
+
+use protocol::status::StatusBoard;
+
 use super::Setup;
 
 /// Who the bank waits for: the supervisor's commands, and both readers of its torques.
@@ -15,6 +19,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::bank::STREAMS)?;
     setup.announce(PEERS);
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "bank_compute"), (1, "hop_plant_to_bank")],
+    );
     let result = executor::bank::run(
         &setup.timing,
         &sc.bank,
@@ -22,7 +33,9 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
         sc.guards(&setup.timing),
         &ports,
         &mut recorders,
+        &board,
     );
+    status.finish(result.is_ok());
     drop(ports);
     if let Ok(r) = &result {
         let what = format!(

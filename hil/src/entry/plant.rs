@@ -3,6 +3,7 @@
 //! (docs/drive.md) or on EtherCAT (docs/ethercat.md). Cycle: `executor/src/plant.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use drive::ethercat::EthercatDrive;
 use drive::udp::UdpDrive;
@@ -10,6 +11,7 @@ use drive::Drive;
 use executor::plant::PlantError;
 use plant_emulator::drive::{EmulatorDrive, MAX_DRIVE_STATE};
 use plant_emulator::PlantFile;
+use protocol::status::StatusBoard;
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
@@ -33,6 +35,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(
     }
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::plant::STREAMS)?;
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "round_trip"), (2, "clock_lateness")],
+    );
     let plant = crate::sim::new_plant(sc)?;
     let ds = &sc.runtime.drive;
     let mut drive: Box<dyn Drive> = match ds.backend {
@@ -66,9 +75,11 @@ pub fn run<const N: usize, M: PlantFile<N>>(
         &mut recorders,
         &PROGRESS,
         torque_limit,
+        &board,
     );
     let unconnected = matches!(result, Err(PlantError::NotConnected { .. }));
     let result = result.map_err(|e| e.to_string());
+    status.finish(result.is_ok());
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.
