@@ -25,6 +25,19 @@ use record::Summary;
 
 /// The drive emulator's binary (started for `[runtime.drive] spawn_emulator = true`).
 pub const DRIVE_EMULATOR: &str = "drive-emulator";
+/// The EtherCAT SubDevice emulator's binary (the same, for `backend = "ethercat"`).
+pub const ETHERCAT_EMULATOR: &str = "ethercat-emulator";
+
+/// The emulator binary `hil run` spawns for the scenario's drive, if any.
+fn spawned_emulator<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Option<&'static str> {
+    let ds = &sc.runtime.drive;
+    match ds.backend {
+        _ if !ds.spawn_emulator => None,
+        Backend::Udp => Some(DRIVE_EMULATOR),
+        Backend::Ethercat => Some(ETHERCAT_EMULATOR),
+        Backend::Emulator => None,
+    }
+}
 use crate::scenario::{AnyScenario, Scenario};
 use plant_emulator::PlantFile;
 
@@ -182,11 +195,10 @@ pub fn prepare<const N: usize, M: PlantFile<N>>(
             .map(Path::to_path_buf)
             .ok_or("cannot locate the hil binary's directory")?,
     };
-    let spawn = sc.runtime.drive.backend == Backend::Udp && sc.runtime.drive.spawn_emulator;
     let binaries = Role::ALL
         .iter()
         .map(|r| r.binary())
-        .chain(spawn.then_some(DRIVE_EMULATOR));
+        .chain(spawned_emulator(&sc));
     for binary in binaries {
         let p = bin_dir.join(binary);
         if !p.is_file() {
@@ -243,9 +255,10 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();
     let ds = &sc.runtime.drive;
-    if ds.backend == Backend::Udp && ds.spawn_emulator {
-        // The drive first: the plant's power-up handshake retries until it answers.
-        let bin = bin_dir.join(DRIVE_EMULATOR);
+    if let Some(emulator) = spawned_emulator(&sc) {
+        // The drive first: the plant's power-up handshake (udp) or bus scan (ethercat)
+        // retries until it answers.
+        let bin = bin_dir.join(emulator);
         let mut cmd = match &ds.emulator_netns {
             Some(ns) => {
                 let mut c = Command::new("ip");
@@ -266,10 +279,17 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             .arg(sc.rate_hz.to_string())
             .arg("--duration")
             .arg(sc.duration_s.to_string());
+        if let Some(i) = ds
+            .ethercat
+            .as_ref()
+            .and_then(|e| e.emulator_interface.as_ref())
+        {
+            cmd.arg("--interface").arg(i);
+        }
         let child = cmd
             .spawn()
-            .map_err(|e| format!("cannot start {DRIVE_EMULATOR}: {e}"))?;
-        children.push((DRIVE_EMULATOR, child));
+            .map_err(|e| format!("cannot start {emulator}: {e}"))?;
+        children.push((emulator, child));
     }
     // Bank and supervisor first: the plant waits for them to connect.
     for role in [Role::Bank, Role::Supervisor, Role::Plant] {
@@ -304,6 +324,9 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         children.push((role.binary(), child));
     }
 
+    if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        eprintln!("hil run: run {run_id} started (watch it live: hil top {run_id})");
+    }
     // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
     // thread of this (non-real-time) launcher while the run lasts.
     // In `Role` order: the attribution indexes the tasks by role.
@@ -368,13 +391,16 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             eprintln!("hil run: {}", p.describe());
         }
     }
-    match Ports::cleanup_run(&run_id) {
+    match cleanup_after_observers(&run_id) {
         Ok(r) if r.failed_nodes > 0 => eprintln!(
             "hil run: warning: could not clean {} dead node(s)",
             r.failed_nodes
         ),
         Ok(_) => {}
-        Err(e) => eprintln!("hil run: warning: cleanup of run {run_id}: {e}"),
+        Err(e) => eprintln!(
+            "hil run: warning: cleanup of run {run_id}: {e} (an observer such as `hil top` that \
+             is still attached cleans the run when it detaches)"
+        ),
     }
     let series = sampler.map(HostSampler::stop);
     let stalls = probe.map(StallProbe::stop);
@@ -404,6 +430,21 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         shadow,
         interrupted,
     })
+}
+
+/// [`Ports::cleanup_run`] once the run's processes are gone: an observer (`hil top`) may still
+/// be attached for a moment (it detaches when it sees the processes' last status samples), so
+/// a run still in use is retried for up to two seconds.
+fn cleanup_after_observers(run: &RunId) -> Result<runtime::ports::CleanupReport, String> {
+    let give_up = Instant::now() + Duration::from_secs(2);
+    loop {
+        match Ports::cleanup_run(run) {
+            Err(runtime::ports::PortError::RunInUse { .. }) if Instant::now() < give_up => {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            r => return r.map_err(|e| e.to_string()),
+        }
+    }
 }
 
 fn kill_all(children: &mut [(&'static str, Child)], _sig: i32) {
@@ -467,7 +508,12 @@ fn merge<const N: usize, M: PlantFile<N>>(
     host: &Host,
 ) -> Result<(Verdict, Option<Shadow>), String> {
     let [plant, bank, sup] = process_reports(dir);
-    let drive_emulator = read_json(&dir.join("drive-emulator.json")).unwrap_or(Value::Null);
+    let emulator_report = match sc.runtime.drive.backend {
+        Backend::Ethercat => ETHERCAT_EMULATOR,
+        _ => DRIVE_EMULATOR,
+    };
+    let drive_emulator =
+        read_json(&dir.join(format!("{emulator_report}.json"))).unwrap_or(Value::Null);
     // The supervisor's text is kept as written: serde_json (without `float_roundtrip`) may
     // parse a float one ULP off, so a parse-and-rewrite would change the record.
     let summary_text = std::fs::read_to_string(dir.join("summary.json")).ok();

@@ -9,8 +9,10 @@
 
 pub mod campaign;
 pub mod drivelink;
+pub mod ecatlink;
 pub mod entry;
 pub mod launch;
+pub mod live;
 pub mod progress;
 pub mod recording;
 pub mod runconfig;

@@ -43,6 +43,10 @@ pub(crate) struct RawRuntime {
     /// waits for the other two).
     #[serde(default = "d_connect_timeout")]
     pub connect_timeout_ms: f64,
+    /// Lockstep only: run at most this fast, as a fraction of real time (1: a tick per
+    /// period, 0.25: four times slower; 0, the default: as fast as the processes go).
+    #[serde(default)]
+    pub lockstep_pace: f64,
     #[serde(default = "d_true")]
     pub lock_memory: bool,
     #[serde(default = "d_slack")]
@@ -66,7 +70,8 @@ pub(crate) struct RawRuntime {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawDrive {
-    /// `emulator` (in process) or `udp` (a drive speaking the UDP cyclic protocol).
+    /// `emulator` (in process), `udp` (a drive speaking the UDP cyclic protocol) or
+    /// `ethercat` (a CiA 402 drive on an EtherCAT segment, docs/ethercat.md).
     #[serde(default = "d_backend")]
     pub backend: String,
     /// udp: the drive's address, `ip:port`.
@@ -93,9 +98,25 @@ pub(crate) struct RawDrive {
     pub spawn_emulator: bool,
     /// udp: the network namespace the spawned drive emulator runs in (`ip netns exec`).
     pub emulator_netns: Option<String>,
-    /// udp: link faults the drive emulator injects.
+    /// udp, ethercat: link faults the drive emulator injects.
     #[serde(default)]
     pub faults: RawLinkFaults,
+    /// ethercat: the network interface of the EtherCAT segment (this side).
+    pub interface: Option<String>,
+    /// ethercat: the SubDevice's index on the bus (default 0, the first).
+    pub position: Option<u16>,
+    /// ethercat: the spawned emulator's interface (the other end of the link).
+    pub emulator_interface: Option<String>,
+    /// ethercat: `exact` (the emulator's REAL64 objects, bit-identical lockstep; default) or
+    /// `integer` (a real drive's integer objects only, scaled).
+    pub objects: Option<String>,
+    /// ethercat: the identity required of the SubDevice (default: the emulator's).
+    pub vendor_id: Option<u32>,
+    pub product_code: Option<u32>,
+    /// ethercat, integer objects: encoder increments per revolution of the motor and the load
+    /// encoder (default: read 0x608F, the load encoder alike).
+    pub counts_per_rev: Option<f64>,
+    pub load_counts_per_rev: Option<f64>,
 }
 
 impl Default for RawDrive {
@@ -113,6 +134,14 @@ impl Default for RawDrive {
             spawn_emulator: false,
             emulator_netns: None,
             faults: RawLinkFaults::default(),
+            interface: None,
+            position: None,
+            emulator_interface: None,
+            objects: None,
+            vendor_id: None,
+            product_code: None,
+            counts_per_rev: None,
+            load_counts_per_rev: None,
         }
     }
 }
@@ -165,6 +194,7 @@ impl Default for RawRuntime {
             safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
             connect_timeout_ms: d_connect_timeout(),
+            lockstep_pace: 0.0,
             lock_memory: true,
             timer_slack_ns: d_slack(),
             plant: RawRole::default(),
@@ -251,6 +281,7 @@ impl Role {
 pub enum Backend {
     Emulator,
     Udp,
+    Ethercat,
 }
 
 impl Backend {
@@ -258,6 +289,7 @@ impl Backend {
         match self {
             Backend::Emulator => "emulator",
             Backend::Udp => "udp",
+            Backend::Ethercat => "ethercat",
         }
     }
 }
@@ -282,6 +314,22 @@ pub struct DriveSettings {
     pub spawn_emulator: bool,
     pub emulator_netns: Option<String>,
     pub faults: LinkFaults,
+    /// ethercat: the segment's interface, the SubDevice's position and what it must be.
+    pub ethercat: Option<EthercatKeys>,
+}
+
+/// Resolved ethercat keys of `[runtime.drive]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EthercatKeys {
+    pub interface: String,
+    pub position: u16,
+    /// The spawned emulator's interface (`spawn_emulator` only).
+    pub emulator_interface: Option<String>,
+    pub objects: drive::ethercat::pdo::Objects,
+    pub vendor_id: u32,
+    pub product_code: u32,
+    /// Motor and load encoder increments per revolution (integer objects).
+    pub counts_per_rev: Option<(f64, f64)>,
 }
 
 impl Default for DriveSettings {
@@ -299,9 +347,13 @@ impl Default for DriveSettings {
             spawn_emulator: false,
             emulator_netns: None,
             faults: LinkFaults::default(),
+            ethercat: None,
         }
     }
 }
+
+/// The longest sync-manager watchdog an ESC holds: 65535 units of 100 µs.
+pub const ETHERCAT_MAX_WATCHDOG_MS: f64 = 6553.5;
 
 impl DriveSettings {
     /// The drive's watchdog time [ns]: `watchdog_ms` (or `watchdog_periods` control periods);
@@ -315,6 +367,13 @@ impl DriveSettings {
             Mode::Realtime => t,
             Mode::Lockstep => t.max(timing.peer_timeout_ns),
         }
+    }
+
+    /// The EtherCAT sync-manager watchdog [ns]: [`Self::watchdog_ns`], at most what the
+    /// ESC's register holds (a lockstep peer timeout beyond it is cut to 6553.5 ms).
+    pub fn ethercat_watchdog_ns(&self, timing: &Timing) -> u64 {
+        self.watchdog_ns(timing)
+            .min((ETHERCAT_MAX_WATCHDOG_MS * 1e6) as u64)
     }
 
     /// The tick-jump bound: `max_tick_jump`, else one second of ticks.
@@ -377,6 +436,8 @@ pub struct RuntimeSettings {
     pub safe_state_after_ms: f64,
     pub peer_timeout_ns: u64,
     pub connect_timeout_ns: u64,
+    /// `[runtime] lockstep_pace` (0: unpaced).
+    pub lockstep_pace: f64,
     pub lock_memory: bool,
     pub timer_slack_ns: u64,
     pub cores: [Option<usize>; 3],
@@ -404,6 +465,11 @@ impl RuntimeSettings {
             degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
             connect_timeout_ns: self.connect_timeout_ns,
+            lockstep_tick_ns: if self.lockstep_pace > 0.0 {
+                (period / self.lockstep_pace) as u64
+            } else {
+                0
+            },
         }
     }
 
@@ -514,6 +580,15 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
             "must be at least 1 missed tick".into(),
         ));
     }
+    if !(raw.lockstep_pace.is_finite() && (0.0..=1000.0).contains(&raw.lockstep_pace)) {
+        return Err((
+            "runtime.lockstep_pace",
+            format!(
+                "a fraction of real time in [0, 1000] (0: unpaced), got {}",
+                raw.lockstep_pace
+            ),
+        ));
+    }
     if !(raw.peer_timeout_ms.is_finite() && raw.peer_timeout_ms > 0.0) {
         return Err(("runtime.peer_timeout_ms", "must be positive".into()));
     }
@@ -578,6 +653,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         safe_state_after_ms: raw.safe_state_after_ms,
         peer_timeout_ns: (raw.peer_timeout_ms * 1e6) as u64,
         connect_timeout_ns: (raw.connect_timeout_ms * 1e6) as u64,
+        lockstep_pace: raw.lockstep_pace,
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
         cores,
@@ -592,13 +668,18 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
     let backend = match raw.backend.as_str() {
         "emulator" => Backend::Emulator,
         "udp" => Backend::Udp,
+        "ethercat" => Backend::Ethercat,
         other => {
             return Err((
                 "runtime.drive.backend",
-                format!("unknown drive backend `{other}`; expected \"emulator\" or \"udp\""),
+                format!(
+                    "unknown drive backend `{other}`; expected \"emulator\", \"udp\" or \
+                     \"ethercat\""
+                ),
             ))
         }
     };
+    let ethercat = crate::ecatlink::resolve_ethercat(raw, backend)?;
     let addr = |key: &'static str, v: &str| {
         v.parse::<SocketAddr>()
             .map_err(|e| (key, format!("`{v}` is not an ip:port address: {e}")))
@@ -632,10 +713,12 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
             ));
         }
     }
-    if raw.spawn_emulator && backend != Backend::Udp {
+    if raw.spawn_emulator && backend == Backend::Emulator {
         return Err((
             "runtime.drive.spawn_emulator",
-            "the drive emulator serves the udp backend only".into(),
+            "the emulator backend runs the model in the plant process: there is no drive \
+             emulator to spawn (udp and ethercat have one)"
+                .into(),
         ));
     }
     let f = &raw.faults;
@@ -684,6 +767,7 @@ fn resolve_drive(raw: &RawDrive) -> Result<DriveSettings, (&'static str, String)
         torque_limit: raw.torque_limit,
         spawn_emulator: raw.spawn_emulator,
         emulator_netns: raw.emulator_netns.clone(),
+        ethercat,
         faults: LinkFaults {
             drop: f.drop,
             delay: f.delay,

@@ -1,14 +1,17 @@
 //! The plant process: owns the clock, reads x_k from the drive, publishes it, writes torque k.
-//! The drive is `[runtime.drive] backend`: the in-process emulator or a drive on UDP
-//! (docs/drive.md). Cycle: `executor/src/plant.rs`.
+//! The drive is `[runtime.drive] backend`: the in-process emulator, a drive on UDP
+//! (docs/drive.md) or on EtherCAT (docs/ethercat.md). Cycle: `executor/src/plant.rs`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
+use drive::ethercat::EthercatDrive;
 use drive::udp::UdpDrive;
 use drive::Drive;
 use executor::plant::PlantError;
 use plant_emulator::drive::{EmulatorDrive, MAX_DRIVE_STATE};
 use plant_emulator::PlantFile;
+use protocol::status::StatusBoard;
 
 use super::{ProcessArgs, Setup};
 use crate::runconfig::Backend;
@@ -32,6 +35,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(
     }
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(executor::plant::STREAMS)?;
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "round_trip"), (2, "clock_lateness")],
+    );
     let plant = crate::sim::new_plant(sc)?;
     let ds = &sc.runtime.drive;
     let mut drive: Box<dyn Drive> = match ds.backend {
@@ -42,6 +52,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(
             Box::new(
                 UdpDrive::open(settings)
                     .map_err(|e| format!("drive at {address} (local {}): {e}", ds.local))?,
+            )
+        }
+        Backend::Ethercat => {
+            let settings = crate::ecatlink::ethercat_settings(sc, &setup.timing)?;
+            let at = format!("on `{}` position {}", settings.interface, settings.position);
+            Box::new(
+                EthercatDrive::open(settings).map_err(|e| format!("EtherCAT drive {at}: {e}"))?,
             )
         }
     };
@@ -72,6 +89,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
         &mut recorders,
         &PROGRESS,
         torque_limit,
+        &board,
         recording.as_ref(),
     );
     drop(recording);
@@ -84,6 +102,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
     }
     let unconnected = matches!(result, Err(PlantError::NotConnected { .. }));
     let result = result.map_err(|e| e.to_string());
+    status.finish(result.is_ok());
     if result.is_err() {
         runtime::signals::request_stop();
         // A drive on the wire removes torque by its watchdog once the frames stop.

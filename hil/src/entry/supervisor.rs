@@ -3,9 +3,12 @@
 //! writer thread (SCHED_OTHER, off the loop).
 //! Cycle: `executor/src/supervise.rs`.
 
+use std::sync::Arc;
+
 use executor::supervise;
 use nalgebra::SVector;
 use plant_emulator::PlantFile;
+use protocol::status::StatusBoard;
 use record::trajectory::{self, Writer};
 use record::Summary;
 use supervisor::node::SupervisorNode;
@@ -23,6 +26,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     let ports = setup.ports()?;
     let (writer, mut recorders) = setup.telemetry(supervise::STREAMS)?;
     setup.announce(PEERS);
+    let board = Arc::new(StatusBoard::new());
+    let status = super::status::start(
+        setup,
+        board.clone(),
+        writer.last_intervals(),
+        [(0, "supervisor_compute"), (1, "hop_plant_to_supervisor")],
+    );
     let (tx, rx) = crossbeam_channel::bounded::<supervise::Row<N>>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
@@ -56,7 +66,9 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
         &ports,
         &mut recorders,
         &tx,
+        &board,
     );
+    status.finish(result.is_ok());
     drop(tx);
     let summary = writer_thread
         .map_err(|e| format!("trajectory writer: {e}"))?

@@ -2,6 +2,7 @@
 //! self-removing temporary directories (no `tempfile` crate in this workspace).
 #![allow(dead_code)]
 
+pub mod link;
 pub mod netns;
 
 use std::path::{Path, PathBuf};

@@ -2,6 +2,7 @@
 //! that put a drive emulator on the far side of a real link.
 
 use std::process::Command;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Two network namespaces joined by a veth pair, removed on drop.
 pub struct Netns {
@@ -30,17 +31,20 @@ pub fn ip(args: &[&str]) -> Result<(), String> {
 }
 
 impl Netns {
+    /// A fresh pair (each call gets its own names, so tests of one binary may run at once).
     pub fn create() -> Result<Netns, String> {
+        static N: AtomicU32 = AtomicU32::new(0);
         if unsafe { libc::geteuid() } != 0 {
             return Err("not root".into());
         }
         let pid = std::process::id();
+        let i = N.fetch_add(1, Ordering::Relaxed);
         let n = Netns {
-            a: format!("hilt-a-{pid}"),
-            b: format!("hilt-b-{pid}"),
-            subnet: pid % 250 + 1,
-            va: format!("hva{pid}"),
-            vb: format!("hvb{pid}"),
+            a: format!("hilt-a-{pid}-{i}"),
+            b: format!("hilt-b-{pid}-{i}"),
+            subnet: (pid + 37 * i) % 250 + 1,
+            va: format!("hva{pid}x{i}"),
+            vb: format!("hvb{pid}x{i}"),
         };
         ip(&["netns", "add", &n.a])?;
         ip(&["netns", "add", &n.b])?;
