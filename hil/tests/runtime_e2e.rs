@@ -276,7 +276,9 @@ fn lockstep_equals_sim_for_every_shipped_scenario() {
     let (mut checked, mut two_mass) = (0, 0);
     for p in &names {
         let text = read(p);
-        if text.contains("backend = \"udp\"") {
+        // The drive-link scenarios need their link (a veth pair, namespaces): their own
+        // lockstep-equals-sim tests are in drive_udp.rs and drive_ethercat.rs.
+        if text.contains("backend = \"udp\"") || text.contains("backend = \"ethercat\"") {
             continue;
         }
         let stem = p.file_stem().unwrap().to_string_lossy().to_string();
