@@ -7,6 +7,6 @@ RUN cargo build --release -p hil --bin hil
 
 FROM debian:bookworm-slim
 COPY --from=build /src/target/release/hil /usr/local/bin/hil
-COPY config /work/config
-WORKDIR /work
+COPY config /opt/hil/config
+WORKDIR /opt/hil
 ENTRYPOINT ["hil"]

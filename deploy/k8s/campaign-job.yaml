@@ -29,7 +29,7 @@ spec:
             - name: SHARDS
               value: "16"
             - name: SPEC
-              value: /work/config/campaigns/paper-grid.toml
+              value: /opt/hil/config/campaigns/paper-grid.toml
           command: ["sh", "-c"]
           args:
             - >-
