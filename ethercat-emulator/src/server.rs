@@ -17,7 +17,6 @@
 //!
 //! The loop allocates nothing per frame: one receive buffer, a fixed queue of delayed frames.
 
-use std::ffi::CString;
 use std::io;
 
 use serde::Serialize;
@@ -26,124 +25,11 @@ use drive_emulator::server::{Axis, Injected, LinkFaults, Rng};
 use runtime::clock::monotonic_ns;
 
 use crate::esc::{AlState, EscCounters, Verdict};
-use crate::frame::{Command, Datagrams, Header, ETHERTYPE, MAX_FRAME_LEN};
+use crate::frame::{Command, Datagrams, Header, MAX_FRAME_LEN};
 use crate::SubDevice;
 
-/// A raw packet socket on one interface, EtherCAT frames only.
-pub struct RawSocket {
-    fd: libc::c_int,
-}
-
-impl RawSocket {
-    /// Opens and binds the socket (needs `CAP_NET_RAW`).
-    pub fn open(interface: &str) -> io::Result<RawSocket> {
-        let name = CString::new(interface)
-            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "interface name"))?;
-        let proto = ETHERTYPE.to_be();
-        // SAFETY: plain socket calls on values owned here; the fd is closed on drop.
-        unsafe {
-            let fd = libc::socket(
-                libc::AF_PACKET,
-                libc::SOCK_RAW | libc::SOCK_CLOEXEC | libc::SOCK_NONBLOCK,
-                i32::from(proto),
-            );
-            if fd < 0 {
-                return Err(io::Error::last_os_error());
-            }
-            let sock = RawSocket { fd };
-            let index = libc::if_nametoindex(name.as_ptr());
-            if index == 0 {
-                return Err(io::Error::new(
-                    io::ErrorKind::NotFound,
-                    format!("no interface {interface:?} in this network namespace"),
-                ));
-            }
-            let mut sll: libc::sockaddr_ll = std::mem::zeroed();
-            sll.sll_family = libc::AF_PACKET as u16;
-            sll.sll_protocol = proto;
-            sll.sll_ifindex = index as i32;
-            let r = libc::bind(
-                fd,
-                (&sll as *const libc::sockaddr_ll).cast(),
-                std::mem::size_of::<libc::sockaddr_ll>() as u32,
-            );
-            if r < 0 {
-                return Err(io::Error::last_os_error());
-            }
-            Ok(sock)
-        }
-    }
-
-    /// Waits up to `timeout_ns` for a frame from the wire (frames this socket sent are
-    /// skipped); `Ok(None)` on timeout.
-    pub fn recv(&self, buf: &mut [u8], timeout_ns: u64) -> io::Result<Option<usize>> {
-        let ts = libc::timespec {
-            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-        };
-        let mut pfd = libc::pollfd {
-            fd: self.fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        // SAFETY: pollfd and timespec live across the call.
-        let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-        if r < 0 {
-            let e = io::Error::last_os_error();
-            return if e.kind() == io::ErrorKind::Interrupted {
-                Ok(None)
-            } else {
-                Err(e)
-            };
-        }
-        if r == 0 {
-            return Ok(None);
-        }
-        loop {
-            // SAFETY: buf and sll outlive the call; lengths are theirs.
-            let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-            let mut len = std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t;
-            let n = unsafe {
-                libc::recvfrom(
-                    self.fd,
-                    buf.as_mut_ptr().cast(),
-                    buf.len(),
-                    libc::MSG_TRUNC,
-                    (&mut sll as *mut libc::sockaddr_ll).cast(),
-                    &mut len,
-                )
-            };
-            if n < 0 {
-                let e = io::Error::last_os_error();
-                return match e.kind() {
-                    io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => Ok(None),
-                    _ => Err(e),
-                };
-            }
-            if sll.sll_pkttype == libc::PACKET_OUTGOING {
-                continue;
-            }
-            // MSG_TRUNC returns the frame's real length: longer than the buffer is oversize.
-            return Ok(Some(n as usize));
-        }
-    }
-
-    pub fn send(&self, frame: &[u8]) -> io::Result<()> {
-        // SAFETY: the slice is valid for its length.
-        let n = unsafe { libc::send(self.fd, frame.as_ptr().cast(), frame.len(), 0) };
-        if n < 0 {
-            return Err(io::Error::last_os_error());
-        }
-        Ok(())
-    }
-}
-
-impl Drop for RawSocket {
-    fn drop(&mut self) {
-        // SAFETY: the fd is owned.
-        unsafe { libc::close(self.fd) };
-    }
-}
+/// The segment's raw socket, shared with the MainDevice side (`drive::ethercat`).
+pub use drive::ethercat::socket::RawSocket;
 
 /// How the server runs.
 #[derive(Debug, Clone)]
@@ -329,7 +215,7 @@ impl<X: Axis> Server<X> {
 
     fn raw_send(&mut self, frame: &[u8]) {
         match self.sock.send(frame) {
-            Ok(()) => self.report.frames_sent += 1,
+            Ok(_) => self.report.frames_sent += 1,
             Err(_) => self.report.send_errors += 1,
         }
     }

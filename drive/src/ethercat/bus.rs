@@ -93,6 +93,11 @@ impl Bus {
             }
             let wait = (deadline_ns - now).min(REPOLL_NS);
             if let Some(n) = self.sock.recv(&mut self.buf, wait)? {
+                if n > self.buf.len() {
+                    // Longer than any EtherCAT frame: not ours to parse.
+                    self.rejected += 1;
+                    continue;
+                }
                 let t = monotonic_ns();
                 match self.rx.receive_frame(&self.buf[..n]) {
                     Ok(ReceiveAction::Processed) => self.last_reply_ns = t,

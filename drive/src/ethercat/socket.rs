@@ -1,6 +1,8 @@
 //! The EtherCAT segment's raw socket: AF_PACKET, EtherType 0x88A4, bound to one interface.
 //! Needs CAP_NET_RAW (root, or `setcap cap_net_raw+ep` on the plant binary). Our own frames
 //! (PACKET_OUTGOING) are never returned by [`RawSocket::recv`]. No allocation after `open`.
+//! One socket for both ends of the segment: the MainDevice here and the SubDevice emulator
+//! (`ethercat-emulator`'s server).
 
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
@@ -39,8 +41,8 @@ impl RawSocket {
         if raw < 0 {
             let e = io::Error::last_os_error();
             let hint = if e.raw_os_error() == Some(libc::EPERM) {
-                " (a raw socket needs CAP_NET_RAW: run as root or `setcap cap_net_raw+ep` the \
-                 plant-emulator binary; docs/ethercat.md)"
+                " (a raw socket needs CAP_NET_RAW: run as root or `setcap cap_net_raw+ep` this \
+                 binary; docs/ethercat.md)"
             } else {
                 ""
             };
@@ -98,6 +100,8 @@ impl RawSocket {
     }
 
     /// Receives one incoming frame, waiting at most `timeout_ns`; `None` when none came.
+    /// Returns the frame's real length (MSG_TRUNC): a length above `buf.len()` is an oversize
+    /// frame, truncated to the buffer, which the caller must refuse (and count).
     pub fn recv(&self, buf: &mut [u8], timeout_ns: u64) -> io::Result<Option<usize>> {
         let mut pfd = libc::pollfd {
             fd: self.fd.as_raw_fd(),
@@ -130,7 +134,7 @@ impl RawSocket {
                     self.fd.as_raw_fd(),
                     buf.as_mut_ptr().cast(),
                     buf.len(),
-                    libc::MSG_DONTWAIT,
+                    libc::MSG_DONTWAIT | libc::MSG_TRUNC,
                     (&mut from as *mut libc::sockaddr_ll).cast(),
                     &mut len,
                 )

@@ -86,12 +86,8 @@ fn serve<const N: usize, M: PlantFile<N>>(
     }
     let ds = sc.runtime.drive.clone();
     let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
-    let sock = RawSocket::open(&args.interface).map_err(|e| {
-        format!(
-            "raw socket on {:?} (needs CAP_NET_RAW): {e}",
-            args.interface
-        )
-    })?;
+    // Its error names the interface and, on EPERM, CAP_NET_RAW.
+    let sock = RawSocket::open(&args.interface).map_err(|e| e.to_string())?;
     // A drive's cycle runs on its own hardware: the plant process's scheduling, as the UDP
     // drive emulator does.
     for w in runtime::rt::apply(&sc.runtime.rt(Role::Plant)).map_err(|e| e.to_string())? {
