@@ -456,7 +456,7 @@ impl RuntimeSettings {
             mode: self.mode,
             rate_hz,
             ticks,
-            // A polling window never opens more than half a period early.
+            // A polling window never opens more than a quarter period early.
             wait: self.wait.clamped_to_period(period as u64),
             clock_spin_ns: self.clock_spin_ns,
             torque_deadline_ns: (self.torque_deadline * period) as u64,

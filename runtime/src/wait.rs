@@ -108,20 +108,28 @@ impl Wait {
         !matches!(self, Wait::Event)
     }
 
-    /// A [`Wait::Window`] whose lead is at most half of `period_ns` (a lead of a period or more
-    /// would never let the process sleep); every other variant unchanged.
+    /// A [`Wait::Window`] whose lead is at most a quarter of `period_ns`; every other variant
+    /// unchanged.
+    ///
+    /// Why a quarter: a window stays open for the lead plus the sample's own latency, and the
+    /// bank's and supervisor's windows wait for two hops, so at 10 kHz a half-period lead (50
+    /// us) kept each of them polling ~80 % of the time: three SCHED_FIFO processes on two CPUs
+    /// then ran into RT throttling (measured 2026-12-20, 10 kHz, 60 000 ticks, three rounds
+    /// interleaved: 24-54 % late ticks, nearly all attributed to throttling, against 0.9-4.8 %
+    /// and no throttling with a quarter-period lead of 25 us). At 1 kHz the 200 us default is
+    /// below a quarter and unchanged.
     ///
     /// ```
     /// use runtime::wait::Wait;
     /// let w = Wait::Window { lead_ns: 200_000 };
     /// assert_eq!(w.clamped_to_period(1_000_000), w);
-    /// assert_eq!(w.clamped_to_period(100_000), Wait::Window { lead_ns: 50_000 });
+    /// assert_eq!(w.clamped_to_period(100_000), Wait::Window { lead_ns: 25_000 });
     /// assert_eq!(Wait::Yield.clamped_to_period(100_000), Wait::Yield);
     /// ```
     pub fn clamped_to_period(self, period_ns: u64) -> Wait {
         match self {
             Wait::Window { lead_ns } => Wait::Window {
-                lead_ns: lead_ns.min(period_ns / 2),
+                lead_ns: lead_ns.min(period_ns / 4),
             },
             w => w,
         }
@@ -282,7 +290,7 @@ mod tests {
         assert_eq!(Wait::Yield.window_start_ns(1_000), None);
         assert_eq!(
             Wait::Window { lead_ns: 900_000 }.clamped_to_period(1_000_000),
-            Wait::Window { lead_ns: 500_000 }
+            Wait::Window { lead_ns: 250_000 }
         );
     }
 
