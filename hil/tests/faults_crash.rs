@@ -297,7 +297,10 @@ fn bank_killed_plant_goes_safe_and_resumes_only_on_reenable() {
     let timing = timing();
     let tmp = TempDir::new("fault-bank");
     let id = run_id("bank");
-    let duration = "8";
+    // Room for a busy machine: re-enables before the kill, then the kill, the safe state,
+    // the restart, 300 refused ticks and the re-enable all fit before the run ends (at 8 s a
+    // full parallel suite once ran out of run).
+    let duration = "12";
     let mut run = Launch::start(
         &tmp,
         "run",

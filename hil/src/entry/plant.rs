@@ -135,7 +135,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
                 recorders,
                 &e,
                 PEERS,
-                &[],
+                &[crate::recording::PLANT_PART],
             )
         }
         result => super::finish(setup, writer, recorders, result),

@@ -94,7 +94,11 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
                 recorders,
                 &e.to_string(),
                 PEERS,
-                &["trajectory.csv", "summary.json"],
+                &[
+                    "trajectory.csv",
+                    "summary.json",
+                    crate::recording::SUPERVISOR_PART,
+                ],
             )
         }
         // A peer gone: the counters up to then stay in the report.
