@@ -306,6 +306,100 @@ fn ethercat_realtime_link_faults_are_counted_exactly_as_injected() {
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
 }
 
+/// The integer CiA 402 objects (what a real drive maps: no tick, no REAL64 state) closing the
+/// loop in realtime: every state the plant used came through 0x6064 / 0x606C / 0x60E4:01 /
+/// 0x60E5:01 in encoder increments (so each is a whole number of increments), scaled back to
+/// the model's units (the first one near x0), and the torque went out as 0x6071 per mille.
+#[test]
+fn ethercat_realtime_integer_objects_close_the_loop() {
+    let Some(ns) = setup("ethercat_realtime_integer_objects") else {
+        return;
+    };
+    let tmp = TempDir::new("ecat-integer");
+    let scn = ethercat_copy(
+        &tmp,
+        &ns,
+        "paper-case1-ethercat.toml",
+        "2.0",
+        "objects = \"integer\"\n",
+        "integer.toml",
+    );
+    let d_run = tmp.join("run");
+    let id = run_id("ecat-integer");
+    // A loaded machine may miss deadlines (the verdict): the path must hold anyway.
+    let _ = hil_run_in(&ns, &scn, "realtime", &d_run, id.as_str());
+    let s = json(&d_run.join("summary.json"));
+    let ticks = n(&s, "ticks");
+    let d = &s["runtime"]["plant"]["counters"]["drive"];
+    eprintln!("drive {d}");
+    assert_eq!(d["backend"], "ethercat", "{d}");
+    for k in [
+        "subdevice_not_op",
+        "states_out_of_bounds",
+        "fault_frames",
+        "frames_corrupted",
+    ] {
+        assert_eq!(n(d, k), 0, "{k}: {d}");
+    }
+    assert!(n(d, "frames_ok") >= ticks / 2, "{d}");
+    let procs = s["runtime"]["processes"].as_array().expect("processes");
+    assert!(
+        procs.iter().all(|p| p["ok"] == Value::Bool(true)),
+        "{procs:?}"
+    );
+    let drv = &s["runtime"]["drive_emulator"]["drive"];
+    for k in ["setpoints_non_finite", "commands_illegal", "tick_jumps"] {
+        if !drv[k].is_null() {
+            assert_eq!(n(drv, k), 0, "{k}: {drv}");
+        }
+    }
+    // One increment of the emulator's 2^22-count encoders (both sides: 0x608F), in rad.
+    let q = std::f64::consts::TAU / 4_194_304.0;
+    let csv = read(&d_run.join("trajectory.csv"));
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let cols: Vec<usize> = ["theta_m", "omega_m", "theta_l", "omega_l"]
+        .iter()
+        .map(|c| {
+            header
+                .iter()
+                .position(|h| h.starts_with(c))
+                .unwrap_or_else(|| panic!("no column {c} in {header:?}"))
+        })
+        .collect();
+    let mut rows = 0;
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let x: Vec<f64> = cols
+            .iter()
+            .map(|&c| f[c].parse().expect("a float"))
+            .collect();
+        if x.iter().any(|v| !v.is_finite()) {
+            continue; // a late tick's gap
+        }
+        if i == 0 {
+            // Near x0 = [1, 0.4, 0.5, 0.1]: the scaling back to rad and rad/s is right. The
+            // SubDevice's plant ran from OP entry, some ms before tick 0, on zero torque, so
+            // the fast motor velocity has moved (measured -0.16); a wrong scale would be off
+            // by orders of magnitude.
+            let tol = [0.05, 1.0, 0.05, 1.0];
+            for ((v, x0), tol) in x.iter().zip([1.0, 0.4, 0.5, 0.1]).zip(tol) {
+                assert!((v - x0).abs() < tol, "x(0) = {x:?}");
+            }
+        }
+        for v in &x {
+            let incr = v / q;
+            assert!(
+                (incr - incr.round()).abs() < 1e-6,
+                "row {i}: {v} is not a whole number of increments ({x:?})"
+            );
+        }
+        rows += 1;
+    }
+    assert!(rows as u64 >= ticks / 2, "{rows} rows of {ticks} ticks");
+    assert!(Ports::run_files(&id).is_empty(), "run files left behind");
+}
+
 /// The pids of this run's processes named `binary` (their command line carries the run id).
 fn pids_of(binary: &str, run_id: &str) -> Vec<i32> {
     let mut pids = Vec::new();
