@@ -12,13 +12,23 @@
 //! tick, and 80-90 % of them ended in one 1 ms bin of CLOCK_MONOTONIC modulo 100 ms.
 //!
 //! How (cyclictest's idea, plus a check): each probe thread sleeps on an absolute
-//! CLOCK_MONOTONIC grid at the lowest SCHED_FIFO priority (1: above every SCHED_OTHER task,
-//! below the loop), pinned to its CPU. A wake-up later than `threshold_ns` is a *stall* only if
-//! the thread's own run-queue wait (`/proc/thread-self/schedstat`) over that wake-up is under
-//! half the lateness: then the timer itself fired late (the vCPU did not run, or the kernel
-//! held interrupts off), not a higher-priority task of the guest (the loop, a kernel thread:
-//! those make the probe wait on the run queue). Stalls go into a preallocated list; the probe
-//! never touches the loop's threads.
+//! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop), pinned to its CPU. A wake-up later
+//! than `threshold_ns` is a *stall* only if the thread's own run-queue wait
+//! (`/proc/thread-self/schedstat`) over that wake-up is under half the lateness: then the timer
+//! itself fired late (the vCPU did not run, or the kernel held interrupts off), not another task
+//! of the guest (a kernel thread in a non-preemptible path makes the probe wait on the run
+//! queue). Stalls go into a preallocated list; the probe never touches the loop's threads.
+//!
+//! Why above the loop: a probe below it (it was at 1) shares its CPU with a running SCHED_FIFO
+//! loop thread; when the host stops the vCPU during that thread's slice, the probe's timer
+//! fires on time, the probe waits behind the loop thread, and the stop comes out as run-queue
+//! wait (the run-queue clock includes steal): never a stall, on exactly the CPU of the late
+//! role. Traced (2026-12-20): the bank on its CPU for 1.32 ms of wall time, charged 0.21 ms,
+//! the probe woken on time and run 1.3 ms later. At 99 the probe preempts the polling loop
+//! thread at once (a return to user space, even without kernel preemption), so the same stop is
+//! a late timer with no run-queue wait. Interleaved runs (paper-case1, 1 kHz, 20 s, 6 + 6 under
+//! two hogs, 3 + 3 quiet): unexplained late ticks 15 -> 6 under hogs, 28 -> 1 quiet; the cost,
+//! two ~10 us preemptions of the loop per ms per CPU, moved the round trip p50 by 0.2-1 us.
 //!
 //! **Not for:** the cyclic path. The probe runs in a supervising process (the launcher); it
 //! costs two short wake-ups per millisecond on a 2-CPU machine.
@@ -45,6 +55,9 @@ pub struct StallProbeConfig {
     pub threshold_ns: u64,
     /// The most stalls kept per CPU (then counted in `dropped`).
     pub capacity: usize,
+    /// SCHED_FIFO priority of the probe threads (default 99: above the loop; see the module
+    /// documentation for why).
+    pub priority: i32,
 }
 
 impl Default for StallProbeConfig {
@@ -54,6 +67,7 @@ impl Default for StallProbeConfig {
             interval_ns: 500_000,
             threshold_ns: 100_000,
             capacity: 1 << 14,
+            priority: 99,
         }
     }
 }
@@ -162,7 +176,9 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
         libc::CPU_SET(cpu, &mut set);
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
     };
-    let param = libc::sched_param { sched_priority: 1 };
+    let param = libc::sched_param {
+        sched_priority: cfg.priority,
+    };
     // SAFETY: `param` is valid; pid 0 is this thread.
     rec.fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
     let schedstat = File::open("/proc/thread-self/schedstat").ok();
@@ -367,13 +383,15 @@ mod tests {
         assert!((s.longest_ms - 4.3).abs() < 1e-9);
     }
 
-    /// A SCHED_FIFO task above the probe keeps its CPU for 20 ms: the probe is late, but it
-    /// waited on the run queue, so it records a preemption, not a stall.
+    /// A SCHED_FIFO task above the probe (here at 1, below the task) keeps its CPU for 20 ms:
+    /// the probe is late, but it waited on the run queue, so it records a preemption, not a
+    /// stall.
     #[test]
     fn a_higher_priority_task_is_not_a_stall() {
         let fifo_ok = crate::rt::fifo_permission().permitted;
         let probe = StallProbe::start(StallProbeConfig {
             cpus: vec![0],
+            priority: 1,
             ..StallProbeConfig::default()
         })
         .unwrap();
