@@ -715,12 +715,18 @@ fn attribute<const N: usize, M: PlantFile<N>>(
             .iter()
             .map(|&role| {
                 // The vCPU the role runs on stopped for at least half the burst (from the
-                // period before it, when the work that came late began): the machine. A
-                // stall began up to one probe interval before the probe saw it.
+                // period before it, when the work that came late began), or for at least half
+                // a period around the burst's first tick (one short stop makes a burst of
+                // several: the skipped grid point, the missed state, the catch-up): the
+                // machine. A stall began up to one probe interval before the probe saw it.
                 let cpu = sc.runtime.cores[role as usize];
                 if host.stalls.is_some_and(|s| {
-                    let seen = s.stalled_between(due.saturating_sub(period), ran, cpu);
-                    s.fifo && seen > 0 && 2 * (seen + s.interval_ns) >= ran - due
+                    let from = due.saturating_sub(period);
+                    let whole = s.stalled_between(from, ran, cpu);
+                    let first = s.stalled_between(from, due + period, cpu);
+                    s.fifo
+                        && ((whole > 0 && 2 * (whole + s.interval_ns) >= ran - due)
+                            || (first > 0 && 2 * (first + s.interval_ns) >= period))
                 }) {
                     return Cause::Steal;
                 }
@@ -880,5 +886,47 @@ mod tests {
         };
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
         assert_eq!((counts.steal, counts.unexplained), (0, 6));
+    }
+
+    /// A 0.7 ms stop of the vCPU at a burst's first tick names the whole 3-tick burst it
+    /// started (skipped grid point, missed state, catch-up), though it is far less than half
+    /// of the burst; the same stop 10 ms before the burst names nothing.
+    #[test]
+    fn a_short_stall_at_the_first_tick_explains_its_burst() {
+        let sc = scenario();
+        let (t0, ms) = (1_000_000_000u64, 1_000_000u64);
+        let mut late = LateLog::with_capacity(16);
+        late.record(LateKind::GridSkipped, 300);
+        late.record(LateKind::StateMissed, 300);
+        late.record(LateKind::TorqueDeadline, 301);
+        late.record(LateKind::TorqueDeadline, 302);
+        let stall_at = |due_ns: u64| Stalls {
+            fifo: true,
+            interval_ns: 500_000,
+            stalls: vec![Stall {
+                cpu: 1,
+                due_ns,
+                woke_ns: due_ns + 700_000,
+            }],
+            ..Stalls::default()
+        };
+        let facts = HostFacts::read();
+        let series = HostSeries::empty();
+        let at_first = stall_at(t0 + 300 * ms - 200_000);
+        let host = Host {
+            facts: &facts,
+            series: Some(&series),
+            stalls: Some(&at_first),
+        };
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
+
+        let before = stall_at(t0 + 290 * ms);
+        let host = Host {
+            stalls: Some(&before),
+            ..host
+        };
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        assert_eq!((counts.steal, counts.unexplained), (0, 3));
     }
 }
