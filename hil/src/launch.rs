@@ -342,9 +342,11 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
     .ok();
     // Realtime: a probe thread per CPU that sees the vCPU stop (runtime::stall), since
-    // /proc/stat's 10 ms steal resolution misses the host's shorter stalls.
+    // /proc/stat's 10 ms steal resolution misses the host's shorter stalls; above the loop
+    // where its wake-ups are cheap against the period, below it otherwise.
+    let period_ns = (1e9 / sc.rate_hz).round() as u64;
     let probe = (sc.runtime.mode == Mode::Realtime && req.stall_probe)
-        .then(|| StallProbe::start(StallProbeConfig::default()))
+        .then(|| StallProbe::start(StallProbeConfig::for_period(period_ns)))
         .and_then(|p| {
             p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
                 .ok()

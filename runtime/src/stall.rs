@@ -29,6 +29,11 @@
 //! a late timer with no run-queue wait. Interleaved runs (paper-case1, 1 kHz, 20 s, 6 + 6 under
 //! two hogs, 3 + 3 quiet): unexplained late ticks 15 -> 6 under hogs, 28 -> 1 quiet; the cost,
 //! two ~10 us preemptions of the loop per ms per CPU, moved the round trip p50 by 0.2-1 us.
+//! At 10 kHz the same preemptions are a tenth of a period and doubled the late ticks (paper-case1,
+//! 60 000 ticks, quiet, two interleaved pairs: 1322 / 836 at priority 1, 2875 / 1581 at 99), so
+//! [`StallProbeConfig::for_period`] puts the probe above the loop only for periods of at least
+//! [`ABOVE_LOOP_MIN_PERIOD_NS`] and below it (1) for faster loops: the instrument must not make
+//! the late ticks it is there to explain.
 //!
 //! **Not for:** the cyclic path. The probe runs in a supervising process (the launcher); it
 //! costs two short wake-ups per millisecond on a 2-CPU machine.
@@ -58,6 +63,25 @@ pub struct StallProbeConfig {
     /// SCHED_FIFO priority of the probe threads (default 99: above the loop; see the module
     /// documentation for why).
     pub priority: i32,
+}
+
+/// The shortest loop period, ns, for which the probe runs above the loop (see the module
+/// documentation): 500 us, where its ~10 us wake-ups are 2 % of a period.
+pub const ABOVE_LOOP_MIN_PERIOD_NS: u64 = 500_000;
+
+impl StallProbeConfig {
+    /// The defaults, with the probe's priority chosen for a loop of period `period_ns`: 99
+    /// (above the loop) from [`ABOVE_LOOP_MIN_PERIOD_NS`] up, 1 (below it) for faster loops.
+    pub fn for_period(period_ns: u64) -> Self {
+        StallProbeConfig {
+            priority: if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
+                99
+            } else {
+                1
+            },
+            ..StallProbeConfig::default()
+        }
+    }
 }
 
 impl Default for StallProbeConfig {
@@ -109,6 +133,7 @@ pub struct StallProbe {
     threads: Vec<JoinHandle<CpuRecord>>,
     interval_ns: u64,
     threshold_ns: u64,
+    priority: i32,
 }
 
 impl StallProbe {
@@ -136,6 +161,7 @@ impl StallProbe {
             threads,
             interval_ns: config.interval_ns,
             threshold_ns: config.threshold_ns,
+            priority: config.priority,
         })
     }
 
@@ -145,6 +171,7 @@ impl StallProbe {
         let mut out = Stalls {
             interval_ns: self.interval_ns,
             threshold_ns: self.threshold_ns,
+            priority: self.priority,
             fifo: true,
             ..Stalls::default()
         };
@@ -238,6 +265,9 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
 pub struct Stalls {
     pub interval_ns: u64,
     pub threshold_ns: u64,
+    /// The probe threads' SCHED_FIFO priority.
+    #[serde(default)]
+    pub priority: i32,
     /// Every probe thread ran at SCHED_FIFO (else no stall is recorded at all).
     pub fifo: bool,
     /// Every probe thread is pinned to its CPU.
@@ -257,6 +287,7 @@ impl Default for Stalls {
         Stalls {
             interval_ns: 0,
             threshold_ns: 0,
+            priority: 0,
             fifo: false,
             pinned_all: true,
             cpus: Vec::new(),
@@ -272,6 +303,9 @@ impl Default for Stalls {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StallSummary {
     pub fifo: bool,
+    /// The probe threads' SCHED_FIFO priority (99: above the loop; 1: below it).
+    #[serde(default)]
+    pub priority: i32,
     pub interval_us: f64,
     pub threshold_us: f64,
     pub wakeups: u64,
@@ -326,6 +360,7 @@ impl Stalls {
         };
         StallSummary {
             fifo: self.fifo,
+            priority: self.priority,
             interval_us: self.interval_ns as f64 / 1e3,
             threshold_us: self.threshold_ns as f64 / 1e3,
             wakeups: self.wakeups,
@@ -381,6 +416,20 @@ mod tests {
         assert_eq!(s.end_phase_mod_100ms, Some(9));
         assert!((s.end_phase_fraction - 10.0 / 11.0).abs() < 1e-12);
         assert!((s.longest_ms - 4.3).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_probe_is_above_the_loop_only_where_its_wake_ups_are_cheap() {
+        assert_eq!(StallProbeConfig::for_period(1_000_000).priority, 99);
+        assert_eq!(StallProbeConfig::for_period(500_000).priority, 99);
+        assert_eq!(StallProbeConfig::for_period(100_000).priority, 1);
+        let probe = StallProbe::start(StallProbeConfig {
+            cpus: vec![0],
+            ..StallProbeConfig::for_period(100_000)
+        })
+        .unwrap();
+        let s = probe.stop();
+        assert_eq!((s.priority, s.summary().priority), (1, 1));
     }
 
     /// A SCHED_FIFO task above the probe (here at 1, below the task) keeps its CPU for 20 ms:
