@@ -12,7 +12,8 @@
 //! tick, and 80-90 % of them ended in one 1 ms bin of CLOCK_MONOTONIC modulo 100 ms.
 //!
 //! How (cyclictest's idea, plus a check): each probe thread sleeps on an absolute
-//! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop), pinned to its CPU. A wake-up later
+//! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop; below it, at 1, for loops faster than
+//! 2 kHz: [`StallProbeConfig::for_period`]), pinned to its CPU. A wake-up later
 //! than `threshold_ns` is a *stall* only if the thread's own run-queue wait
 //! (`/proc/thread-self/schedstat`) over that wake-up is under half the lateness: then the timer
 //! itself fired late (the vCPU did not run, or the kernel held interrupts off), not another task
@@ -60,8 +61,8 @@ pub struct StallProbeConfig {
     pub threshold_ns: u64,
     /// The most stalls kept per CPU (then counted in `dropped`).
     pub capacity: usize,
-    /// SCHED_FIFO priority of the probe threads (default 99: above the loop; see the module
-    /// documentation for why).
+    /// SCHED_FIFO priority of the probe threads (default 99: above the loop; `hil run` picks it
+    /// per loop period with [`for_period`](Self::for_period); see the module documentation).
     pub priority: i32,
 }
 
