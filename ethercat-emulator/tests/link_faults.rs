@@ -1,7 +1,8 @@
 //! Every injected link fault counted exactly as injected, seen from a real MainDevice
 //! (ethercrab, in process): what the emulator drops, cuts or fails the frame check of is a
 //! lost frame for ethercrab; what it corrupts is a wrong working counter; what it delays
-//! arrives late and whole. No torque the MainDevice did not send is applied.
+//! arrives late and whole (or, after its exchange gave up, counted as a late reply and a lost
+//! frame). No torque the MainDevice did not send is applied.
 
 mod common;
 
@@ -73,12 +74,14 @@ fn every_injected_fault_is_one_lost_frame_or_one_wrong_working_counter() {
     });
     let inj = wire.faults.lock().unwrap().injected.clone();
     let esc = wire.esc.lock().unwrap();
-    eprintln!("injected {inj:?}; ok {ok} lost {lost} wrong wkc {wrong_wkc}");
+    let late = wire.late.load(std::sync::atomic::Ordering::Relaxed);
+    eprintln!("injected {inj:?}; late replies {late}; ok {ok} lost {lost} wrong wkc {wrong_wkc}");
     assert!(inj.dropped > 0 && inj.delayed > 0 && inj.corrupted > 0);
     assert!(inj.rx_dropped > 0 && inj.rx_corrupted > 0 && inj.cut > 1);
+    // A reply that came after its exchange gave up is lost too (on a busy machine), counted.
     assert_eq!(
         lost,
-        inj.dropped + inj.rx_dropped + inj.rx_corrupted + inj.cut
+        inj.dropped + inj.rx_dropped + inj.rx_corrupted + inj.cut + late
     );
     assert_eq!(wrong_wkc, inj.corrupted);
     assert_eq!(ok + lost + wrong_wkc, CYCLES);

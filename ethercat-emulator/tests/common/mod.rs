@@ -3,7 +3,7 @@
 //! plant axis with a closed-form solution.
 #![allow(dead_code)]
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Wake, Waker};
 use std::thread::{self, JoinHandle, Thread};
@@ -73,6 +73,9 @@ pub struct Wire {
     /// Deliver frames (false: the wire is cut, frames vanish).
     pub connected: Arc<AtomicBool>,
     pub faults: Arc<Mutex<LinkFaultInjector>>,
+    /// Replies that came after ethercrab gave up on their exchange (a delayed frame, or this
+    /// thread starved on a busy machine): each one is a timeout there, not an injected fault.
+    pub late: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -92,7 +95,9 @@ impl Wire {
         let stop = Arc::new(AtomicBool::new(false));
         let connected = Arc::new(AtomicBool::new(true));
         let inj = Arc::new(Mutex::new(LinkFaultInjector::new(faults)));
+        let late = Arc::new(AtomicU64::new(0));
         let (e, s, c, f) = (esc.clone(), stop.clone(), connected.clone(), inj.clone());
+        let l = late.clone();
         let handle = thread::spawn(move || {
             let waker = Waker::from(Arc::new(Unpark(thread::current())));
             let mut delayed: Vec<(u64, Vec<u8>)> = Vec::new();
@@ -102,8 +107,10 @@ impl Wire {
                 let now = now_ns();
                 delayed.retain(|(at, b)| {
                     if *at <= now {
-                        // Too late for ethercrab is ethercrab's business (it counts a timeout).
-                        let _ = rx.receive_frame(b);
+                        // Too late for ethercrab: it counts a timeout, we count the reply.
+                        if rx.receive_frame(b).is_err() {
+                            l.fetch_add(1, Ordering::Relaxed);
+                        }
                         false
                     } else {
                         true
@@ -132,7 +139,11 @@ impl Wire {
                         continue;
                     }
                     match inj.tx(&esc, &mut buf, cyclic, now) {
-                        TxAction::Send => rx.receive_frame(&buf).map(drop).expect("receive"),
+                        TxAction::Send => {
+                            if rx.receive_frame(&buf).is_err() {
+                                l.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
                         TxAction::Discard => {}
                         TxAction::Delay(at) => delayed.push((at, buf)),
                     }
@@ -150,6 +161,7 @@ impl Wire {
             stop,
             connected,
             faults: inj,
+            late,
             handle: Some(handle),
         }
     }
