@@ -445,7 +445,9 @@ fn plant_killed_bank_and_supervisor_report_it_and_stop() {
         "run",
         &id,
         &scenario(),
-        &["--keep-going", "--duration", "8"],
+        // The kill ends the run; the duration only bounds how long a busy machine may take to
+        // show a healthy window first (8 s once ran out on a CI machine).
+        &["--keep-going", "--duration", "20"],
     );
     run.wait_running();
     let plant_pid = run.pid_of("plant-emulator");

@@ -390,6 +390,24 @@ pub fn unhealthy_torque(t: &TorqueSample) -> bool {
 }
 
 impl Observer {
+    /// What the observer saw, for a test that gives up on a busy machine.
+    fn health_report(&self, reenables: u32) -> String {
+        let gaps = self
+            .states
+            .windows(2)
+            .filter(|w| w[1].seq != w[0].seq + 1)
+            .count();
+        format!(
+            "{} states up to seq {:?}, {} seq gaps, {} unhealthy states, {} unhealthy torques, \
+             {reenables} re-enables",
+            self.states.len(),
+            self.last_state_seq(),
+            gaps,
+            self.states.iter().filter(|s| unhealthy_state(s)).count(),
+            self.torques.iter().filter(|t| unhealthy_torque(t)).count(),
+        )
+    }
+
     /// Waits until the run is past `tick` and its last `window` observed ticks were healthy,
     /// so that what follows a fault can be told from a machine too busy for the loop (a
     /// shared 2-core machine can starve it). A plant that latched its safe state meanwhile is
@@ -405,8 +423,9 @@ impl Observer {
             }
             assert!(
                 last_new.elapsed() < Duration::from_secs(3),
-                "the run ended (no state for 3 s) before a healthy window of {window} ticks: \
-                 the machine is too busy"
+                "the run ended (no state for 3 s) before a healthy window of {window} ticks \
+                 (the machine is too busy): {}",
+                self.health_report(reenables)
             );
             let n = self.states.len();
             if n >= window && self.last_state_seq() >= Some(tick) {
@@ -434,7 +453,8 @@ impl Observer {
             }
             assert!(
                 Instant::now() < end,
-                "no healthy window of {window} ticks before the fault: the machine is too busy"
+                "no healthy window of {window} ticks before the fault (the machine is too busy): {}",
+                self.health_report(reenables)
             );
             std::thread::sleep(Duration::from_millis(1));
         }
