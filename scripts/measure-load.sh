@@ -39,13 +39,18 @@ d, load, rate = sys.argv[1:]
 s = json.load(open(f"{d}/summary.json"))
 r = s["runtime"]; v = r["verdict"]; l = v["late_ticks"]; rt = v["round_trip"]; sh = r.get("shadow") or {}
 steal = (r.get("host", {}).get("sampled") or {}).get("steal", {}).get("total_ns", 0) / 1e6
+oc = r.get("host", {}).get("off_cpu") or {}
+off = "/".join(f"{oc[p]['total_ms']:.1f}" if p in oc else "-"
+               for p in ("plant-emulator", "controller-bank", "supervisor"))
+offmax = "/".join(f"{oc[p]['max_us']:.0f}" if p in oc else "-"
+                  for p in ("plant-emulator", "controller-bank", "supervisor"))
 print(f"{load:5} {rate:>5} Hz {r['sched']}/{r['wait']}: {v['ticks']} ticks, late {l['total']} "
       f"({100*l['fraction']:.3f} %: deadline {l['torque_deadline']}, skipped {l['grid_skipped']}, "
       f"stale {l['command_stale']}, state {l['state_missed']}; steal {l['steal']}, "
       f"throttling {l['throttling']}, preempted {l['preempted']}, unexplained {l['unexplained']}), "
       f"round trip p50 {rt['p50_us']:.1f} p99 {rt['p99_us']:.1f} p99.9 {rt['p999_us']:.1f} "
       f"max {rt['max_us']:.1f} us, supervisor p99 {v['supervisor_compute']['p99_us']:.2f} us, "
-      f"host steal {steal:.0f} ms, shadow equivalent {sh.get('equivalent')} "
+      f"host steal {steal:.0f} ms, off-CPU plant/bank/supervisor {off} ms (max {offmax} us), shadow equivalent {sh.get('equivalent')} "
       f"(before first late: {sh.get('equivalent_before_first_late')}), "
       f"detections {s['detections']}, final {s['final_controller']}, verdict {v['verdict']}")
 PY

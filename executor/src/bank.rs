@@ -14,13 +14,14 @@
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
-use protocol::late::{LateKind, LateLog};
+use protocol::late::{LateKind, LateLog, OffCpuLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
+use runtime::offcpu::OffCpu;
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
@@ -70,6 +71,9 @@ pub struct BankReport {
     pub degraded_episodes: Vec<Episode>,
     /// Ticks served on a stale command (`command_stale`).
     pub late: LateLog,
+    /// Realtime: the loop thread's off-CPU time per tick served, from the window's opening to
+    /// the torque sent, blocking waits left out.
+    pub off_cpu: OffCpuLog,
 }
 
 /// Degraded episodes a [`BankReport`] keeps.
@@ -161,6 +165,10 @@ pub fn run<const N: usize>(
         // Preallocated: the loop pushes without allocating.
         degraded_episodes: Vec::with_capacity(MAX_EPISODES),
         late: LateLog::with_capacity(LateLog::DEFAULT_CAPACITY),
+        off_cpu: OffCpuLog::with_capacity(
+            OffCpuLog::DEFAULT_CAPACITY,
+            OffCpuLog::threshold_for(timing.period_ns()),
+        ),
         ..BankReport::default()
     };
     let [compute, hop_state, hop_cmd] = recorders;
@@ -184,6 +192,8 @@ pub fn run<const N: usize>(
     let mut next_rotation = 0u64;
     let rotation_every = (timing.rate_hz as u64).max(1);
     let mut next_grid_ns = 0u64;
+    let mut meter = OffCpu::new();
+    let mut span_tick = None;
     loop {
         if signals::stop_requested() {
             break;
@@ -191,7 +201,11 @@ pub fn run<const N: usize>(
         // A polling window (realtime, once the grid is known): sleep to shortly before
         // the state is due, poll until the torque would be due, then block.
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
-            timing.wait.open_window(next_grid_ns);
+            // The span of the tick served last ends here, before the sleep.
+            if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), span_tick.take()) {
+                report.off_cpu.record(k, off);
+            }
+            meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
             None
@@ -231,6 +245,7 @@ pub fn run<const N: usize>(
             continue;
         };
         let t_recv = monotonic_ns();
+        span_tick = Some(s.seq);
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();

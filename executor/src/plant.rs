@@ -28,12 +28,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crossbeam_channel::Sender;
 use drive::{Drive, DriveError, DriveHealth};
-use protocol::late::{LateKind, LateLog};
+use protocol::late::{LateKind, LateLog, OffCpuLog};
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use protocol::samples::{MAX_CANDIDATES, MAX_STATE};
 use protocol::status::{LoopStatus, StatusBoard, NONE_U32, NONE_U64};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
+use runtime::offcpu::{blocking, OffCpu};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
@@ -125,6 +126,9 @@ pub struct PlantReport {
     pub grid_t0_ns: Option<u64>,
     /// Late ticks by kind (`torque_deadline`, `grid_skipped`), with their indices.
     pub late: LateLog,
+    /// Realtime: the loop thread's off-CPU time per tick, from its wake-up to the end of the
+    /// tick, the drive's calls (which may block on the wire) left out.
+    pub off_cpu: OffCpuLog,
     /// Recorded ticks handed to the recording's writer thread.
     pub ticks_recorded: u64,
     /// Ticks the recording's queue had no room for (realtime only; never waited for).
@@ -258,6 +262,11 @@ pub fn run(
     };
     let mut actuator = Actuator::new(torque_limit, safe_after);
     let mut late = LateLog::with_capacity(LateLog::DEFAULT_CAPACITY);
+    let mut off_cpu = OffCpuLog::with_capacity(
+        OffCpuLog::DEFAULT_CAPACITY,
+        OffCpuLog::threshold_for(period),
+    );
+    let mut meter = OffCpu::new();
     // The controller whose torque was applied last (for the status).
     let mut applied_by = NONE_U32;
     let mut k = 0u64;
@@ -269,7 +278,12 @@ pub fn run(
         // Realtime: tick 0 is a handshake (waited for like lockstep, up to the connect
         // timeout) so that every peer is inside its loop; the clock starts after it.
         if let (Some(clock), true) = (clock.as_mut(), k > 0) {
+            // The span of the tick run last ends here, before the sleep.
+            if let Some(off) = meter.span_end(monotonic_ns()) {
+                off_cpu.record(k - 1, off);
+            }
             let tick = clock.wait();
+            meter.woke(monotonic_ns());
             lateness.record(tick.lateness_ns);
             t_grid = tick.deadline_ns;
             if tick.missed > 0 {
@@ -279,9 +293,9 @@ pub fn run(
                     let a = actuator.skipped(k);
                     late.record(LateKind::GridSkipped, k);
                     if a.latched {
-                        drive.safe_stop()?;
+                        blocking(|| drive.safe_stop())?;
                     }
-                    drive.write_torque(k, a.torque)?;
+                    blocking(|| drive.write_torque(k, a.torque))?;
                     k += 1;
                 }
                 if k >= timing.ticks {
@@ -306,7 +320,8 @@ pub fn run(
             Mode::Realtime => t_tick + timing.connect_timeout_ns,
             Mode::Lockstep => t_tick + timing.peer_timeout_ns,
         };
-        let x = match drive.read_state(k, deadline)? {
+        // The drive's calls may block on the wire: out of the off-CPU measure.
+        let x = match blocking(|| drive.read_state(k, deadline))? {
             Some(x) => x,
             None if (timing.mode == Mode::Lockstep || k == 0) && !signals::stop_requested() => {
                 return Err(PlantError::Drive(DriveError::Timeout {
@@ -320,9 +335,9 @@ pub fn run(
                 let a = actuator.apply(k, TorqueIn::Missing);
                 late.record(LateKind::TorqueDeadline, k);
                 if a.latched {
-                    drive.safe_stop()?;
+                    blocking(|| drive.safe_stop())?;
                 }
-                drive.write_torque(k, a.torque)?;
+                blocking(|| drive.write_torque(k, a.torque))?;
                 k += 1;
                 progress.store(k, Ordering::Relaxed);
                 publish_status(status, k, applied_by, &actuator, &late, &report);
@@ -393,7 +408,7 @@ pub fn run(
             late.record(LateKind::TorqueDeadline, k);
         }
         if applied.latched {
-            drive.safe_stop()?;
+            blocking(|| drive.safe_stop())?;
         }
         if let (Some(to), Some(t)) = (applied.switched_to, got) {
             // Latency of a switch: from the state sample that triggered it (the command for
@@ -415,9 +430,9 @@ pub fn run(
                 Reenable::Refused => report.reenable_refused += 1,
                 Reenable::Released => {
                     if drive.faulted() {
-                        drive.fault_reset()?;
+                        blocking(|| drive.fault_reset())?;
                     }
-                    drive.enable()?;
+                    blocking(|| drive.enable())?;
                     if n_reenabled < MAX_SWITCHES {
                         reenabled[n_reenabled] = k;
                         n_reenabled += 1;
@@ -426,7 +441,7 @@ pub fn run(
                 }
             }
         }
-        drive.write_torque(k, torque)?;
+        blocking(|| drive.write_torque(k, torque))?;
         if let Some(queue) = recording {
             let tick = PlantTick::new(
                 k,
@@ -474,6 +489,7 @@ pub fn run(
     report.max_consecutive_misses = c.max_consecutive_misses;
     report.safe_state_at = c.safe_state_at;
     report.late = late;
+    report.off_cpu = off_cpu;
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
     report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();

@@ -22,7 +22,7 @@
 use crossbeam_channel::Sender;
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
-use protocol::late::{LateKind, LateLog};
+use protocol::late::{LateKind, LateLog, OffCpuLog};
 use protocol::samples::padded;
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
@@ -32,6 +32,7 @@ use protocol::samples::{
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
+use runtime::offcpu::OffCpu;
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
@@ -81,6 +82,9 @@ pub struct SupervisorReport {
     pub first_tick: Option<u64>,
     /// Ticks whose state this supervisor never saw or rejected (`state_missed`).
     pub late: LateLog,
+    /// Realtime: the loop thread's off-CPU time per tick judged, from the window's opening to
+    /// the command sent, blocking waits left out.
+    pub off_cpu: OffCpuLog,
 }
 
 #[derive(Debug)]
@@ -244,6 +248,10 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     let mut report = SupervisorReport {
         reattached_to,
         late: LateLog::with_capacity(LateLog::DEFAULT_CAPACITY),
+        off_cpu: OffCpuLog::with_capacity(
+            OffCpuLog::DEFAULT_CAPACITY,
+            OffCpuLog::threshold_for(timing.period_ns()),
+        ),
         ..Default::default()
     };
     let [compute, hop_state, hop_torque] = recorders;
@@ -260,6 +268,8 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     // The grid instant of the next tick (realtime, once known): a polling window opens
     // shortly before it.
     let mut next_grid_ns = 0u64;
+    let mut meter = OffCpu::new();
+    let mut span_tick = None;
     loop {
         if signals::stop_requested() {
             break;
@@ -267,7 +277,11 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         // A polling window (realtime, once the grid is known): sleep to shortly before
         // the state is due, poll until the torque would be due, then block.
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
-            timing.wait.open_window(next_grid_ns);
+            // The span of the tick served last ends here, before the sleep.
+            if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), span_tick.take()) {
+                report.off_cpu.record(k, off);
+            }
+            meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
             None
@@ -305,6 +319,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             continue;
         };
         let t_recv = monotonic_ns();
+        span_tick = Some(s.seq);
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();

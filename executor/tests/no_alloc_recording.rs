@@ -80,3 +80,24 @@ fn offering_ticks_to_the_recording_does_not_allocate() {
     assert_eq!(first[1].torque_hop_ns, 10);
     assert_eq!(rows_rx.try_iter().count(), 64);
 }
+
+/// The loops' off-CPU meter and its log (one per role, preallocated) allocate nothing per
+/// tick, past the log's capacity too (the tick is counted, its index dropped).
+#[test]
+fn metering_off_cpu_time_does_not_allocate() {
+    use protocol::late::OffCpuLog;
+    use runtime::clock::monotonic_ns;
+    use runtime::offcpu::{blocking, OffCpu};
+    let mut log = OffCpuLog::with_capacity(4, 0);
+    let mut meter = OffCpu::new();
+    let counting = test_support::Section::start();
+    for k in 0..100u64 {
+        meter.woke(monotonic_ns());
+        blocking(|| std::hint::black_box(k));
+        if let Some(off) = meter.span_end(monotonic_ns()) {
+            log.record(k, off.max(1));
+        }
+    }
+    assert_eq!(counting.stop(), 0, "the off-CPU meter allocated");
+    assert_eq!((log.spans, log.ticks.len(), log.dropped), (100, 4, 96));
+}

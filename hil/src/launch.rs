@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use protocol::late::{LateKind, LateLog};
+use protocol::late::{LateKind, LateLog, OffCpuLog};
 use protocol::timing::Mode;
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
 use runtime::ports::{Ports, RunId};
@@ -543,9 +543,11 @@ fn merge<const N: usize, M: PlantFile<N>>(
         .get("counters")
         .and_then(|c| c.get("grid_t0_ns"))
         .and_then(Value::as_u64);
-    let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host);
+    let off_cpu = off_cpu_logs(&plant, &bank, &sup);
+    let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host, &off_cpu);
     if sc.runtime.mode == Mode::Realtime {
         write_late_records(dir, &late, &named, sc.rate_hz, grid_t0_ns, host.stalls)?;
+        write_off_cpu(dir, &off_cpu, sc.rate_hz)?;
     }
     let shortest_dwell_s = summary
         .get("switches")
@@ -632,6 +634,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "facts": host.facts,
             "sampled": host.series.map(|s| s.summary()),
             "stalls": host.stalls.map(|s| s.summary()),
+            "off_cpu": off_cpu_summary(&off_cpu),
         },
         "shadow": shadow,
         "detections": detections,
@@ -662,6 +665,64 @@ struct Host<'a> {
     stalls: Option<&'a Stalls>,
 }
 
+/// Each role's off-CPU log (`counters.off_cpu` of its report), by [`Role`] index; `None`
+/// where the report has none (lockstep, an older binary, a process that died).
+fn off_cpu_logs(plant: &Value, bank: &Value, sup: &Value) -> [Option<OffCpuLog>; 3] {
+    let of = |v: &Value| {
+        v.get("counters")
+            .and_then(|c| c.get("off_cpu"))
+            .and_then(|l| serde_json::from_value::<OffCpuLog>(l.clone()).ok())
+            .filter(|l| l.spans > 0)
+    };
+    let mut logs = [None, None, None];
+    logs[Role::Plant as usize] = of(plant);
+    logs[Role::Bank as usize] = of(bank);
+    logs[Role::Supervisor as usize] = of(sup);
+    logs
+}
+
+/// `runtime.host.off_cpu` of `summary.json`: per role, the time its loop thread wanted the
+/// CPU and did not have it (the ticks themselves are in `off_cpu.csv`).
+fn off_cpu_summary(logs: &[Option<OffCpuLog>; 3]) -> Value {
+    let mut out = serde_json::Map::new();
+    for role in Role::ALL {
+        let Some(l) = &logs[role as usize] else {
+            continue;
+        };
+        out.insert(
+            role.binary().into(),
+            serde_json::json!({
+                "spans": l.spans,
+                "total_ms": l.total_ns as f64 / 1e6,
+                "max_us": l.max_ns as f64 / 1e3,
+                "threshold_us": l.threshold_ns as f64 / 1e3,
+                "ticks_over_threshold": l.ticks.len() as u64 + l.dropped,
+                "dropped": l.dropped,
+            }),
+        );
+    }
+    Value::Object(out)
+}
+
+/// `off_cpu.csv`: every tick a loop thread lost at least its threshold of CPU, by role.
+fn write_off_cpu(dir: &Path, logs: &[Option<OffCpuLog>; 3], rate_hz: f64) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut text = String::from("process,tick,time_s,off_cpu_us\n");
+    for role in Role::ALL {
+        for &[k, ns] in logs[role as usize].iter().flat_map(|l| &l.ticks) {
+            let _ = writeln!(
+                text,
+                "{},{k},{},{}",
+                role.binary(),
+                k as f64 / rate_hz,
+                ns as f64 / 1e3
+            );
+        }
+    }
+    let path = dir.join("off_cpu.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// Counts the late ticks and attributes each burst of consecutive late ticks (one stall)
 /// with the host's counters: steal, RT throttling, or preemption by another task, which at
 /// SCHED_FIFO only the kernel's non-preemptible sections can do (the machine's preemption
@@ -672,6 +733,7 @@ fn attribute<const N: usize, M: PlantFile<N>>(
     sc: &Scenario<N, M>,
     grid_t0_ns: Option<u64>,
     host: &Host,
+    off_cpu: &[Option<OffCpuLog>; 3],
 ) -> (LateTicks, Vec<(u64, Cause)>) {
     let period = (1e9 / sc.rate_hz).round() as u64;
     let (Some(series), Some(t0)) = (host.series, grid_t0_ns) else {
@@ -716,6 +778,15 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         let cause = suspects
             .iter()
             .map(|&role| {
+                // The role's own thread, at SCHED_FIFO, wanted the CPU and did not have it
+                // (its off-CPU time, exact to the microsecond) for at least half the burst,
+                // or for half a period around its first tick: the host held the vCPU.
+                if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
+                    let from = a.saturating_sub(1);
+                    if 2 * log.between(from, b) >= ran - due || 2 * log.between(from, a) >= period {
+                        return Cause::Steal;
+                    }
+                }
                 // The vCPU the role runs on stopped for at least half the burst (from the
                 // period before it, when the work that came late began), or for at least half
                 // a period around the burst's first tick (one short stop makes a burst of
@@ -837,6 +908,8 @@ mod tests {
     use protocol::late::LateKind;
     use runtime::stall::Stall;
 
+    const NONE: [Option<OffCpuLog>; 3] = [None, None, None];
+
     fn scenario() -> Scenario {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/paper-case1.toml");
@@ -872,7 +945,7 @@ mod tests {
             series: Some(&series),
             stalls: Some(&stalls),
         };
-        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained, counts.total), (5, 1, 6));
         assert_eq!(named.len(), 6);
         assert_eq!(named[5], (200, Cause::Unexplained));
@@ -886,7 +959,7 @@ mod tests {
             stalls: Some(&not_fifo),
             ..host
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained), (0, 6));
     }
 
@@ -920,7 +993,7 @@ mod tests {
             series: Some(&series),
             stalls: Some(&at_first),
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
 
         let before = stall_at(t0 + 290 * ms);
@@ -928,7 +1001,59 @@ mod tests {
             stalls: Some(&before),
             ..host
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained), (0, 3));
+    }
+
+    /// A role's own off-CPU time names a burst steal: at least half a period at its first tick,
+    /// or half the burst over it; less explains nothing, and neither does the off-CPU time of
+    /// a role at SCHED_OTHER (the load shares its CPU).
+    #[test]
+    fn off_cpu_time_of_a_fifo_role_explains_its_burst() {
+        let sc = scenario();
+        assert!(
+            sc.runtime.priorities.iter().all(Option::is_some),
+            "shipped: SCHED_FIFO"
+        );
+        let t0 = 1_000_000_000u64;
+        let mut late = LateLog::with_capacity(16);
+        late.record(LateKind::CommandStale, 100);
+        late.record(LateKind::TorqueDeadline, 100);
+        late.record(LateKind::GridSkipped, 400);
+        late.record(LateKind::GridSkipped, 401);
+        late.record(LateKind::TorqueDeadline, 402);
+        let facts = HostFacts::read();
+        let series = HostSeries::empty();
+        let host = Host {
+            facts: &facts,
+            series: Some(&series),
+            stalls: None,
+        };
+        let log = |ticks: &[[u64; 2]]| {
+            let mut l = OffCpuLog::with_capacity(8, 100_000);
+            for &[k, ns] in ticks {
+                l.record(k, ns);
+            }
+            Some(l)
+        };
+        let mut off = [None, None, None];
+        // The bank lost 0.6 ms in tick 100; the plant 1.6 ms in tick 399, before its burst.
+        off[Role::Bank as usize] = log(&[[100, 600_000], [250, 900_000]]);
+        off[Role::Plant as usize] = log(&[[399, 1_600_000]]);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        assert_eq!((counts.steal, counts.unexplained), (4, 0), "{named:?}");
+
+        // Less than half a period, and less than half the burst: not the host's.
+        off[Role::Bank as usize] = log(&[[100, 400_000]]);
+        off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        assert_eq!((counts.steal, counts.unexplained), (0, 4), "{named:?}");
+
+        // The same 0.6 ms of a bank at SCHED_OTHER: the load may have had its CPU.
+        let mut other = sc.clone();
+        other.runtime.priorities[Role::Bank as usize] = None;
+        off[Role::Bank as usize] = log(&[[100, 600_000]]);
+        let (counts, _) = attribute(&late, 1000, &other, Some(t0), &host, &off);
+        assert_eq!(counts.unexplained, 4);
     }
 }

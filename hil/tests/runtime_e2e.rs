@@ -518,6 +518,56 @@ fn realtime_accounting_at_1khz() {
     assert!(stalls["wakeups"].as_u64().unwrap() > 0, "{stalls}");
     let listed = read(&dir.join("stalls.csv")).lines().count() as u64 - 1;
     assert_eq!(listed, stalls["stalls"].as_u64().unwrap(), "{stalls}");
+    // Every role metered its loop thread's off-CPU time once per tick it ran (the last tick's
+    // span is open when the loop ends, tick 0 is the handshake), and off_cpu.csv lists the
+    // ticks it kept, each over its threshold, in tick order per process.
+    let off = &summary["runtime"]["host"]["off_cpu"];
+    let mut kept = std::collections::BTreeMap::<String, u64>::new();
+    for (process, report) in [
+        ("plant-emulator", &plant),
+        ("controller-bank", &bank),
+        ("supervisor", &sup),
+    ] {
+        let log = &report["counters"]["off_cpu"];
+        let spans = log["spans"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{process}: {log}"));
+        assert!(
+            spans > 0 && spans < ticks,
+            "{process}: {spans} spans of {ticks} ticks"
+        );
+        assert!(
+            spans + 3 + report["counters"]["states_skipped"].as_u64().unwrap_or(0) + kind("total")
+                >= ticks,
+            "{process}: {spans} spans of {ticks} ticks"
+        );
+        assert_eq!(off[process]["spans"], spans, "{off}");
+        let over = log["ticks"].as_array().unwrap().len() as u64 + log["dropped"].as_u64().unwrap();
+        assert_eq!(off[process]["ticks_over_threshold"], over, "{off}");
+        assert!(log["max_ns"].as_u64().unwrap() <= log["total_ns"].as_u64().unwrap());
+        kept.insert(
+            process.to_string(),
+            log["ticks"].as_array().unwrap().len() as u64,
+        );
+    }
+    let csv = read(&dir.join("off_cpu.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("process,tick,time_s,off_cpu_us"));
+    let mut listed = std::collections::BTreeMap::<String, u64>::new();
+    let mut last = std::collections::BTreeMap::<String, u64>::new();
+    let threshold_us = 1e6 / 1000.0 / 10.0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let tick: u64 = f[1].parse().unwrap();
+        assert!(
+            last.insert(f[0].to_string(), tick).is_none_or(|t| t < tick),
+            "{line}"
+        );
+        assert!(f[3].parse::<f64>().unwrap() >= threshold_us, "{line}");
+        *listed.entry(f[0].to_string()).or_default() += 1;
+    }
+    kept.retain(|_, n| *n > 0);
+    assert_eq!(listed, kept, "off_cpu.csv rows vs the reports");
     // The bank's stale commands are also in the trajectory: its rows never record NaN
     // torque for a tick the supervisor judged.
     for row in &rows {

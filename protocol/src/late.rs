@@ -154,6 +154,77 @@ impl LateLog {
     }
 }
 
+/// A process's off-CPU time per tick: how long its loop thread wanted to run and did not
+/// (`runtime::offcpu`), recorded on the cyclic path without allocating. Every tick's span is
+/// summed; ticks of at least `threshold_ns` are kept with their index (the launcher looks them
+/// up around late ticks to tell a stopped vCPU from a late loop).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OffCpuLog {
+    /// Spans measured (one per tick the loop ran).
+    pub spans: u64,
+    /// Off-CPU time over all spans, ns.
+    pub total_ns: u64,
+    /// The longest off-CPU time of one span, ns.
+    pub max_ns: u64,
+    /// Ticks kept: off-CPU time of at least this, ns.
+    pub threshold_ns: u64,
+    /// `[tick, ns]` of the ticks kept, in tick order (the first [`OffCpuLog::capacity`]).
+    pub ticks: Vec<[u64; 2]>,
+    /// Ticks of at least the threshold not kept (past the capacity).
+    pub dropped: u64,
+}
+
+impl OffCpuLog {
+    /// Ticks kept by default: a minute at 1 kHz with every tick over the threshold.
+    pub const DEFAULT_CAPACITY: usize = 65_536;
+
+    /// A log keeping ticks of at least `threshold_ns`, up to `capacity` of them (allocated now,
+    /// never later).
+    pub fn with_capacity(capacity: usize, threshold_ns: u64) -> OffCpuLog {
+        OffCpuLog {
+            threshold_ns,
+            ticks: Vec::with_capacity(capacity),
+            ..OffCpuLog::default()
+        }
+    }
+
+    /// The threshold for a loop of period `period_ns`: a tenth of the period, so the ticks
+    /// kept can add up to the half period the attribution asks for, and the siblings' polls a
+    /// shared core interleaves (a few microseconds each) stay out.
+    pub fn threshold_for(period_ns: u64) -> u64 {
+        period_ns / 10
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.ticks.capacity()
+    }
+
+    /// Records tick `k`'s off-CPU time; never allocates.
+    pub fn record(&mut self, k: u64, off_ns: u64) {
+        self.spans += 1;
+        self.total_ns = self.total_ns.saturating_add(off_ns);
+        self.max_ns = self.max_ns.max(off_ns);
+        if off_ns < self.threshold_ns.max(1) {
+            return;
+        }
+        if self.ticks.len() < self.ticks.capacity() {
+            self.ticks.push([k, off_ns]);
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    /// Off-CPU time of the kept ticks `from..=to`, ns.
+    pub fn between(&self, from: u64, to: u64) -> u64 {
+        let start = self.ticks.partition_point(|t| t[0] < from);
+        self.ticks[start..]
+            .iter()
+            .take_while(|t| t[0] <= to)
+            .map(|t| t[1])
+            .sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,5 +260,28 @@ mod tests {
         assert_eq!(a.kind(LateKind::StateMissed).ticks, vec![6, 7]);
         assert_eq!(a.distinct_ticks(), vec![5, 6, 7]);
         assert_eq!(a.total(), 3);
+    }
+
+    #[test]
+    fn off_cpu_keeps_ticks_over_the_threshold_and_sums_every_span() {
+        let mut log = OffCpuLog::with_capacity(2, OffCpuLog::threshold_for(1_000_000));
+        for (k, ns) in [
+            (1, 5_000),
+            (2, 400_000),
+            (3, 99_999),
+            (4, 100_000),
+            (5, 900_000),
+        ] {
+            log.record(k, ns);
+        }
+        assert_eq!(log.spans, 5);
+        assert_eq!(log.total_ns, 1_504_999);
+        assert_eq!(log.max_ns, 900_000);
+        assert_eq!(log.ticks, vec![[2, 400_000], [4, 100_000]]);
+        assert_eq!(log.dropped, 1, "tick 5 is past the capacity");
+        assert_eq!(log.between(2, 4), 500_000);
+        assert_eq!(log.between(3, 3), 0);
+        assert_eq!(log.between(0, 1), 0);
+        assert_eq!(log.between(4, 99), 100_000);
     }
 }

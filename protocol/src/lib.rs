@@ -9,7 +9,8 @@
 //! ([`timing::Timing`]: deadlines, `safe_state_after`, `degraded_after`, timeouts;
 //! [`timing::Mode`]: lockstep or realtime), and the late ticks each process records by kind
 //! without allocating ([`late::LateLog`], [`late::LateKind`]: torque deadline, grid skipped,
-//! command stale, state missed), and the live status each process publishes at a low rate for
+//! command stale, state missed; [`late::OffCpuLog`]: the time a loop thread wanted the CPU
+//! and did not have it, per tick), and the live status each process publishes at a low rate for
 //! `hil top` ([`status::StatusSample`], handed over by the loop through a
 //! [`status::StatusBoard`] without allocating or locking).
 //!

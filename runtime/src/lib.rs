@@ -11,7 +11,8 @@
 //! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
 //! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
-//! model, RT throttling; [`stall`]: a probe thread per CPU that sees the vCPU stop).
+//! model, RT throttling; [`stall`]: a probe thread per CPU that sees the vCPU stop; [`offcpu`]: the
+//! time a loop thread wanted to run and did not, per tick).
 //!
 //! **Not for:** anything about the plant, the controllers, the supervisor or their protocol;
 //! this crate knows no paper symbol, no sample type and no topic. The application's samples,
@@ -36,6 +37,7 @@ pub mod clock;
 pub mod config;
 pub mod host;
 pub mod lifeline;
+pub mod offcpu;
 pub mod ports;
 pub mod rt;
 pub mod seqlock;

@@ -1022,15 +1022,18 @@ impl<T: Payload> Subscriber<T> {
             if let Some(s) = self.try_recv()? {
                 return Ok(Some(s));
             }
+            // Blocked, not wanting the CPU: out of the loop's off-CPU measure.
             let r = match deadline_ns {
-                None => self.listener.blocking_wait(|_| {}),
+                None => crate::offcpu::blocking(|| self.listener.blocking_wait(|_| {})),
                 Some(d) => {
                     let now = monotonic_ns();
                     if now >= d {
                         return Ok(None);
                     }
-                    self.listener
-                        .timed_wait(|_| {}, Duration::from_nanos(d - now))
+                    crate::offcpu::blocking(|| {
+                        self.listener
+                            .timed_wait(|_| {}, Duration::from_nanos(d - now))
+                    })
                 }
             };
             r.map_err(|e| PortError::Wait {

@@ -1,0 +1,158 @@
+//! Off-CPU time of a loop thread that wanted to run: the host's steal, measured per tick.
+//!
+//! A loop thread is runnable from the moment it wakes for a tick until it next sleeps, except
+//! inside calls that block (an event wait, a socket poll), which it brackets with
+//! [`blocking`]. Over such a span, wall time minus the thread's own CPU time
+//! (`CLOCK_THREAD_CPUTIME_ID`) minus the time it blocked is the time it wanted the CPU and did
+//! not have it. At SCHED_FIFO nothing of the SCHED_OTHER load can take the CPU from it, so that
+//! time is either the host holding the vCPU, or a thread of equal or higher priority on the
+//! same CPU (the loop's own siblings when they share a core, which poll only inside their
+//! windows, and the stall probe, which runs for microseconds).
+//!
+//! Why it is the host's: a kernel with `CONFIG_PARAVIRT_TIME_ACCOUNTING` takes steal out of the
+//! running task's clock, so a vCPU stopped while the thread ran shows here to the microsecond,
+//! where `/proc/stat` counts steal in 10 ms jiffies (and missed a 1.3 ms stop that a tracefs
+//! trace showed: wall 1.32 ms, charged 0.21 ms). Without that option the stop is charged as
+//! the thread's CPU and this measure undercounts; it never overcounts.
+//!
+//! Cost: one `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` per span (a system call, not the vDSO) and
+//! two vDSO clock reads per blocking call; nothing allocated, no lock.
+
+use crate::clock::monotonic_ns;
+use core::cell::Cell;
+
+thread_local! {
+    /// Wall time this thread spent inside [`blocking`] calls, ns.
+    static BLOCKED_NS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Runs `f`, a call that may block the thread, and books its wall time as blocked (so an
+/// [`OffCpu`] span does not count it as time the thread wanted to run).
+pub fn blocking<R>(f: impl FnOnce() -> R) -> R {
+    let t0 = monotonic_ns();
+    let r = f();
+    let dt = monotonic_ns().saturating_sub(t0);
+    BLOCKED_NS.with(|b| b.set(b.get().saturating_add(dt)));
+    r
+}
+
+/// Wall time this thread has spent inside [`blocking`] calls, ns.
+pub fn blocked_ns() -> u64 {
+    BLOCKED_NS.with(Cell::get)
+}
+
+/// The CPU time this thread has used, ns (`CLOCK_THREAD_CPUTIME_ID`).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the calling thread's CPU clock always exists.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    debug_assert_eq!(rc, 0);
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Meters the off-CPU time of one thread's active spans, from [`woke`](Self::woke) to
+/// [`span_end`](Self::span_end).
+///
+/// The CPU clock is read once per span, at its end: the CPU time a sleeping thread uses is
+/// nil, so the previous end stands for the next wake-up (the few microseconds of the sleep's
+/// own system call count as CPU, which only lowers the measure).
+#[derive(Debug, Clone, Copy)]
+pub struct OffCpu {
+    woke_ns: u64,
+    blocked_at_wake: u64,
+    cpu_ns: u64,
+    open: bool,
+}
+
+impl Default for OffCpu {
+    fn default() -> Self {
+        OffCpu::new()
+    }
+}
+
+impl OffCpu {
+    /// A meter for the calling thread (and only that thread: the clocks are per thread).
+    pub fn new() -> OffCpu {
+        OffCpu {
+            woke_ns: 0,
+            blocked_at_wake: 0,
+            cpu_ns: thread_cpu_ns(),
+            open: false,
+        }
+    }
+
+    /// The thread woke at `now_ns` (CLOCK_MONOTONIC): a span begins.
+    pub fn woke(&mut self, now_ns: u64) {
+        self.woke_ns = now_ns;
+        self.blocked_at_wake = blocked_ns();
+        self.open = true;
+    }
+
+    /// The span ends at `now_ns` (the thread is about to sleep): the time since
+    /// [`woke`](Self::woke) it neither ran nor blocked, ns. `None` without an open span.
+    pub fn span_end(&mut self, now_ns: u64) -> Option<u64> {
+        let cpu = thread_cpu_ns();
+        let ran = cpu.saturating_sub(self.cpu_ns);
+        self.cpu_ns = cpu;
+        if !core::mem::take(&mut self.open) {
+            return None;
+        }
+        let blocked = blocked_ns().saturating_sub(self.blocked_at_wake);
+        Some(
+            now_ns
+                .saturating_sub(self.woke_ns)
+                .saturating_sub(blocked)
+                .saturating_sub(ran),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn a_sleep_inside_a_span_is_off_cpu_unless_booked_as_blocking() {
+        let mut m = OffCpu::new();
+        m.woke(monotonic_ns());
+        std::thread::sleep(Duration::from_millis(5));
+        let off = m.span_end(monotonic_ns()).unwrap();
+        // Asleep, the thread used no CPU: at least the sleep is off-CPU.
+        assert!(off >= 4_000_000, "off {off} ns");
+
+        let blocked0 = blocked_ns();
+        let t0 = monotonic_ns();
+        m.woke(t0);
+        blocking(|| std::thread::sleep(Duration::from_millis(5)));
+        let t1 = monotonic_ns();
+        let off = m.span_end(t1).unwrap();
+        let blocked = blocked_ns() - blocked0;
+        assert!(blocked >= 5_000_000, "blocked {blocked} ns");
+        // The blocked time is out of the measure: what is left is at most the span without it.
+        assert!(off <= (t1 - t0) - blocked, "off {off} ns of {} ns", t1 - t0);
+    }
+
+    #[test]
+    fn the_thread_clock_advances_only_while_running() {
+        let c0 = thread_cpu_ns();
+        std::thread::sleep(Duration::from_millis(20));
+        let c1 = thread_cpu_ns();
+        assert!(c1 - c0 < 20_000_000, "asleep 20 ms, charged {} ns", c1 - c0);
+        let t_end = monotonic_ns() + 2_000_000;
+        while monotonic_ns() < t_end {}
+        assert!(thread_cpu_ns() > c1, "a busy thread's clock did not move");
+    }
+
+    #[test]
+    fn a_span_must_be_opened_first() {
+        let mut m = OffCpu::new();
+        assert_eq!(m.span_end(monotonic_ns()), None);
+        m.woke(monotonic_ns());
+        assert!(m.span_end(monotonic_ns()).is_some());
+        assert_eq!(m.span_end(monotonic_ns()), None, "one span, one measure");
+    }
+}
