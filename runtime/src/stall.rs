@@ -12,8 +12,8 @@
 //! tick, and 80-90 % of them ended in one 1 ms bin of CLOCK_MONOTONIC modulo 100 ms.
 //!
 //! How (cyclictest's idea, plus a check): each probe thread sleeps on an absolute
-//! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop; below it, at 1, for loops faster than
-//! 2 kHz: [`StallProbeConfig::for_period`]), pinned to its CPU. A wake-up later
+//! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop; every 1 ms rather than 0.5 ms for
+//! loops faster than 2 kHz: [`StallProbeConfig::for_period`]), pinned to its CPU. A wake-up later
 //! than `threshold_ns` is a *stall* only if the thread's own run-queue wait
 //! (`/proc/thread-self/schedstat`) over that wake-up is under half the lateness: then the timer
 //! itself fired late (the vCPU did not run, or the kernel held interrupts off), not another task
@@ -32,9 +32,16 @@
 //! two ~10 us preemptions of the loop per ms per CPU, moved the round trip p50 by 0.2-1 us.
 //! At 10 kHz the same preemptions are a tenth of a period and doubled the late ticks (paper-case1,
 //! 60 000 ticks, quiet, two interleaved pairs: 1322 / 836 at priority 1, 2875 / 1581 at 99), so
-//! [`StallProbeConfig::for_period`] puts the probe above the loop only for periods of at least
-//! [`ABOVE_LOOP_MIN_PERIOD_NS`] and below it (1) for faster loops: the instrument must not make
-//! the late ticks it is there to explain.
+//! the probe went below the loop (1) for faster loops, where it was blind in its turn: a host
+//! stop while the loop threads slept, the probe woken after them behind the catching-up loop,
+//! came out as run-queue wait (a 1.8 ms burst of 18 skipped grid points, unexplained, ending in
+//! the host's quota phase; 18-19 unexplained per 60 000 ticks, 2026-12-23). Above the loop with
+//! a 1 ms interval instead (paper-case1, 10 kHz, 60 000 ticks, interleaved 2026-12-23, three
+//! rounds quiet and beside two hogs): unexplained 0 in 6 of 6 runs against 2 of 6 with 19 and
+//! 789 at 1 / 0.5 ms, late ticks 214-536 against 300-4250 (the host's noise is larger than
+//! either). So [`StallProbeConfig::for_period`] keeps the probe above the loop at every rate
+//! and halves its wake-ups for loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: the instrument
+//! must not make the late ticks it is there to explain.
 //!
 //! **Not for:** the cyclic path. The probe runs in a supervising process (the launcher); it
 //! costs two short wake-ups per millisecond on a 2-CPU machine.
@@ -66,19 +73,26 @@ pub struct StallProbeConfig {
     pub priority: i32,
 }
 
-/// The shortest loop period, ns, for which the probe runs above the loop (see the module
-/// documentation): 500 us, where its ~10 us wake-ups are 2 % of a period.
+/// The shortest loop period, ns, for which the probe wakes every 0.5 ms (see the module
+/// documentation): 500 us, where its ~10 us wake-ups are 2 % of a period. Faster loops get a
+/// probe that wakes every [`FAST_LOOP_INTERVAL_NS`].
 pub const ABOVE_LOOP_MIN_PERIOD_NS: u64 = 500_000;
 
+/// The probe's interval beside loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: 1 ms.
+pub const FAST_LOOP_INTERVAL_NS: u64 = 1_000_000;
+
 impl StallProbeConfig {
-    /// The defaults, with the probe's priority chosen for a loop of period `period_ns`: 99
-    /// (above the loop) from [`ABOVE_LOOP_MIN_PERIOD_NS`] up, 1 (below it) for faster loops.
+    /// The defaults for a loop of period `period_ns`: always above the loop (99); every
+    /// 0.5 ms from [`ABOVE_LOOP_MIN_PERIOD_NS`] up, every [`FAST_LOOP_INTERVAL_NS`] for
+    /// faster loops (half the preemptions of the loop; a stop shorter than that between two
+    /// wake-ups is left to the loop threads' own off-CPU meters, `runtime::offcpu`).
     pub fn for_period(period_ns: u64) -> Self {
         StallProbeConfig {
-            priority: if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
-                99
+            priority: 99,
+            interval_ns: if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
+                500_000
             } else {
-                1
+                FAST_LOOP_INTERVAL_NS
             },
             ..StallProbeConfig::default()
         }
@@ -420,17 +434,22 @@ mod tests {
     }
 
     #[test]
-    fn the_probe_is_above_the_loop_only_where_its_wake_ups_are_cheap() {
-        assert_eq!(StallProbeConfig::for_period(1_000_000).priority, 99);
-        assert_eq!(StallProbeConfig::for_period(500_000).priority, 99);
-        assert_eq!(StallProbeConfig::for_period(100_000).priority, 1);
+    fn the_probe_is_above_the_loop_and_wakes_less_often_beside_fast_loops() {
+        let of = |p: u64| {
+            let c = StallProbeConfig::for_period(p);
+            (c.priority, c.interval_ns)
+        };
+        assert_eq!(of(1_000_000), (99, 500_000));
+        assert_eq!(of(500_000), (99, 500_000));
+        assert_eq!(of(100_000), (99, FAST_LOOP_INTERVAL_NS));
         let probe = StallProbe::start(StallProbeConfig {
             cpus: vec![0],
             ..StallProbeConfig::for_period(100_000)
         })
         .unwrap();
         let s = probe.stop();
-        assert_eq!((s.priority, s.summary().priority), (1, 1));
+        assert_eq!((s.priority, s.summary().priority), (99, 99));
+        assert_eq!(s.summary().interval_us, 1000.0);
     }
 
     /// A SCHED_FIFO task above the probe (here at 1, below the task) keeps its CPU for 20 ms:
