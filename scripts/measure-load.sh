@@ -7,7 +7,7 @@
 #   DUR=10 RATES=1000 LOADS=hogs scripts/measure-load.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-H=target/release/hil
+H=${H:-target/release/hil}
 DUR=${DUR:-60}
 RATES=${RATES:-"1000 10000"}
 LOADS=${LOADS:-"quiet hogs"}

@@ -342,8 +342,8 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
     .ok();
     // Realtime: a probe thread per CPU that sees the vCPU stop (runtime::stall), since
-    // /proc/stat's 10 ms steal resolution misses the host's shorter stalls; above the loop
-    // where its wake-ups are cheap against the period, below it otherwise.
+    // /proc/stat's 10 ms steal resolution misses the host's shorter stalls; above the loop,
+    // waking half as often beside loops faster than 2 kHz.
     let period_ns = (1e9 / sc.rate_hz).round() as u64;
     let probe = (sc.runtime.mode == Mode::Realtime && req.stall_probe)
         .then(|| StallProbe::start(StallProbeConfig::for_period(period_ns)))
@@ -775,15 +775,30 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         }
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
+        // The deadline the first tick missed (a skipped grid point had a whole period).
+        let slack = if kinds.contains(&LateKind::GridSkipped) {
+            None
+        } else if kinds.contains(&LateKind::CommandStale) {
+            Some((sc.runtime.command_deadline * period as f64) as u64)
+        } else if kinds.contains(&LateKind::TorqueDeadline) {
+            Some((sc.runtime.torque_deadline * period as f64) as u64)
+        } else {
+            None
+        };
         let cause = suspects
             .iter()
             .map(|&role| {
                 // The role's own thread, at SCHED_FIFO, wanted the CPU and did not have it
                 // (its off-CPU time, exact to the microsecond) for at least half the burst,
                 // or for half a period around its first tick: the host held the vCPU.
+                // A missed deadline had less than a period to lose: half its slack in the
+                // burst's first tick names it too.
                 if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
                     let from = a.saturating_sub(1);
-                    if 2 * log.between(from, b) >= ran - due || 2 * log.between(from, a) >= period {
+                    if 2 * log.between(from, b) >= ran - due
+                        || 2 * log.between(from, a) >= period
+                        || slack.is_some_and(|s| 2 * log.between(a, a) >= s)
+                    {
                         return Cause::Steal;
                     }
                 }
@@ -815,11 +830,15 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                     LateCause::Steal { .. } => Cause::Steal,
                     // The kernel counts steal in USER_HZ ticks: a stall of a few ms shows in
                     // the counter up to one tick later, so steal is looked for at the
-                    // counter's resolution around the stall.
-                    _ if series
-                        .steal_between(due.saturating_sub(steal_margin), ran + steal_margin)
-                        .total_ns
-                        > 0 =>
+                    // counter's resolution around the stall, and may be up to a tick more
+                    // than counted; but not more: one tick of steal does not explain a burst of
+                    // a second.
+                    _ if {
+                        let stolen = series
+                            .steal_between(due.saturating_sub(steal_margin), ran + steal_margin)
+                            .total_ns;
+                        stolen > 0 && 2 * (stolen + steal_margin) >= ran - due
+                    } =>
                     {
                         Cause::Steal
                     }
@@ -1006,7 +1025,8 @@ mod tests {
     }
 
     /// A role's own off-CPU time names a burst steal: at least half a period at its first tick,
-    /// or half the burst over it; less explains nothing, and neither does the off-CPU time of
+    /// half the burst over it, or half the slack of the deadline its first tick missed; less
+    /// explains nothing, and neither does the off-CPU time of
     /// a role at SCHED_OTHER (the load shares its CPU).
     #[test]
     fn off_cpu_time_of_a_fifo_role_explains_its_burst() {
@@ -1043,11 +1063,24 @@ mod tests {
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
         assert_eq!((counts.steal, counts.unexplained), (4, 0), "{named:?}");
 
-        // Less than half a period, and less than half the burst: not the host's.
-        off[Role::Bank as usize] = log(&[[100, 400_000]]);
+        // Less than half the slack of the missed deadline (0.4 ms for the stale command),
+        // less than half a period and less than half the burst: not the host's.
+        off[Role::Bank as usize] = log(&[[100, 150_000]]);
         off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
         assert_eq!((counts.steal, counts.unexplained), (0, 4), "{named:?}");
+
+        // A stale command had 0.4 ms (the command deadline): 0.2 ms lost in its own tick
+        // names it, the same 0.2 ms in the tick before does not.
+        let mut stale = LateLog::with_capacity(4);
+        stale.record(LateKind::CommandStale, 700);
+        let mut off2 = [None, None, None];
+        off2[Role::Bank as usize] = log(&[[700, 205_000]]);
+        let (counts, _) = attribute(&stale, 1000, &sc, Some(t0), &host, &off2);
+        assert_eq!(counts.steal, 1);
+        off2[Role::Bank as usize] = log(&[[699, 205_000]]);
+        let (counts, _) = attribute(&stale, 1000, &sc, Some(t0), &host, &off2);
+        assert_eq!(counts.unexplained, 1);
 
         // The same 0.6 ms of a bank at SCHED_OTHER: the load may have had its CPU.
         let mut other = sc.clone();
@@ -1055,5 +1088,50 @@ mod tests {
         off[Role::Bank as usize] = log(&[[100, 600_000]]);
         let (counts, _) = attribute(&late, 1000, &other, Some(t0), &host, &off);
         assert_eq!(counts.unexplained, 4);
+    }
+
+    /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing
+    /// the counter's resolution, but not a burst of a second: that stays unexplained.
+    #[test]
+    fn a_little_steal_does_not_explain_a_long_burst() {
+        use runtime::host::{HostSample, TaskId};
+        let sc = scenario();
+        let (t0, ms) = (1_000_000_000u64, 1_000_000u64);
+        let jiffy = 1_000_000_000 / runtime::host::clock_ticks_per_s();
+        let sample = |t_ns: u64, steal: u64| {
+            let mut s = HostSample {
+                t_ns,
+                ..Default::default()
+            };
+            s.cpus[0].steal = steal;
+            s
+        };
+        // Steal: one tick on cpu0 between 1.500 and 1.505 s.
+        let series = HostSeries::from_samples(
+            (0..2000u64)
+                .map(|i| sample(t0 + i * 5 * ms, u64::from(i >= 101)))
+                .collect(),
+            2,
+            vec![TaskId::process("plant", 1)],
+            jiffy,
+        );
+        let facts = HostFacts::read();
+        let host = Host {
+            facts: &facts,
+            series: Some(&series),
+            stalls: None,
+        };
+        let mut short = LateLog::with_capacity(8);
+        for k in 500..503 {
+            short.record(LateKind::GridSkipped, k);
+        }
+        let (counts, _) = attribute(&short, 10_000, &sc, Some(t0), &host, &NONE);
+        assert_eq!((counts.steal, counts.unexplained), (3, 0));
+        let mut long = LateLog::with_capacity(2000);
+        for k in 500..1500 {
+            long.record(LateKind::GridSkipped, k);
+        }
+        let (counts, _) = attribute(&long, 10_000, &sc, Some(t0), &host, &NONE);
+        assert_eq!((counts.steal, counts.unexplained), (0, 1000));
     }
 }

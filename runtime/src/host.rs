@@ -521,7 +521,9 @@ impl HostSeries {
                 return LateCause::Throttling { wait_ns: w };
             }
         }
-        if steal > 0 {
+        // Any steal, allowing the counter's resolution (a tick more than counted), but no
+        // more: a tick of steal does not explain a tick late by a second.
+        if steal > 0 && 2 * (steal + self.ns_per_tick) >= late_ns {
             return LateCause::Steal { steal_ns: steal };
         }
         if let Some(w) = wait {
