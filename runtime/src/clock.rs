@@ -17,13 +17,21 @@ pub const MIN_RATE_HZ: f64 = 100.0;
 pub const MAX_RATE_HZ: f64 = 20_000.0;
 
 /// CLOCK_MONOTONIC now, in nanoseconds. Comparable across processes of one machine.
+#[inline]
 pub fn monotonic_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+/// Clock `id` now, in nanoseconds (`id` one that always exists on Linux: CLOCK_MONOTONIC,
+/// CLOCK_THREAD_CPUTIME_ID).
+#[inline]
+pub(crate) fn clock_ns(id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    // SAFETY: `ts` is a valid, writable timespec; the callers pass clocks Linux always has.
+    let rc = unsafe { libc::clock_gettime(id, &mut ts) };
     debug_assert_eq!(rc, 0);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

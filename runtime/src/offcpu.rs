@@ -43,14 +43,7 @@ pub fn blocked_ns() -> u64 {
 
 /// The CPU time this thread has used, ns (`CLOCK_THREAD_CPUTIME_ID`).
 pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; the calling thread's CPU clock always exists.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    debug_assert_eq!(rc, 0);
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    crate::clock::clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// Meters the off-CPU time of one thread's active spans, from [`woke`](Self::woke) to
