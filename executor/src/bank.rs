@@ -21,8 +21,9 @@ use protocol::samples::{
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::offcpu::OffCpu;
+use runtime::offcpu::{blocking, OffCpu};
 use runtime::ports::{PortError, Ports};
+use runtime::rt::Policy;
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
@@ -193,7 +194,10 @@ pub fn run<const N: usize>(
     let rotation_every = (timing.rate_hz as u64).max(1);
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
-    let mut span_tick = None;
+    report.off_cpu.fifo = matches!(runtime::rt::current_policy(), Policy::Fifo(_));
+    // The tick served in the span (none: nothing served) and the first tick its window was
+    // for: a stop inside the window makes that tick late, whichever was served at last.
+    let (mut span_tick, mut span_for, mut last_served) = (None, None, None::<u64>);
     loop {
         if signals::stop_requested() {
             break;
@@ -203,8 +207,11 @@ pub fn run<const N: usize>(
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             // The span of the tick served last ends here, before the sleep.
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), span_tick.take()) {
-                report.off_cpu.record(k, off);
+                report
+                    .off_cpu
+                    .record(span_for.map_or(k, |f: u64| f.min(k)), off);
             }
+            span_for = last_served.map(|k| k + 1);
             meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
@@ -245,7 +252,7 @@ pub fn run<const N: usize>(
             continue;
         };
         let t_recv = monotonic_ns();
-        span_tick = Some(s.seq);
+        (span_tick, last_served) = (Some(s.seq), Some(s.seq));
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();
@@ -346,9 +353,12 @@ pub fn run<const N: usize>(
         report.torques_published += 1;
         if report.torques_published >= next_rotation {
             let now = monotonic_ns();
-            for r in [&mut *compute, &mut *hop_state, &mut *hop_cmd] {
-                r.rotate(now);
-            }
+            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
+            blocking(|| {
+                for r in [&mut *compute, &mut *hop_state, &mut *hop_cmd] {
+                    r.rotate(now);
+                }
+            });
             next_rotation = report.torques_published + rotation_every;
         }
     }

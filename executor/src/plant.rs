@@ -267,6 +267,7 @@ pub fn run(
         OffCpuLog::threshold_for(period),
     );
     let mut meter = OffCpu::new();
+    off_cpu.fifo = matches!(runtime::rt::current_policy(), runtime::rt::Policy::Fifo(_));
     // The controller whose torque was applied last (for the status).
     let mut applied_by = NONE_U32;
     let mut k = 0u64;
@@ -452,7 +453,8 @@ pub fn run(
                 t_pub,
                 t_arrived,
             );
-            if offer(queue, timing.mode, tick) {
+            // A queue whose reader is parked takes its lock to wake it: not off-CPU time.
+            if blocking(|| offer(queue, timing.mode, tick)) {
                 report.ticks_recorded += 1;
             } else {
                 report.ticks_dropped += 1;
@@ -468,15 +470,18 @@ pub fn run(
         publish_status(status, k, applied_by, &actuator, &late, &report);
         if k >= next_rotation {
             let now = monotonic_ns();
-            for r in [
-                &mut *rt,
-                &mut *hop,
-                &mut *lateness,
-                &mut *switch,
-                &mut *link,
-            ] {
-                r.rotate(now);
-            }
+            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
+            blocking(|| {
+                for r in [
+                    &mut *rt,
+                    &mut *hop,
+                    &mut *lateness,
+                    &mut *switch,
+                    &mut *link,
+                ] {
+                    r.rotate(now);
+                }
+            });
             next_rotation = k + (1_000_000_000 / period).max(1);
         }
     }

@@ -32,8 +32,9 @@ use protocol::samples::{
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::offcpu::OffCpu;
+use runtime::offcpu::{blocking, OffCpu};
 use runtime::ports::{PortError, Ports};
+use runtime::rt::Policy;
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
@@ -171,7 +172,8 @@ fn emit<const N: usize>(
     report: &mut SupervisorReport,
     row: Row<N>,
 ) {
-    if !crate::plant::offer(rows, timing.mode, row) {
+    // A queue whose reader is parked takes its lock to wake it: not off-CPU time.
+    if !blocking(|| crate::plant::offer(rows, timing.mode, row)) {
         report.rows_dropped += 1;
     }
 }
@@ -269,7 +271,10 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     // shortly before it.
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
-    let mut span_tick = None;
+    report.off_cpu.fifo = matches!(runtime::rt::current_policy(), Policy::Fifo(_));
+    // The tick served in the span (none: nothing served) and the first tick its window was
+    // for: a stop inside the window makes that tick late, whichever was served at last.
+    let (mut span_tick, mut span_for, mut last_served) = (None, None, None::<u64>);
     loop {
         if signals::stop_requested() {
             break;
@@ -279,8 +284,11 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             // The span of the tick served last ends here, before the sleep.
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), span_tick.take()) {
-                report.off_cpu.record(k, off);
+                report
+                    .off_cpu
+                    .record(span_for.map_or(k, |f: u64| f.min(k)), off);
             }
+            span_for = last_served.map(|k| k + 1);
             meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
@@ -319,7 +327,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             continue;
         };
         let t_recv = monotonic_ns();
-        span_tick = Some(s.seq);
+        (span_tick, last_served) = (Some(s.seq), Some(s.seq));
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();
@@ -410,9 +418,12 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             ..LoopStatus::default()
         });
         if report.commands_published >= next_rotation {
-            for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
-                r.rotate(t1);
-            }
+            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
+            blocking(|| {
+                for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
+                    r.rotate(t1);
+                }
+            });
             next_rotation = report.commands_published + rotation_every;
         }
     }

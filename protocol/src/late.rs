@@ -160,6 +160,9 @@ impl LateLog {
 /// up around late ticks to tell a stopped vCPU from a late loop).
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct OffCpuLog {
+    /// Whether the loop thread ran at SCHED_FIFO (read from the kernel, not the config): at
+    /// SCHED_OTHER the load shares its CPU and its off-CPU time is not the host's.
+    pub fifo: bool,
     /// Spans measured (one per tick the loop ran).
     pub spans: u64,
     /// Off-CPU time over all spans, ns.
@@ -189,10 +192,10 @@ impl OffCpuLog {
     }
 
     /// The threshold for a loop of period `period_ns`: a tenth of the period, so the ticks
-    /// kept can add up to the half period the attribution asks for, and the siblings' polls a
-    /// shared core interleaves (a few microseconds each) stay out.
+    /// kept can add up to the half period the attribution asks for, and at least 20 us, so the
+    /// stall probe's preemptions (~10 us) stay out of the list at 10 kHz.
     pub fn threshold_for(period_ns: u64) -> u64 {
-        period_ns / 10
+        (period_ns / 10).max(20_000)
     }
 
     pub fn capacity(&self) -> usize {

@@ -970,7 +970,9 @@ impl<T: Payload> Subscriber<T> {
                 if *strategy == Wait::Spin {
                     core::hint::spin_loop();
                 } else {
-                    yield_now();
+                    // A yield runs a sibling of the same priority until it sleeps: its time,
+                    // not this thread's want of the CPU (out of the off-CPU measure).
+                    crate::offcpu::blocking(yield_now);
                 }
             },
             Wait::Event => self.wait_event(deadline_ns),
