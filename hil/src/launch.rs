@@ -775,29 +775,20 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         }
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
-        // The deadline the first tick missed (a skipped grid point had a whole period).
-        let slack = if kinds.contains(&LateKind::GridSkipped) {
-            None
-        } else if kinds.contains(&LateKind::CommandStale) {
-            Some((sc.runtime.command_deadline * period as f64) as u64)
-        } else if kinds.contains(&LateKind::TorqueDeadline) {
-            Some((sc.runtime.torque_deadline * period as f64) as u64)
-        } else {
-            None
-        };
+
         let cause = suspects
             .iter()
             .map(|&role| {
                 // The role's own thread, at SCHED_FIFO, wanted the CPU and did not have it
                 // (its off-CPU time, exact to the microsecond) for at least half the burst,
                 // or for half a period around its first tick: the host held the vCPU.
-                // A missed deadline had less than a period to lose: half its slack in the
-                // burst's first tick names it too.
+                // The thread's policy as the kernel had it, not only as configured (a refused
+                // SCHED_FIFO runs on at SCHED_OTHER, where the load shares its CPU).
                 if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
                     let from = a.saturating_sub(1);
-                    if 2 * log.between(from, b) >= ran - due
-                        || 2 * log.between(from, a) >= period
-                        || slack.is_some_and(|s| 2 * log.between(a, a) >= s)
+                    if log.fifo
+                        && (2 * log.between(from, b) >= ran - due
+                            || 2 * log.between(from, a) >= period)
                     {
                         return Cause::Steal;
                     }
@@ -1025,8 +1016,7 @@ mod tests {
     }
 
     /// A role's own off-CPU time names a burst steal: at least half a period at its first tick,
-    /// half the burst over it, or half the slack of the deadline its first tick missed; less
-    /// explains nothing, and neither does the off-CPU time of
+    /// or half the burst over it; less explains nothing, and neither does the off-CPU time of
     /// a role at SCHED_OTHER (the load shares its CPU).
     #[test]
     fn off_cpu_time_of_a_fifo_role_explains_its_burst() {
@@ -1051,6 +1041,7 @@ mod tests {
         };
         let log = |ticks: &[[u64; 2]]| {
             let mut l = OffCpuLog::with_capacity(8, 100_000);
+            l.fifo = true;
             for &[k, ns] in ticks {
                 l.record(k, ns);
             }
@@ -1063,24 +1054,19 @@ mod tests {
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
         assert_eq!((counts.steal, counts.unexplained), (4, 0), "{named:?}");
 
-        // Less than half the slack of the missed deadline (0.4 ms for the stale command),
-        // less than half a period and less than half the burst: not the host's.
-        off[Role::Bank as usize] = log(&[[100, 150_000]]);
+        // Less than half a period, and less than half the burst: not the host's.
+        off[Role::Bank as usize] = log(&[[100, 400_000]]);
         off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
         assert_eq!((counts.steal, counts.unexplained), (0, 4), "{named:?}");
 
-        // A stale command had 0.4 ms (the command deadline): 0.2 ms lost in its own tick
-        // names it, the same 0.2 ms in the tick before does not.
-        let mut stale = LateLog::with_capacity(4);
-        stale.record(LateKind::CommandStale, 700);
-        let mut off2 = [None, None, None];
-        off2[Role::Bank as usize] = log(&[[700, 205_000]]);
-        let (counts, _) = attribute(&stale, 1000, &sc, Some(t0), &host, &off2);
-        assert_eq!(counts.steal, 1);
-        off2[Role::Bank as usize] = log(&[[699, 205_000]]);
-        let (counts, _) = attribute(&stale, 1000, &sc, Some(t0), &host, &off2);
-        assert_eq!(counts.unexplained, 1);
+        // A thread the kernel ran at SCHED_OTHER though FIFO was asked for: nothing either.
+        off[Role::Bank as usize] = log(&[[100, 600_000]]);
+        if let Some(l) = off[Role::Bank as usize].as_mut() {
+            l.fifo = false;
+        }
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        assert_eq!(counts.unexplained, 4);
 
         // The same 0.6 ms of a bank at SCHED_OTHER: the load may have had its CPU.
         let mut other = sc.clone();
