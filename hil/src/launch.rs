@@ -692,6 +692,7 @@ fn off_cpu_summary(logs: &[Option<OffCpuLog>; 3]) -> Value {
         out.insert(
             role.binary().into(),
             serde_json::json!({
+                "fifo": l.fifo,
                 "spans": l.spans,
                 "total_ms": l.total_ns as f64 / 1e6,
                 "max_us": l.max_ns as f64 / 1e3,

@@ -542,6 +542,9 @@ fn realtime_accounting_at_1khz() {
             "{process}: {spans} spans of {ticks} ticks"
         );
         assert_eq!(off[process]["spans"], spans, "{off}");
+        // The policy as the kernel had it, which the attribution trusts over the config.
+        assert!(log["fifo"].is_boolean(), "{process}: {log}");
+        assert_eq!(off[process]["fifo"], log["fifo"], "{off}");
         let over = log["ticks"].as_array().unwrap().len() as u64 + log["dropped"].as_u64().unwrap();
         assert_eq!(off[process]["ticks_over_threshold"], over, "{off}");
         assert!(log["max_ns"].as_u64().unwrap() <= log["total_ns"].as_u64().unwrap());
