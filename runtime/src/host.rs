@@ -491,7 +491,9 @@ impl HostSeries {
     ///    long, and the kernel log not known to be free of throttling
     ///    (`throttle.throttled_since_boot != Some(false)`; read it after the run):
     ///    [`LateCause::Throttling`].
-    /// 3. Any steal in the covered interval: [`LateCause::Steal`].
+    /// 3. Steal in the covered interval that, widened by one counter tick (its resolution, a
+    ///    jiffy), reaches half the lateness: [`LateCause::Steal`] (a 10 ms jiffy names a burst
+    ///    of a few ms, not one of a second).
     /// 4. The task's run-queue wait is at least half the lateness: [`LateCause::Preempted`]
     ///    (another task of its priority or above ran; at SCHED_FIFO on a `Dynamic Preempt:
     ///    none` kernel, mostly another task's non-preemptible kernel path).

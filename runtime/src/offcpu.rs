@@ -1,19 +1,23 @@
 //! Off-CPU time of a loop thread that wanted to run: the host's steal, measured per tick.
 //!
 //! A loop thread is runnable from the moment it wakes for a tick until it next sleeps, except
-//! inside calls that block (an event wait, a socket poll), which it brackets with
-//! [`blocking`]. Over such a span, wall time minus the thread's own CPU time
-//! (`CLOCK_THREAD_CPUTIME_ID`) minus the time it blocked is the time it wanted the CPU and did
-//! not have it. At SCHED_FIFO nothing of the SCHED_OTHER load can take the CPU from it, so that
-//! time is either the host holding the vCPU, or a thread of equal or higher priority on the
-//! same CPU (the loop's own siblings when they share a core, which poll only inside their
-//! windows, and the stall probe, which runs for microseconds).
+//! inside calls that block or hand the CPU away (an event wait, a socket poll, a yield, a
+//! queue offer that may wake its reader under a lock), which it brackets with [`blocking`].
+//! Over such a span, wall time minus the thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`)
+//! minus the time it blocked is the time it wanted the CPU and did not have it. At SCHED_FIFO
+//! nothing of the SCHED_OTHER load can take the CPU from it, so that time is either the host
+//! holding the vCPU, or a thread of equal or higher priority on the same CPU (the stall probe
+//! at 99, which runs for microseconds; a threshold of 20 us keeps it out).
 //!
 //! Why it is the host's: a kernel with `CONFIG_PARAVIRT_TIME_ACCOUNTING` takes steal out of the
 //! running task's clock, so a vCPU stopped while the thread ran shows here to the microsecond,
 //! where `/proc/stat` counts steal in 10 ms jiffies (and missed a 1.3 ms stop that a tracefs
 //! trace showed: wall 1.32 ms, charged 0.21 ms). Without that option the stop is charged as
-//! the thread's CPU and this measure undercounts; it never overcounts.
+//! the thread's CPU and this measure undercounts. It overcounts only by what it cannot see: a
+//! higher-priority thread on the same CPU, a wait inside a call nobody bracketed (a page
+//! fault served from disk, a lock in a library call). That is why the attribution asks for
+//! half a period or half a burst, not any off-CPU time, and trusts it only at SCHED_FIFO as
+//! the kernel reports the thread's policy.
 //!
 //! Cost: one `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` per span (a system call, not the vDSO) and
 //! two vDSO clock reads per blocking call; nothing allocated, no lock.
