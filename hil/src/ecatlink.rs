@@ -174,6 +174,29 @@ pub(crate) fn resolve_ethercat(
     }))
 }
 
+/// The integer objects carry a drive's own encoders: motor position and velocity (0x6064,
+/// 0x606C) and load position and velocity (0x60E4, 0x60E5), read as x = [theta_m, omega_m,
+/// theta_l, omega_l]. A plant whose state is laid out otherwise (the two-mass model's shaft
+/// twist first) would take a motor angle for a twist: refused at the key.
+pub(crate) fn check_integer_layout<const N: usize>(
+    drive: &crate::runconfig::DriveSettings,
+    state_names: &[&str; N],
+) -> Result<(), KeyError> {
+    const LAYOUT: [&str; 4] = ["theta_m", "omega_m", "theta_l", "omega_l"];
+    match &drive.ethercat {
+        Some(k) if k.objects == Objects::Integer && state_names[..] != LAYOUT[..] => Err((
+            "runtime.drive.objects",
+            format!(
+                "the integer objects read the state as [{}], this plant's is [{}]: use \
+                 objects = \"exact\"",
+                LAYOUT.join(", "),
+                state_names.join(", ")
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// The plant process's end of the EtherCAT link.
 pub fn ethercat_settings<const N: usize, M: PlantFile<N>>(
     sc: &Scenario<N, M>,

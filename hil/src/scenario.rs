@@ -471,6 +471,8 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
         }
         crate::drivelink::check_key_present(&runtime.drive)
             .map_err(|(key, msg)| src.error(key, msg))?;
+        crate::ecatlink::check_integer_layout(&runtime.drive, &plant.state_names())
+            .map_err(|(key, msg)| src.error(key, msg))?;
         if let Some(k) = &runtime.drive.key_file {
             runtime.drive.key_file = Some(src.resolve(&k.to_string_lossy()));
         }

@@ -241,6 +241,20 @@ fn bad_ethercat_config_is_refused_at_its_key() {
             "{extra}: {err}"
         );
     }
+    // The integer objects read [theta_m, omega_m, theta_l, omega_l]: not a two-mass state.
+    let cfg = common::workspace().join("config");
+    let text = common::read(&cfg.join("scenarios/two-mass-shaft-stiffness.toml"))
+        .replace("\"../two-mass/", &format!("\"{}/two-mass/", path(&cfg)));
+    let scn = tmp.join("bad.toml");
+    let extra = format!("{base}interface = \"eth0\"\nobjects = \"integer\"\n");
+    std::fs::write(&scn, format!("{text}\n{extra}")).expect("write the scenario copy");
+    let err = common::bad_input(&hil(["sim", path(&scn)]));
+    assert!(
+        err.contains("key `runtime.drive.objects`")
+            && err.contains("[phi, omega_m, omega_l]")
+            && err.contains("bad.toml:"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -299,9 +313,8 @@ fn ethercat_realtime_link_faults_are_counted_exactly_as_injected() {
     // No torque the MainDevice did not send was applied, none non-finite, no illegal command.
     let drv = &s["runtime"]["drive_emulator"]["drive"];
     for k in ["setpoints_non_finite", "commands_illegal", "tick_jumps"] {
-        if !drv[k].is_null() {
-            assert_eq!(n(drv, k), 0, "{k}: {drv}");
-        }
+        assert!(drv[k].is_u64(), "{k} missing from the emulator's report: {drv}");
+        assert_eq!(n(drv, k), 0, "{k}: {drv}");
     }
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
 }
@@ -349,9 +362,8 @@ fn ethercat_realtime_integer_objects_close_the_loop() {
     );
     let drv = &s["runtime"]["drive_emulator"]["drive"];
     for k in ["setpoints_non_finite", "commands_illegal", "tick_jumps"] {
-        if !drv[k].is_null() {
-            assert_eq!(n(drv, k), 0, "{k}: {drv}");
-        }
+        assert!(drv[k].is_u64(), "{k} missing from the emulator's report: {drv}");
+        assert_eq!(n(drv, k), 0, "{k}: {drv}");
     }
     // One increment of the emulator's 2^22-count encoders (both sides: 0x608F), in rad.
     let q = std::f64::consts::TAU / 4_194_304.0;
