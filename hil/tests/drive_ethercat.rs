@@ -313,7 +313,10 @@ fn ethercat_realtime_link_faults_are_counted_exactly_as_injected() {
     // No torque the MainDevice did not send was applied, none non-finite, no illegal command.
     let drv = &s["runtime"]["drive_emulator"]["drive"];
     for k in ["setpoints_non_finite", "commands_illegal", "tick_jumps"] {
-        assert!(drv[k].is_u64(), "{k} missing from the emulator's report: {drv}");
+        assert!(
+            drv[k].is_u64(),
+            "{k} missing from the emulator's report: {drv}"
+        );
         assert_eq!(n(drv, k), 0, "{k}: {drv}");
     }
     assert!(Ports::run_files(&id).is_empty(), "run files left behind");
@@ -362,7 +365,10 @@ fn ethercat_realtime_integer_objects_close_the_loop() {
     );
     let drv = &s["runtime"]["drive_emulator"]["drive"];
     for k in ["setpoints_non_finite", "commands_illegal", "tick_jumps"] {
-        assert!(drv[k].is_u64(), "{k} missing from the emulator's report: {drv}");
+        assert!(
+            drv[k].is_u64(),
+            "{k} missing from the emulator's report: {drv}"
+        );
         assert_eq!(n(drv, k), 0, "{k}: {drv}");
     }
     // One increment of the emulator's 2^22-count encoders (both sides: 0x608F), in rad.
