@@ -21,7 +21,7 @@ use protocol::samples::{
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::offcpu::{blocking, OffCpu};
+use runtime::offcpu::{blocking, OffCpu, WindowTicks};
 use runtime::ports::{PortError, Ports};
 use runtime::rt::Policy;
 use runtime::signals;
@@ -73,7 +73,7 @@ pub struct BankReport {
     /// Ticks served on a stale command (`command_stale`).
     pub late: LateLog,
     /// Realtime: the loop thread's off-CPU time per tick served, from the window's opening to
-    /// the torque sent, blocking waits left out.
+    /// the next one's (the torque, the status, the hand-overs), blocking calls left out.
     pub off_cpu: OffCpuLog,
 }
 
@@ -195,9 +195,7 @@ pub fn run<const N: usize>(
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
     report.off_cpu.fifo = matches!(runtime::rt::current_policy(), Policy::Fifo(_));
-    // The tick served in the span (none: nothing served) and the first tick its window was
-    // for: a stop inside the window makes that tick late, whichever was served at last.
-    let (mut span_tick, mut span_for, mut last_served) = (None, None, None::<u64>);
+    let mut span_ticks = WindowTicks::default();
     loop {
         if signals::stop_requested() {
             break;
@@ -206,12 +204,10 @@ pub fn run<const N: usize>(
         // the state is due, poll until the torque would be due, then block.
         let window_end = if timing.mode == Mode::Realtime && next_grid_ns > 0 {
             // The span of the tick served last ends here, before the sleep.
-            if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), span_tick.take()) {
-                report
-                    .off_cpu
-                    .record(span_for.map_or(k, |f: u64| f.min(k)), off);
+            let tick = span_ticks.window_opens();
+            if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), tick) {
+                report.off_cpu.record(k, off);
             }
-            span_for = last_served.map(|k| k + 1);
             meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
@@ -252,7 +248,7 @@ pub fn run<const N: usize>(
             continue;
         };
         let t_recv = monotonic_ns();
-        (span_tick, last_served) = (Some(s.seq), Some(s.seq));
+        span_ticks.served(s.seq);
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();

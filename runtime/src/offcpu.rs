@@ -107,10 +107,56 @@ impl OffCpu {
     }
 }
 
+/// Which tick a windowed loop's span belongs to. A window opens for the tick after the one
+/// served last; a stop inside it makes that tick late, whichever tick the loop serves at last
+/// (it may catch up to a newer one): the span counts toward the earlier of the two.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WindowTicks {
+    served: Option<u64>,
+    last_served: Option<u64>,
+    window_for: Option<u64>,
+}
+
+impl WindowTicks {
+    /// The loop served tick `k` in the current span.
+    pub fn served(&mut self, k: u64) {
+        (self.served, self.last_served) = (Some(k), Some(k));
+    }
+
+    /// The span ends and the next window opens: the tick the ended span counts toward, `None`
+    /// when it served nothing (a window that timed out is not a tick's).
+    pub fn window_opens(&mut self) -> Option<u64> {
+        let tick = self
+            .served
+            .take()
+            .map(|k| self.window_for.map_or(k, |f| f.min(k)));
+        self.window_for = self.last_served.map(|k| k + 1);
+        tick
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::time::Duration;
+
+    #[test]
+    fn a_span_counts_toward_the_tick_its_window_was_for() {
+        let mut w = WindowTicks::default();
+        // Before the first window: the tick served (the meter has no span open yet).
+        w.served(7);
+        assert_eq!(w.window_opens(), Some(7));
+        // The window for 8; the loop caught up to 10: the stop made 8 late.
+        w.served(10);
+        assert_eq!(w.window_opens(), Some(8));
+        // The window for 11 served 11.
+        w.served(11);
+        assert_eq!(w.window_opens(), Some(11));
+        // A window that served nothing is no tick's, and the next is still for 12.
+        assert_eq!(w.window_opens(), None);
+        w.served(12);
+        assert_eq!(w.window_opens(), Some(12));
+    }
 
     #[test]
     fn a_sleep_inside_a_span_is_off_cpu_unless_booked_as_blocking() {
