@@ -748,6 +748,14 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         );
     };
     let fifo = |role: Role| sc.runtime.priorities[role as usize].is_some();
+    // Another role at a higher SCHED_FIFO priority preempts this one without a yield: its
+    // run would read as this role's off-CPU time.
+    let outranked = |role: Role| {
+        let p = sc.runtime.priorities[role as usize];
+        Role::ALL
+            .iter()
+            .any(|&o| o != role && sc.runtime.priorities[o as usize] > p)
+    };
     let steal_margin = 1_000_000_000 / runtime::host::clock_ticks_per_s();
     // The bursts: runs of consecutive late ticks, attributed once each.
     let distinct = late.distinct_ticks();
@@ -777,39 +785,13 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
 
+        // A short stop makes a burst of a few ticks (the skipped grid point, the missed
+        // state, the catch-up): a stop of `stop_ns` at the burst's first tick explains a burst
+        // no longer than itself and three periods, never a longer one.
+        let short_after = |stop_ns: u64| ran - due <= stop_ns + 3 * period;
         let cause = suspects
             .iter()
             .map(|&role| {
-                // The role's own thread, at SCHED_FIFO, wanted the CPU and did not have it
-                // (its off-CPU time, exact to the microsecond) for at least half the burst,
-                // or for half a period around its first tick: the host held the vCPU.
-                // The thread's policy as the kernel had it, not only as configured (a refused
-                // SCHED_FIFO runs on at SCHED_OTHER, where the load shares its CPU).
-                if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
-                    let from = a.saturating_sub(1);
-                    if log.fifo
-                        && (2 * log.between(from, b) >= ran - due
-                            || 2 * log.between(from, a) >= period)
-                    {
-                        return Cause::Steal;
-                    }
-                }
-                // The vCPU the role runs on stopped for at least half the burst (from the
-                // period before it, when the work that came late began), or for at least half
-                // a period around the burst's first tick (one short stop makes a burst of
-                // several: the skipped grid point, the missed state, the catch-up): the
-                // machine. A stall began up to one probe interval before the probe saw it.
-                let cpu = sc.runtime.cores[role as usize];
-                if host.stalls.is_some_and(|s| {
-                    let from = due.saturating_sub(period);
-                    let whole = s.stalled_between(from, ran, cpu);
-                    let first = s.stalled_between(from, due + period, cpu);
-                    s.fifo
-                        && ((whole > 0 && 2 * (whole + s.interval_ns) >= ran - due)
-                            || (first > 0 && 2 * (first + s.interval_ns) >= period))
-                }) {
-                    return Cause::Steal;
-                }
                 let c = series.attribute(
                     due,
                     ran,
@@ -817,6 +799,44 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                     fifo(role),
                     &host.facts.rt_throttle,
                 );
+                // A throttled thread is runnable and off the CPU too: throttling first.
+                if matches!(c, LateCause::Throttling { .. }) {
+                    return Cause::Throttling;
+                }
+                // The role's own thread, at SCHED_FIFO as the kernel had it (a refused
+                // SCHED_FIFO runs on at SCHED_OTHER, where the load shares its CPU), with no
+                // other role above its priority (that one may have had its CPU), wanted the
+                // CPU and did not have it (its off-CPU time, exact to the microsecond) for at
+                // least half the burst, or for half a period at its first tick of a short
+                // burst: the host held the vCPU.
+                if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
+                    let from = a.saturating_sub(1);
+                    let first = log.between(from, a);
+                    if log.fifo
+                        && !outranked(role)
+                        && (2 * log.between(from, b) >= ran - due
+                            || (2 * first >= period && short_after(first)))
+                    {
+                        return Cause::Steal;
+                    }
+                }
+                // The vCPU the role runs on stopped for at least half the burst (from the
+                // period before it, when the work that came late began; the stall as seen, a
+                // lower bound of the stop), or, for a short burst, for at least half a period
+                // around its first tick, allowing the probe's interval there (a stop began up
+                // to one interval before the probe saw it): the machine.
+                let cpu = sc.runtime.cores[role as usize];
+                if host.stalls.is_some_and(|s| {
+                    let from = due.saturating_sub(period);
+                    let whole = s.stalled_between(from, ran, cpu);
+                    let first = s.stalled_between(from, due + period, cpu);
+                    let first_max = first + s.interval_ns;
+                    s.fifo
+                        && ((whole > 0 && 2 * whole >= ran - due)
+                            || (first > 0 && 2 * first_max >= period && short_after(first_max)))
+                }) {
+                    return Cause::Steal;
+                }
                 match c {
                     LateCause::Throttling { .. } => Cause::Throttling,
                     LateCause::Steal { .. } => Cause::Steal,
@@ -1007,6 +1027,14 @@ mod tests {
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
 
+        // The same stop at the first tick of a 40-tick burst: not the whole of it.
+        let mut long = LateLog::with_capacity(64);
+        for k in 300..340 {
+            long.record(LateKind::GridSkipped, k);
+        }
+        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &NONE);
+        assert_eq!((counts.steal, counts.unexplained), (0, 40));
+
         let before = stall_at(t0 + 290 * ms);
         let host = Host {
             stalls: Some(&before),
@@ -1061,6 +1089,26 @@ mod tests {
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
         assert_eq!((counts.steal, counts.unexplained), (0, 4), "{named:?}");
 
+        // 0.6 ms at the first tick of a 40-tick burst: not the whole of it.
+        off[Role::Bank as usize] = None;
+        off[Role::Plant as usize] = log(&[[400, 600_000]]);
+        let mut long = LateLog::with_capacity(64);
+        for k in 400..440 {
+            long.record(LateKind::GridSkipped, k);
+        }
+        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &off);
+        assert_eq!((counts.steal, counts.unexplained), (0, 40));
+
+        // A bank below the other roles' priority: they may have had its CPU (the plant, at
+        // the top, keeps its steal).
+        off[Role::Bank as usize] = log(&[[100, 600_000], [250, 900_000]]);
+        off[Role::Plant as usize] = log(&[[399, 1_600_000]]);
+        let mut ranked = sc.clone();
+        ranked.runtime.priorities[Role::Bank as usize] = Some(70);
+        let (counts, named) = attribute(&late, 1000, &ranked, Some(t0), &host, &off);
+        assert_eq!((counts.steal, counts.unexplained), (3, 1), "{named:?}");
+        off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
+
         // A thread the kernel ran at SCHED_OTHER though FIFO was asked for: nothing either.
         off[Role::Bank as usize] = log(&[[100, 600_000]]);
         if let Some(l) = off[Role::Bank as usize].as_mut() {
@@ -1108,12 +1156,13 @@ mod tests {
             series: Some(&series),
             stalls: None,
         };
-        let mut short = LateLog::with_capacity(8);
-        for k in 500..503 {
+        // 30 ticks: more than twice the 10 ms counted, within twice it and one counter tick.
+        let mut short = LateLog::with_capacity(64);
+        for k in 500..530 {
             short.record(LateKind::GridSkipped, k);
         }
         let (counts, _) = attribute(&short, 10_000, &sc, Some(t0), &host, &NONE);
-        assert_eq!((counts.steal, counts.unexplained), (3, 0));
+        assert_eq!((counts.steal, counts.unexplained), (30, 0));
         let mut long = LateLog::with_capacity(2000);
         for k in 500..1500 {
             long.record(LateKind::GridSkipped, k);

@@ -13,11 +13,14 @@
 //! running task's clock, so a vCPU stopped while the thread ran shows here to the microsecond,
 //! where `/proc/stat` counts steal in 10 ms jiffies (and missed a 1.3 ms stop that a tracefs
 //! trace showed: wall 1.32 ms, charged 0.21 ms). Without that option the stop is charged as
-//! the thread's CPU and this measure undercounts. It overcounts only by what it cannot see: a
-//! higher-priority thread on the same CPU, a wait inside a call nobody bracketed (a page
-//! fault served from disk, a lock in a library call). That is why the attribution asks for
-//! half a period or half a burst, not any off-CPU time, and trusts it only at SCHED_FIFO as
-//! the kernel reports the thread's policy.
+//! the thread's CPU and this measure undercounts (so does interrupt time where
+//! `CONFIG_IRQ_TIME_ACCOUNTING` is off, as here: it is charged to the thread). It counts what
+//! is not the host's too: RT throttling (the thread runnable, its class out of budget), a
+//! higher-priority thread on the same CPU, interrupt time where `CONFIG_IRQ_TIME_ACCOUNTING`
+//! is on, a wait inside a call nobody bracketed (a page fault served from disk, a lock in a
+//! library call). That is why the attribution names throttling first, asks for half a period
+//! or half a burst (and a short burst for the first), trusts the measure only at SCHED_FIFO
+//! as the kernel reports the thread's policy and with no role above its priority.
 //!
 //! Cost: one `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` per span (a system call, not the vDSO) and
 //! two vDSO clock reads per blocking call; nothing allocated, no lock.

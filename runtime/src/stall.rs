@@ -39,7 +39,9 @@
 //! a 1 ms interval instead (paper-case1, 10 kHz, 60 000 ticks, interleaved 2026-12-23, three
 //! rounds quiet and beside two hogs): unexplained 0 in 6 of 6 runs against 2 of 6 with 19 and
 //! 789 at 1 / 0.5 ms, late ticks 214-536 against 300-4250 (the host's noise is larger than
-//! either). So [`StallProbeConfig::for_period`] keeps the probe above the loop at every rate
+//! either; those figures were attributed with the probe's interval allowed as part of a
+//! stop, which the attribution no longer does: part of the gain was the looser rule). So
+//! [`StallProbeConfig::for_period`] keeps the probe above the loop at every rate
 //! and halves its wake-ups for loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: the instrument
 //! must not make the late ticks it is there to explain.
 //!
