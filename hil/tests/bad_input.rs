@@ -582,6 +582,9 @@ fn x0_beyond_the_plant_bounds_is_refused() {
 
 #[test]
 fn scenario_names_cannot_leave_the_runs_directory() {
+    // What a name that escaped would create (outside the checkout, so it may exist already).
+    let escapes = [Path::new("runs/x"), Path::new("../../x")];
+    let existed = escapes.map(Path::exists);
     for bad in ["../../x", "a/b", "..", ".hidden", "", "x y", "naïve", "-rf"] {
         let f = Fixture::paper();
         let text = f.edit(&f.scenario, |t| {
@@ -590,7 +593,9 @@ fn scenario_names_cannot_leave_the_runs_directory() {
         let err = f.sim_err();
         assert_located(&err, &f.scenario, line_of(&text, "name = "), "name");
     }
-    assert!(!Path::new("runs/x").exists() && !Path::new("../../x").exists());
+    for (p, existed) in escapes.iter().zip(existed) {
+        assert!(existed || !p.exists(), "{} created", p.display());
+    }
 }
 
 #[test]
