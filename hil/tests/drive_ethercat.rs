@@ -453,6 +453,12 @@ fn the_watchdog_removes_torque_after_the_maindevice_is_killed() {
     );
     let text = replace_once(&text, "spawn_emulator = true", "spawn_emulator = false");
     let text = replace_once(&text, "emulator_interface = \"hilecat1\"\n", "");
+    let watchdog_ns = text
+        .lines()
+        .find_map(|l| l.strip_prefix("watchdog_ms = "))
+        .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+        .map(|ms| (ms * 1e6) as u64)
+        .expect("watchdog_ms in the scenario");
     std::fs::write(&p, text).unwrap();
     let d_emu = tmp.join("emu");
     let mut emulator = Command::new("ip")
@@ -507,6 +513,23 @@ fn the_watchdog_removes_torque_after_the_maindevice_is_killed() {
     let c = &r["counters"];
     assert_eq!(c["al_status_code"].as_u64(), Some(0x001B), "{c}");
     assert_eq!(c["al_state"], "safe-op", "{c}");
-    // When (in drive periods) and that no torque is applied after the trip: the in-process
-    // test `drive/tests/ethercat_watchdog.rs` (the report here has no last-setpoint time).
+    // The ESC's own measure: from the last complete process-data write to the trip, never
+    // less than the watchdog's time; and no torque integrated after it. (How much longer is a
+    // figure of the machine, printed, not asserted; `drive/tests/ethercat_watchdog.rs` checks
+    // it on a synthetic clock.)
+    let silence = drv["watchdog_trip_silence_ns"]
+        .as_array()
+        .expect("silence per trip");
+    assert_eq!(silence.len(), 1, "{drv}");
+    let silence_ns = silence[0].as_u64().unwrap();
+    assert!(
+        silence_ns >= watchdog_ns,
+        "tripped after {silence_ns} ns: {drv}"
+    );
+    assert_eq!(n(drv, "torque_while_tripped"), 0, "{drv}");
+    eprintln!(
+        "watchdog: torque removed {:.3} ms after the last setpoint (watchdog {} ms)",
+        silence_ns as f64 / 1e6,
+        watchdog_ns as f64 / 1e6
+    );
 }
