@@ -52,7 +52,8 @@ print(f"{load:5} {rate:>5} Hz {r['sched']}/{r['wait']}: {v['ticks']} ticks, late
       f"max {rt['max_us']:.1f} us, supervisor p99 {v['supervisor_compute']['p99_us']:.2f} us, "
       f"host steal {steal:.0f} ms, off-CPU plant/bank/supervisor {off} ms (max {offmax} us), shadow equivalent {sh.get('equivalent')} "
       f"(before first late: {sh.get('equivalent_before_first_late')}), "
-      f"detections {s['detections']}, final {s['final_controller']}, verdict {v['verdict']}")
+      f"detections {s['detections']}, final {s['final_controller']}, verdict {v['verdict']}, "
+      f"kernel {r.get('host', {}).get('facts', {}).get('kernel', '?')}")
 PY
   done
 done

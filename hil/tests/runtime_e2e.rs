@@ -521,6 +521,12 @@ fn realtime_accounting_at_1khz() {
     // Every role metered its loop thread's off-CPU time once per tick it ran (the last tick's
     // span is open when the loop ends, tick 0 is the handshake), and off_cpu.csv lists the
     // ticks it kept, each over its threshold, in tick order per process.
+    // The machine is named: the kernel release beside the preemption model.
+    let facts = &summary["runtime"]["host"]["facts"];
+    assert!(
+        facts["kernel"].as_str().is_some_and(|k| !k.is_empty()),
+        "{facts}"
+    );
     let off = &summary["runtime"]["host"]["off_cpu"];
     let mut kept = std::collections::BTreeMap::<String, u64>::new();
     for (process, report) in [

@@ -1039,6 +1039,10 @@ pub struct HostFacts {
     pub fifo: crate::rt::FifoPermission,
     /// Online CPUs.
     pub cpus: usize,
+    /// The kernel release (`/proc/sys/kernel/osrelease`): figures are the machine's, and a
+    /// VM's kernel can change under the same name. Empty where it cannot be read.
+    #[serde(default)]
+    pub kernel: String,
 }
 
 impl HostFacts {
@@ -1049,6 +1053,9 @@ impl HostFacts {
             rt_throttle: RtThrottle::read(),
             fifo: crate::rt::fifo_permission(),
             cpus: crate::rt::core_count(),
+            kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
+                .map(|r| r.trim().to_string())
+                .unwrap_or_default(),
         }
     }
 }
