@@ -23,7 +23,6 @@ use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
 use runtime::offcpu::{blocking, OffCpu, WindowTicks};
 use runtime::ports::{PortError, Ports};
-use runtime::rt::Policy;
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
@@ -194,7 +193,7 @@ pub fn run<const N: usize>(
     let rotation_every = (timing.rate_hz as u64).max(1);
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
-    report.off_cpu.fifo = matches!(runtime::rt::current_policy(), Policy::Fifo(_));
+    report.off_cpu.fifo = runtime::rt::current_policy().is_fifo();
     let mut span_ticks = WindowTicks::default();
     loop {
         if signals::stop_requested() {

@@ -267,7 +267,7 @@ pub fn run(
         OffCpuLog::threshold_for(period),
     );
     let mut meter = OffCpu::new();
-    off_cpu.fifo = matches!(runtime::rt::current_policy(), runtime::rt::Policy::Fifo(_));
+    off_cpu.fifo = runtime::rt::current_policy().is_fifo();
     // The controller whose torque was applied last (for the status).
     let mut applied_by = NONE_U32;
     let mut k = 0u64;

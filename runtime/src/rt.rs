@@ -197,6 +197,13 @@ pub enum Policy {
     Unusual(i32),
 }
 
+impl Policy {
+    /// SCHED_FIFO at any priority.
+    pub fn is_fifo(self) -> bool {
+        matches!(self, Policy::Fifo(_))
+    }
+}
+
 /// The calling thread's scheduling policy (`sched_getscheduler(0)`).
 pub fn current_policy() -> Policy {
     // SAFETY: pid 0 is the calling thread; `param` is valid and writable.
