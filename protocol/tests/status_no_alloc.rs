@@ -36,8 +36,9 @@ fn the_loops_hand_over_does_not_allocate() {
     const TICKS: u64 = 200_000;
     let board = Arc::new(StatusBoard::new());
     let done = Arc::new(AtomicBool::new(false));
+    let saw_one = Arc::new(AtomicBool::new(false));
     let reader = {
-        let (board, done) = (board.clone(), done.clone());
+        let (board, done, saw_one) = (board.clone(), done.clone(), saw_one.clone());
         std::thread::spawn(move || {
             let mut seen = 0u64;
             let mut last = 0u64;
@@ -47,19 +48,31 @@ fn the_loops_hand_over_does_not_allocate() {
                     assert!(s.tick >= last, "ticks go backwards");
                     last = s.tick;
                     seen += 1;
+                    saw_one.store(true, Ordering::Relaxed);
                 }
             }
             seen
         })
     };
-    let ((), allocations) = counted(|| {
-        for k in 0..TICKS {
+    // At least TICKS ticks, and on until the reader ran beside them (a busy machine may not
+    // schedule it within the first TICKS: then the writer yields to it between ticks).
+    let (published, allocations) = counted(|| {
+        let mut k = 0u64;
+        while k < TICKS || !saw_one.load(Ordering::Relaxed) {
             board.publish(&status_of(k));
+            k += 1;
+            if k >= TICKS {
+                std::thread::yield_now();
+            }
         }
+        k
     });
     done.store(true, Ordering::Relaxed);
     let seen = reader.join().unwrap();
     assert_eq!(allocations, 0, "the loop's hand-over allocated");
     assert!(seen > 0, "the reader saw no snapshot");
-    assert_eq!(board.snapshot(), Some((TICKS, status_of(TICKS - 1))));
+    assert_eq!(
+        board.snapshot(),
+        Some((published, status_of(published - 1)))
+    );
 }
