@@ -10,8 +10,12 @@
 //! `CAP_SYS_NICE`, `RLIMIT_RTPRIO`), with what a refusal means and how to permit it, so a run
 //! can warn once. Threads spawned from a SCHED_FIFO thread inherit SCHED_FIFO: a telemetry or
 //! writer thread calls [`demote_current_thread`] first (or is started by [`spawn_other`]) so it
-//! stays SCHED_OTHER and blocking, and never competes with the cyclic thread.
+//! stays SCHED_OTHER and blocking, and never competes with the cyclic thread. It also leaves
+//! the cyclic thread's core when [`apply`] pinned that thread and another core is allowed: a
+//! helper's system call on the loop's core delays the loop until it returns when the kernel
+//! has no preemption (`preempt=none`, as here), whatever the loop's priority.
 
+use core::cell::RefCell;
 use core::fmt;
 
 use serde::{Deserialize, Serialize};
@@ -146,6 +150,7 @@ pub fn apply(settings: &RtSettings) -> Result<Vec<RtWarning>, RtError> {
 
     let mut warnings = Vec::new();
     if let Some(core) = settings.core {
+        let allowed = current_affinity();
         // Fails when a cpuset or `taskset` excludes the core: as good as absent.
         if !core_affinity::set_for_current(core_affinity::CoreId { id: core }) {
             return Err(RtError::NoSuchCore {
@@ -153,6 +158,7 @@ pub fn apply(settings: &RtSettings) -> Result<Vec<RtWarning>, RtError> {
                 available: core_count(),
             });
         }
+        HELPER_CPUS.with(|h| *h.borrow_mut() = Some(helper_cpus(&allowed, core)));
     }
     if let Some(priority) = settings.fifo_priority {
         let param = libc::sched_param {
@@ -220,6 +226,63 @@ pub fn current_policy() -> Policy {
     }
 }
 
+thread_local! {
+    /// Where the helper threads of this thread go ([`spawn_other`]): set by [`apply`] when it
+    /// pins the thread.
+    static HELPER_CPUS: RefCell<Option<Vec<usize>>> = const { RefCell::new(None) };
+}
+
+/// The CPUs a helper of a loop pinned to `loop_core` may use: those the loop's thread was
+/// allowed before it was pinned, but `loop_core` when any other is left.
+pub fn helper_cpus(allowed: &[usize], loop_core: usize) -> Vec<usize> {
+    let others: Vec<usize> = allowed
+        .iter()
+        .copied()
+        .filter(|&c| c != loop_core)
+        .collect();
+    if others.is_empty() {
+        allowed.to_vec()
+    } else {
+        others
+    }
+}
+
+/// The CPUs the calling thread may run on (`sched_getaffinity`).
+pub fn current_affinity() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is valid and writable; pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
+}
+
+/// Restricts the calling thread (not the process) to `cpus`; false when the kernel refuses
+/// (no such CPU, or a cpuset excludes them all) or `cpus` is empty.
+pub fn set_current_affinity(cpus: &[usize]) -> bool {
+    if cpus.is_empty() || cpus.iter().any(|&c| c >= libc::CPU_SETSIZE as usize) {
+        return false;
+    }
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET stays inside it (checked above);
+    // sched_setaffinity(0) acts on the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
+/// Pins the calling thread (not the process) to one CPU; false when the kernel refuses.
+pub fn pin_current_thread(cpu: usize) -> bool {
+    set_current_affinity(&[cpu])
+}
+
 /// Puts the calling thread (not the process) at SCHED_OTHER, nice unchanged. Lowering a policy
 /// is always permitted. Call it first in any helper thread (telemetry, writers, samplers) that
 /// may be spawned from a SCHED_FIFO thread: threads inherit their creator's policy.
@@ -234,16 +297,21 @@ pub fn demote_current_thread() -> Result<(), String> {
 
 /// Spawns a named thread that runs `f` at SCHED_OTHER whatever its creator's policy (it calls
 /// [`demote_current_thread`] first; a failure to demote is ignored, it can only fail when the
-/// thread is already SCHED_OTHER-like).
+/// thread is already SCHED_OTHER-like), off its creator's core when [`apply`] pinned the
+/// creator and another core is allowed ([`helper_cpus`]).
 pub fn spawn_other<F, T>(name: &str, f: F) -> std::io::Result<std::thread::JoinHandle<T>>
 where
     F: FnOnce() -> T + Send + 'static,
     T: Send + 'static,
 {
+    let cpus = HELPER_CPUS.with(|h| h.borrow().clone());
     std::thread::Builder::new()
         .name(name.to_string())
         .spawn(move || {
             let _ = demote_current_thread();
+            if let Some(cpus) = cpus {
+                let _ = set_current_affinity(&cpus);
+            }
             f()
         })
 }
@@ -476,6 +544,49 @@ mod tests {
         .unwrap();
         // The test thread itself was never touched.
         assert_eq!(current_policy(), Policy::Other);
+    }
+
+    #[test]
+    fn helpers_leave_the_loop_core_when_another_is_allowed() {
+        assert_eq!(helper_cpus(&[0, 1], 0), vec![1]);
+        assert_eq!(helper_cpus(&[0, 1, 2, 3], 2), vec![0, 1, 3]);
+        // A process confined to the loop's core (taskset -c 0): the helpers stay with it.
+        assert_eq!(helper_cpus(&[0], 0), vec![0]);
+        std::thread::spawn(|| {
+            let allowed = current_affinity();
+            assert!(!allowed.is_empty());
+            let core = allowed[0];
+            apply(&RtSettings {
+                core: Some(core),
+                ..Default::default()
+            })
+            .unwrap();
+            assert_eq!(current_affinity(), vec![core]);
+            let helper = spawn_other("t-helper", current_affinity)
+                .unwrap()
+                .join()
+                .unwrap();
+            assert_eq!(helper, helper_cpus(&allowed, core));
+            if allowed.len() > 1 {
+                assert!(!helper.contains(&core), "{helper:?}");
+            }
+            // A plain child still inherits the pin.
+            assert_eq!(
+                std::thread::spawn(current_affinity).join().unwrap(),
+                vec![core]
+            );
+        })
+        .join()
+        .unwrap();
+        // Another thread, never pinned: its helpers inherit its mask as before.
+        let mask = current_affinity();
+        assert_eq!(
+            spawn_other("t-plain", current_affinity)
+                .unwrap()
+                .join()
+                .unwrap(),
+            mask
+        );
     }
 
     #[test]

@@ -214,12 +214,7 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
         stalls: Vec::with_capacity(cfg.capacity),
         ..CpuRecord::default()
     };
-    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET and sched_setaffinity(0) act on this thread.
-    rec.pinned = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-    };
+    rec.pinned = crate::rt::pin_current_thread(cpu);
     let param = libc::sched_param {
         sched_priority: cfg.priority,
     };
