@@ -147,6 +147,10 @@ struct LoopArgs {
     /// Seconds per bare-loop cell (default --duration).
     #[arg(long, value_name = "S")]
     bare_duration: Option<f64>,
+    /// Keep each cell's CPUs out of the idle loop (`hil run --keep-awake`), in the real cells
+    /// and around their references alike (not in the bare-loop matrix).
+    #[arg(long)]
+    keep_awake: bool,
 }
 
 fn parse_placements(v: &str) -> Result<Vec<[usize; 3]>, String> {
@@ -187,6 +191,7 @@ pub struct Opts {
     pub hops: Option<Vec<refloop::Hops>>,
     pub bare: bool,
     pub bare_duration: Option<f64>,
+    pub keep_awake: bool,
     /// The command line, for the report.
     pub command: String,
     /// `bench soak`'s own options.
@@ -222,6 +227,7 @@ impl Opts {
             hops: l.hops,
             bare: l.bare,
             bare_duration: l.bare_duration,
+            keep_awake: l.keep_awake,
             command,
             soak: None,
             role: None,
@@ -342,6 +348,7 @@ fn loop_main(opts: &Opts) -> Result<(), String> {
     }
     spec.references = !opts.no_refs;
     spec.real = !opts.no_real;
+    spec.keep_awake = opts.keep_awake;
     if let Some(l) = &opts.loads {
         spec.loads = l.clone();
     }

@@ -40,6 +40,9 @@ pub struct Spec {
     pub bare: Option<BareSpec>,
     /// SCHED_FIFO priority of every FIFO variant.
     pub priority: i32,
+    /// Keep the cell's CPUs awake (`runtime::awake`) in the real cells (`hil run
+    /// --keep-awake`) and around their references alike.
+    pub keep_awake: bool,
     pub out: PathBuf,
 }
 
@@ -80,6 +83,7 @@ impl Spec {
             real: true,
             bare: None,
             priority: DEFAULT_PRIORITY,
+            keep_awake: false,
             out,
         }
     }
@@ -107,6 +111,7 @@ impl Spec {
                 placements: Some(vec![[0, 0, 0]]),
             }),
             priority: DEFAULT_PRIORITY,
+            keep_awake: false,
             out,
         }
     }
@@ -279,6 +284,8 @@ pub struct Report {
     pub host: runtime::host::HostFacts,
     pub scenario: String,
     pub duration_s: f64,
+    /// The real cells and their references ran with the cell's CPUs kept awake.
+    pub keep_awake: bool,
     pub cells: Vec<CellResult>,
     /// Real-loop cells not run, and why.
     pub real_skipped: Vec<String>,
@@ -327,6 +334,11 @@ fn run_hil_cli(
         .arg(spec.duration_s.to_string())
         .arg("--cores")
         .arg(format!("{},{},{}", cores[0], cores[1], cores[2]));
+    c.arg(if spec.keep_awake {
+        "--keep-awake"
+    } else {
+        "--no-keep-awake"
+    });
     if v.fifo {
         c.args(["--sched", "fifo", "--priority"])
             .arg(spec.priority.to_string());
@@ -425,6 +437,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                             wait: Some(wait.to_string()),
                             duration: Some(spec.duration_s),
                             cores: Some(cores),
+                            keep_awake: Some(spec.keep_awake),
                             ..Default::default()
                         };
                         let t0 = Instant::now();
@@ -481,6 +494,10 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         hops: Hops::Three,
                     };
                     let tag = format!("{i}");
+                    // The references get what the real cell got: its CPUs kept awake or not.
+                    let awake = (spec.references && spec.keep_awake)
+                        .then(|| runtime::awake::KeepAwake::start(&cores).ok())
+                        .flatten();
                     let (floor, udp, threads) = if spec.references {
                         (
                             refloop::run_processes(
@@ -502,6 +519,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     } else {
                         (None, None, None)
                     };
+                    drop(awake);
                     let round_trip = lat(plant, "round_trip");
                     // A reference that measured nothing (it failed or starved) is reported as missing.
                     let measured = |r: &&RefResult| r.round_trip_max_ns > 0;
@@ -582,6 +600,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
         host: runtime::host::HostFacts::read(),
         scenario: spec.scenario.display().to_string(),
         duration_s: spec.duration_s,
+        keep_awake: spec.keep_awake,
         cells,
         real_skipped,
         sched_cells,

@@ -44,13 +44,14 @@ pub fn markdown(r: &Report, command: &str) -> String {
         s,
         "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (each cell runs at the \
          scheduling it names, SCHED_OTHER unless `fifo`; timer slack 1 ns). Scenario `{}`, {} s \
-         per cell.\n",
+         per cell. Keep-awake (`runtime::awake`, the real cells and their references): {}.\n",
         m["cpu"].as_str().unwrap_or("?"),
         m["logical_cpus"],
         m["kernel"].as_str().unwrap_or("?"),
         if r.fifo_permitted { "yes" } else { "no" },
         r.scenario,
-        r.duration_s
+        r.duration_s,
+        if r.keep_awake { "on" } else { "off" }
     );
     let h = &r.host;
     let _ =

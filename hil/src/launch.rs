@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 use protocol::late::{LateKind, LateLog, OffCpuLog};
 use protocol::timing::Mode;
+use runtime::awake::{AwakeReport, KeepAwake};
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
 use runtime::ports::{Ports, RunId};
 use runtime::stall::{StallProbe, StallProbeConfig, Stalls};
@@ -69,6 +70,9 @@ pub struct RunRequest {
     pub mcap: bool,
     /// Realtime: run the stall probe (`runtime::stall`) in the launcher beside the loop.
     pub stall_probe: bool,
+    /// Realtime: keep the loop's CPUs awake (`runtime::awake`); `None`: the scenario's
+    /// `[runtime] keep_awake`.
+    pub keep_awake: Option<bool>,
 }
 
 /// How one process ended.
@@ -351,6 +355,15 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
                 .ok()
         });
+    // Realtime: the loop's CPUs never halt between ticks (runtime::awake): a halted vCPU
+    // wakes slower than a busy one. Every CPU when a role is not pinned.
+    let keep_awake = (sc.runtime.mode == Mode::Realtime
+        && req.keep_awake.unwrap_or(sc.runtime.keep_awake))
+    .then(|| KeepAwake::start(&awake_cpus(&sc.runtime.cores)))
+    .and_then(|k| {
+        k.map_err(|e| eprintln!("hil run: warning: cannot keep the loop's CPUs awake: {e}"))
+            .ok()
+    });
     let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
@@ -406,10 +419,18 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     }
     let series = sampler.map(HostSampler::stop);
     let stalls = probe.map(StallProbe::stop);
+    let awake = keep_awake.map(KeepAwake::stop);
+    if let Some(a) = awake.as_ref().filter(|a| !(a.pinned && a.niced)) {
+        eprintln!(
+            "hil run: warning: the keep-awake spinners did not run (pinned {}, nice 19 {})",
+            a.pinned, a.niced
+        );
+    }
     let host = Host {
         facts: &facts,
         series: series.as_ref(),
         stalls: stalls.as_ref(),
+        awake: awake.as_ref(),
     };
     let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow, &host) {
         Ok((v, s)) => (Some(v), s),
@@ -634,6 +655,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "facts": host.facts,
             "sampled": host.series.map(|s| s.summary()),
             "stalls": host.stalls.map(|s| s.summary()),
+            "keep_awake": host.awake,
             "off_cpu": off_cpu_summary(&off_cpu),
         },
         "shadow": shadow,
@@ -663,6 +685,17 @@ struct Host<'a> {
     series: Option<&'a HostSeries>,
     /// vCPU stalls seen by the probe (realtime runs).
     stalls: Option<&'a Stalls>,
+    /// What kept the loop's CPUs awake (realtime runs with `keep_awake`).
+    awake: Option<&'a AwakeReport>,
+}
+
+/// The CPUs to keep awake: the roles' cores, or every CPU when a role is not pinned (the
+/// scheduler may put it anywhere).
+fn awake_cpus(cores: &[Option<usize>; 3]) -> Vec<usize> {
+    match cores.iter().copied().collect::<Option<Vec<usize>>>() {
+        Some(pinned) => pinned,
+        None => (0..runtime::rt::core_count()).collect(),
+    }
 }
 
 /// Each role's off-CPU log (`counters.off_cpu` of its report), by [`Role`] index; `None`
@@ -975,6 +1008,7 @@ mod tests {
             facts: &facts,
             series: Some(&series),
             stalls: Some(&stalls),
+            awake: None,
         };
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained, counts.total), (5, 1, 6));
@@ -1023,6 +1057,7 @@ mod tests {
             facts: &facts,
             series: Some(&series),
             stalls: Some(&at_first),
+            awake: None,
         };
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
@@ -1067,6 +1102,7 @@ mod tests {
             facts: &facts,
             series: Some(&series),
             stalls: None,
+            awake: None,
         };
         let log = |ticks: &[[u64; 2]]| {
             let mut l = OffCpuLog::with_capacity(8, 100_000);
@@ -1155,6 +1191,7 @@ mod tests {
             facts: &facts,
             series: Some(&series),
             stalls: None,
+            awake: None,
         };
         // 30 ticks: more than twice the 10 ms counted, within twice it and one counter tick.
         let mut short = LateLog::with_capacity(64);

@@ -51,6 +51,12 @@ pub(crate) struct RawRuntime {
     pub lock_memory: bool,
     #[serde(default = "d_slack")]
     pub timer_slack_ns: u64,
+    /// Realtime: keep the loop's CPUs out of the idle loop for the run (`runtime::awake`: a
+    /// nice-19 spinner per loop CPU and a PM QoS request of 0 us, held by `hil run`). Off by
+    /// default: on a VM with a CPU quota it spends the quota (README, "Keeping the loop's
+    /// CPUs awake").
+    #[serde(default)]
+    pub keep_awake: bool,
     /// Scheduling of the three cyclic threads: `fifo` (SCHED_FIFO at `priority`) or `other`.
     pub sched: Option<String>,
     /// SCHED_FIFO priority of the three cyclic threads (a role's own `priority` wins).
@@ -197,6 +203,7 @@ impl Default for RawRuntime {
             lockstep_pace: 0.0,
             lock_memory: true,
             timer_slack_ns: d_slack(),
+            keep_awake: false,
             plant: RawRole::default(),
             bank: RawRole::default(),
             supervisor: RawRole::default(),
@@ -440,6 +447,8 @@ pub struct RuntimeSettings {
     pub lockstep_pace: f64,
     pub lock_memory: bool,
     pub timer_slack_ns: u64,
+    /// `[runtime] keep_awake`: `hil run` keeps the loop's CPUs awake (`runtime::awake`).
+    pub keep_awake: bool,
     pub cores: [Option<usize>; 3],
     pub priorities: [Option<i32>; 3],
     pub drive: DriveSettings,
@@ -656,6 +665,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         lockstep_pace: raw.lockstep_pace,
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
+        keep_awake: raw.keep_awake,
         cores,
         priorities,
         drive: resolve_drive(&raw.drive)?,

@@ -102,6 +102,22 @@ fn unedited_paper_scenario_parses() {
 }
 
 #[test]
+fn keep_awake_is_off_unless_asked_and_must_be_a_bool() {
+    let path = config("scenarios/paper-case1.toml");
+    let shipped = Scenario::<4>::parse(&path, &read(&path)).expect("shipped text");
+    assert!(!shipped.runtime.keep_awake);
+    let text = format!("{}\n[runtime]\nkeep_awake = true\n", read(&path));
+    let on = Scenario::<4>::parse(&path, &text).expect("keep_awake = true");
+    assert!(on.runtime.keep_awake);
+    let (err, text) = scenario_err("[runtime]\nkeep_awake = \"yes\"\n");
+    assert_eq!(
+        err.line,
+        Some(common::line_of(&text, "keep_awake = \"yes\"")),
+        "{err}"
+    );
+}
+
+#[test]
 fn core_must_exist() {
     for role in ["plant", "bank", "supervisor"] {
         assert_at(

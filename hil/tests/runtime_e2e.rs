@@ -586,6 +586,55 @@ fn realtime_accounting_at_1khz() {
             assert_ne!(torque, "NaN", "{row}");
         }
     }
+    // Off by default: nothing kept the CPUs awake.
+    assert_eq!(summary["runtime"]["host"]["keep_awake"], Value::Null);
+    assert_no_run_files(&id);
+}
+
+/// `--keep-awake`: the launcher spins on the pinned loop core for the run (nice 19, pinned),
+/// holds PM QoS where it may, records it, and the loop's accounting is as without it.
+#[test]
+fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
+    let tmp = TempDir::new("rt-awake");
+    let dir = tmp.join("run");
+    let id = run_id("rt-awake");
+    let out = hil([
+        "run",
+        PAPER,
+        "--duration",
+        "1",
+        "--cores",
+        "0,0,0",
+        "--keep-awake",
+        "--no-shadow",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+        "--allow-fail",
+    ]);
+    ok(&out);
+    let summary = json(&dir.join("summary.json"));
+    let k = &summary["runtime"]["host"]["keep_awake"];
+    assert_eq!(k["cpus"], serde_json::json!([0]), "{k}");
+    assert_eq!(k["pinned"], Value::Bool(true), "{k}");
+    assert_eq!(k["niced"], Value::Bool(true), "{k}");
+    // A 1 kHz loop leaves its core idle most of each period: the spinner ran there.
+    assert!(k["spins"].as_u64().unwrap() > 0, "{k}");
+    // /dev/cpu_dma_latency is root's: held exactly when this process may write it.
+    let may = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
+    assert_eq!(k["pm_qos"], Value::Bool(may), "{k}");
+    let [plant, _, _] = reports(&dir);
+    assert_eq!(
+        counter(&plant, "states_published") + counter(&plant, "clock_skipped"),
+        1000,
+        "{}",
+        plant["counters"]
+    );
+    assert!(!stderr(&out).contains("keep-awake"), "{}", stderr(&out));
     assert_no_run_files(&id);
 }
 

@@ -12,7 +12,8 @@
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
 //! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
 //! model, RT throttling; [`stall`]: a probe thread per CPU that sees the vCPU stop; [`offcpu`]: the
-//! time a loop thread wanted to run and did not, per tick).
+//! time a loop thread wanted to run and did not, per tick); keeping the loop's CPUs out of the idle
+//! loop for a run ([`awake`]).
 //!
 //! **Not for:** anything about the plant, the controllers, the supervisor or their protocol;
 //! this crate knows no paper symbol, no sample type and no topic. The application's samples,
@@ -33,6 +34,7 @@
 //! }
 //! ```
 
+pub mod awake;
 pub mod clock;
 pub mod config;
 pub mod host;

@@ -51,6 +51,13 @@ pub struct Args {
     /// from /proc/stat and schedstat only; for measuring what the probe costs).
     #[arg(long)]
     no_stall_probe: bool,
+    /// Keep the loop's CPUs out of the idle loop for the run (overrides `[runtime]
+    /// keep_awake`; README, "Keeping the loop's CPUs awake").
+    #[arg(long, conflicts_with = "no_keep_awake")]
+    keep_awake: bool,
+    /// Let the loop's CPUs idle between ticks (overrides `[runtime] keep_awake`).
+    #[arg(long)]
+    no_keep_awake: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
@@ -81,6 +88,11 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         shadow: !a.no_shadow,
         mcap: !a.no_mcap,
         stall_probe: !a.no_stall_probe,
+        keep_awake: match (a.keep_awake, a.no_keep_awake) {
+            (true, _) => Some(true),
+            (_, true) => Some(false),
+            _ => None,
+        },
     };
     let outcome = hil::launch::run(&req)?;
     println!("run {} -> {}", outcome.run_id, outcome.dir.display());
