@@ -53,7 +53,8 @@ print(f"{load:5} {rate:>5} Hz {r['sched']}/{r['wait']}: {v['ticks']} ticks, late
       f"host steal {steal:.0f} ms, off-CPU plant/bank/supervisor {off} ms (max {offmax} us), shadow equivalent {sh.get('equivalent')} "
       f"(before first late: {sh.get('equivalent_before_first_late')}), "
       f"detections {s['detections']}, final {s['final_controller']}, verdict {v['verdict']}, "
-      f"kernel {r.get('host', {}).get('facts', {}).get('kernel', '?')}")
+      f"kernel {r.get('host', {}).get('facts', {}).get('kernel', '?')}, "
+      f"keep-awake CPUs {[k['cpu'] for k in ((r.get('host', {}).get('keep_awake') or {}).get('spinners') or [])]}")
 PY
   done
 done

@@ -236,6 +236,9 @@ pub(crate) fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
 /// One cell of the matrix.
 #[derive(Debug, Clone, Serialize)]
 pub struct CellResult {
+    /// The real cell's spinners all ran (`runtime.host.keep_awake` of its summary) and so did
+    /// its references' (false when keep-awake was not asked for).
+    pub kept_awake: bool,
     pub load: String,
     pub rate_hz: f64,
     pub cores: [usize; 3],
@@ -334,11 +337,9 @@ fn run_hil_cli(
         .arg(spec.duration_s.to_string())
         .arg("--cores")
         .arg(format!("{},{},{}", cores[0], cores[1], cores[2]));
-    c.arg(if spec.keep_awake {
-        "--keep-awake"
-    } else {
-        "--no-keep-awake"
-    });
+    if spec.keep_awake {
+        c.arg("--keep-awake");
+    }
     if v.fifo {
         c.args(["--sched", "fifo", "--priority"])
             .arg(spec.priority.to_string());
@@ -496,7 +497,11 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     let tag = format!("{i}");
                     // The references get what the real cell got: its CPUs kept awake or not.
                     let awake = (spec.references && spec.keep_awake)
-                        .then(|| runtime::awake::KeepAwake::start(&cores).ok())
+                        .then(|| {
+                            runtime::awake::KeepAwake::start(&cores)
+                                .map_err(|e| eprintln!("bench loop: warning: keep-awake: {e}"))
+                                .ok()
+                        })
                         .flatten();
                     let (floor, udp, threads) = if spec.references {
                         (
@@ -519,7 +524,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     } else {
                         (None, None, None)
                     };
-                    drop(awake);
+                    let refs_awake = awake.map(|a| a.stop().all_spinning()).unwrap_or(false);
                     let round_trip = lat(plant, "round_trip");
                     // A reference that measured nothing (it failed or starved) is reported as missing.
                     let measured = |r: &&RefResult| r.round_trip_max_ns > 0;
@@ -577,6 +582,16 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         udp_misses: udp.as_ref().map(|r| r.deadline_misses),
                         threads: tp,
                         threads_misses: threads.as_ref().map(|r| r.deadline_misses),
+                        kept_awake: refs_awake
+                            && rtm["host"]["keep_awake"]["spinners"]
+                                .as_array()
+                                .is_some_and(|a| {
+                                    !a.is_empty()
+                                        && a.iter().all(|s| {
+                                            s["pinned"] == Value::Bool(true)
+                                                && s["nice_19"] == Value::Bool(true)
+                                        })
+                                }),
                         run_dir: run_dir.clone(),
                     });
                     if !hogs.all_running() {

@@ -51,7 +51,12 @@ pub fn markdown(r: &Report, command: &str) -> String {
         if r.fifo_permitted { "yes" } else { "no" },
         r.scenario,
         r.duration_s,
-        if r.keep_awake { "on" } else { "off" }
+        match (r.keep_awake, r.cells.iter().all(|c| c.kept_awake)) {
+            (false, _) => "off",
+            (true, true) => "on",
+            (true, false) =>
+                "asked for, but some spinners did not run (see report.json, kept_awake)",
+        }
     );
     let h = &r.host;
     let _ =

@@ -315,6 +315,16 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         if let Some(c) = sc.runtime.cores[role as usize] {
             cmd.arg("--core").arg(c.to_string());
         }
+        let loop_cores: Vec<String> = sc
+            .runtime
+            .cores
+            .iter()
+            .flatten()
+            .map(usize::to_string)
+            .collect();
+        if !loop_cores.is_empty() {
+            cmd.arg("--loop-cores").arg(loop_cores.join(","));
+        }
         if role == Role::Plant && req.progress {
             cmd.arg("--progress");
         }
@@ -355,15 +365,25 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
                 .ok()
         });
-    // Realtime: the loop's CPUs never halt between ticks (runtime::awake): a halted vCPU
-    // wakes slower than a busy one. Every CPU when a role is not pinned.
-    let keep_awake = (sc.runtime.mode == Mode::Realtime
-        && req.keep_awake.unwrap_or(sc.runtime.keep_awake))
-    .then(|| KeepAwake::start(&awake_cpus(&sc.runtime.cores)))
-    .and_then(|k| {
-        k.map_err(|e| eprintln!("hil run: warning: cannot keep the loop's CPUs awake: {e}"))
-            .ok()
-    });
+    // Realtime: the loop's CPUs do not idle between ticks (runtime::awake). Every CPU this
+    // launcher may use when a role is not pinned.
+    let wants_awake = req.keep_awake.unwrap_or(sc.runtime.keep_awake);
+    if wants_awake && sc.runtime.mode != Mode::Realtime {
+        eprintln!("hil run: warning: keep-awake applies to real-time runs only; ignored");
+    }
+    let keep_awake = (wants_awake && sc.runtime.mode == Mode::Realtime)
+        .then(|| {
+            let cpus = awake_cpus(&sc.runtime.cores);
+            eprintln!(
+                "hil run: keeping CPUs {cpus:?} awake: one nice-19 spinner each for the run \
+                 (README, \"Keeping the loop's CPUs awake\")"
+            );
+            KeepAwake::start(&cpus)
+        })
+        .and_then(|k| {
+            k.map_err(|e| eprintln!("hil run: warning: cannot keep the loop's CPUs awake: {e}"))
+                .ok()
+        });
     let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
@@ -420,11 +440,20 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     let series = sampler.map(HostSampler::stop);
     let stalls = probe.map(StallProbe::stop);
     let awake = keep_awake.map(KeepAwake::stop);
-    if let Some(a) = awake.as_ref().filter(|a| !(a.pinned && a.niced)) {
-        eprintln!(
-            "hil run: warning: the keep-awake spinners did not run (pinned {}, nice 19 {})",
-            a.pinned, a.niced
-        );
+    if let Some(a) = &awake {
+        if !a.all_spinning() {
+            eprintln!(
+                "hil run: warning: no spinner ran on CPUs {:?} (outside this process's allowed \
+                 CPUs, or the priority could not be lowered); those CPUs idled as usual",
+                a.idle_cpus()
+            );
+        }
+        if !a.pm_qos {
+            eprintln!(
+                "hil run: note: /dev/cpu_dma_latency not writable (root's): no PM QoS request; \
+                 it matters only on a machine with a cpuidle driver"
+            );
+        }
     }
     let host = Host {
         facts: &facts,
@@ -689,13 +718,16 @@ struct Host<'a> {
     awake: Option<&'a AwakeReport>,
 }
 
-/// The CPUs to keep awake: the roles' cores, or every CPU when a role is not pinned (the
-/// scheduler may put it anywhere).
+/// The CPUs to keep awake: the roles' cores, or every CPU this process may use when a role
+/// is not pinned (the scheduler may put it on any of them).
 fn awake_cpus(cores: &[Option<usize>; 3]) -> Vec<usize> {
-    match cores.iter().copied().collect::<Option<Vec<usize>>>() {
+    let mut cpus = match cores.iter().copied().collect::<Option<Vec<usize>>>() {
         Some(pinned) => pinned,
-        None => (0..runtime::rt::core_count()).collect(),
-    }
+        None => runtime::rt::current_affinity(),
+    };
+    cpus.sort_unstable();
+    cpus.dedup();
+    cpus
 }
 
 /// Each role's off-CPU log (`counters.off_cpu` of its report), by [`Role`] index; `None`

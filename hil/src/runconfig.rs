@@ -504,6 +504,7 @@ impl RuntimeSettings {
                 Mode::Lockstep => None,
             },
             lock_memory: self.lock_memory,
+            loop_cores: self.cores.iter().flatten().copied().collect(),
             timer_slack_ns: Some(self.timer_slack_ns),
         }
     }

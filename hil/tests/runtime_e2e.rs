@@ -616,17 +616,21 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
     ok(&out);
     let summary = json(&dir.join("summary.json"));
     let k = &summary["runtime"]["host"]["keep_awake"];
-    assert_eq!(k["cpus"], serde_json::json!([0]), "{k}");
-    assert_eq!(k["pinned"], Value::Bool(true), "{k}");
-    assert_eq!(k["niced"], Value::Bool(true), "{k}");
-    // A 1 kHz loop leaves its core idle most of each period: the spinner ran there.
-    assert!(k["spins"].as_u64().unwrap() > 0, "{k}");
+    let spinners = k["spinners"].as_array().unwrap();
+    assert_eq!(spinners.len(), 1, "{k}");
+    assert_eq!(spinners[0]["cpu"], 0, "{k}");
+    assert_eq!(spinners[0]["pinned"], Value::Bool(true), "{k}");
+    assert_eq!(spinners[0]["nice_19"], Value::Bool(true), "{k}");
+    assert!(spinners[0]["cpu_time_ms"].as_f64().unwrap() >= 0.0, "{k}");
     // /dev/cpu_dma_latency is root's: held exactly when this process may write it.
     let may = std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/cpu_dma_latency")
         .is_ok();
     assert_eq!(k["pm_qos"], Value::Bool(may), "{k}");
+    let err = stderr(&out);
+    assert!(err.contains("keeping CPUs [0] awake"), "{err}");
+    assert!(!err.contains("no spinner ran"), "{err}");
     let [plant, _, _] = reports(&dir);
     assert_eq!(
         counter(&plant, "states_published") + counter(&plant, "clock_skipped"),
@@ -634,7 +638,6 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
         "{}",
         plant["counters"]
     );
-    assert!(!stderr(&out).contains("keep-awake"), "{}", stderr(&out));
     assert_no_run_files(&id);
 }
 

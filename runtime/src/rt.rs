@@ -11,9 +11,10 @@
 //! can warn once. Threads spawned from a SCHED_FIFO thread inherit SCHED_FIFO: a telemetry or
 //! writer thread calls [`demote_current_thread`] first (or is started by [`spawn_other`]) so it
 //! stays SCHED_OTHER and blocking, and never competes with the cyclic thread. It also leaves
-//! the cyclic thread's core when [`apply`] pinned that thread and another core is allowed: a
-//! helper's system call on the loop's core delays the loop until it returns when the kernel
-//! has no preemption (`preempt=none`, as here), whatever the loop's priority.
+//! the run's loop cores ([`RtSettings::loop_cores`]) when [`apply`] pinned the cyclic thread
+//! and another core is allowed: on a kernel without preemption (`preempt=none`, as on this
+//! project's VM) a helper's system call on a loop's core delays that loop until it returns,
+//! whatever the loop's priority.
 
 use core::cell::RefCell;
 use core::fmt;
@@ -29,6 +30,9 @@ pub struct RtSettings {
     pub fifo_priority: Option<i32>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` for the process.
     pub lock_memory: bool,
+    /// Every core a loop thread of the run is pinned to (this process's and its peers'): the
+    /// helper threads of [`spawn_other`] avoid them all when another core is allowed.
+    pub loop_cores: Vec<usize>,
     /// `prctl(PR_SET_TIMERSLACK, ns)` for the calling thread (the Linux default is 50 000 ns;
     /// 1 ns cut the wake-up lateness here from ~78 us to ~25-30 us).
     pub timer_slack_ns: Option<u64>,
@@ -158,7 +162,9 @@ pub fn apply(settings: &RtSettings) -> Result<Vec<RtWarning>, RtError> {
                 available: core_count(),
             });
         }
-        HELPER_CPUS.with(|h| *h.borrow_mut() = Some(helper_cpus(&allowed, core)));
+        let mut avoid = settings.loop_cores.clone();
+        avoid.push(core);
+        HELPER_CPUS.with(|h| *h.borrow_mut() = Some(helper_cpus(&allowed, &avoid)));
     }
     if let Some(priority) = settings.fifo_priority {
         let param = libc::sched_param {
@@ -232,13 +238,13 @@ thread_local! {
     static HELPER_CPUS: RefCell<Option<Vec<usize>>> = const { RefCell::new(None) };
 }
 
-/// The CPUs a helper of a loop pinned to `loop_core` may use: those the loop's thread was
-/// allowed before it was pinned, but `loop_core` when any other is left.
-pub fn helper_cpus(allowed: &[usize], loop_core: usize) -> Vec<usize> {
+/// The CPUs a helper of a pinned loop may use: those the loop's thread was allowed before it
+/// was pinned, but the run's `loop_cores` when any other is left.
+pub fn helper_cpus(allowed: &[usize], loop_cores: &[usize]) -> Vec<usize> {
     let others: Vec<usize> = allowed
         .iter()
         .copied()
-        .filter(|&c| c != loop_core)
+        .filter(|c| !loop_cores.contains(c))
         .collect();
     if others.is_empty() {
         allowed.to_vec()
@@ -548,10 +554,14 @@ mod tests {
 
     #[test]
     fn helpers_leave_the_loop_core_when_another_is_allowed() {
-        assert_eq!(helper_cpus(&[0, 1], 0), vec![1]);
-        assert_eq!(helper_cpus(&[0, 1, 2, 3], 2), vec![0, 1, 3]);
+        assert_eq!(helper_cpus(&[0, 1], &[0]), vec![1]);
+        assert_eq!(helper_cpus(&[0, 1, 2, 3], &[2]), vec![0, 1, 3]);
+        // Placement 0,1,2 on four cores: every helper of the run goes to core 3.
+        assert_eq!(helper_cpus(&[0, 1, 2, 3], &[0, 1, 2]), vec![3]);
+        // Every core a loop's (0,1,1 on two): nothing else is left, the helpers may use all.
+        assert_eq!(helper_cpus(&[0, 1], &[0, 1, 1]), vec![0, 1]);
         // A process confined to the loop's core (taskset -c 0): the helpers stay with it.
-        assert_eq!(helper_cpus(&[0], 0), vec![0]);
+        assert_eq!(helper_cpus(&[0], &[0]), vec![0]);
         std::thread::spawn(|| {
             let allowed = current_affinity();
             assert!(!allowed.is_empty());
@@ -566,7 +576,7 @@ mod tests {
                 .unwrap()
                 .join()
                 .unwrap();
-            assert_eq!(helper, helper_cpus(&allowed, core));
+            assert_eq!(helper, helper_cpus(&allowed, &[core]));
             if allowed.len() > 1 {
                 assert!(!helper.contains(&core), "{helper:?}");
             }

@@ -51,8 +51,9 @@ pub struct Args {
     /// from /proc/stat and schedstat only; for measuring what the probe costs).
     #[arg(long)]
     no_stall_probe: bool,
-    /// Keep the loop's CPUs out of the idle loop for the run (overrides `[runtime]
-    /// keep_awake`; README, "Keeping the loop's CPUs awake").
+    /// Keep the loop's CPUs out of the idle loop for the run: one busy nice-19 thread per
+    /// loop CPU (every CPU unless --cores pins the roles) and, as root, a PM QoS request.
+    /// Overrides `[runtime] keep_awake`; README, "Keeping the loop's CPUs awake".
     #[arg(long, conflicts_with = "no_keep_awake")]
     keep_awake: bool,
     /// Let the loop's CPUs idle between ticks (overrides `[runtime] keep_awake`).

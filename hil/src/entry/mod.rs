@@ -58,6 +58,10 @@ pub struct ProcessArgs {
     /// Override the core of this process (`[runtime.<role>] core`).
     #[arg(long)]
     pub core: Option<usize>,
+    /// Every core a cyclic thread of the run is pinned to (the launcher passes its
+    /// placement): this process's helper threads avoid them (`runtime::rt::helper_cpus`).
+    #[arg(long, value_delimiter = ',')]
+    pub loop_cores: Option<Vec<usize>>,
     /// Show a progress bar on a terminal (the plant does, when launched by `hil run`).
     #[arg(long)]
     pub progress: bool,
@@ -184,7 +188,9 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
         .map(Path::to_path_buf)
         .collect();
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let warnings = runtime::rt::apply(&scenario.runtime.rt(role)).map_err(|e| e.to_string())?;
+    let mut rt = scenario.runtime.rt(role);
+    rt.loop_cores.extend(args.loop_cores.iter().flatten());
+    let warnings = runtime::rt::apply(&rt).map_err(|e| e.to_string())?;
     let rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
     for w in &rt_warnings {
         eprintln!("{}: warning: {w}", role.binary());
