@@ -930,23 +930,6 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 Cause::Unexplained => 3,
             })
             .unwrap_or(Cause::Unexplained);
-        // Only what nothing else explained: a vCPU stop the probe saw end with the burst
-        // (woken within a period of the burst's end), which may have begun at the burst's
-        // first tick while the probe slept (its previous wake-up, one interval before the
-        // stall was due, came no later than that tick), so the burst is no longer than the
-        // stop can have been. The probe at a 1 ms interval sees only the end of a stop that
-        // began between two wake-ups; at 10 kHz each such stop left one ~1.1 ms burst of
-        // 10-11 late ticks (docs/performance-matrix.md, "A stop seen only at its end").
-        let cause = match cause {
-            Cause::Unexplained
-                if host
-                    .stalls
-                    .is_some_and(|s| s.fifo && ends_with(s, due, ran, period)) =>
-            {
-                Cause::Steal
-            }
-            c => c,
-        };
         for &k in &distinct[i..=j] {
             causes.insert(k, cause);
         }
@@ -959,19 +942,6 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         c
     });
     (counts, named)
-}
-
-/// Whether the probe saw a stop (on any CPU: the stop of a VM's vCPUs by its host comes
-/// together, and an unpinned role may run on either) that ended within a period of `ran`
-/// and may have begun at `due`: the probe's previous wake-up, one interval before the stall
-/// was due, came no later than `due`.
-fn ends_with(stalls: &Stalls, due: u64, ran: u64, period: u64) -> bool {
-    stalls.stalls.iter().any(|st| {
-        st.woke_ns + period >= ran
-            && st.woke_ns <= ran + period
-            && st.due_ns <= due + stalls.interval_ns
-            && st.due_ns >= due
-    })
 }
 
 /// `late.csv`: every late tick of the run with its kinds and the cause it was given, and
@@ -1088,79 +1058,6 @@ mod tests {
         };
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
         assert_eq!((counts.steal, counts.unexplained), (0, 6));
-    }
-
-    /// At 10 kHz the probe (every 1 ms) sees only the last ~0.4 ms of a ~1.1 ms stop that
-    /// began while it slept: a stop seen ending with an otherwise unexplained burst, that may
-    /// have begun at its first tick, names it; one that ended half a millisecond after the
-    /// burst, or that the probe would have seen begin (the burst began more than an interval
-    /// before the stall was due), or a probe that was not SCHED_FIFO, names nothing.
-    #[test]
-    fn a_stop_seen_only_at_its_end_explains_the_burst_it_ends() {
-        let mut sc = scenario();
-        sc.rate_hz = 10_000.0;
-        let (t0, us) = (1_000_000_000u64, 1_000u64);
-        let burst = |from: u64, to: u64| {
-            let mut late = LateLog::with_capacity(64);
-            for k in from..=to {
-                late.record(LateKind::GridSkipped, k);
-                late.record(LateKind::StateMissed, k);
-            }
-            late
-        };
-        // Measured (2026-12-24): burst 20539..=20549, stall due 2.054641 s, woke 2.055004 s.
-        let stall = |due_us: u64, woke_us: u64| Stalls {
-            fifo: true,
-            interval_ns: 1_000 * us,
-            stalls: vec![Stall {
-                cpu: 1,
-                due_ns: t0 + due_us * us,
-                woke_ns: t0 + woke_us * us,
-            }],
-            ..Stalls::default()
-        };
-        let facts = HostFacts::read();
-        let series = HostSeries::empty();
-        let seen_at_end = stall(2_054_641, 2_055_004);
-        let host = Host {
-            facts: &facts,
-            series: Some(&series),
-            stalls: Some(&seen_at_end),
-            awake: None,
-        };
-        let late = burst(20_539, 20_549);
-        let (counts, _) = attribute(&late, 60_000, &sc, Some(t0), &host, &NONE);
-        assert_eq!((counts.steal, counts.unexplained), (11, 0));
-
-        // The stop ended 0.5 ms after the burst: not the burst's end.
-        let after = stall(2_055_141, 2_055_504);
-        let host = Host {
-            stalls: Some(&after),
-            ..host
-        };
-        let (counts, _) = attribute(&late, 60_000, &sc, Some(t0), &host, &NONE);
-        assert_eq!((counts.steal, counts.unexplained), (0, 11));
-
-        // The burst began 1.5 ms before the stall was due: the probe was awake then and saw
-        // no stop; what it saw does not explain the burst's start.
-        let host = Host {
-            stalls: Some(&seen_at_end),
-            ..host
-        };
-        let long = burst(20_531, 20_549);
-        let (counts, _) = attribute(&long, 60_000, &sc, Some(t0), &host, &NONE);
-        assert_eq!((counts.steal, counts.unexplained), (0, 19));
-
-        let not_fifo = Stalls {
-            fifo: false,
-            ..seen_at_end.clone()
-        };
-        let host = Host {
-            stalls: Some(&not_fifo),
-            ..host
-        };
-        let (counts, _) = attribute(&late, 60_000, &sc, Some(t0), &host, &NONE);
-        assert_eq!((counts.steal, counts.unexplained), (0, 11));
     }
 
     /// A 0.7 ms stop of the vCPU at a burst's first tick names the whole 3-tick burst it
