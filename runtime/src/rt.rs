@@ -303,7 +303,7 @@ pub fn demote_current_thread() -> Result<(), String> {
 
 /// Spawns a named thread that runs `f` at SCHED_OTHER whatever its creator's policy (it calls
 /// [`demote_current_thread`] first; a failure to demote is ignored, it can only fail when the
-/// thread is already SCHED_OTHER-like), off its creator's core when [`apply`] pinned the
+/// thread is already SCHED_OTHER-like), off the run's loop cores when [`apply`] pinned the
 /// creator and another core is allowed ([`helper_cpus`]).
 pub fn spawn_other<F, T>(name: &str, f: F) -> std::io::Result<std::thread::JoinHandle<T>>
 where
