@@ -583,15 +583,10 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         threads: tp,
                         threads_misses: threads.as_ref().map(|r| r.deadline_misses),
                         kept_awake: refs_awake
-                            && rtm["host"]["keep_awake"]["spinners"]
-                                .as_array()
-                                .is_some_and(|a| {
-                                    !a.is_empty()
-                                        && a.iter().all(|s| {
-                                            s["pinned"] == Value::Bool(true)
-                                                && s["nice_19"] == Value::Bool(true)
-                                        })
-                                }),
+                            && serde_json::from_value::<runtime::awake::AwakeReport>(
+                                rtm["host"]["keep_awake"].clone(),
+                            )
+                            .is_ok_and(|r| !r.spinners.is_empty() && r.all_spinning()),
                         run_dir: run_dir.clone(),
                     });
                     if !hogs.all_running() {
