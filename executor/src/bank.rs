@@ -14,7 +14,7 @@
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
-use protocol::late::{LateKind, LateLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
@@ -74,6 +74,9 @@ pub struct BankReport {
     /// Realtime: the loop thread's off-CPU time per tick served, from the window's opening to
     /// the next one's (the torque, the status, the hand-overs), blocking calls left out.
     pub off_cpu: OffCpuLog,
+    /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
+    /// the launcher weighs against the thread's run-queue wait).
+    pub late_wakes: LateWakeLog,
 }
 
 /// Degraded episodes a [`BankReport`] keeps.
@@ -169,6 +172,10 @@ pub fn run<const N: usize>(
             OffCpuLog::DEFAULT_CAPACITY,
             OffCpuLog::threshold_for(timing.period_ns()),
         ),
+        late_wakes: LateWakeLog::with_capacity(
+            LateWakeLog::DEFAULT_CAPACITY,
+            LateWakeLog::FLOOR_NS,
+        ),
         ..BankReport::default()
     };
     let [compute, hop_state, hop_cmd] = recorders;
@@ -194,6 +201,9 @@ pub fn run<const N: usize>(
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
     report.off_cpu.fifo = runtime::rt::current_policy().is_fifo();
+    report.late_wakes.fifo = report.off_cpu.fifo;
+    // The tick the next window is for (the one after the newest state served).
+    let mut next_tick = 0u64;
     let mut span_ticks = WindowTicks::default();
     loop {
         if signals::stop_requested() {
@@ -207,7 +217,13 @@ pub fn run<const N: usize>(
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), tick) {
                 report.off_cpu.record(k, off);
             }
-            meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
+            crate::open_window_logged(
+                &timing.wait,
+                next_grid_ns,
+                next_tick,
+                &mut meter,
+                &mut report.late_wakes,
+            );
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
             None
@@ -251,6 +267,7 @@ pub fn run<const N: usize>(
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();
+            next_tick = s.seq + 1;
         }
         if s.flags & FLAG_LAST != 0 {
             report.saw_last = true;

@@ -21,3 +21,27 @@ pub mod bank;
 pub mod guard;
 pub mod plant;
 pub mod supervise;
+
+use protocol::late::LateWakeLog;
+use runtime::offcpu::{OffCpu, Switches};
+use runtime::wait::Wait;
+
+/// The bank's and the supervisor's window: sleeps until the window for the state due at
+/// `next_grid_ns` (tick `tick`) opens, starts `meter`'s span, and logs the sleep in `wakes`
+/// with whether the thread did nothing but sleep in it (checked only when it came late: one
+/// system call before the sleep, one after a late one).
+fn open_window_logged(
+    wait: &Wait,
+    next_grid_ns: u64,
+    tick: u64,
+    meter: &mut OffCpu,
+    wakes: &mut LateWakeLog,
+) {
+    let before = Switches::now();
+    let opened = wait.open_window(next_grid_ns);
+    meter.woke(opened.woke_ns);
+    if let Some(s) = opened.sleep() {
+        let only = s.late_ns() < wakes.threshold_ns || before.only_slept(&Switches::now());
+        wakes.record(tick, s.due_ns, s.woke_ns, only);
+    }
+}

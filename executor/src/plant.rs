@@ -28,13 +28,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crossbeam_channel::Sender;
 use drive::{Drive, DriveError, DriveHealth};
-use protocol::late::{LateKind, LateLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use protocol::samples::{MAX_CANDIDATES, MAX_STATE};
 use protocol::status::{LoopStatus, StatusBoard, NONE_U32, NONE_U64};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::{monotonic_ns, CyclicClock};
-use runtime::offcpu::{blocking, OffCpu};
+use runtime::offcpu::{blocking, OffCpu, Switches};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
@@ -129,6 +129,9 @@ pub struct PlantReport {
     /// Realtime: the loop thread's off-CPU time per tick, from its wake-up to the end of the
     /// tick, the drive's calls (which may block on the wire) left out.
     pub off_cpu: OffCpuLog,
+    /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
+    /// the launcher weighs against the thread's run-queue wait).
+    pub late_wakes: LateWakeLog,
     /// Recorded ticks handed to the recording's writer thread.
     pub ticks_recorded: u64,
     /// Ticks the recording's queue had no room for (realtime only; never waited for).
@@ -266,8 +269,11 @@ pub fn run(
         OffCpuLog::DEFAULT_CAPACITY,
         OffCpuLog::threshold_for(period),
     );
+    let mut late_wakes =
+        LateWakeLog::with_capacity(LateWakeLog::DEFAULT_CAPACITY, LateWakeLog::FLOOR_NS);
     let mut meter = OffCpu::new();
     off_cpu.fifo = runtime::rt::current_policy().is_fifo();
+    late_wakes.fifo = off_cpu.fifo;
     // The controller whose torque was applied last (for the status).
     let mut applied_by = NONE_U32;
     let mut k = 0u64;
@@ -283,8 +289,15 @@ pub fn run(
             if let Some(off) = meter.span_end(monotonic_ns()) {
                 off_cpu.record(k - 1, off);
             }
+            let before = Switches::now();
             let tick = clock.wait();
             meter.woke(monotonic_ns());
+            // The first tick a late sleep makes late is the next one to run, `k`.
+            if let Some(s) = tick.slept {
+                let only =
+                    s.late_ns() < late_wakes.threshold_ns || before.only_slept(&Switches::now());
+                late_wakes.record(k, s.due_ns, s.woke_ns, only);
+            }
             lateness.record(tick.lateness_ns);
             t_grid = tick.deadline_ns;
             if tick.missed > 0 {
@@ -495,6 +508,7 @@ pub fn run(
     report.safe_state_at = c.safe_state_at;
     report.late = late;
     report.off_cpu = off_cpu;
+    report.late_wakes = late_wakes;
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
     report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();

@@ -22,7 +22,7 @@
 use crossbeam_channel::Sender;
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
-use protocol::late::{LateKind, LateLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
 use protocol::samples::padded;
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
@@ -85,6 +85,9 @@ pub struct SupervisorReport {
     /// Realtime: the loop thread's off-CPU time per tick judged, from the window's opening to
     /// the next one's (the command, the rows, the hand-overs), blocking calls left out.
     pub off_cpu: OffCpuLog,
+    /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
+    /// the launcher weighs against the thread's run-queue wait).
+    pub late_wakes: LateWakeLog,
 }
 
 #[derive(Debug)]
@@ -253,6 +256,10 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             OffCpuLog::DEFAULT_CAPACITY,
             OffCpuLog::threshold_for(timing.period_ns()),
         ),
+        late_wakes: LateWakeLog::with_capacity(
+            LateWakeLog::DEFAULT_CAPACITY,
+            LateWakeLog::FLOOR_NS,
+        ),
         ..Default::default()
     };
     let [compute, hop_state, hop_torque] = recorders;
@@ -271,6 +278,9 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     let mut next_grid_ns = 0u64;
     let mut meter = OffCpu::new();
     report.off_cpu.fifo = runtime::rt::current_policy().is_fifo();
+    report.late_wakes.fifo = report.off_cpu.fifo;
+    // The tick the next window is for (the one after the newest state served).
+    let mut next_tick = 0u64;
     let mut span_ticks = WindowTicks::default();
     loop {
         if signals::stop_requested() {
@@ -284,7 +294,13 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), tick) {
                 report.off_cpu.record(k, off);
             }
-            meter.woke(timing.wait.open_window(next_grid_ns).woke_ns);
+            crate::open_window_logged(
+                &timing.wait,
+                next_grid_ns,
+                next_tick,
+                &mut meter,
+                &mut report.late_wakes,
+            );
             Some(next_grid_ns + timing.torque_deadline_ns)
         } else {
             None
@@ -326,6 +342,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
             next_grid_ns = s.t_grid_ns + timing.period_ns();
+            next_tick = s.seq + 1;
         }
 
         if s.flags & FLAG_LAST != 0 {

@@ -81,18 +81,22 @@ fn offering_ticks_to_the_recording_does_not_allocate() {
     assert_eq!(rows_rx.try_iter().count(), 64);
 }
 
-/// The loops' off-CPU meter and its log (one per role, preallocated) allocate nothing per
-/// tick, past the log's capacity too (the tick is counted, its index dropped).
+/// The loops' off-CPU meter and its log, and the late-wake log (one each per role,
+/// preallocated) allocate nothing per tick, past the logs' capacity too (the tick is
+/// counted, its index dropped).
 #[test]
 fn metering_off_cpu_time_does_not_allocate() {
-    use protocol::late::OffCpuLog;
+    use protocol::late::{LateWakeLog, OffCpuLog};
     use runtime::clock::monotonic_ns;
     use runtime::offcpu::{blocking, OffCpu};
     let mut log = OffCpuLog::with_capacity(4, 0);
+    let mut wakes = LateWakeLog::with_capacity(4, 0);
     let mut meter = OffCpu::new();
     let counting = test_support::Section::start();
     for k in 0..100u64 {
-        meter.woke(monotonic_ns());
+        let now = monotonic_ns();
+        meter.woke(now);
+        wakes.record(k, now - 1, now, true);
         blocking(|| std::hint::black_box(k));
         if let Some(off) = meter.span_end(monotonic_ns()) {
             log.record(k, off.max(1));
@@ -100,4 +104,8 @@ fn metering_off_cpu_time_does_not_allocate() {
     }
     assert_eq!(counting.stop(), 0, "the off-CPU meter allocated");
     assert_eq!((log.spans, log.ticks.len(), log.dropped), (100, 4, 96));
+    assert_eq!(
+        (wakes.sleeps, wakes.wakes.len(), wakes.dropped),
+        (100, 4, 96)
+    );
 }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use protocol::late::{LateKind, LateLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
 use protocol::timing::Mode;
 use runtime::awake::{AwakeReport, KeepAwake};
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
@@ -594,10 +594,16 @@ fn merge<const N: usize, M: PlantFile<N>>(
         .and_then(|c| c.get("grid_t0_ns"))
         .and_then(Value::as_u64);
     let off_cpu = off_cpu_logs(&plant, &bank, &sup);
-    let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host, &off_cpu);
+    let late_wakes = late_wake_logs(&plant, &bank, &sup);
+    let loops = Loops {
+        off_cpu: &off_cpu,
+        late_wakes: &late_wakes,
+    };
+    let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host, &loops);
     if sc.runtime.mode == Mode::Realtime {
         write_late_records(dir, &late, &named, sc.rate_hz, grid_t0_ns, host.stalls)?;
         write_off_cpu(dir, &off_cpu, sc.rate_hz)?;
+        write_late_wakes(dir, &late_wakes, grid_t0_ns)?;
     }
     let shortest_dwell_s = summary
         .get("switches")
@@ -686,6 +692,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "stalls": host.stalls.map(|s| s.summary()),
             "keep_awake": host.awake,
             "off_cpu": off_cpu_summary(&off_cpu),
+            "late_wakes": late_wakes_summary(&late_wakes),
         },
         "shadow": shadow,
         "detections": detections,
@@ -730,14 +737,18 @@ fn awake_cpus(cores: &[Option<usize>; 3]) -> Vec<usize> {
     cpus
 }
 
-/// Each role's off-CPU log (`counters.off_cpu` of its report), by [`Role`] index; `None`
-/// where the report has none (lockstep, an older binary, a process that died).
-fn off_cpu_logs(plant: &Value, bank: &Value, sup: &Value) -> [Option<OffCpuLog>; 3] {
+/// Each role's `counters.<key>` log of its report, by [`Role`] index; `None` where the report
+/// has none or `keep` refuses it (lockstep, an older binary, a process that died).
+fn role_logs<T: serde::de::DeserializeOwned>(
+    [plant, bank, sup]: [&Value; 3],
+    key: &str,
+    keep: fn(&T) -> bool,
+) -> [Option<T>; 3] {
     let of = |v: &Value| {
         v.get("counters")
-            .and_then(|c| c.get("off_cpu"))
-            .and_then(|l| serde_json::from_value::<OffCpuLog>(l.clone()).ok())
-            .filter(|l| l.spans > 0)
+            .and_then(|c| c.get(key))
+            .and_then(|l| serde_json::from_value::<T>(l.clone()).ok())
+            .filter(keep)
     };
     let mut logs = [None, None, None];
     logs[Role::Plant as usize] = of(plant);
@@ -746,28 +757,93 @@ fn off_cpu_logs(plant: &Value, bank: &Value, sup: &Value) -> [Option<OffCpuLog>;
     logs
 }
 
+/// Each role's off-CPU log (`counters.off_cpu`); `None` where it measured no span.
+fn off_cpu_logs(plant: &Value, bank: &Value, sup: &Value) -> [Option<OffCpuLog>; 3] {
+    role_logs([plant, bank, sup], "off_cpu", |l: &OffCpuLog| l.spans > 0)
+}
+
+/// Each role's late wake-ups (`counters.late_wakes`); `None` where its loop never slept on a
+/// timer.
+fn late_wake_logs(plant: &Value, bank: &Value, sup: &Value) -> [Option<LateWakeLog>; 3] {
+    role_logs([plant, bank, sup], "late_wakes", |l: &LateWakeLog| {
+        l.sleeps > 0
+    })
+}
+
+/// `runtime.host.late_wakes` of `summary.json`: per role, its loop thread's timed sleeps and
+/// the ones that returned late (those are in `late_wakes.csv`).
+fn late_wakes_summary(logs: &[Option<LateWakeLog>; 3]) -> Value {
+    per_role(logs, |l| {
+        serde_json::json!({
+            "fifo": l.fifo,
+            "sleeps": l.sleeps,
+            "max_us": l.max_ns as f64 / 1e3,
+            "threshold_us": l.threshold_ns as f64 / 1e3,
+            "late": l.wakes.len() as u64 + l.dropped,
+            "dropped": l.dropped,
+            "not_only_sleep": l.not_only_sleep,
+        })
+    })
+}
+
+/// `{binary: f(log)}` for every role that has a log.
+fn per_role<T>(logs: &[Option<T>; 3], f: impl Fn(&T) -> Value) -> Value {
+    let mut out = serde_json::Map::new();
+    for role in Role::ALL {
+        if let Some(l) = &logs[role as usize] {
+            out.insert(role.binary().into(), f(l));
+        }
+    }
+    Value::Object(out)
+}
+
+/// `late_wakes.csv`: every timed sleep of a loop thread that returned at least its threshold
+/// late, by role; times in s from the grid's t_0.
+fn write_late_wakes(
+    dir: &Path,
+    logs: &[Option<LateWakeLog>; 3],
+    grid_t0_ns: Option<u64>,
+) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let Some(t0) = grid_t0_ns else {
+        return Ok(());
+    };
+    let mut text = String::from("process,tick,due_s,late_us\n");
+    for role in Role::ALL {
+        for &[k, due, late] in logs[role as usize].iter().flat_map(|l| &l.wakes) {
+            let _ = writeln!(
+                text,
+                "{},{k},{},{}",
+                role.binary(),
+                (due as i128 - t0 as i128) as f64 / 1e9,
+                late as f64 / 1e3
+            );
+        }
+    }
+    let path = dir.join("late_wakes.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// What the loop threads measured of themselves, by [`Role`] index.
+struct Loops<'a> {
+    off_cpu: &'a [Option<OffCpuLog>; 3],
+    late_wakes: &'a [Option<LateWakeLog>; 3],
+}
+
 /// `runtime.host.off_cpu` of `summary.json`: per role, the time its loop thread wanted the
 /// CPU and did not have it (the ticks themselves are in `off_cpu.csv`).
 fn off_cpu_summary(logs: &[Option<OffCpuLog>; 3]) -> Value {
-    let mut out = serde_json::Map::new();
-    for role in Role::ALL {
-        let Some(l) = &logs[role as usize] else {
-            continue;
-        };
-        out.insert(
-            role.binary().into(),
-            serde_json::json!({
-                "fifo": l.fifo,
-                "spans": l.spans,
-                "total_ms": l.total_ns as f64 / 1e6,
-                "max_us": l.max_ns as f64 / 1e3,
-                "threshold_us": l.threshold_ns as f64 / 1e3,
-                "ticks_over_threshold": l.ticks.len() as u64 + l.dropped,
-                "dropped": l.dropped,
-            }),
-        );
-    }
-    Value::Object(out)
+    per_role(logs, |l| {
+        serde_json::json!({
+            "fifo": l.fifo,
+            "spans": l.spans,
+            "total_ms": l.total_ns as f64 / 1e6,
+            "max_us": l.max_ns as f64 / 1e3,
+            "threshold_us": l.threshold_ns as f64 / 1e3,
+            "ticks_over_threshold": l.ticks.len() as u64 + l.dropped,
+            "dropped": l.dropped,
+        })
+    })
 }
 
 /// `off_cpu.csv`: every tick a loop thread lost at least its threshold of CPU, by role.
@@ -799,8 +875,9 @@ fn attribute<const N: usize, M: PlantFile<N>>(
     sc: &Scenario<N, M>,
     grid_t0_ns: Option<u64>,
     host: &Host,
-    off_cpu: &[Option<OffCpuLog>; 3],
+    loops: &Loops,
 ) -> (LateTicks, Vec<(u64, Cause)>) {
+    let off_cpu = loops.off_cpu;
     let period = (1e9 / sc.rate_hz).round() as u64;
     let (Some(series), Some(t0)) = (host.series, grid_t0_ns) else {
         let named = late
@@ -880,6 +957,37 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                     if log.fifo
                         && !outranked(role)
                         && (2 * log.between(from, b) >= ran - due
+                            || (2 * first >= period && short_after(first)))
+                    {
+                        return Cause::Steal;
+                    }
+                }
+                // The role's own timed sleeps (the clock's, a window's), at SCHED_FIFO as the
+                // kernel had it (no timer slack), that did nothing but sleep (no stop, no page
+                // read from disk: one voluntary switch) and returned late while the thread
+                // waited on the run queue for at most the wait the host's counters bound
+                // around each: the rest of each lateness the thread was not woken, its timer's
+                // interrupt not delivered (the host held the vCPU; or the guest's kernel held
+                // interrupts off, which the guest cannot tell apart, as for the probe). Only a
+                // part of at least `LateWakeLog::FLOOR_NS` counts, whatever the rate: ordinary
+                // wake-ups are late by less. Weighed as the off-CPU time is: at least half the
+                // burst, or half a period at the first tick of a short burst.
+                if let (true, Some(log)) = (fifo(role), &loops.late_wakes[role as usize]) {
+                    let unwoken = |wakes: &[[u64; 3]]| -> u64 {
+                        wakes
+                            .iter()
+                            .map(|&[_, due_ns, late_ns]| {
+                                series
+                                    .runqueue_wait_bound(role as usize, due_ns, due_ns + late_ns)
+                                    .map_or(0, |w| late_ns.saturating_sub(w))
+                            })
+                            .filter(|&u| u >= LateWakeLog::FLOOR_NS)
+                            .sum()
+                    };
+                    let from = a.saturating_sub(1);
+                    let first = unwoken(log.between(from, a));
+                    if log.fifo
+                        && (2 * unwoken(log.between(from, b)) >= ran - due
                             || (2 * first >= period && short_after(first)))
                     {
                         return Cause::Steal;
@@ -1005,6 +1113,15 @@ mod tests {
     use runtime::stall::Stall;
 
     const NONE: [Option<OffCpuLog>; 3] = [None, None, None];
+    const NO_WAKES: [Option<LateWakeLog>; 3] = [None, None, None];
+
+    /// The loops' own measures: off-CPU time only.
+    fn loops(off_cpu: &[Option<OffCpuLog>; 3]) -> Loops<'_> {
+        Loops {
+            off_cpu,
+            late_wakes: &NO_WAKES,
+        }
+    }
 
     fn scenario() -> Scenario {
         let path =
@@ -1042,7 +1159,7 @@ mod tests {
             stalls: Some(&stalls),
             awake: None,
         };
-        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained, counts.total), (5, 1, 6));
         assert_eq!(named.len(), 6);
         assert_eq!(named[5], (200, Cause::Unexplained));
@@ -1056,7 +1173,7 @@ mod tests {
             stalls: Some(&not_fifo),
             ..host
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 6));
     }
 
@@ -1091,7 +1208,7 @@ mod tests {
             stalls: Some(&at_first),
             awake: None,
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
 
         // The same stop at the first tick of a 40-tick burst: not the whole of it.
@@ -1099,7 +1216,7 @@ mod tests {
         for k in 300..340 {
             long.record(LateKind::GridSkipped, k);
         }
-        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 40));
 
         let before = stall_at(t0 + 290 * ms);
@@ -1107,7 +1224,7 @@ mod tests {
             stalls: Some(&before),
             ..host
         };
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 3));
     }
 
@@ -1148,13 +1265,13 @@ mod tests {
         // The bank lost 0.6 ms in tick 100; the plant 1.6 ms in tick 399, before its burst.
         off[Role::Bank as usize] = log(&[[100, 600_000], [250, 900_000]]);
         off[Role::Plant as usize] = log(&[[399, 1_600_000]]);
-        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&off));
         assert_eq!((counts.steal, counts.unexplained), (4, 0), "{named:?}");
 
         // Less than half a period, and less than half the burst: not the host's.
         off[Role::Bank as usize] = log(&[[100, 400_000]]);
         off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
-        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&off));
         assert_eq!((counts.steal, counts.unexplained), (0, 4), "{named:?}");
 
         // 0.6 ms at the first tick of a 40-tick burst: not the whole of it.
@@ -1164,7 +1281,7 @@ mod tests {
         for k in 400..440 {
             long.record(LateKind::GridSkipped, k);
         }
-        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &off);
+        let (counts, _) = attribute(&long, 1000, &sc, Some(t0), &host, &loops(&off));
         assert_eq!((counts.steal, counts.unexplained), (0, 40));
 
         // A bank below the other roles' priority: they may have had its CPU (the plant, at
@@ -1173,7 +1290,7 @@ mod tests {
         off[Role::Plant as usize] = log(&[[399, 1_600_000]]);
         let mut ranked = sc.clone();
         ranked.runtime.priorities[Role::Bank as usize] = Some(70);
-        let (counts, named) = attribute(&late, 1000, &ranked, Some(t0), &host, &off);
+        let (counts, named) = attribute(&late, 1000, &ranked, Some(t0), &host, &loops(&off));
         assert_eq!((counts.steal, counts.unexplained), (3, 1), "{named:?}");
         off[Role::Plant as usize] = log(&[[399, 400_000], [401, 300_000]]);
 
@@ -1182,15 +1299,146 @@ mod tests {
         if let Some(l) = off[Role::Bank as usize].as_mut() {
             l.fifo = false;
         }
-        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &off);
+        let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&off));
         assert_eq!(counts.unexplained, 4);
 
         // The same 0.6 ms of a bank at SCHED_OTHER: the load may have had its CPU.
         let mut other = sc.clone();
         other.runtime.priorities[Role::Bank as usize] = None;
         off[Role::Bank as usize] = log(&[[100, 600_000]]);
-        let (counts, _) = attribute(&late, 1000, &other, Some(t0), &host, &off);
+        let (counts, _) = attribute(&late, 1000, &other, Some(t0), &host, &loops(&off));
         assert_eq!(counts.unexplained, 4);
+    }
+
+    /// At 10 kHz, a burst whose first tick a role's own timed sleep came ~1.2 ms late for, the
+    /// role hardly waiting on the run queue meanwhile (the host's counters bound it), is the
+    /// machine's: the timer's interrupt came late. The same lateness spent waiting on the run
+    /// queue (even in a sample after the one the sleep was due in), a sleep of a thread not at
+    /// SCHED_FIFO, a sleep before or after the burst, one the counters do not cover, or one
+    /// below the floor explain nothing; sleeps across a longer burst explain it only together.
+    #[test]
+    fn a_late_timed_sleep_that_did_not_wait_explains_its_burst() {
+        use runtime::host::{HostSample, TaskCounters, TaskId};
+        let mut sc = scenario();
+        sc.rate_hz = 10_000.0;
+        let (t0, us) = (1_000_000_000u64, 1_000u64);
+        let grid = |k: u64| t0 + k * 100 * us;
+        // The host's counters every 5 ms, each read in 50 us; the bank waited `bank_wait` on
+        // the run queue between the samples at 2.055 and 2.060 s (the burst's sleep was due
+        // before 2.055 s and returned after it).
+        let series_with = |bank_wait: u64| {
+            let samples = (0..700u64)
+                .map(|i| {
+                    let t_ns = t0 + i * 5_000 * us;
+                    let mut s = HostSample {
+                        t_ns,
+                        read_end_ns: t_ns + 50 * us,
+                        ..Default::default()
+                    };
+                    let waited = if t_ns >= t0 + 2_060_000 * us {
+                        bank_wait
+                    } else {
+                        0
+                    };
+                    for (task, wait_ns) in [(0, 0), (1, waited), (2, 0)] {
+                        s.tasks[task] = TaskCounters {
+                            run_ns: 0,
+                            wait_ns,
+                            valid: true,
+                        };
+                    }
+                    s
+                })
+                .collect();
+            let tasks = Role::ALL
+                .iter()
+                .map(|r| TaskId::process(r.binary(), 1))
+                .collect();
+            HostSeries::from_samples(samples, 2, tasks, 10_000 * us)
+        };
+        let facts = HostFacts::read();
+        let ticks = |from: u64, to: u64| {
+            let mut l = LateLog::with_capacity(64);
+            for k in from..=to {
+                l.record(LateKind::TorqueDeadline, k);
+            }
+            l
+        };
+        let wakes = |fifo: bool, sleeps: &[[u64; 2]]| {
+            let mut l = LateWakeLog::with_capacity(8, LateWakeLog::FLOOR_NS);
+            l.fifo = fifo;
+            for &[k, late] in sleeps {
+                // The bank's window for tick k opens a quarter period before it.
+                let due = grid(k) - 25 * us;
+                l.record(k, due, due + late, true);
+            }
+            Some(l)
+        };
+        let attribute_with = |late: &LateLog, sc: &Scenario, bank_wait: u64, log| {
+            let series = series_with(bank_wait);
+            let host = Host {
+                facts: &facts,
+                series: Some(&series),
+                stalls: None,
+                awake: None,
+            };
+            let mut late_wakes = NO_WAKES;
+            late_wakes[Role::Bank as usize] = log;
+            let loops = Loops {
+                off_cpu: &NONE,
+                late_wakes: &late_wakes,
+            };
+            attribute(late, 60_000, sc, Some(t0), &host, &loops).0
+        };
+        // Ticks 20539..=20550: 1.2 ms. The bank's window for 20539, due at 2.053875 s,
+        // opened at 2.055075 s.
+        let burst = ticks(20539, 20550);
+        let late_1_2_ms = || wakes(true, &[[20539, 1_200 * us]]);
+        let c = attribute_with(&burst, &sc, 30 * us, late_1_2_ms());
+        assert_eq!((c.steal, c.unexplained), (12, 0));
+        // 0.8 ms of it on the run queue, counted after the sample the sleep was due in: 0.4
+        // ms unwoken is neither half the burst nor a short burst's start (the wait names it
+        // preempted).
+        let c = attribute_with(&burst, &sc, 800 * us, late_1_2_ms());
+        assert_eq!((c.steal, c.preempted), (0, 12));
+        // The kernel ran the bank at SCHED_OTHER, or the config did not ask for SCHED_FIFO.
+        let c = attribute_with(&burst, &sc, 30 * us, wakes(false, &[[20539, 1_200 * us]]));
+        assert_eq!(c.unexplained, 12);
+        let mut other = sc.clone();
+        other.runtime.priorities[Role::Bank as usize] = None;
+        let c = attribute_with(&burst, &other, 30 * us, late_1_2_ms());
+        assert_eq!(c.unexplained, 12);
+        // A late sleep before or after the burst is not its cause.
+        for k in [20537, 20552] {
+            let c = attribute_with(&burst, &sc, 0, wakes(true, &[[k, 1_200 * us]]));
+            assert_eq!(c.unexplained, 12, "a sleep for tick {k}");
+        }
+        // A burst past the host's counters: no bound on the wait, no cause.
+        let c = attribute_with(
+            &ticks(40000, 40010),
+            &sc,
+            0,
+            wakes(true, &[[40000, 1_200 * us]]),
+        );
+        assert_eq!(c.unexplained, 11);
+        // 3 ms: two sleeps 0.8 ms late, one at its start and one inside, explain it together
+        // (half of it), neither alone.
+        let long = ticks(20539, 20568);
+        let both = wakes(true, &[[20539, 800 * us], [20552, 800 * us]]);
+        assert_eq!(attribute_with(&long, &sc, 0, both).steal, 30);
+        let c = attribute_with(&long, &sc, 0, wakes(true, &[[20539, 800 * us]]));
+        assert_eq!(c.unexplained, 30);
+        // A short burst of three ticks: a sleep 250 us late at its start explains it; one
+        // 150 us late (over half a period, under the floor) does not, nor does one 250 us late
+        // at its last tick (not its start, and less than half of it).
+        let short = ticks(20539, 20541);
+        let c = attribute_with(&short, &sc, 0, wakes(true, &[[20539, 250 * us]]));
+        assert_eq!(c.steal, 3);
+        let c = attribute_with(&short, &sc, 0, wakes(true, &[[20539, 150 * us]]));
+        assert_eq!(c.unexplained, 3);
+        let five = ticks(20539, 20543);
+        let c = attribute_with(&five, &sc, 0, wakes(true, &[[20542, 240 * us]]));
+        assert_eq!(c.unexplained, 5);
     }
 
     /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing
@@ -1230,13 +1478,13 @@ mod tests {
         for k in 500..530 {
             short.record(LateKind::GridSkipped, k);
         }
-        let (counts, _) = attribute(&short, 10_000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&short, 10_000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (30, 0));
         let mut long = LateLog::with_capacity(2000);
         for k in 500..1500 {
             long.record(LateKind::GridSkipped, k);
         }
-        let (counts, _) = attribute(&long, 10_000, &sc, Some(t0), &host, &NONE);
+        let (counts, _) = attribute(&long, 10_000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 1000));
     }
 }

@@ -577,6 +577,60 @@ fn realtime_accounting_at_1khz() {
     }
     kept.retain(|_, n| *n > 0);
     assert_eq!(listed, kept, "off_cpu.csv rows vs the reports");
+    // Every role logged its loop thread's timed sleeps (the plant's clock, the bank's and
+    // the supervisor's windows: at most one a tick) and kept the late ones, each over its
+    // threshold, which late_wakes.csv lists in order per process.
+    let wakes = &summary["runtime"]["host"]["late_wakes"];
+    let mut kept = std::collections::BTreeMap::<String, u64>::new();
+    for (process, report) in [
+        ("plant-emulator", &plant),
+        ("controller-bank", &bank),
+        ("supervisor", &sup),
+    ] {
+        let log = &report["counters"]["late_wakes"];
+        let sleeps = log["sleeps"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{process}: {log}"));
+        assert!(
+            sleeps > ticks / 2 && sleeps < ticks,
+            "{process}: {sleeps} sleeps in {ticks} ticks"
+        );
+        assert_eq!(wakes[process]["sleeps"], sleeps, "{wakes}");
+        assert_eq!(log["fifo"], report["counters"]["off_cpu"]["fifo"], "{log}");
+        let n = log["wakes"].as_array().unwrap().len() as u64;
+        assert_eq!(
+            wakes[process]["late"],
+            n + log["dropped"].as_u64().unwrap(),
+            "{wakes}"
+        );
+        assert_eq!(wakes[process]["threshold_us"], 200.0, "{wakes}");
+        assert_eq!(
+            wakes[process]["not_only_sleep"], log["not_only_sleep"],
+            "{wakes}"
+        );
+        kept.insert(process.to_string(), n);
+    }
+    let csv = read(&dir.join("late_wakes.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("process,tick,due_s,late_us"));
+    let mut listed = std::collections::BTreeMap::<String, u64>::new();
+    let mut last = std::collections::BTreeMap::<String, u64>::new();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let tick: u64 = f[1].parse().unwrap();
+        assert!(
+            last.insert(f[0].to_string(), tick)
+                .is_none_or(|t| t <= tick),
+            "{line}"
+        );
+        let due_s: f64 = f[2].parse().unwrap();
+        assert!((0.0..3.5).contains(&due_s), "{line}");
+        // Kept from 200 us late, whatever the rate.
+        assert!(f[3].parse::<f64>().unwrap() >= 200.0, "{line}");
+        *listed.entry(f[0].to_string()).or_default() += 1;
+    }
+    kept.retain(|_, n| *n > 0);
+    assert_eq!(listed, kept, "late_wakes.csv rows vs the reports");
     // The bank's stale commands are also in the trajectory: its rows never record NaN
     // torque for a tick the supervisor judged.
     for row in &rows {

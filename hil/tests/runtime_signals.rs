@@ -368,6 +368,36 @@ fn sigstop_of_the_plant_is_counted_late_and_fails() {
     let first_late = v["late_ticks"]["first"].as_u64().unwrap();
     let divergence = shadow["first_divergence_tick"].as_u64().unwrap();
     assert!(divergence >= first_late, "{divergence} < {first_late}");
+    // The stop is nobody's but the signal's: its burst (the longest run of late ticks) is
+    // not named the machine's, though the plant slept through it without waiting to run.
+    let late_csv = std::fs::read_to_string(run.dir.join("late.csv")).unwrap();
+    let rows: Vec<(u64, String)> = late_csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[3].to_string())
+        })
+        .collect();
+    let (mut best, mut start) = ((0, 0), 0);
+    for i in 0..rows.len() {
+        if i == 0 || rows[i].0 != rows[i - 1].0 + 1 {
+            start = i;
+        }
+        if i + 1 - start > best.1 - best.0 {
+            best = (start, i + 1);
+        }
+    }
+    assert!(best.1 - best.0 >= 45, "{late_csv}");
+    assert!(
+        rows[best.0..best.1].iter().all(|(_, c)| c != "steal"),
+        "the stop named steal: {late_csv}"
+    );
+    let wakes = &s["runtime"]["host"]["late_wakes"]["plant-emulator"];
+    assert!(
+        wakes["not_only_sleep"].as_u64().unwrap() + wakes["late"].as_u64().unwrap() >= 1,
+        "{wakes}"
+    );
     assert!(run.log().contains("verdict: FAIL"), "{}", run.log());
     assert_no_run_files(&id);
 }

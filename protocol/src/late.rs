@@ -228,9 +228,109 @@ impl OffCpuLog {
     }
 }
 
+/// A process's late wake-ups: each timed sleep of its loop thread (the plant's cyclic clock, a
+/// polling window's opening) that returned at least `threshold_ns` after it was due, with the
+/// first tick it made late, recorded on the cyclic path without allocating.
+///
+/// Why: a vCPU the host stops while the loop thread sleeps shows in no off-CPU meter (the
+/// thread did not want the CPU yet) and, at 10 kHz, often only in part to the stall probe,
+/// which wakes every millisecond. The thread's own timer is then the probe: a SCHED_FIFO
+/// sleeper (no timer slack) that returned late by `late` while it waited on the run queue for
+/// at most `wait` was woken at least `late - wait` after its due time, so the interrupt that
+/// wakes it came that late (the launcher bounds `wait` with the host sampler's counters).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LateWakeLog {
+    /// Whether the loop thread ran at SCHED_FIFO (read from the kernel, not the config).
+    pub fifo: bool,
+    /// Timed sleeps of the loop thread.
+    pub sleeps: u64,
+    /// The latest return of one sleep after its due time, ns.
+    pub max_ns: u64,
+    /// Sleeps kept: late by at least this, ns.
+    pub threshold_ns: u64,
+    /// `[tick, due_ns, late_ns]` of the sleeps kept, in order: the first tick the sleep made
+    /// late, when it was due (CLOCK_MONOTONIC), how late it returned.
+    pub wakes: Vec<[u64; 3]>,
+    /// Late sleeps not kept (past the capacity).
+    pub dropped: u64,
+    /// Late sleeps left out because the thread did more than sleep inside them (a stop by a
+    /// signal or a debugger, a page read from disk: `runtime::offcpu::Switches`).
+    pub not_only_sleep: u64,
+}
+
+impl LateWakeLog {
+    /// Sleeps kept by default.
+    pub const DEFAULT_CAPACITY: usize = 16_384;
+
+    /// The least lateness kept, and the least part of one the launcher weighs, ns: 200 us,
+    /// fixed whatever the rate. Why: the loops' ordinary timed wake-ups on this project's VM
+    /// are late by up to ~100 us (p99.9 of 60 000 sleeps at 10 kHz, 2026-12-24: 0.06-0.13 %
+    /// of sleeps reach 100 us, 0.02-0.07 % reach 200 us), so a floor scaled with the period
+    /// (50 us at 10 kHz) would name ordinary wake-up latency the machine's.
+    pub const FLOOR_NS: u64 = 200_000;
+
+    /// A log keeping sleeps late by at least `threshold_ns`, up to `capacity` of them
+    /// (allocated now, never later).
+    pub fn with_capacity(capacity: usize, threshold_ns: u64) -> LateWakeLog {
+        LateWakeLog {
+            threshold_ns,
+            wakes: Vec::with_capacity(capacity),
+            ..LateWakeLog::default()
+        }
+    }
+
+    /// Records a sleep due at `due_ns` that returned at `woke_ns`, for tick `k`; `only_slept`:
+    /// the thread did nothing else inside it. Never allocates.
+    pub fn record(&mut self, k: u64, due_ns: u64, woke_ns: u64, only_slept: bool) {
+        self.sleeps += 1;
+        let late = woke_ns.saturating_sub(due_ns);
+        self.max_ns = self.max_ns.max(late);
+        if late < self.threshold_ns.max(1) {
+            return;
+        }
+        if !only_slept {
+            self.not_only_sleep += 1;
+        } else if self.wakes.len() < self.wakes.capacity() {
+            self.wakes.push([k, due_ns, late]);
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    /// The sleeps kept for ticks `from..=to`.
+    pub fn between(&self, from: u64, to: u64) -> &[[u64; 3]] {
+        let start = self.wakes.partition_point(|w| w[0] < from);
+        let end = self.wakes.partition_point(|w| w[0] <= to).max(start);
+        &self.wakes[start..end]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn late_wakes_keep_the_sleeps_over_the_threshold_and_count_every_one() {
+        let mut log = LateWakeLog::with_capacity(2, 20_000);
+        log.record(1, 1_000, 6_000, true);
+        log.record(2, 10_000, 410_000, true);
+        log.record(3, 20_000, 19_999, true);
+        // Stopped inside the sleep: counted, not kept.
+        log.record(4, 25_000, 900_000, false);
+        log.record(5, 30_000, 50_000, true);
+        log.record(6, 40_000, 940_000, true);
+        // A clock read before the due time (a sleep that returned at once) is not late.
+        log.record(7, 50_000, 49_000, true);
+        assert_eq!(log.sleeps, 7);
+        assert_eq!(log.not_only_sleep, 1);
+        assert_eq!(log.max_ns, 900_000);
+        assert_eq!(log.wakes, vec![[2, 10_000, 400_000], [5, 30_000, 20_000]]);
+        assert_eq!(log.dropped, 1, "tick 6 is past the capacity");
+        assert_eq!(log.between(2, 4), &[[2, 10_000, 400_000]]);
+        assert_eq!(log.between(3, 4), &[] as &[[u64; 3]]);
+        assert_eq!(log.between(0, 9).len(), 2);
+        assert_eq!(log.between(9, 0), &[] as &[[u64; 3]]);
+    }
 
     #[test]
     fn records_counts_and_drops_past_the_capacity() {

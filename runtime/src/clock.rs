@@ -145,6 +145,24 @@ pub struct Tick {
     pub lateness_ns: u64,
     /// Grid points skipped just before this tick because the wake-up came after them.
     pub missed: u64,
+    /// The sleep [`CyclicClock::wait`] took before this tick, if it slept (the spin after it
+    /// is not part of it): its lateness is the timer's, not the loop's.
+    pub slept: Option<Slept>,
+}
+
+/// A timed sleep of a loop thread (`clock_nanosleep(TIMER_ABSTIME)`): when it was due and when
+/// control came back, CLOCK_MONOTONIC ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slept {
+    pub due_ns: u64,
+    pub woke_ns: u64,
+}
+
+impl Slept {
+    /// How late the sleep returned, ns (0 if not late).
+    pub fn late_ns(&self) -> u64 {
+        self.woke_ns.saturating_sub(self.due_ns)
+    }
 }
 
 /// A cyclic clock on absolute CLOCK_MONOTONIC deadlines. See the module documentation.
@@ -207,18 +225,26 @@ impl CyclicClock {
         }
         let deadline = self.next_ns;
         let mut now = monotonic_ns();
+        let mut slept = None;
         if now < deadline {
             let wake = deadline.saturating_sub(self.spin_ns);
             if now < wake {
                 sleep_until_ns(wake);
                 now = monotonic_ns();
+                slept = Some(Slept {
+                    due_ns: wake,
+                    woke_ns: now,
+                });
             }
             while now < deadline {
                 core::hint::spin_loop();
                 now = monotonic_ns();
             }
         }
-        self.account(now)
+        Tick {
+            slept,
+            ..self.account(now)
+        }
     }
 
     /// The accounting of [`wait`](Self::wait) for a wake-up at `woke_ns`, without sleeping.
@@ -245,6 +271,7 @@ impl CyclicClock {
             woke_ns,
             lateness_ns: woke_ns.saturating_sub(deadline_ns),
             missed,
+            slept: None,
         }
     }
 
@@ -402,6 +429,28 @@ mod tests {
             last = Some(t.index);
         }
         assert_eq!(last.unwrap() + 1, 20 + c.missed_total());
+    }
+
+    #[test]
+    fn wait_reports_its_sleep_and_not_its_spin() {
+        let period = 1_000_000;
+        let spin = 200_000;
+        let mut c = CyclicClock::new(1000.0, spin).unwrap();
+        let t0 = monotonic_ns() + 2 * period;
+        c.start_at(t0);
+        let t = c.wait();
+        let s = t.slept.expect("two periods ahead: the clock slept");
+        // The sleep was due a spin before the deadline and returned before the spin ended
+        // the wait (or, on a slow wake-up, with it).
+        assert_eq!(s.due_ns, t0 - spin);
+        assert!(s.woke_ns >= s.due_ns && s.woke_ns <= t.woke_ns);
+        assert_eq!(s.late_ns(), s.woke_ns - s.due_ns);
+        // Already past the next deadline: no sleep, nothing to report.
+        let busy_until = c.next_deadline_ns() + 10_000;
+        while monotonic_ns() < busy_until {}
+        assert_eq!(c.wait().slept, None);
+        // The accounting alone never sleeps.
+        assert_eq!(c.account(monotonic_ns()).slept, None);
     }
 
     #[test]

@@ -152,8 +152,11 @@ pub struct TaskCounters {
 /// One sample: CLOCK_MONOTONIC time and the cumulative counters at that time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct HostSample {
-    /// When the sample was read, CLOCK_MONOTONIC ns.
+    /// When the sample was read, CLOCK_MONOTONIC ns (before reading its files).
     pub t_ns: u64,
+    /// When its files had been read, CLOCK_MONOTONIC ns (0: unknown, taken as `t_ns`). A
+    /// counter read between the two may include anything up to this instant.
+    pub read_end_ns: u64,
     /// `cpu0`, `cpu1`, ... in order (first [`MAX_CPUS`]).
     pub cpus: [CpuCounters; MAX_CPUS],
     /// The watched tasks, in the order of [`SamplerConfig::tasks`].
@@ -164,6 +167,7 @@ impl Default for HostSample {
     fn default() -> Self {
         HostSample {
             t_ns: 0,
+            read_end_ns: 0,
             cpus: [CpuCounters::default(); MAX_CPUS],
             tasks: [TaskCounters::default(); MAX_TASKS],
         }
@@ -480,6 +484,30 @@ impl HostSeries {
         (sa.valid && sb.valid).then(|| sb.wait_ns.saturating_sub(sa.wait_ns))
     }
 
+    /// An upper bound of watched task `task`'s run-queue wait inside `t0_ns..t1_ns`, ns: its
+    /// wait from the last sample whose files had all been read by `t0_ns` to the first that
+    /// began reading at or after `t1_ns`, so that no wait inside the interval falls outside
+    /// (the kernel adds a wait when the task gets the CPU). `None` as for
+    /// [`runqueue_wait_between`](Self::runqueue_wait_between).
+    pub fn runqueue_wait_bound(&self, task: usize, t0_ns: u64, t1_ns: u64) -> Option<u64> {
+        if task >= self.tasks.len().min(MAX_TASKS) {
+            return None;
+        }
+        let (mut a, b) = self.cover(t0_ns, t1_ns)?;
+        let read_end = |s: &HostSample| s.read_end_ns.max(s.t_ns);
+        // A sample delayed between its clock read and its files may have read them after
+        // `t0_ns`: step back to one that had finished.
+        while read_end(self.get(a)?) > t0_ns {
+            a = a.checked_sub(1)?;
+        }
+        let (sa, sb) = (self.get(a)?, self.get(b)?);
+        if sb.t_ns < t1_ns {
+            return None;
+        }
+        let (ta, tb) = (sa.tasks[task], sb.tasks[task]);
+        (ta.valid && tb.valid).then(|| tb.wait_ns.saturating_sub(ta.wait_ns))
+    }
+
     /// The cause of a tick that was due at `due_ns` and ran (or gave up) at `ran_ns`, as far as
     /// the counters tell. The rule (a heuristic, documented in docs/performance-matrix.md):
     ///
@@ -684,6 +712,7 @@ impl HostSampler {
                     }
                 }
             }
+            s.read_end_ns = monotonic_ns();
             series.push(s);
         };
         sample_once(&mut series);
@@ -1077,6 +1106,47 @@ mod tests {
             valid: true,
         };
         s
+    }
+
+    #[test]
+    fn the_wait_bound_starts_at_a_sample_read_before_the_interval() {
+        let ms = 1_000_000;
+        let mut late_read = sample(10 * ms, [0, 0], 500_000);
+        // Clocked at 10 ms, its files read at 12 ms, after a wake-up that waited 0.5 ms.
+        late_read.read_end_ns = 12 * ms;
+        let s = HostSeries::from_samples(
+            vec![
+                sample(0, [0, 0], 0),
+                sample(5 * ms, [0, 0], 0),
+                late_read,
+                sample(15 * ms, [0, 0], 600_000),
+                sample(20 * ms, [0, 0], 600_000),
+            ],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        // The plain cover starts at the 10 ms sample and misses the 0.5 ms.
+        assert_eq!(s.runqueue_wait_between(0, 11 * ms, 14 * ms), Some(100_000));
+        // The bound steps back to the 5 ms sample, read by then.
+        assert_eq!(s.runqueue_wait_bound(0, 11 * ms, 14 * ms), Some(600_000));
+        // Read by 12 ms: from 12 ms on, the 10 ms sample starts the bound.
+        assert_eq!(s.runqueue_wait_bound(0, 12 * ms, 14 * ms), Some(100_000));
+        // Past the last sample: not covered, no bound.
+        assert_eq!(s.runqueue_wait_bound(0, 18 * ms, 21 * ms), None);
+        // Before the first sample finished reading: no bound either.
+        let mut first = sample(0, [0, 0], 0);
+        first.read_end_ns = 2 * ms;
+        let s = HostSeries::from_samples(
+            vec![first, sample(5 * ms, [0, 0], 7)],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        assert_eq!(s.runqueue_wait_bound(0, ms, 3 * ms), None);
+        assert_eq!(s.runqueue_wait_bound(0, 2 * ms, 3 * ms), Some(7));
+        // An unwatched task has no bound.
+        assert_eq!(s.runqueue_wait_bound(1, 2 * ms, 3 * ms), None);
     }
 
     fn series() -> HostSeries {

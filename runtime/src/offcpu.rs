@@ -53,6 +53,39 @@ pub fn thread_cpu_ns() -> u64 {
     crate::clock::clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
+/// What the kernel counted of the calling thread's sleeps (`getrusage(RUSAGE_THREAD)`): a
+/// timed sleep that only slept adds exactly one voluntary switch and no major fault; a stop
+/// (SIGSTOP, a debugger, the freezer) or a page read from disk inside it adds more.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Switches {
+    /// Voluntary context switches (`ru_nvcsw`).
+    pub voluntary: u64,
+    /// Page faults that waited for I/O (`ru_majflt`).
+    pub major_faults: u64,
+}
+
+impl Switches {
+    /// The calling thread's counts now (one system call; nothing allocated).
+    pub fn now() -> Switches {
+        // SAFETY: `usage` is a valid out-pointer; RUSAGE_THREAD is the calling thread.
+        let mut usage: libc::rusage = unsafe { core::mem::zeroed() };
+        let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+        if rc != 0 {
+            return Switches::default();
+        }
+        Switches {
+            voluntary: usage.ru_nvcsw as u64,
+            major_faults: usage.ru_majflt as u64,
+        }
+    }
+
+    /// Whether the thread, between `self` (before a sleep) and `after`, did nothing but sleep
+    /// once: one voluntary switch, no major fault.
+    pub fn only_slept(&self, after: &Switches) -> bool {
+        after.voluntary.wrapping_sub(self.voluntary) == 1 && after.major_faults == self.major_faults
+    }
+}
+
 /// Meters the off-CPU time of one thread's active spans, from [`woke`](Self::woke) to
 /// [`span_end`](Self::span_end).
 ///
@@ -191,6 +224,21 @@ mod tests {
         let t_end = monotonic_ns() + 2_000_000;
         while monotonic_ns() < t_end {}
         assert!(thread_cpu_ns() > c1, "a busy thread's clock did not move");
+    }
+
+    #[test]
+    fn a_timed_sleep_is_one_voluntary_switch() {
+        let before = Switches::now();
+        crate::clock::sleep_until_ns(monotonic_ns() + 2_000_000);
+        let after = Switches::now();
+        assert!(before.only_slept(&after), "{before:?} -> {after:?}");
+        // Two sleeps are not one.
+        crate::clock::sleep_until_ns(monotonic_ns() + 1_000_000);
+        crate::clock::sleep_until_ns(monotonic_ns() + 1_000_000);
+        assert!(!after.only_slept(&Switches::now()));
+        // Nor is no sleep at all.
+        let now = Switches::now();
+        assert!(!now.only_slept(&Switches::now()));
     }
 
     #[test]

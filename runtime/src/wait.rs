@@ -79,6 +79,14 @@ impl WindowOpen {
             0
         }
     }
+
+    /// The sleep, if the call slept.
+    pub fn sleep(&self) -> Option<crate::clock::Slept> {
+        self.slept.then_some(crate::clock::Slept {
+            due_ns: self.open_ns,
+            woke_ns: self.woke_ns,
+        })
+    }
 }
 
 impl Wait {
