@@ -1439,6 +1439,32 @@ mod tests {
         let five = ticks(20539, 20543);
         let c = attribute_with(&five, &sc, 0, wakes(true, &[[20542, 240 * us]]));
         assert_eq!(c.unexplained, 5);
+        // The sleep for the tick before the burst's first counts toward its start.
+        let c = attribute_with(&short, &sc, 0, wakes(true, &[[20538, 250 * us]]));
+        assert_eq!(c.steal, 3);
+        // 250 us late, 100 us of it on the run queue (the sleep, for tick 20549, ends after
+        // the 2.055 s sample): 150 us unwoken is under the floor.
+        let c = attribute_with(
+            &ticks(20549, 20551),
+            &sc,
+            100 * us,
+            wakes(true, &[[20549, 250 * us]]),
+        );
+        assert_eq!(c.steal, 0);
+        // At 1 kHz a short burst needs half a period at its start: 0.4 ms does not explain
+        // three ticks (3 ms), 0.6 ms does.
+        let khz = scenario();
+        let at_1khz = |late: u64| {
+            let mut l = LateWakeLog::with_capacity(8, LateWakeLog::FLOOR_NS);
+            l.fifo = true;
+            let due = t0 + 2053 * 1_000 * us - 200 * us;
+            l.record(2053, due, due + late, true);
+            Some(l)
+        };
+        let c = attribute_with(&ticks(2053, 2055), &khz, 0, at_1khz(400 * us));
+        assert_eq!(c.unexplained, 3);
+        let c = attribute_with(&ticks(2053, 2055), &khz, 0, at_1khz(600 * us));
+        assert_eq!(c.steal, 3);
     }
 
     /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing

@@ -263,10 +263,13 @@ impl LateWakeLog {
     pub const DEFAULT_CAPACITY: usize = 16_384;
 
     /// The least lateness kept, and the least part of one the launcher weighs, ns: 200 us,
-    /// fixed whatever the rate. Why: the loops' ordinary timed wake-ups on this project's VM
-    /// are late by up to ~100 us (p99.9 of 60 000 sleeps at 10 kHz, 2026-12-24: 0.06-0.13 %
-    /// of sleeps reach 100 us, 0.02-0.07 % reach 200 us), so a floor scaled with the period
-    /// (50 us at 10 kHz) would name ordinary wake-up latency the machine's.
+    /// fixed whatever the rate. Why: a floor scaled with the period (50 us at 10 kHz) would
+    /// name ordinary wake-up latency the machine's. Measured 2026-12-24 (60 000 sleeps per
+    /// role at 10 kHz, quiet and beside two hogs): 0.15-0.35 % of sleeps reach 50 us,
+    /// 0.03-0.13 % reach 100 us, 0.02-0.07 % reach 200 us (the p99 of ~150 us in
+    /// `runtime::wait` is an older figure, `shared/notes/engineering.md`). Such a sleep still names
+    /// nothing unless its thread did not wait to run and the burst is no longer than its part
+    /// and three periods.
     pub const FLOOR_NS: u64 = 200_000;
 
     /// A log keeping sleeps late by at least `threshold_ns`, up to `capacity` of them

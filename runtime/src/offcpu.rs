@@ -53,15 +53,21 @@ pub fn thread_cpu_ns() -> u64 {
     crate::clock::clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
-/// What the kernel counted of the calling thread's sleeps (`getrusage(RUSAGE_THREAD)`): a
-/// timed sleep that only slept adds exactly one voluntary switch and no major fault; a stop
-/// (SIGSTOP, a debugger, the freezer) or a page read from disk inside it adds more.
+/// What the kernel counted of the calling thread's sleeps (`getrusage(RUSAGE_THREAD)`), and
+/// the process's SIGCONTs ([`signals::continued`](crate::signals::continued)): a timed sleep
+/// that only slept adds exactly one voluntary switch, no major fault and no SIGCONT. A stop
+/// (SIGSTOP, a debugger) inside it adds a switch (the signal ends the sleep first) or, when it
+/// lands between the reading before the sleep and the sleep itself, a SIGCONT; a page read
+/// from disk adds a major fault. Not told apart: a freezer that freezes a sleeper in place (the
+/// system and cgroup-v1 freezers since Linux 6.1).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Switches {
     /// Voluntary context switches (`ru_nvcsw`).
     pub voluntary: u64,
     /// Page faults that waited for I/O (`ru_majflt`).
     pub major_faults: u64,
+    /// SIGCONTs the process received (0 unless `signals::install` ran).
+    pub continued: u64,
 }
 
 impl Switches {
@@ -70,19 +76,29 @@ impl Switches {
         // SAFETY: `usage` is a valid out-pointer; RUSAGE_THREAD is the calling thread.
         let mut usage: libc::rusage = unsafe { core::mem::zeroed() };
         let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+        let continued = crate::signals::continued();
         if rc != 0 {
-            return Switches::default();
+            // Unknown: never "only slept" against a later reading.
+            return Switches {
+                voluntary: u64::MAX,
+                major_faults: 0,
+                continued,
+            };
         }
         Switches {
             voluntary: usage.ru_nvcsw as u64,
             major_faults: usage.ru_majflt as u64,
+            continued,
         }
     }
 
     /// Whether the thread, between `self` (before a sleep) and `after`, did nothing but sleep
-    /// once: one voluntary switch, no major fault.
+    /// once: exactly one voluntary switch, no major fault, no SIGCONT.
     pub fn only_slept(&self, after: &Switches) -> bool {
-        after.voluntary.wrapping_sub(self.voluntary) == 1 && after.major_faults == self.major_faults
+        self.voluntary != u64::MAX
+            && after.voluntary.wrapping_sub(self.voluntary) == 1
+            && after.major_faults == self.major_faults
+            && after.continued == self.continued
     }
 }
 
@@ -239,6 +255,14 @@ mod tests {
         // Nor is no sleep at all.
         let now = Switches::now();
         assert!(!now.only_slept(&Switches::now()));
+        // Nor a sleep the process was continued in.
+        let before = Switches::now();
+        crate::clock::sleep_until_ns(monotonic_ns() + 1_000_000);
+        let after = Switches {
+            continued: before.continued + 1,
+            ..Switches::now()
+        };
+        assert!(!before.only_slept(&after));
     }
 
     #[test]
