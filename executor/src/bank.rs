@@ -14,7 +14,7 @@
 //! torque that is not finite is never published. No state for the peer timeout: the plant is
 //! gone, the bank stops publishing.
 
-use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
 use protocol::samples::{
     Command, StateSample, TorqueSample, FLAG_LAST, FLAG_STALE_COMMAND, MAX_CANDIDATES,
 };
@@ -77,6 +77,9 @@ pub struct BankReport {
     /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
     /// the launcher weighs against the thread's run-queue wait).
     pub late_wakes: LateWakeLog,
+    /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
+    /// what it ran and blocked on in each.
+    pub long_spans: LongSpanLog,
 }
 
 /// Degraded episodes a [`BankReport`] keeps.
@@ -176,6 +179,7 @@ pub fn run<const N: usize>(
             LateWakeLog::DEFAULT_CAPACITY,
             LateWakeLog::FLOOR_NS,
         ),
+        long_spans: LongSpanLog::with_capacity(LongSpanLog::DEFAULT_CAPACITY, timing.period_ns()),
         ..BankReport::default()
     };
     let [compute, hop_state, hop_cmd] = recorders;
@@ -216,6 +220,10 @@ pub fn run<const N: usize>(
             let tick = span_ticks.window_opens();
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), tick) {
                 report.off_cpu.record(k, off);
+                let sp = meter.last_span();
+                report
+                    .long_spans
+                    .record(k, sp.wall_ns, sp.ran_ns, sp.blocked_ns);
             }
             crate::open_window_logged(
                 &timing.wait,

@@ -26,9 +26,8 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crossbeam_channel::Sender;
 use drive::{Drive, DriveError, DriveHealth};
-use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
 use protocol::samples::{StateSample, TorqueSample, FLAG_HELD_TORQUE, FLAG_LAST, FLAG_SAFE_STATE};
 use protocol::samples::{MAX_CANDIDATES, MAX_STATE};
 use protocol::status::{LoopStatus, StatusBoard, NONE_U32, NONE_U64};
@@ -37,6 +36,7 @@ use runtime::clock::{monotonic_ns, CyclicClock};
 use runtime::offcpu::{blocking, OffCpu, Switches};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
+use runtime::spsc::Producer;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
@@ -132,6 +132,9 @@ pub struct PlantReport {
     /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
     /// the launcher weighs against the thread's run-queue wait).
     pub late_wakes: LateWakeLog,
+    /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
+    /// what it ran and blocked on in each.
+    pub long_spans: LongSpanLog,
     /// Recorded ticks handed to the recording's writer thread.
     pub ticks_recorded: u64,
     /// Ticks the recording's queue had no room for (realtime only; never waited for).
@@ -208,7 +211,7 @@ pub fn run(
     progress: &AtomicU64,
     torque_limit: f64,
     status: &StatusBoard,
-    recording: Option<&Sender<PlantTick>>,
+    recording: Option<&Producer<PlantTick>>,
 ) -> Result<PlantReport, PlantError> {
     // MAX_DRIVE_STATE <= MAX_STATE: a state the drive delivers fits a sample.
     const _: () = assert!(MAX_DRIVE_STATE <= MAX_STATE);
@@ -271,6 +274,7 @@ pub fn run(
     );
     let mut late_wakes =
         LateWakeLog::with_capacity(LateWakeLog::DEFAULT_CAPACITY, LateWakeLog::FLOOR_NS);
+    let mut long_spans = LongSpanLog::with_capacity(LongSpanLog::DEFAULT_CAPACITY, period);
     let mut meter = OffCpu::new();
     off_cpu.fifo = runtime::rt::current_policy().is_fifo();
     late_wakes.fifo = off_cpu.fifo;
@@ -288,6 +292,8 @@ pub fn run(
             // The span of the tick run last ends here, before the sleep.
             if let Some(off) = meter.span_end(monotonic_ns()) {
                 off_cpu.record(k - 1, off);
+                let sp = meter.last_span();
+                long_spans.record(k - 1, sp.wall_ns, sp.ran_ns, sp.blocked_ns);
             }
             let before = Switches::now();
             let tick = clock.wait();
@@ -466,7 +472,7 @@ pub fn run(
                 t_pub,
                 t_arrived,
             );
-            // A queue whose reader is parked takes its lock to wake it: not off-CPU time.
+            // Lockstep may wait for room: not off-CPU time.
             if blocking(|| offer(queue, timing.mode, tick)) {
                 report.ticks_recorded += 1;
             } else {
@@ -509,6 +515,7 @@ pub fn run(
     report.late = late;
     report.off_cpu = off_cpu;
     report.late_wakes = late_wakes;
+    report.long_spans = long_spans;
     report.switch_ticks = switch_ticks[..n_switches].to_vec();
     report.reenabled_at = reenabled[..n_reenabled].to_vec();
     report.switch_to = switch_to[..n_switches].to_vec();
@@ -530,13 +537,14 @@ pub fn run(
 }
 
 /// Hands a tick to the recording's writer: lockstep waits for room (every tick recorded, the
-/// run deterministic), realtime never waits. False: dropped (queue full, or the writer gone).
-/// Allocates nothing (tested: `tests/no_alloc_recording.rs`).
+/// run deterministic), realtime never waits (`runtime::spsc`: not even for a writer that is
+/// reading the slot it needs). False: dropped (queue full, or the writer gone). Allocates
+/// nothing (tested: `tests/no_alloc_recording.rs`).
 #[inline]
-pub fn offer<T>(queue: &Sender<T>, mode: Mode, tick: T) -> bool {
+pub fn offer<T>(queue: &Producer<T>, mode: Mode, tick: T) -> bool {
     match mode {
-        Mode::Lockstep => queue.send(tick).is_ok(),
-        Mode::Realtime => queue.try_send(tick).is_ok(),
+        Mode::Lockstep => queue.push_waiting(tick).is_ok(),
+        Mode::Realtime => queue.try_push(tick).is_ok(),
     }
 }
 

@@ -19,10 +19,9 @@
 //! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
 //! blocks and counts what it drops.
 
-use crossbeam_channel::Sender;
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
-use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
 use protocol::samples::padded;
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
@@ -35,6 +34,7 @@ use runtime::clock::monotonic_ns;
 use runtime::offcpu::{blocking, OffCpu, WindowTicks};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
+use runtime::spsc::Producer;
 use runtime::telemetry::LatencyHistogram;
 use serde::Serialize;
 
@@ -88,6 +88,9 @@ pub struct SupervisorReport {
     /// Realtime: the loop thread's timed sleeps that returned late (the timer's lateness, which
     /// the launcher weighs against the thread's run-queue wait).
     pub late_wakes: LateWakeLog,
+    /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
+    /// what it ran and blocked on in each.
+    pub long_spans: LongSpanLog,
 }
 
 #[derive(Debug)]
@@ -170,11 +173,11 @@ fn event_bits(events: &[Event]) -> u32 {
 
 fn emit<const N: usize>(
     timing: &Timing,
-    rows: &Sender<Row<N>>,
+    rows: &Producer<Row<N>>,
     report: &mut SupervisorReport,
     row: Row<N>,
 ) {
-    // A queue whose reader is parked takes its lock to wake it: not off-CPU time.
+    // Lockstep may wait for room: not off-CPU time.
     if !blocking(|| crate::plant::offer(rows, timing.mode, row)) {
         report.rows_dropped += 1;
     }
@@ -204,7 +207,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     guards: Guards,
     ports: &Ports,
     recorders: &mut [LatencyHistogram; 3],
-    rows: &Sender<Row<N>>,
+    rows: &Producer<Row<N>>,
     status: &StatusBoard,
 ) -> Result<SupervisorReport, ProcessError> {
     let mut states = ports.subscriber::<StateSample>()?;
@@ -260,6 +263,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             LateWakeLog::DEFAULT_CAPACITY,
             LateWakeLog::FLOOR_NS,
         ),
+        long_spans: LongSpanLog::with_capacity(LongSpanLog::DEFAULT_CAPACITY, timing.period_ns()),
         ..Default::default()
     };
     let [compute, hop_state, hop_torque] = recorders;
@@ -293,6 +297,10 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             let tick = span_ticks.window_opens();
             if let (Some(off), Some(k)) = (meter.span_end(monotonic_ns()), tick) {
                 report.off_cpu.record(k, off);
+                let sp = meter.last_span();
+                report
+                    .long_spans
+                    .record(k, sp.wall_ns, sp.ran_ns, sp.blocked_ns);
             }
             crate::open_window_logged(
                 &timing.wait,

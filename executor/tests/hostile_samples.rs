@@ -13,7 +13,6 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::bounded;
 use executor::guard::{Guards, Rejections};
 use executor::{bank, supervise};
 use protocol::samples::*;
@@ -333,7 +332,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     let run = TestRun::new();
     let id = run.0.clone();
     let hlog = run.hlog("supervisor");
-    let (rows_tx, rows_rx) = bounded::<supervise::Row>(4096);
+    let (rows_tx, rows_rx) = runtime::spsc::channel::<supervise::Row>(4096);
     let worker = std::thread::spawn(move || {
         let plant = plant_emulator::config::PlantConfig::load(&config("plant.toml")).unwrap();
         let bank = Bank::<4>::load(&config("bank.toml")).expect("bank.toml");
@@ -439,7 +438,7 @@ fn supervisor_rejects_each_kind_and_steps_each_tick_once() {
     assert!(report.saw_last);
     // Every tick stepped exactly once: the rows are the ticks 0..=last, contiguous (the gap of
     // 4 filled, the repeats not stepped again), every state finite.
-    let rows: Vec<supervise::Row> = rows_rx.iter().collect();
+    let rows: Vec<supervise::Row> = rows_rx.iter_until_disconnected().collect();
     let ticks: Vec<u64> = rows.iter().map(|r| r.node.tick).collect();
     let last_tick = script.last().unwrap().0.seq;
     assert_eq!(ticks, (0..=last_tick).collect::<Vec<_>>());

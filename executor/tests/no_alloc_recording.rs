@@ -16,8 +16,8 @@ static GLOBAL: test_support::CountingAllocator = test_support::CountingAllocator
 #[test]
 fn offering_ticks_to_the_recording_does_not_allocate() {
     assert!(test_support::counter_sees_allocations());
-    let (tx, rx) = crossbeam_channel::bounded::<PlantTick>(64);
-    let (rows_tx, rows_rx) = crossbeam_channel::bounded::<Row>(64);
+    let (tx, rx) = runtime::spsc::channel::<PlantTick>(64);
+    let (rows_tx, rows_rx) = runtime::spsc::channel::<Row>(64);
     let torque = TorqueSample {
         seq: 3,
         t_state_ns: 100,

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use protocol::late::{LateKind, LateLog, LateWakeLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
 use protocol::timing::Mode;
 use runtime::awake::{AwakeReport, KeepAwake};
 use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
@@ -595,6 +595,10 @@ fn merge<const N: usize, M: PlantFile<N>>(
         .and_then(Value::as_u64);
     let off_cpu = off_cpu_logs(&plant, &bank, &sup);
     let late_wakes = late_wake_logs(&plant, &bank, &sup);
+    let long_spans: [Option<LongSpanLog>; 3] =
+        role_logs([&plant, &bank, &sup], "long_spans", |l: &LongSpanLog| {
+            l.spans > 0
+        });
     let loops = Loops {
         off_cpu: &off_cpu,
         late_wakes: &late_wakes,
@@ -604,6 +608,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
         write_late_records(dir, &late, &named, sc.rate_hz, grid_t0_ns, host.stalls)?;
         write_off_cpu(dir, &off_cpu, sc.rate_hz)?;
         write_late_wakes(dir, &late_wakes, grid_t0_ns)?;
+        write_long_spans(dir, &long_spans, sc.rate_hz)?;
     }
     let shortest_dwell_s = summary
         .get("switches")
@@ -693,6 +698,12 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "keep_awake": host.awake,
             "off_cpu": off_cpu_summary(&off_cpu),
             "late_wakes": late_wakes_summary(&late_wakes),
+            "long_spans": per_role(&long_spans, |l| serde_json::json!({
+                "spans": l.spans,
+                "threshold_us": l.threshold_ns as f64 / 1e3,
+                "long": l.long.len() as u64 + l.dropped,
+                "dropped": l.dropped,
+            })),
         },
         "shadow": shadow,
         "detections": detections,
@@ -821,6 +832,32 @@ fn write_late_wakes(
         }
     }
     let path = dir.join("late_wakes.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// `long_spans.csv`: every span (wake-up to next sleep) of a loop thread of at least a
+/// period, by role, with what it ran and blocked on.
+fn write_long_spans(
+    dir: &Path,
+    logs: &[Option<LongSpanLog>; 3],
+    rate_hz: f64,
+) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut text = String::from("process,tick,time_s,wall_us,ran_us,blocked_us\n");
+    for role in Role::ALL {
+        for &[k, wall, ran, blocked] in logs[role as usize].iter().flat_map(|l| &l.long) {
+            let _ = writeln!(
+                text,
+                "{},{k},{},{},{},{}",
+                role.binary(),
+                k as f64 / rate_hz,
+                wall as f64 / 1e3,
+                ran as f64 / 1e3,
+                blocked as f64 / 1e3
+            );
+        }
+    }
+    let path = dir.join("long_spans.csv");
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 

@@ -413,15 +413,15 @@ const DRAIN_EVERY: std::time::Duration = std::time::Duration::from_millis(10);
 
 /// Drains `rx` every [`DRAIN_EVERY`] into `write` until the loop drops its sender.
 fn drain<T>(
-    rx: &crossbeam_channel::Receiver<T>,
+    rx: &runtime::spsc::Consumer<T>,
     mut write: impl FnMut(T) -> Result<(), String>,
 ) -> Result<(), String> {
     loop {
         loop {
-            match rx.try_recv() {
+            match rx.try_pop() {
                 Ok(r) => write(r)?,
-                Err(crossbeam_channel::TryRecvError::Empty) => break,
-                Err(crossbeam_channel::TryRecvError::Disconnected) => return Ok(()),
+                Err(runtime::spsc::TryPop::Empty) => break,
+                Err(runtime::spsc::TryPop::Disconnected) => return Ok(()),
             }
         }
         std::thread::sleep(DRAIN_EVERY);
@@ -434,7 +434,7 @@ fn drain<T>(
 pub fn write_plant_part(
     path: &Path,
     layout: &Layout,
-    rx: &crossbeam_channel::Receiver<executor::plant::PlantTick>,
+    rx: &runtime::spsc::Consumer<executor::plant::PlantTick>,
 ) -> Result<(), String> {
     let mut w = McapWriter::create(path, layout, &PLANT_TOPICS).map_err(|e| e.to_string())?;
     let n = layout.state_names.len();

@@ -631,6 +631,33 @@ fn realtime_accounting_at_1khz() {
     }
     kept.retain(|_, n| *n > 0);
     assert_eq!(listed, kept, "late_wakes.csv rows vs the reports");
+    // Every role's spans of at least a period are listed in long_spans.csv, none blocked
+    // for longer than it lasted.
+    let spans = &summary["runtime"]["host"]["long_spans"];
+    let mut kept = 0u64;
+    for process in ["plant-emulator", "controller-bank", "supervisor"] {
+        let n = spans[process]["spans"].as_u64().unwrap_or(0);
+        assert!(n > 0, "{process}: {spans}");
+        kept +=
+            spans[process]["long"].as_u64().unwrap() - spans[process]["dropped"].as_u64().unwrap();
+    }
+    let csv = read(&dir.join("long_spans.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("process,tick,time_s,wall_us,ran_us,blocked_us")
+    );
+    let mut listed = 0u64;
+    for line in lines {
+        let f: Vec<f64> = line
+            .split(',')
+            .skip(2)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert!(f[1] >= 1000.0 && f[3] <= f[1] + 1e-3, "{line}");
+        listed += 1;
+    }
+    assert_eq!(listed, kept, "{spans}");
     // The bank's stale commands are also in the trajectory: its rows never record NaN
     // torque for a tick the supervisor judged.
     for row in &rows {

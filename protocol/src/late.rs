@@ -308,9 +308,63 @@ impl LateWakeLog {
     }
 }
 
+/// A process's long spans: each time its loop thread stayed awake (from a wake-up to its next
+/// sleep) for at least `threshold_ns`, with what it ran and what it blocked on
+/// (`runtime::offcpu::Span`), recorded on the cyclic path without allocating. A diagnostic for
+/// late ticks no counter explains: a loop that ran long, or one that waited on a peer.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LongSpanLog {
+    /// Spans measured.
+    pub spans: u64,
+    /// Spans kept: at least this long, ns.
+    pub threshold_ns: u64,
+    /// `[tick, wall_ns, ran_ns, blocked_ns]` of the spans kept, in order.
+    pub long: Vec<[u64; 4]>,
+    /// Long spans not kept (past the capacity).
+    pub dropped: u64,
+}
+
+impl LongSpanLog {
+    /// Spans kept by default.
+    pub const DEFAULT_CAPACITY: usize = 16_384;
+
+    /// A log keeping spans of at least `threshold_ns` (allocated now, never later).
+    pub fn with_capacity(capacity: usize, threshold_ns: u64) -> LongSpanLog {
+        LongSpanLog {
+            threshold_ns,
+            long: Vec::with_capacity(capacity),
+            ..LongSpanLog::default()
+        }
+    }
+
+    /// Records tick `k`'s span; never allocates.
+    pub fn record(&mut self, k: u64, wall_ns: u64, ran_ns: u64, blocked_ns: u64) {
+        self.spans += 1;
+        if wall_ns < self.threshold_ns.max(1) {
+            return;
+        }
+        if self.long.len() < self.long.capacity() {
+            self.long.push([k, wall_ns, ran_ns, blocked_ns]);
+        } else {
+            self.dropped += 1;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn long_spans_keep_the_ones_over_the_threshold() {
+        let mut log = LongSpanLog::with_capacity(1, 100);
+        log.record(1, 99, 50, 0);
+        log.record(2, 300, 20, 250);
+        log.record(3, 100, 100, 0);
+        assert_eq!(log.spans, 3);
+        assert_eq!(log.long, vec![[2, 300, 20, 250]]);
+        assert_eq!(log.dropped, 1);
+    }
 
     #[test]
     fn late_wakes_keep_the_sleeps_over_the_threshold_and_count_every_one() {

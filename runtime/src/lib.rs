@@ -7,7 +7,7 @@
 //! clock on absolute deadlines ([`clock::CyclicClock`]) and the wait strategies
 //! ([`wait::Wait`], with the time-triggered [`wait::Wait::Window`]); real-time setup and SCHED_FIFO permission ([`rt`]);
 //! SIGINT/SIGTERM as a stop flag ([`signals`]); a single-writer sequence lock through which a
-//! loop hands a snapshot of its numbers to a non-real-time thread ([`seqlock::SeqLock`]); latency histograms recorded in the loop and
+//! loop hands a snapshot of its numbers to a non-real-time thread ([`seqlock::SeqLock`]) and its records through a ring whose producer never waits ([`spsc`]); latency histograms recorded in the loop and
 //! written by a thread ([`telemetry::LatencyHistogram`], [`telemetry::HlogWriter`]); the
 //! parent-death signal and the sweep of dead runs ([`lifeline`]); the machine's facts a run
 //! records, sampled off the cyclic path ([`host`]: steal time, run-queue wait, preemption
@@ -44,6 +44,7 @@ pub mod ports;
 pub mod rt;
 pub mod seqlock;
 pub mod signals;
+pub mod spsc;
 pub mod stall;
 pub mod telemetry;
 pub mod wait;

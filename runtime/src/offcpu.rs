@@ -114,6 +114,16 @@ pub struct OffCpu {
     blocked_at_wake: u64,
     cpu_ns: u64,
     open: bool,
+    last: Span,
+}
+
+/// One span of a loop thread, from its wake-up to its next sleep, ns: what it lasted, what the
+/// thread ran, what it spent in calls that block ([`blocking`]); the rest is off-CPU.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Span {
+    pub wall_ns: u64,
+    pub ran_ns: u64,
+    pub blocked_ns: u64,
 }
 
 impl Default for OffCpu {
@@ -130,7 +140,13 @@ impl OffCpu {
             blocked_at_wake: 0,
             cpu_ns: thread_cpu_ns(),
             open: false,
+            last: Span::default(),
         }
+    }
+
+    /// The span [`span_end`](Self::span_end) measured last.
+    pub fn last_span(&self) -> Span {
+        self.last
     }
 
     /// The thread woke at `now_ns` (CLOCK_MONOTONIC): a span begins.
@@ -150,12 +166,13 @@ impl OffCpu {
             return None;
         }
         let blocked = blocked_ns().saturating_sub(self.blocked_at_wake);
-        Some(
-            now_ns
-                .saturating_sub(self.woke_ns)
-                .saturating_sub(blocked)
-                .saturating_sub(ran),
-        )
+        let wall = now_ns.saturating_sub(self.woke_ns);
+        self.last = Span {
+            wall_ns: wall,
+            ran_ns: ran,
+            blocked_ns: blocked,
+        };
+        Some(wall.saturating_sub(blocked).saturating_sub(ran))
     }
 }
 

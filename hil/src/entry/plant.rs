@@ -71,7 +71,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(
     let (recording, writer_thread) = if setup.mcap {
         let layout = crate::recording::layout(sc)?;
         let path = setup.out.join(crate::recording::PLANT_PART);
-        let (tx, rx) = crossbeam_channel::bounded(crate::recording::QUEUE);
+        let (tx, rx) = runtime::spsc::channel(crate::recording::QUEUE);
         let t = runtime::rt::spawn_other("mcap-writer", move || {
             crate::recording::write_plant_part(&path, &layout, &rx)
         })

@@ -33,7 +33,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
         writer.last_intervals(),
         [(0, "supervisor_compute"), (1, "hop_plant_to_supervisor")],
     );
-    let (tx, rx) = crossbeam_channel::bounded::<supervise::Row<N>>(4096);
+    let (tx, rx) = runtime::spsc::channel::<supervise::Row<N>>(4096);
     let out = setup.out.clone();
     let dt = setup.timing.dt();
     let ticks = setup.timing.ticks;
@@ -116,7 +116,7 @@ fn write_rows<const N: usize, M: PlantFile<N>>(
     out: &std::path::Path,
     dt: f64,
     ticks: u64,
-    rx: &crossbeam_channel::Receiver<supervise::Row<N>>,
+    rx: &runtime::spsc::Consumer<supervise::Row<N>>,
     mut part: Option<crate::recording::SupervisorPart>,
 ) -> Result<Summary, String> {
     let path = out.join("trajectory.csv");
@@ -134,10 +134,10 @@ fn write_rows<const N: usize, M: PlantFile<N>>(
     loop {
         let mut disconnected = false;
         loop {
-            let r = match rx.try_recv() {
+            let r = match rx.try_pop() {
                 Ok(r) => r,
-                Err(crossbeam_channel::TryRecvError::Empty) => break,
-                Err(crossbeam_channel::TryRecvError::Disconnected) => {
+                Err(runtime::spsc::TryPop::Empty) => break,
+                Err(runtime::spsc::TryPop::Disconnected) => {
                     disconnected = true;
                     break;
                 }
