@@ -22,7 +22,9 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 struct Ring<T> {
+    /// A power of two: `index & mask` stays continuous where `usize` wraps.
     slots: Box<[UnsafeCell<MaybeUninit<T>>]>,
+    mask: usize,
     /// Next slot the consumer reads (written by the consumer only).
     head: AtomicUsize,
     /// Next slot the producer writes (written by the producer only).
@@ -38,11 +40,10 @@ unsafe impl<T: Send> Sync for Ring<T> {}
 impl<T> Drop for Ring<T> {
     fn drop(&mut self) {
         let (head, tail) = (*self.head.get_mut(), *self.tail.get_mut());
-        let cap = self.slots.len();
         let mut i = head;
         while i != tail {
             // SAFETY: slots in head..tail were written and not read; both sides are gone.
-            unsafe { (*self.slots[i % cap].get()).assume_init_drop() };
+            unsafe { (*self.slots[i & self.mask].get()).assume_init_drop() };
             i = i.wrapping_add(1);
         }
     }
@@ -69,15 +70,21 @@ pub enum TryPop {
     Disconnected,
 }
 
-/// A ring of `capacity` records (at least 1), allocated now.
+/// A ring of at least `capacity` records (rounded up to a power of two), allocated now.
 pub fn channel<T: Send>(capacity: usize) -> (Producer<T>, Consumer<T>) {
-    let capacity = capacity.max(1);
+    channel_from(capacity, 0)
+}
+
+/// [`channel`] with both indices starting at `start` (tests: the wrap of `usize`).
+fn channel_from<T: Send>(capacity: usize, start: usize) -> (Producer<T>, Consumer<T>) {
+    let capacity = capacity.max(1).next_power_of_two();
     let ring = Arc::new(Ring {
         slots: (0..capacity)
             .map(|_| UnsafeCell::new(MaybeUninit::uninit()))
             .collect(),
-        head: AtomicUsize::new(0),
-        tail: AtomicUsize::new(0),
+        mask: capacity - 1,
+        head: AtomicUsize::new(start),
+        tail: AtomicUsize::new(start),
         producer_gone: AtomicBool::new(false),
         consumer_gone: AtomicBool::new(false),
     });
@@ -106,7 +113,7 @@ impl<T> Producer<T> {
         }
         // SAFETY: the slot at `tail` is free (the consumer released it: `head` above) and only
         // this producer writes it until `tail` is published.
-        unsafe { (*r.slots[tail % r.slots.len()].get()).write(value) };
+        unsafe { (*r.slots[tail & r.mask].get()).write(value) };
         r.tail.store(tail.wrapping_add(1), Ordering::Release);
         Ok(())
     }
@@ -126,7 +133,7 @@ impl<T> Producer<T> {
         }
     }
 
-    /// The ring's capacity.
+    /// The ring's capacity (a power of two).
     pub fn capacity(&self) -> usize {
         self.ring.slots.len()
     }
@@ -156,7 +163,7 @@ impl<T> Consumer<T> {
         }
         // SAFETY: the slot at `head` was written and published (`tail` above); only this
         // consumer reads it until `head` is published.
-        let value = unsafe { (*r.slots[head % r.slots.len()].get()).assume_init_read() };
+        let value = unsafe { (*r.slots[head & r.mask].get()).assume_init_read() };
         r.head.store(head.wrapping_add(1), Ordering::Release);
         Ok(value)
     }
@@ -193,17 +200,22 @@ mod tests {
 
     #[test]
     fn full_gives_back_at_once_and_order_is_kept() {
-        let (tx, rx) = channel::<u64>(3);
-        assert_eq!(tx.capacity(), 3);
-        for v in 0..3 {
-            tx.try_push(v).unwrap();
-        }
-        assert_eq!(tx.try_push(3), Err(3), "full");
+        assert_eq!(
+            channel::<u64>(3).0.capacity(),
+            4,
+            "rounded up to a power of two"
+        );
+        let (tx, rx) = channel::<u64>(2);
+        tx.try_push(0).unwrap();
+        tx.try_push(1).unwrap();
         assert_eq!(rx.try_pop(), Ok(0));
+        tx.try_push(2).unwrap();
+        assert_eq!(tx.try_push(3), Err(3), "full");
+        assert_eq!(rx.try_pop(), Ok(1));
         tx.try_push(3).unwrap();
         assert_eq!(
-            (0..3).map(|_| rx.try_pop().unwrap()).collect::<Vec<_>>(),
-            [1, 2, 3]
+            (0..2).map(|_| rx.try_pop().unwrap()).collect::<Vec<_>>(),
+            [2, 3]
         );
         assert_eq!(rx.try_pop(), Err(TryPop::Empty));
         tx.try_push(4).unwrap();
@@ -229,6 +241,46 @@ mod tests {
         let (tx, rx) = channel::<String>(2);
         tx.try_push("left".into()).unwrap();
         drop((tx, rx));
+    }
+
+    /// Where `usize` wraps, the slots follow on: nothing overwritten, nothing read twice, and
+    /// what is left in the ring is dropped once.
+    #[test]
+    fn the_indices_wrap_cleanly_and_leftovers_drop_once() {
+        use std::rc::Rc;
+        let (tx, rx) = channel_from::<u64>(3, usize::MAX - 5);
+        let mut next = 0u64;
+        for v in 0..20u64 {
+            tx.try_push(v).unwrap();
+            if v % 2 == 1 {
+                assert_eq!(rx.try_pop(), Ok(next));
+                next += 1;
+            }
+            while tx.capacity() as u64 <= v + 1 - next {
+                assert_eq!(rx.try_pop(), Ok(next));
+                next += 1;
+            }
+        }
+        assert_eq!(
+            rx.try_iter().collect::<Vec<_>>(),
+            (next..20).collect::<Vec<_>>()
+        );
+        // Drops: an Rc per record, three left in the ring when it goes.
+        struct Counted(#[allow(dead_code)] Rc<()>);
+        unsafe impl Send for Counted {}
+        let alive = Rc::new(());
+        let (tx, rx) = channel_from::<Counted>(4, usize::MAX - 1);
+        for _ in 0..4 {
+            assert!(tx.try_push(Counted(alive.clone())).is_ok());
+        }
+        drop(rx.try_pop().unwrap());
+        assert_eq!(Rc::strong_count(&alive), 4);
+        drop((tx, rx));
+        assert_eq!(
+            Rc::strong_count(&alive),
+            1,
+            "left records dropped exactly once"
+        );
     }
 
     #[test]
