@@ -21,7 +21,7 @@ use protocol::samples::{
 use protocol::status::{LoopStatus, StatusBoard};
 use protocol::timing::{Mode, Timing};
 use runtime::clock::monotonic_ns;
-use runtime::offcpu::{blocking, OffCpu, WindowTicks};
+use runtime::offcpu::{OffCpu, WindowTicks};
 use runtime::ports::{PortError, Ports};
 use runtime::signals;
 use runtime::telemetry::LatencyHistogram;
@@ -373,12 +373,10 @@ pub fn run<const N: usize>(
         report.torques_published += 1;
         if report.torques_published >= next_rotation {
             let now = monotonic_ns();
-            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
-            blocking(|| {
-                for r in [&mut *compute, &mut *hop_state, &mut *hop_cmd] {
-                    r.rotate(now);
-                }
-            });
+            // The hand-over to the writer never waits (`runtime::spsc`): the loop's own time.
+            for r in [&mut *compute, &mut *hop_state, &mut *hop_cmd] {
+                r.rotate(now);
+            }
             next_rotation = report.torques_published + rotation_every;
         }
     }

@@ -489,18 +489,16 @@ pub fn run(
         publish_status(status, k, applied_by, &actuator, &late, &report);
         if k >= next_rotation {
             let now = monotonic_ns();
-            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
-            blocking(|| {
-                for r in [
-                    &mut *rt,
-                    &mut *hop,
-                    &mut *lateness,
-                    &mut *switch,
-                    &mut *link,
-                ] {
-                    r.rotate(now);
-                }
-            });
+            // The hand-over to the writer never waits (`runtime::spsc`): the loop's own time.
+            for r in [
+                &mut *rt,
+                &mut *hop,
+                &mut *lateness,
+                &mut *switch,
+                &mut *link,
+            ] {
+                r.rotate(now);
+            }
             next_rotation = k + (1_000_000_000 / period).max(1);
         }
     }

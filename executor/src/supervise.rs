@@ -438,12 +438,10 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             ..LoopStatus::default()
         });
         if report.commands_published >= next_rotation {
-            // The hand-over to the writer may wait on its channel's lock: not off-CPU time.
-            blocking(|| {
-                for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
-                    r.rotate(t1);
-                }
-            });
+            // The hand-over to the writer never waits (`runtime::spsc`): the loop's own time.
+            for r in [&mut *compute, &mut *hop_state, &mut *hop_torque] {
+                r.rotate(t1);
+            }
             next_rotation = report.commands_published + rotation_every;
         }
     }

@@ -2,7 +2,7 @@
 //!
 //! A loop thread is runnable from the moment it wakes for a tick until it next sleeps, except
 //! inside calls that block or hand the CPU away (an event wait, a socket poll, a yield, a
-//! queue offer that may wake its reader under a lock), which it brackets with [`blocking`].
+//! lockstep queue offer that waits for room), which it brackets with [`blocking`].
 //! Over such a span, wall time minus the thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`)
 //! minus the time it blocked is the time it wanted the CPU and did not have it. At SCHED_FIFO
 //! nothing of the SCHED_OTHER load can take the CPU from it, so that time is either the host

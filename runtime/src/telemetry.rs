@@ -2,8 +2,11 @@
 //!
 //! * [`LatencyHistogram`]: a latency histogram (ns) recorded in the loop. Every interval it swaps its
 //!   full histogram for an empty one handed back by the writer thread: the boxes travel over
-//!   bounded crossbeam channels (no allocation per send), so the loop only ever does
-//!   `saturating_record`, a `try_recv` and a `try_send`.
+//!   two [`spsc`](crate::spsc) rings per stream (no allocation, no lock, no wake-up: the writer
+//!   polls), so the loop only ever does `saturating_record`, a `try_pop` and a `try_push`.
+//!   Until 2026-12-24 they were crossbeam channels, whose `try_send` to a parked writer takes
+//!   the channel's mutex to wake it, and whose `try_send`/`try_recv` spin while the other side
+//!   is inside the slot they need: a SCHED_FIFO loop must wait on neither.
 //! * [`HlogWriter`]: the non-real-time thread that writes every interval into a standard
 //!   HdrHistogram interval log (`.hlog`, V2 deflate), accumulates the run totals and recycles
 //!   the boxes.
@@ -21,7 +24,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, SystemTime};
 
-use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
+use crate::spsc::{self, Consumer, Producer, TryPop};
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::Histogram;
@@ -117,8 +120,8 @@ pub struct LatencyHistogram {
     tag: usize,
     current: Box<Histogram<u64>>,
     interval_start_ns: u64,
-    full: Sender<Full>,
-    spare: Receiver<Box<Histogram<u64>>>,
+    full: Producer<Full>,
+    spare: Consumer<Box<Histogram<u64>>>,
     rotations_skipped: u64,
 }
 
@@ -133,7 +136,7 @@ impl LatencyHistogram {
     /// the interval boundary from the loop; it never blocks or allocates.
     #[inline]
     pub fn rotate(&mut self, now_ns: u64) {
-        match self.spare.try_recv() {
+        match self.spare.try_pop() {
             Ok(spare) => {
                 let hist = std::mem::replace(&mut self.current, spare);
                 let msg = Full {
@@ -142,9 +145,8 @@ impl LatencyHistogram {
                     end_ns: now_ns,
                     hist,
                 };
-                if let Err(e) = self.full.try_send(msg) {
+                if let Err(back) = self.full.try_push(msg) {
                     // Writer gone or full: keep recording into the old one.
-                    let back = e.into_inner();
                     let spare = std::mem::replace(&mut self.current, back.hist);
                     drop(spare);
                     self.rotations_skipped += 1;
@@ -152,9 +154,7 @@ impl LatencyHistogram {
                     self.interval_start_ns = now_ns;
                 }
             }
-            Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => {
-                self.rotations_skipped += 1
-            }
+            Err(TryPop::Empty) | Err(TryPop::Disconnected) => self.rotations_skipped += 1,
         }
     }
 
@@ -162,13 +162,13 @@ impl LatencyHistogram {
         self.rotations_skipped
     }
 
-    /// Hands the last interval to the writer (blocking; call after the loop).
+    /// Hands the last interval to the writer (waiting for room; call after the loop).
     pub fn finish(mut self, now_ns: u64) {
         let hist = std::mem::replace(
             &mut self.current,
             Box::new(Histogram::new(1).expect("tiny")),
         );
-        let _ = self.full.send(Full {
+        let _ = self.full.push_waiting(Full {
             tag: self.tag,
             start_ns: self.interval_start_ns,
             end_ns: now_ns,
@@ -180,14 +180,15 @@ impl LatencyHistogram {
 /// The writer thread of one process's `.hlog` file.
 pub struct HlogWriter {
     tags: Vec<String>,
-    full_tx: Sender<Full>,
-    spare_txs: Vec<Sender<Box<Histogram<u64>>>>,
     thread: Option<JoinHandle<io::Result<Vec<Histogram<u64>>>>>,
     last: Arc<LastIntervals>,
 }
 
 /// Spare histograms per stream: how many intervals may be in flight to the writer.
 const SPARES: usize = 4;
+
+/// How often the writer thread looks for full intervals (it is never woken by the loop).
+const POLL_EVERY: Duration = Duration::from_millis(20);
 
 impl HlogWriter {
     /// Starts the writer for `tags` (one per latency stream) writing `path`; returns it and one
@@ -199,27 +200,29 @@ impl HlogWriter {
         start_ns: u64,
     ) -> io::Result<(HlogWriter, Vec<LatencyHistogram>)> {
         let file = File::create(path)?;
-        let (full_tx, full_rx) = bounded::<Full>(SPARES * tags.len() + 1);
         let mut recorders = Vec::new();
-        let mut spare_txs = Vec::new();
+        let mut fulls = Vec::new();
+        let mut thread_spares = Vec::new();
         for (i, _) in tags.iter().enumerate() {
-            let (tx, rx) = bounded(SPARES + 1);
+            let (full_tx, full_rx) = spsc::channel::<Full>(SPARES + 1);
+            let (tx, rx) = spsc::channel(SPARES + 1);
             for _ in 0..SPARES {
-                tx.send(histogram()).expect("fresh channel");
+                tx.try_push(histogram())
+                    .map_err(|_| io::Error::other("spare ring"))?;
             }
             recorders.push(LatencyHistogram {
                 tag: i,
                 current: histogram(),
                 interval_start_ns: start_ns,
-                full: full_tx.clone(),
+                full: full_tx,
                 spare: rx,
                 rotations_skipped: 0,
             });
-            spare_txs.push(tx);
+            fulls.push(full_rx);
+            thread_spares.push(tx);
         }
         let names: Vec<String> = tags.iter().map(|s| s.to_string()).collect();
         let thread_names = names.clone();
-        let thread_spares = spare_txs.clone();
         let last = Arc::new(LastIntervals::new(tags.len()));
         let thread_last = last.clone();
         // SCHED_OTHER whatever the cyclic thread runs at: telemetry never competes with it.
@@ -236,7 +239,25 @@ impl HlogWriter {
             let mut log = builder
                 .begin_log_with(&mut out, &mut serializer)
                 .map_err(io::Error::other)?;
-            for msg in full_rx.iter() {
+            // Every stream in turn, until every recorder is finished or dropped and its ring
+            // read to the end.
+            let mut open = vec![true; fulls.len()];
+            let mut next = || -> Option<Full> {
+                loop {
+                    for (ring, open) in fulls.iter().zip(open.iter_mut()) {
+                        match ring.try_pop() {
+                            Ok(msg) => return Some(msg),
+                            Err(TryPop::Disconnected) => *open = false,
+                            Err(TryPop::Empty) => {}
+                        }
+                    }
+                    if !open.iter().any(|&o| o) {
+                        return None;
+                    }
+                    std::thread::sleep(POLL_EVERY);
+                }
+            };
+            while let Some(msg) = next() {
                 let start = Duration::from_nanos(msg.start_ns.saturating_sub(start_ns));
                 let dur = Duration::from_nanos(msg.end_ns.saturating_sub(msg.start_ns));
                 let tag = Tag::new(&thread_names[msg.tag]);
@@ -257,7 +278,7 @@ impl HlogWriter {
                 }
                 let mut hist = msg.hist;
                 hist.reset();
-                let _ = thread_spares[msg.tag].try_send(hist);
+                let _ = thread_spares[msg.tag].try_push(hist);
             }
             drop(log);
             Ok(totals)
@@ -265,8 +286,6 @@ impl HlogWriter {
         Ok((
             HlogWriter {
                 tags: names,
-                full_tx,
-                spare_txs,
                 thread: Some(thread),
                 last,
             },
@@ -282,15 +301,7 @@ impl HlogWriter {
 
     /// Waits for every recorder to be finished (or dropped) and returns the run totals by tag.
     pub fn finish(self) -> io::Result<Vec<(String, Histogram<u64>)>> {
-        let HlogWriter {
-            tags,
-            full_tx,
-            spare_txs,
-            thread,
-            ..
-        } = self;
-        drop(full_tx);
-        drop(spare_txs);
+        let HlogWriter { tags, thread, .. } = self;
         let totals = thread
             .expect("joined once")
             .join()
