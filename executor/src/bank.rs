@@ -344,6 +344,28 @@ pub fn run<const N: usize>(
                 e.to.get_or_insert(s.seq);
             }
         }
+        // The torque first, then the CPU to the plant that polls for it (`hand_over`); the
+        // status and the histograms' rotation after the round trip.
+        if let Some(torque) = sel.torque {
+            let mut candidates = [0.0; MAX_CANDIDATES];
+            let m = node.m().min(MAX_CANDIDATES);
+            candidates[..m].copy_from_slice(&sel.candidates[..m]);
+            torques.send(&TorqueSample {
+                seq: s.seq,
+                t_state_ns: s.t_pub_ns,
+                t_cmd_pub_ns: t_cmd_pub,
+                t_cmd_recv_ns: t_cmd_recv,
+                t_pub_ns: monotonic_ns(),
+                torque,
+                active: sel.active as u32,
+                n_candidates: m as u32,
+                candidates,
+                flags: sel.flags,
+                _pad: 0,
+            })?;
+            crate::hand_over(timing);
+            report.torques_published += 1;
+        }
         status.publish(&LoopStatus {
             tick: s.seq + 1,
             active: sel.active as u32,
@@ -351,26 +373,6 @@ pub fn run<const N: usize>(
             late: LoopStatus::late_of(&report.late),
             ..LoopStatus::default()
         });
-        let Some(torque) = sel.torque else {
-            continue;
-        };
-        let mut candidates = [0.0; MAX_CANDIDATES];
-        let m = node.m().min(MAX_CANDIDATES);
-        candidates[..m].copy_from_slice(&sel.candidates[..m]);
-        torques.send(&TorqueSample {
-            seq: s.seq,
-            t_state_ns: s.t_pub_ns,
-            t_cmd_pub_ns: t_cmd_pub,
-            t_cmd_recv_ns: t_cmd_recv,
-            t_pub_ns: monotonic_ns(),
-            torque,
-            active: sel.active as u32,
-            n_candidates: m as u32,
-            candidates,
-            flags: sel.flags,
-            _pad: 0,
-        })?;
-        report.torques_published += 1;
         if report.torques_published >= next_rotation {
             let now = monotonic_ns();
             // The hand-over to the writer never waits (`runtime::spsc`): the loop's own time.

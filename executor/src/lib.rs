@@ -23,7 +23,8 @@ pub mod plant;
 pub mod supervise;
 
 use protocol::late::LateWakeLog;
-use runtime::offcpu::{OffCpu, Switches};
+use protocol::timing::{Mode, Timing};
+use runtime::offcpu::{blocking, OffCpu, Switches};
 use runtime::wait::Wait;
 
 /// The bank's and the supervisor's window: sleeps until the window for the state due at
@@ -43,5 +44,17 @@ fn open_window_logged(
     if let Some(s) = opened.sleep() {
         let only = s.late_ns() < wakes.threshold_ns || before.only_slept(&Switches::now());
         wakes.record(tick, s.due_ns, s.woke_ns, only);
+    }
+}
+
+/// Right after the bank or the supervisor sent its sample, in real time: hand the CPU to the
+/// peer that polls for it. Peers at one SCHED_FIFO priority on one core run only when the
+/// running thread yields or sleeps, so without this the sender's bookkeeping after the send
+/// (rows, status, the span's meters, the window's sleep) lay on the round trip: 9-15 us of
+/// a 28 us round trip in a `perf sched` trace (2026-12-24). Costs one `sched_yield` (about
+/// 1 us here) off the round trip; a yield hands the CPU away, so it is booked as blocking.
+fn hand_over(timing: &Timing) {
+    if timing.mode == Mode::Realtime {
+        blocking(runtime::wait::yield_now);
     }
 }

@@ -20,7 +20,7 @@
 //! The loop allocates nothing, takes no locks and does no I/O: latencies go to preallocated
 //! [`LatencyHistogram`]s, progress to an atomic, the live status (tick, applied controller,
 //! late ticks, safe state, drive fault) to a [`StatusBoard`] once per tick, and (when
-//! recording) one fixed-size [`PlantTick`] per published tick to a bounded crossbeam queue
+//! recording) one fixed-size [`PlantTick`] per published tick to a bounded [`runtime::spsc`] ring
 //! that a writer thread drains (lockstep waits for room, so every tick is recorded; realtime
 //! never waits and counts what it drops in `ticks_dropped`).
 

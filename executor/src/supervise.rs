@@ -15,9 +15,15 @@
 //! which would end a dwell early); a NaN, infinite or out-of-range state is treated as a
 //! missing sample (never judged). Both are counted per kind.
 //!
-//! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded crossbeam
-//! channel to a writer thread: lockstep blocks on it (every row, deterministic), realtime never
-//! blocks and counts what it drops.
+//! Telemetry rows (state, V_i, threshold, torque, events) leave through a bounded
+//! [`runtime::spsc`] ring to a writer thread: lockstep waits for room (every row,
+//! deterministic), realtime never waits and counts what it drops.
+//!
+//! In real time the command goes out before anything else of the tick is done, and the
+//! thread then yields (`hand_over`): the bank polling for the command on the same core runs
+//! at once, and the rows, the status and the span's meters follow after the round trip. So
+//! `hop_bank_to_supervisor` mostly measures this tick's torque (read after the yield), where
+//! until 2026-12-24 it read the previous tick's, a period later.
 
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
@@ -403,6 +409,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             flags: 0,
             dim: N as u32,
         })?;
+        crate::hand_over(timing);
         report.commands_published += 1;
         // The bank's torque samples: only their transport is measured here (the costs use
         // the node's own candidates).
