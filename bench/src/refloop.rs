@@ -981,8 +981,13 @@ pub fn run_processes(
         .zip(&children)
         .map(|(r, c)| runtime::host::TaskId::process(r, c.id() as i32))
         .collect();
+    // Off the loop's cores, as `hil run` has its sampler: the same treatment for both loops.
     let sampler = runtime::host::HostSampler::start(runtime::host::SamplerConfig {
         tasks,
+        cpus: Some(runtime::rt::helper_cpus(
+            &runtime::rt::current_affinity(),
+            &cell.cores,
+        )),
         ..Default::default()
     })
     .ok();

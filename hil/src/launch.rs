@@ -341,6 +341,11 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         eprintln!("hil run: run {run_id} started (watch it live: hil top {run_id})");
     }
+    // This launcher's own threads (this one, which polls the children, and the host sampler)
+    // off the roles' pinned cores when another is left, as the roles' helpers are: a /proc
+    // read or a wait4 in the kernel on a loop core holds the loop under `preempt=none`. The
+    // stall probe and the keep-awake spinners pin themselves per CPU.
+    let helper_cpus = launcher_off_loop_cores(&sc.runtime.cores);
     // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
     // thread of this (non-real-time) launcher while the run lasts.
     // In `Role` order: the attribution indexes the tasks by role.
@@ -351,6 +356,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         .collect();
     let sampler = HostSampler::start(SamplerConfig {
         tasks,
+        cpus: helper_cpus,
         ..SamplerConfig::default()
     })
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
@@ -734,6 +740,17 @@ struct Host<'a> {
     stalls: Option<&'a Stalls>,
     /// What kept the loop's CPUs awake (realtime runs with `keep_awake`).
     awake: Option<&'a AwakeReport>,
+}
+
+/// Moves the calling thread off the roles' pinned cores when another CPU is allowed
+/// ([`runtime::rt::helper_cpus`]); the CPUs it may use now, `None` when no role is pinned.
+fn launcher_off_loop_cores(cores: &[Option<usize>; 3]) -> Option<Vec<usize>> {
+    let loop_cores: Vec<usize> = cores.iter().flatten().copied().collect();
+    if loop_cores.is_empty() {
+        return None;
+    }
+    let cpus = runtime::rt::helper_cpus(&runtime::rt::current_affinity(), &loop_cores);
+    runtime::rt::set_current_affinity(&cpus).then_some(cpus)
 }
 
 /// The CPUs to keep awake: the roles' cores, or every CPU this process may use when a role

@@ -114,6 +114,10 @@ pub struct SamplerConfig {
     pub capacity: usize,
     /// Tasks whose run-queue wait is recorded (at most [`MAX_TASKS`]).
     pub tasks: Vec<TaskId>,
+    /// CPUs the sampler thread may run on (`None`: its creator's). A sample reads /proc for
+    /// 40-60 us in the kernel, which a loop thread on the same CPU waits out under
+    /// `preempt=none`: give it the CPUs the loop does not use ([`crate::rt::helper_cpus`]).
+    pub cpus: Option<Vec<usize>>,
 }
 
 impl Default for SamplerConfig {
@@ -122,6 +126,7 @@ impl Default for SamplerConfig {
             interval_ns: DEFAULT_INTERVAL_NS,
             capacity: DEFAULT_CAPACITY,
             tasks: Vec::new(),
+            cpus: None,
         }
     }
 }
@@ -721,10 +726,14 @@ impl HostSampler {
         let thread = {
             let (series, stop) = (series.clone(), stop.clone());
             let interval = config.interval_ns;
+            let cpus = config.cpus.clone();
             std::thread::Builder::new()
                 .name("host-sampler".into())
                 .spawn(move || {
                     let _ = crate::rt::demote_current_thread();
+                    if let Some(cpus) = cpus {
+                        let _ = crate::rt::set_current_affinity(&cpus);
+                    }
                     // SCHED_OTHER but favoured over nice-0 load (root only; ignored otherwise),
                     // so the samples stay close to their grid beside CPU hogs.
                     // SAFETY: plain syscall on this thread.
@@ -1287,6 +1296,7 @@ mod tests {
             interval_ns: 1_000_000,
             capacity: 1000,
             tasks: vec![TaskId::current("test")],
+            cpus: Some(vec![0]),
         })
         .unwrap();
         let t0 = monotonic_ns();
@@ -1296,6 +1306,18 @@ mod tests {
             x = x.wrapping_add(1);
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
+        // Samples were taken by now, so the thread has pinned itself.
+        // The sampler thread runs where it was told (another test's may run beside it).
+        let pinned = std::fs::read_dir("/proc/self/task").unwrap().any(|t| {
+            let dir = t.unwrap().path();
+            let comm = std::fs::read_to_string(dir.join("comm")).unwrap_or_default();
+            let status = std::fs::read_to_string(dir.join("status")).unwrap_or_default();
+            comm.trim() == "host-sampler"
+                && status.lines().any(|l| {
+                    l.split_whitespace().collect::<Vec<_>>() == ["Cpus_allowed_list:", "0"]
+                })
+        });
+        assert!(pinned, "no host-sampler thread pinned to CPU 0");
         let series = sampler.stop();
         assert!(x > 0);
         assert!(series.len() >= 2, "{}", series.len());
