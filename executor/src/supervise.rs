@@ -97,6 +97,50 @@ pub struct SupervisorReport {
     /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
     /// what it ran and blocked on in each.
     pub long_spans: LongSpanLog,
+    /// Every event the node decided, kept by the loop beside the rows (which may drop).
+    pub events: EventLog,
+}
+
+/// The events of the run (detections, switches, prunings, acceptances...) in the order the
+/// node decided them, and the controller active after the last tick. A row may be dropped
+/// when the writer falls behind in real time; an event must not be, so the summary's
+/// detections, switches and final controller come from here, not from the rows.
+/// Preallocated; beyond its capacity an event is counted in `dropped` (the paper's scenarios
+/// make a few dozen).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EventLog {
+    #[serde(skip)]
+    pub events: Vec<(u64, Event)>,
+    /// Events not kept (the log was full).
+    pub dropped: u64,
+    /// The active controller (0-based) after the last tick stepped or filled.
+    #[serde(skip)]
+    pub final_active: Option<usize>,
+}
+
+impl EventLog {
+    /// Room for this many events before any is dropped.
+    pub const DEFAULT_CAPACITY: usize = 16_384;
+
+    pub fn with_capacity(n: usize) -> EventLog {
+        EventLog {
+            events: Vec::with_capacity(n),
+            dropped: 0,
+            final_active: None,
+        }
+    }
+
+    /// The tick's events and its active controller (never allocates: full means dropped).
+    pub fn record<const N: usize>(&mut self, t: &SupervisorTick<N>) {
+        for e in &t.events[..t.n_events] {
+            if self.events.len() < self.events.capacity() {
+                self.events.push((t.tick, *e));
+            } else {
+                self.dropped += 1;
+            }
+        }
+        self.final_active = Some(t.active);
+    }
 }
 
 #[derive(Debug)]
@@ -183,6 +227,7 @@ fn emit<const N: usize>(
     report: &mut SupervisorReport,
     row: Row<N>,
 ) {
+    report.events.record(&row.node);
     // Lockstep may wait for room: not off-CPU time.
     if !blocking(|| crate::plant::offer(rows, timing.mode, row)) {
         report.rows_dropped += 1;
@@ -270,6 +315,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             LateWakeLog::FLOOR_NS,
         ),
         long_spans: LongSpanLog::with_capacity(LongSpanLog::DEFAULT_CAPACITY, timing.period_ns()),
+        events: EventLog::with_capacity(EventLog::DEFAULT_CAPACITY),
         ..Default::default()
     };
     let [compute, hop_state, hop_torque] = recorders;

@@ -294,6 +294,16 @@ impl<const N: usize> Tracker<N> {
         }
     }
 
+    /// Forgets the events seen so far (a writer that saw only some rows), so that the
+    /// complete list can be given again with [`event`](Self::event).
+    pub fn forget_events(&mut self) {
+        self.detection_tick = None;
+        self.detections = 0;
+        self.detection_ticks.clear();
+        self.switches.clear();
+        self.last_switch_tick = 0;
+    }
+
     pub fn sample(&mut self, after_onset: bool, x: &SVector<f64, N>, _active: usize, k: u64) {
         if after_onset {
             for (m, v) in self.max_abs.iter_mut().zip(x.iter()) {
@@ -348,6 +358,7 @@ impl<const N: usize> Tracker<N> {
             final_controller_matches_fault: final_active == expected,
             max_abs_state: self.max_abs.to_vec(),
             settle_time_s: self.settled_since.map(|k| k as f64 * self.dt),
+            rows_dropped: 0,
         }
     }
 }

@@ -60,6 +60,16 @@ pub struct Summary {
     pub max_abs_state: Vec<f64>,
     /// From when on max_j |x_j| stays within the settle band; null if it never does.
     pub settle_time_s: Option<f64>,
+    /// `hil run` only, and only when not 0: ticks whose trajectory row was dropped because the
+    /// writer fell behind the loop. `max_abs_state` and `settle_time_s` then come from the
+    /// rows kept; the detections, the switches, the final controller and `ticks` come from the
+    /// loop itself and are exact.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rows_dropped: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl Summary {

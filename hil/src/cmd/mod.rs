@@ -53,4 +53,12 @@ pub fn print_summary(s: &record::Summary) {
         s.final_controller_matches_fault,
         peaks.join(" ")
     );
+    if s.rows_dropped > 0 {
+        println!(
+            "trajectory: {} of {} rows dropped (the writer fell behind the loop): max|x| and the \
+             settle time come from the rows kept; detections, switches and the final controller \
+             from the loop itself",
+            s.rows_dropped, s.ticks
+        );
+    }
 }

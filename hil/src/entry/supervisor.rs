@@ -46,7 +46,7 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     };
     // SCHED_OTHER (the loop may be SCHED_FIFO) and sleeping between drains.
     let writer_thread = runtime::rt::spawn_other("trajectory-writer", move || {
-        write_rows(&scw, &out, dt, ticks, &rx, part)
+        write_rows(&scw, &out, dt, &rx, part)
     });
     let result = supervise::run(
         &setup.timing,
@@ -70,11 +70,15 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     );
     status.finish(result.is_ok());
     drop(tx);
-    let summary = writer_thread
+    let seen = writer_thread
         .map_err(|e| format!("trajectory writer: {e}"))?
         .join()
         .map_err(|_| "writer thread panicked".to_string())??;
-    summary
+    let report = match &result {
+        Ok(r) => Some(r),
+        Err(e) => e.report(),
+    };
+    summarize(&sc, seen, report, ticks)
         .write(&setup.out.join("summary.json"))
         .map_err(|e| e.to_string())?;
     drop(ports);
@@ -109,16 +113,55 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     }
 }
 
+/// What the writer saw of the rows: the tracker fed with them, how many, the last active
+/// controller.
+struct Seen<const N: usize> {
+    tracker: Tracker<N>,
+    rows: u64,
+    last_active: usize,
+}
+
+/// The summary: the state figures from the rows the writer saw; the events, the final
+/// controller and the tick count from the loop's own log when the loop left a report (rows
+/// may have been dropped in real time, events never are).
+fn summarize<const N: usize, M: PlantFile<N>>(
+    sc: &Scenario<N, M>,
+    seen: Seen<N>,
+    report: Option<&supervise::SupervisorReport>,
+    ticks: u64,
+) -> Summary {
+    let Seen {
+        mut tracker,
+        rows,
+        last_active,
+    } = seen;
+    let Some(r) = report else {
+        return tracker.finish(sc, sc.choice, last_active, rows.min(ticks));
+    };
+    tracker.forget_events();
+    for (k, e) in &r.events.events {
+        tracker.event(*k, e);
+    }
+    let final_active = r.events.final_active.unwrap_or(last_active);
+    let mut summary = tracker.finish(
+        sc,
+        sc.choice,
+        final_active,
+        (rows + r.rows_dropped).min(ticks),
+    );
+    summary.rows_dropped = r.rows_dropped;
+    summary
+}
+
 /// The writer thread: trajectory.csv row by row and the summary's tracker, until the loop
 /// drops its sender.
 fn write_rows<const N: usize, M: PlantFile<N>>(
     sc: &Scenario<N, M>,
     out: &std::path::Path,
     dt: f64,
-    ticks: u64,
     rx: &runtime::spsc::Consumer<supervise::Row<N>>,
     mut part: Option<crate::recording::SupervisorPart>,
-) -> Result<Summary, String> {
+) -> Result<Seen<N>, String> {
     let path = out.join("trajectory.csv");
     let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut w = Writer::new(file, sim::trajectory_layout(sc), &path).map_err(|e| e.to_string())?;
@@ -183,5 +226,80 @@ fn write_rows<const N: usize, M: PlantFile<N>>(
     if let Some(Err(e)) = part.map(|p| p.finish()) {
         eprintln!("supervisor: warning: {e}");
     }
-    Ok(tracker.finish(sc, sc.choice, last_active, rows.min(ticks)))
+    Ok(Seen {
+        tracker,
+        rows,
+        last_active,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use supervisor::algorithm::{Event, Why};
+
+    fn scenario() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../config/scenarios/paper-case1.toml");
+        Scenario::load(&path).unwrap()
+    }
+
+    /// A writer that fell behind saw neither the detection nor the switch, nor the last rows:
+    /// the summary still has them, from the loop's log, and says how many rows it lacks.
+    #[test]
+    fn events_and_ticks_come_from_the_loop_when_rows_were_dropped() {
+        let sc = scenario();
+        let dt = 1.0 / sc.rate_hz;
+        // The controller of the scenario's fault, and one that is not.
+        let right = sc.fault.unwrap().mode;
+        let wrong = (right + 1) % sc.bank.len();
+        let seen = Seen {
+            tracker: Tracker::new(&sc, dt),
+            rows: 4_000,
+            last_active: wrong,
+        };
+        let mut report = supervise::SupervisorReport {
+            events: supervise::EventLog::with_capacity(4),
+            rows_dropped: 2_000,
+            ..Default::default()
+        };
+        let detected = Event::Detected {
+            controller: wrong,
+            v: 1.0,
+            threshold: 0.5,
+        };
+        let switched = Event::Switched {
+            to: right,
+            why: Why::Detected,
+            step: 1,
+            dwell_ticks: Some(30),
+        };
+        report.events.events.push((1_929, detected));
+        report.events.events.push((1_929, switched));
+        report.events.final_active = Some(right);
+
+        let s = summarize(&sc, seen, Some(&report), 6_000);
+        assert_eq!(s.detections, 1);
+        assert_eq!(s.detection_ticks, [1_929]);
+        assert_eq!(s.detection_time_s, Some(1_929.0 * dt));
+        assert_eq!(s.switches.len(), 1);
+        assert_eq!(s.switches[0].controller, sc.bank.controllers[right].name);
+        assert_eq!(s.final_controller, sc.bank.controllers[right].name);
+        assert!(s.final_controller_matches_fault);
+        assert_eq!(s.ticks, 6_000);
+        assert_eq!(s.rows_dropped, 2_000);
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"rows_dropped\":2000"), "{json}");
+
+        // No report (a peer gone without one): what the rows said, and no `rows_dropped` key.
+        let seen = Seen {
+            tracker: Tracker::new(&sc, dt),
+            rows: 4_000,
+            last_active: wrong,
+        };
+        let s = summarize(&sc, seen, None, 6_000);
+        assert_eq!((s.detections, s.ticks, s.rows_dropped), (0, 4_000, 0));
+        assert!(!s.final_controller_matches_fault);
+        assert!(!serde_json::to_string(&s).unwrap().contains("rows_dropped"));
+    }
 }
