@@ -436,7 +436,7 @@ pub fn write_plant_part(
     layout: &Layout,
     rx: &runtime::spsc::Consumer<executor::plant::PlantTick>,
 ) -> Result<(), String> {
-    let mut w = McapWriter::create(path, layout, &PLANT_TOPICS).map_err(|e| e.to_string())?;
+    let mut w = McapWriter::create_part(path, layout, &PLANT_TOPICS).map_err(|e| e.to_string())?;
     let n = layout.state_names.len();
     let m = layout.controllers.len();
     let result = drain(rx, |t| {
@@ -493,7 +493,7 @@ impl SupervisorPart {
         path: &Path,
         scenario: &Scenario<N, M>,
     ) -> Result<SupervisorPart, String> {
-        let writer = McapWriter::create(path, &layout(scenario)?, &SUPERVISOR_TOPICS)
+        let writer = McapWriter::create_part(path, &layout(scenario)?, &SUPERVISOR_TOPICS)
             .map_err(|e| e.to_string())?;
         Ok(SupervisorPart {
             writer,

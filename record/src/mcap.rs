@@ -367,11 +367,34 @@ impl McapWriter {
         layout: &Layout,
         topics: &[Topic],
     ) -> Result<McapWriter, RecordError> {
+        McapWriter::create_at_level(path, layout, topics, 0)
+    }
+
+    /// [`create`](Self::create) for a part written beside a running loop: zstd at level 1,
+    /// which [`merge`] recompresses at the default level. Beside a 10 kHz loop the default
+    /// level's compressor took a third of the supervisor's writer thread (`perf record`,
+    /// 2026-12-24), and a writer that falls behind drops rows.
+    pub fn create_part(
+        path: &Path,
+        layout: &Layout,
+        topics: &[Topic],
+    ) -> Result<McapWriter, RecordError> {
+        McapWriter::create_at_level(path, layout, topics, 1)
+    }
+
+    /// zstd `level` (0: the library's default).
+    fn create_at_level(
+        path: &Path,
+        layout: &Layout,
+        topics: &[Topic],
+        level: u32,
+    ) -> Result<McapWriter, RecordError> {
         let file = File::create(path).map_err(|e| RecordError::io(path, e))?;
         // Compression on this (the writer's) thread: zstd worker threads would compete with
         // the loop for the cores.
         let options = ::mcap::WriteOptions::new()
             .profile("")
+            .compression_level(level)
             .compression_threads(0);
         let mut inner = options
             .create(BufWriter::new(file))
@@ -901,9 +924,10 @@ mod tests {
             i.channels.iter().map(|c| c.messages).collect::<Vec<_>>(),
             [3, 1]
         );
-        // Merging two parts interleaves them by log time and keeps every channel.
+        // Merging two parts interleaves them by log time and keeps every channel (one part as
+        // the running processes write theirs, at zstd level 1).
         let other = dir.join("b.mcap");
-        let mut w = McapWriter::create(&other, &layout(), &[Topic::Events]).unwrap();
+        let mut w = McapWriter::create_part(&other, &layout(), &[Topic::Events]).unwrap();
         w.event(&EventRecord {
             tick: 1,
             kind: "detected",
@@ -917,6 +941,7 @@ mod tests {
         w.finish().unwrap();
         let joined = dir.join("run.mcap");
         let topics = [Topic::State, Topic::Lyapunov, Topic::Events, Topic::Latency];
+        assert_eq!(info(&other).unwrap().compression.get("zstd"), Some(&1));
         let r = merge(&[&path, &other], &joined, &layout(), &topics).unwrap();
         assert_eq!(r.messages, 5);
         let rec = read(&joined).unwrap();
