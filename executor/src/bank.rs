@@ -363,7 +363,7 @@ pub fn run<const N: usize>(
                 flags: sel.flags,
                 _pad: 0,
             })?;
-            crate::hand_over(timing);
+            crate::hand_over(timing, report.off_cpu.fifo);
             report.torques_published += 1;
         }
         status.publish(&LoopStatus {

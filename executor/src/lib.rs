@@ -47,14 +47,16 @@ fn open_window_logged(
     }
 }
 
-/// Right after the bank or the supervisor sent its sample, in real time: hand the CPU to the
-/// peer that polls for it. Peers at one SCHED_FIFO priority on one core run only when the
-/// running thread yields or sleeps, so without this the sender's bookkeeping after the send
-/// (rows, status, the span's meters, the window's sleep) lay on the round trip: 9-15 us of
-/// a 28 us round trip in a `perf sched` trace (2026-12-24). Costs one `sched_yield` (about
-/// 1 us here) off the round trip; a yield hands the CPU away, so it is booked as blocking.
-fn hand_over(timing: &Timing) {
-    if timing.mode == Mode::Realtime {
+/// Right after the bank or the supervisor sent its sample, in real time at SCHED_FIFO (`fifo`:
+/// the policy the kernel reports for the thread): hand the CPU to the peer that polls for it.
+/// Peers at one SCHED_FIFO priority on one core run only when the running thread yields or
+/// sleeps, so without this the sender's bookkeeping after the send (rows, status, the span's
+/// meters, the window's sleep) lay on the round trip: 9-15 us of a 28 us round trip in a
+/// `perf sched` trace (2026-12-24). On another core the yield returns at once. Costs one
+/// `sched_yield` (about 1 us here); a yield hands the CPU away, so it is booked as blocking.
+/// Not at SCHED_OTHER, where a yield beside CPU load can hand a hog a whole time slice.
+fn hand_over(timing: &Timing, fifo: bool) {
+    if fifo && timing.mode == Mode::Realtime {
         blocking(runtime::wait::yield_now);
     }
 }

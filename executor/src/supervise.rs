@@ -19,11 +19,12 @@
 //! [`runtime::spsc`] ring to a writer thread: lockstep waits for room (every row,
 //! deterministic), realtime never waits and counts what it drops.
 //!
-//! In real time the command goes out before anything else of the tick is done, and the
-//! thread then yields (`hand_over`): the bank polling for the command on the same core runs
-//! at once, and the rows, the status and the span's meters follow after the round trip. So
-//! `hop_bank_to_supervisor` mostly measures this tick's torque (read after the yield), where
-//! until 2026-12-24 it read the previous tick's, a period later.
+//! In real time at SCHED_FIFO the command goes out before the tick's row, status and meters,
+//! and the thread then yields (`hand_over`): a bank polling for the command on the same core
+//! runs at once, and the bookkeeping follows after the round trip. (The rows of ticks filled
+//! without a sample are emitted before the command.) With the bank on the same core
+//! `hop_bank_to_supervisor` then mostly measures this tick's torque, read after the yield;
+//! on another core, or before 2026-12-24, the previous tick's, a period later.
 
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
@@ -101,8 +102,8 @@ pub struct SupervisorReport {
     pub events: EventLog,
 }
 
-/// The events of the run (detections, switches, prunings, acceptances...) in the order the
-/// node decided them, and the controller active after the last tick. A row may be dropped
+/// The events of the run the summary reports (detections, switches, prunings, acceptances)
+/// in the order the node decided them, and the controller active after the last tick. A row may be dropped
 /// when the writer falls behind in real time; an event must not be, so the summary's
 /// detections, switches and final controller come from here, not from the rows.
 /// Preallocated; beyond its capacity an event is counted in `dropped` (the paper's scenarios
@@ -130,9 +131,20 @@ impl EventLog {
         }
     }
 
-    /// The tick's events and its active controller (never allocates: full means dropped).
+    /// The tick's events that the summary reports (detections, switches, prunings,
+    /// acceptances) and its active controller (never allocates: full means dropped).
     pub fn record<const N: usize>(&mut self, t: &SupervisorTick<N>) {
         for e in &t.events[..t.n_events] {
+            let reported = matches!(
+                e,
+                Event::Detected { .. }
+                    | Event::Switched { .. }
+                    | Event::Pruned { .. }
+                    | Event::Accepted { .. }
+            );
+            if !reported {
+                continue;
+            }
             if self.events.len() < self.events.capacity() {
                 self.events.push((t.tick, *e));
             } else {
@@ -455,7 +467,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             flags: 0,
             dim: N as u32,
         })?;
-        crate::hand_over(timing);
+        crate::hand_over(timing, report.off_cpu.fifo);
         report.commands_published += 1;
         // The bank's torque samples: only their transport is measured here (the costs use
         // the node's own candidates).
@@ -499,4 +511,60 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use supervisor::algorithm::Why;
+
+    const EXHAUSTED: Event = Event::Exhausted {
+        sigma_f: 0,
+        held: 0,
+        cost: 0.0,
+    };
+
+    fn tick(k: u64, active: usize, events: &[Event]) -> SupervisorTick {
+        let mut t = SupervisorTick {
+            tick: k,
+            seen: [0.0; 4],
+            active,
+            v: [0.0; supervisor::bank::MAX_CONTROLLERS],
+            threshold: 0.0,
+            torque: 0.0,
+            events: [EXHAUSTED; supervisor::algorithm::MAX_EVENTS],
+            n_events: events.len(),
+            window_ticks: 0,
+            judged: true,
+        };
+        t.events[..events.len()].copy_from_slice(events);
+        t
+    }
+
+    /// The log keeps the summary's events in order, skips the others, counts what does not
+    /// fit, never grows, and remembers the last active controller.
+    #[test]
+    fn the_event_log_keeps_what_the_summary_reports_and_counts_the_rest() {
+        let detected = Event::Detected {
+            controller: 4,
+            v: 1.0,
+            threshold: 0.5,
+        };
+        let switched = Event::Switched {
+            to: 1,
+            why: Why::Detected,
+            step: 1,
+            dwell_ticks: Some(30),
+        };
+        let mut log = EventLog::with_capacity(2);
+        let cap = log.events.capacity();
+        log.record(&tick(7, 4, &[]));
+        assert_eq!((log.events.len(), log.final_active), (0, Some(4)));
+        log.record(&tick(8, 1, &[detected, EXHAUSTED, switched]));
+        assert_eq!(log.events, [(8, detected), (8, switched)]);
+        log.record(&tick(9, 2, &[switched]));
+        assert_eq!(log.events.len(), 2);
+        assert_eq!(log.events.capacity(), cap);
+        assert_eq!((log.dropped, log.final_active), (1, Some(2)));
+    }
 }

@@ -344,8 +344,10 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     // This launcher's own threads (this one, which polls the children, and the host sampler)
     // off the roles' pinned cores when another is left, as the roles' helpers are: a /proc
     // read or a wait4 in the kernel on a loop core holds the loop under `preempt=none`. The
-    // stall probe and the keep-awake spinners pin themselves per CPU.
-    let helper_cpus = launcher_off_loop_cores(&sc.runtime.cores);
+    // stall probe and the keep-awake spinners pin themselves per CPU; this thread moves once
+    // they are started (keep-awake reads its CPU set) and moves back when the run ends,
+    // whichever way (`bench loop` calls this function many times in one process).
+    let helper_cpus = helpers_off_loop_cores(&sc.runtime.cores);
     // Steal time and the run-queue wait of the three cyclic threads, sampled by a SCHED_OTHER
     // thread of this (non-real-time) launcher while the run lasts.
     // In `Role` order: the attribution indexes the tasks by role.
@@ -356,7 +358,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         .collect();
     let sampler = HostSampler::start(SamplerConfig {
         tasks,
-        cpus: helper_cpus,
+        cpus: helper_cpus.clone(),
         ..SamplerConfig::default()
     })
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
@@ -390,6 +392,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             k.map_err(|e| eprintln!("hil run: warning: cannot keep the loop's CPUs awake: {e}"))
                 .ok()
         });
+    let _pinned = helper_cpus.as_deref().map(PinnedFor::run);
     let mut outcomes: Vec<Option<ProcessOutcome>> = vec![None; children.len()];
     let mut interrupted = false;
     let mut term_sent_at: Option<Instant> = None;
@@ -742,15 +745,31 @@ struct Host<'a> {
     awake: Option<&'a AwakeReport>,
 }
 
-/// Moves the calling thread off the roles' pinned cores when another CPU is allowed
-/// ([`runtime::rt::helper_cpus`]); the CPUs it may use now, `None` when no role is pinned.
-fn launcher_off_loop_cores(cores: &[Option<usize>; 3]) -> Option<Vec<usize>> {
+/// The CPUs for the launcher's own threads: those this thread may use but the roles' pinned
+/// cores when another is left ([`runtime::rt::helper_cpus`]); `None` when no role is pinned.
+fn helpers_off_loop_cores(cores: &[Option<usize>; 3]) -> Option<Vec<usize>> {
     let loop_cores: Vec<usize> = cores.iter().flatten().copied().collect();
-    if loop_cores.is_empty() {
-        return None;
+    (!loop_cores.is_empty())
+        .then(|| runtime::rt::helper_cpus(&runtime::rt::current_affinity(), &loop_cores))
+}
+
+/// The calling thread moved to some CPUs for a run, and back to where it was when dropped.
+struct PinnedFor {
+    before: Vec<usize>,
+}
+
+impl PinnedFor {
+    fn run(cpus: &[usize]) -> PinnedFor {
+        let before = runtime::rt::current_affinity();
+        runtime::rt::set_current_affinity(cpus);
+        PinnedFor { before }
     }
-    let cpus = runtime::rt::helper_cpus(&runtime::rt::current_affinity(), &loop_cores);
-    runtime::rt::set_current_affinity(&cpus).then_some(cpus)
+}
+
+impl Drop for PinnedFor {
+    fn drop(&mut self) {
+        runtime::rt::set_current_affinity(&self.before);
+    }
 }
 
 /// The CPUs to keep awake: the roles' cores, or every CPU this process may use when a role
@@ -1181,6 +1200,29 @@ mod tests {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/paper-case1.toml");
         Scenario::load(&path).unwrap()
+    }
+
+    /// The launcher leaves the roles' pinned cores for a run and comes back after it, even
+    /// when it returns early: `bench loop` runs many cells in one process, and hogs or
+    /// references it starts later inherit this thread's CPU set.
+    #[test]
+    fn the_launcher_leaves_the_loop_cores_for_a_run_only() {
+        let before = runtime::rt::current_affinity();
+        assert_eq!(helpers_off_loop_cores(&[None, None, None]), None);
+        let first = before[0];
+        let helpers = helpers_off_loop_cores(&[Some(first), Some(first), None]).unwrap();
+        if before.len() > 1 {
+            assert!(!helpers.contains(&first), "{helpers:?}");
+        } else {
+            assert_eq!(helpers, before);
+        }
+        let on_error = || -> Result<(), String> {
+            let _pinned = PinnedFor::run(&helpers);
+            assert_eq!(runtime::rt::current_affinity(), helpers);
+            Err("a run that failed".into())
+        };
+        assert!(on_error().is_err());
+        assert_eq!(runtime::rt::current_affinity(), before);
     }
 
     /// A burst the probe saw the vCPU stop through is the machine's (steal); a late tick with

@@ -941,6 +941,8 @@ mod tests {
         w.finish().unwrap();
         let joined = dir.join("run.mcap");
         let topics = [Topic::State, Topic::Lyapunov, Topic::Events, Topic::Latency];
+        // Still zstd chunks (the level is not in the file: `perf record` showed zstd's fast
+        // strategy in the writer instead of doubleFast, 2026-12-24).
         assert_eq!(info(&other).unwrap().compression.get("zstd"), Some(&1));
         let r = merge(&[&path, &other], &joined, &layout(), &topics).unwrap();
         assert_eq!(r.messages, 5);

@@ -63,7 +63,7 @@ pub struct Summary {
     /// `hil run` only, and only when not 0: ticks whose trajectory row was dropped because the
     /// writer fell behind the loop. `max_abs_state` and `settle_time_s` then come from the
     /// rows kept; the detections, the switches, the final controller and `ticks` come from the
-    /// loop itself and are exact.
+    /// supervisor loop's own log, which does not depend on the writer.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rows_dropped: u64,
 }

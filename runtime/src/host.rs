@@ -1292,11 +1292,12 @@ mod tests {
 
     #[test]
     fn sampler_records_this_machine() {
+        let cpu = crate::rt::current_affinity()[0];
         let sampler = HostSampler::start(SamplerConfig {
             interval_ns: 1_000_000,
             capacity: 1000,
             tasks: vec![TaskId::current("test")],
-            cpus: Some(vec![0]),
+            cpus: Some(vec![cpu]),
         })
         .unwrap();
         let t0 = monotonic_ns();
@@ -1314,10 +1315,11 @@ mod tests {
             let status = std::fs::read_to_string(dir.join("status")).unwrap_or_default();
             comm.trim() == "host-sampler"
                 && status.lines().any(|l| {
-                    l.split_whitespace().collect::<Vec<_>>() == ["Cpus_allowed_list:", "0"]
+                    l.split_whitespace().collect::<Vec<_>>()
+                        == ["Cpus_allowed_list:", cpu.to_string().as_str()]
                 })
         });
-        assert!(pinned, "no host-sampler thread pinned to CPU 0");
+        assert!(pinned, "no host-sampler thread pinned to CPU {cpu}");
         let series = sampler.stop();
         assert!(x > 0);
         assert!(series.len() >= 2, "{}", series.len());

@@ -138,17 +138,17 @@ fn summarize<const N: usize, M: PlantFile<N>>(
     let Some(r) = report else {
         return tracker.finish(sc, sc.choice, last_active, rows.min(ticks));
     };
-    tracker.forget_events();
-    for (k, e) in &r.events.events {
-        tracker.event(*k, e);
+    // The loop's log, unless it overflowed while the rows were complete.
+    if r.events.dropped == 0 || r.rows_dropped > 0 {
+        tracker.forget_events();
+        for (k, e) in &r.events.events {
+            tracker.event(*k, e);
+        }
     }
     let final_active = r.events.final_active.unwrap_or(last_active);
-    let mut summary = tracker.finish(
-        sc,
-        sc.choice,
-        final_active,
-        (rows + r.rows_dropped).min(ticks),
-    );
+    // A supervisor that re-attached mid-run saw the ticks from its first one on.
+    let seen_to = r.first_tick.unwrap_or(0) + rows + r.rows_dropped;
+    let mut summary = tracker.finish(sc, sc.choice, final_active, seen_to.min(ticks));
     summary.rows_dropped = r.rows_dropped;
     summary
 }
@@ -290,6 +290,24 @@ mod tests {
         assert_eq!(s.rows_dropped, 2_000);
         let json = serde_json::to_string(&s).unwrap();
         assert!(json.contains("\"rows_dropped\":2000"), "{json}");
+
+        // A log that overflowed while every row reached the writer: the writer's events. A
+        // supervisor that re-attached at tick 1 000 counts the run's ticks from its start.
+        let mut tracker = Tracker::new(&sc, dt);
+        tracker.event(1_929, &detected);
+        tracker.event(1_930, &detected);
+        let seen = Seen {
+            tracker,
+            rows: 4_000,
+            last_active: right,
+        };
+        report.rows_dropped = 0;
+        report.events.dropped = 1;
+        report.first_tick = Some(1_000);
+        let s = summarize(&sc, seen, Some(&report), 6_000);
+        assert_eq!(s.detection_ticks, [1_929, 1_930]);
+        assert!(s.switches.is_empty());
+        assert_eq!((s.ticks, s.rows_dropped), (5_000, 0));
 
         // No report (a peer gone without one): what the rows said, and no `rows_dropped` key.
         let seen = Seen {
