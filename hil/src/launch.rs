@@ -382,10 +382,13 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     let keep_awake = (wants_awake && sc.runtime.mode == Mode::Realtime)
         .then(|| {
             let cpus = awake_cpus(&sc.runtime.cores);
-            eprintln!(
+            // One write: the roles, already running, share this stderr, and `{:?}` of a Vec
+            // is written in pieces that another process's line can split (seen in CI).
+            let line = format!(
                 "hil run: keeping CPUs {cpus:?} awake: one nice-19 spinner each for the run \
-                 (README, \"Keeping the loop's CPUs awake\")"
+                 (README, \"Keeping the loop's CPUs awake\")\n"
             );
+            eprint!("{line}");
             KeepAwake::start(&cpus)
         })
         .and_then(|k| {
