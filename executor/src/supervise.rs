@@ -98,14 +98,14 @@ pub struct SupervisorReport {
     /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
     /// what it ran and blocked on in each.
     pub long_spans: LongSpanLog,
-    /// Every event the node decided, kept by the loop beside the rows (which may drop).
+    /// The events the summary reports, kept by the loop beside the rows (which may drop).
     pub events: EventLog,
 }
 
 /// The events of the run the summary reports (detections, switches, prunings, acceptances)
-/// in the order the node decided them, and the controller active after the last tick. A row may be dropped
-/// when the writer falls behind in real time; an event must not be, so the summary's
-/// detections, switches and final controller come from here, not from the rows.
+/// in the order the node decided them, and the controller active after the last tick. A row
+/// may be dropped when the writer falls behind in real time; an event must not be, so the
+/// summary's detections, switches and final controller come from here, not from the rows.
 /// Preallocated; beyond its capacity an event is counted in `dropped` (the paper's scenarios
 /// make a few dozen).
 #[derive(Debug, Clone, Default, Serialize)]
