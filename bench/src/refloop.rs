@@ -356,7 +356,11 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
             }
         }
     }
-    clock.start_at(monotonic_ns() + period);
+    // Aligned as the real plant's grid, so the sampler's phase means the same for both loops.
+    clock.start_at(runtime::clock::aligned_at_or_after(
+        monotonic_ns() + period,
+        period,
+    ));
     let mut applied = 0.0f64;
     // Grid index i serves seq k = i + 1; the run is the grid points 0..ticks-1 (seq
     // 1..ticks), skipped ones included, so served + missed + skipped = ticks - 1.
@@ -982,11 +986,17 @@ pub fn run_processes(
         .map(|(r, c)| runtime::host::TaskId::process(r, c.id() as i32))
         .collect();
     // Off the loop's cores, as `hil run` has its sampler: the same treatment for both loops.
+    let period_ns = (1e9 / cell.rate_hz).round() as u64;
     let sampler = runtime::host::HostSampler::start(runtime::host::SamplerConfig {
         tasks,
         cpus: Some(runtime::rt::helper_cpus(
             &runtime::rt::current_affinity(),
             &cell.cores,
+        )),
+        phase: Some(runtime::clock::QuietPhase::new(
+            period_ns,
+            cell.wait.clamped_to_period(period_ns).lead_ns(),
+            runtime::host::DEFAULT_INTERVAL_NS,
         )),
         ..Default::default()
     })

@@ -12,7 +12,10 @@ use std::time::{Duration, Instant};
 use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
 use protocol::timing::Mode;
 use runtime::awake::{AwakeReport, KeepAwake};
-use runtime::host::{HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId};
+use runtime::clock::QuietPhase;
+use runtime::host::{
+    HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId, DEFAULT_INTERVAL_NS,
+};
 use runtime::ports::{Ports, RunId};
 use runtime::stall::{StallProbe, StallProbeConfig, Stalls};
 use runtime::telemetry::Percentiles;
@@ -356,9 +359,14 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         .filter_map(|r| children.iter().find(|(b, _)| *b == r.binary()))
         .map(|(b, c)| TaskId::process(b, c.id() as i32))
         .collect();
+    // Both sample in the quiet phase of the plant's aligned grid (`runtime::clock::QuietPhase`):
+    // a /proc read in the kernel, or the probe's preemption, between ticks.
+    let period_ns = (1e9 / sc.rate_hz).round() as u64;
+    let lead_ns = sc.runtime.wait.clamped_to_period(period_ns).lead_ns();
     let sampler = HostSampler::start(SamplerConfig {
         tasks,
         cpus: helper_cpus.clone(),
+        phase: Some(QuietPhase::new(period_ns, lead_ns, DEFAULT_INTERVAL_NS)),
         ..SamplerConfig::default()
     })
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
@@ -366,9 +374,8 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     // Realtime: a probe thread per CPU that sees the vCPU stop (runtime::stall), since
     // /proc/stat's 10 ms steal resolution misses the host's shorter stalls; above the loop,
     // waking half as often beside loops faster than 2 kHz.
-    let period_ns = (1e9 / sc.rate_hz).round() as u64;
     let probe = (sc.runtime.mode == Mode::Realtime && req.stall_probe)
-        .then(|| StallProbe::start(StallProbeConfig::for_period(period_ns)))
+        .then(|| StallProbe::start(StallProbeConfig::for_loop(period_ns, lead_ns)))
         .and_then(|p| {
             p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
                 .ok()

@@ -518,6 +518,12 @@ fn realtime_accounting_at_1khz() {
     assert!(stalls["wakeups"].as_u64().unwrap() > 0, "{stalls}");
     let listed = read(&dir.join("stalls.csv")).lines().count() as u64 - 1;
     assert_eq!(listed, stalls["stalls"].as_u64().unwrap(), "{stalls}");
+    // The plant's grid is aligned (every tick a multiple of the 1 ms period on
+    // CLOCK_MONOTONIC) and the probe woke in its quiet phase, 212.5 us after each half period.
+    let t0 = plant["counters"]["grid_t0_ns"].as_u64().unwrap();
+    assert_eq!(t0 % 1_000_000, 0, "grid_t0_ns {t0}");
+    assert_eq!(stalls["offset_us"].as_f64(), Some(212.5), "{stalls}");
+    assert_eq!(stalls["interval_us"].as_f64(), Some(500.0), "{stalls}");
     // Every role metered its loop thread's off-CPU time once per tick it ran (the last tick's
     // span is open when the loop ends, tick 0 is the handshake), and off_cpu.csv lists the
     // ticks it kept, each over its threshold, in tick order per process.

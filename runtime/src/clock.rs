@@ -311,6 +311,90 @@ impl CyclicClock {
     }
 }
 
+/// The first instant at or after `t_ns` that is a multiple of `period_ns` on CLOCK_MONOTONIC.
+/// A loop whose first tick is there has every tick at phase 0 modulo its period, a phase every
+/// process and helper thread of the machine can compute without being told ([`QuietPhase`]).
+pub fn aligned_at_or_after(t_ns: u64, period_ns: u64) -> u64 {
+    assert!(period_ns > 0, "period must be positive");
+    t_ns.div_ceil(period_ns) * period_ns
+}
+
+/// Where a helper's periodic wake-ups go beside a loop whose ticks are at phase 0 modulo its
+/// period ([`aligned_at_or_after`]): in the quiet part of the period, after the round trip
+/// and before the next polling window opens. A helper that preempts the loop (the stall probe
+/// at SCHED_FIFO 99) or holds its CPU in the kernel (the host sampler reading /proc, which a
+/// SCHED_FIFO wake-up waits out under `preempt=none`) then does so while the loop sleeps.
+///
+/// The interval is made commensurate with the period (a divisor of it, or a multiple), so the
+/// phase holds for the whole run. With a free-running interval the phase is whatever the
+/// start gave: in some runs a wake-up lands on the round trip of every tick, in others never.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QuietPhase {
+    period_ns: u64,
+    /// Wake-ups per period (>= 1) when the interval divides the period, else 1.
+    per_period: u64,
+    /// Periods per wake-up (>= 1) when the interval is a multiple of the period, else 1.
+    periods: u64,
+    /// Phase of the wake-ups after a tick (or after each `period / per_period`), ns.
+    offset_ns: u64,
+}
+
+impl QuietPhase {
+    /// Wake-ups about every `every_ns` beside a loop of period `period_ns` whose processes open
+    /// their polling windows `lead_ns` before each tick (0 for other waits).
+    ///
+    /// The interval is `period / ceil(period / every)` when `every` is shorter than the period
+    /// (never longer than asked), else `period * floor(every / period)`. The offset lies midway
+    /// between a quarter spacing after the tick (the round trip's allowance) and the opening of
+    /// the next window, the spacing being the interval or the period, whichever is shorter.
+    pub fn new(period_ns: u64, lead_ns: u64, every_ns: u64) -> QuietPhase {
+        assert!(
+            period_ns > 0 && every_ns > 0,
+            "period and interval must be positive"
+        );
+        let (per_period, periods) = if every_ns >= period_ns {
+            (1, every_ns / period_ns)
+        } else {
+            (period_ns.div_ceil(every_ns), 1)
+        };
+        let spacing = period_ns / per_period;
+        let busy_until = spacing / 4;
+        let window_opens = spacing.saturating_sub(lead_ns).max(busy_until);
+        QuietPhase {
+            period_ns,
+            per_period,
+            periods,
+            offset_ns: (busy_until + window_opens) / 2,
+        }
+    }
+
+    /// The nominal interval between wake-ups, ns.
+    pub fn interval_ns(&self) -> u64 {
+        self.period_ns * self.periods / self.per_period
+    }
+
+    /// The offset of the wake-ups after their tick, ns.
+    pub fn offset_ns(&self) -> u64 {
+        self.offset_ns
+    }
+
+    /// The first wake-up strictly after `t_ns`.
+    pub fn next_after(&self, t_ns: u64) -> u64 {
+        let step = self.period_ns * self.periods;
+        // The wake-ups of the grid cycle starting at `base`, in order; the next cycle's first.
+        let base = t_ns / step * step;
+        for cycle in [base, base + step] {
+            for i in 0..self.per_period {
+                let w = cycle + i * self.period_ns / self.per_period + self.offset_ns;
+                if w > t_ns {
+                    return w;
+                }
+            }
+        }
+        unreachable!("the next cycle's first wake-up is after t")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -451,6 +535,71 @@ mod tests {
         assert_eq!(c.wait().slept, None);
         // The accounting alone never sleeps.
         assert_eq!(c.account(monotonic_ns()).slept, None);
+    }
+
+    #[test]
+    fn an_aligned_grid_starts_on_a_multiple_of_the_period() {
+        assert_eq!(aligned_at_or_after(0, 1_000), 0);
+        assert_eq!(aligned_at_or_after(1, 1_000), 1_000);
+        assert_eq!(aligned_at_or_after(1_000, 1_000), 1_000);
+        assert_eq!(aligned_at_or_after(5_000_001, 1_000_000), 6_000_000);
+    }
+
+    /// Every wake-up of a quiet phase, over many periods, lies after the round trip's
+    /// allowance and before the next window opens, at a fixed phase.
+    fn assert_quiet(period: u64, lead: u64, every: u64) -> QuietPhase {
+        let q = QuietPhase::new(period, lead, every);
+        let t_start = 7_777 * period + 123;
+        let mut t = t_start;
+        let mut seen = 0;
+        while t < t_start + 40 * period.max(q.interval_ns()) {
+            let w = q.next_after(t);
+            assert!(w > t);
+            let phase = w % period;
+            assert!(
+                phase >= period.min(q.interval_ns()) / 4,
+                "{period} {lead} {every}: {phase}"
+            );
+            assert!(phase < period - lead, "{period} {lead} {every}: {phase}");
+            if seen > 0 {
+                // Evenly spaced, to the nanosecond a period that the interval does not divide
+                // exactly leaves over.
+                let gap = (w - t).abs_diff(q.interval_ns());
+                assert!(gap <= 1, "{period} {lead} {every}: {} apart", w - t);
+            }
+            seen += 1;
+            t = w;
+        }
+        assert!(seen >= 40);
+        q
+    }
+
+    #[test]
+    fn quiet_wake_ups_avoid_the_tick_and_the_window() {
+        // The stall probe at 1 kHz (0.5 ms) and 10 kHz (1 ms), the host sampler (5 ms).
+        let q = assert_quiet(1_000_000, 200_000, 500_000);
+        assert_eq!((q.interval_ns(), q.offset_ns()), (500_000, 212_500));
+        let q = assert_quiet(100_000, 25_000, 1_000_000);
+        assert_eq!((q.interval_ns(), q.offset_ns()), (1_000_000, 50_000));
+        assert_eq!(
+            assert_quiet(1_000_000, 200_000, 5_000_000).interval_ns(),
+            5_000_000
+        );
+        // Slow loops: a divisor of the period; 300 Hz: 3 333 333 ns / 7.
+        assert_eq!(
+            assert_quiet(10_000_000, 200_000, 500_000).interval_ns(),
+            500_000
+        );
+        assert_quiet(3_333_333, 200_000, 500_000);
+        assert_quiet(3_333_333, 200_000, 5_000_000);
+        // 3 kHz and 20 kHz, and waits without a window.
+        assert_quiet(333_333, 83_333, 1_000_000);
+        assert_quiet(50_000, 12_500, 1_000_000);
+        assert_quiet(1_000_000, 0, 500_000);
+        // Skipping ahead (a helper that fell behind) keeps the phase.
+        let q = QuietPhase::new(1_000_000, 200_000, 500_000);
+        assert_eq!(q.next_after(9_000_000_000 + 999_999), 9_001_212_500);
+        assert_eq!(q.next_after(9_000_212_500), 9_000_712_500);
     }
 
     #[test]

@@ -39,7 +39,7 @@ use std::thread::JoinHandle;
 
 use serde::{Deserialize, Serialize};
 
-use crate::clock::{monotonic_ns, sleep_until_ns};
+use crate::clock::{monotonic_ns, sleep_until_ns, QuietPhase};
 
 /// The most CPUs a [`HostSample`] records (the rest are summed into none: counted in
 /// [`HostSeries::cpus`] only up to this).
@@ -118,6 +118,10 @@ pub struct SamplerConfig {
     /// 40-60 us in the kernel, which a loop thread on the same CPU waits out under
     /// `preempt=none`: give it the CPUs the loop does not use ([`crate::rt::helper_cpus`]).
     pub cpus: Option<Vec<usize>>,
+    /// Sample at this phase of the loop's grid, so a read on a loop's CPU falls between its
+    /// ticks ([`QuietPhase`]; `None`: a free-running grid from the start). With it the
+    /// interval is the phase's, not `interval_ns`.
+    pub phase: Option<QuietPhase>,
 }
 
 impl Default for SamplerConfig {
@@ -127,6 +131,7 @@ impl Default for SamplerConfig {
             capacity: DEFAULT_CAPACITY,
             tasks: Vec::new(),
             cpus: None,
+            phase: None,
         }
     }
 }
@@ -688,7 +693,7 @@ impl HostSampler {
             cpus: 0,
             tasks: config.tasks.clone(),
             ns_per_tick: 1_000_000_000 / clock_ticks_per_s(),
-            interval_ns: config.interval_ns,
+            interval_ns: config.phase.map_or(config.interval_ns, |q| q.interval_ns()),
             read_errors: 0,
         };
         let mut task_files: Vec<Option<File>> = config
@@ -726,6 +731,7 @@ impl HostSampler {
         let thread = {
             let (series, stop) = (series.clone(), stop.clone());
             let interval = config.interval_ns;
+            let phase = config.phase;
             let cpus = config.cpus.clone();
             std::thread::Builder::new()
                 .name("host-sampler".into())
@@ -740,14 +746,22 @@ impl HostSampler {
                     unsafe {
                         libc::setpriority(libc::PRIO_PROCESS, current_tid() as libc::id_t, -10);
                     }
-                    let mut next = monotonic_ns() + interval;
+                    let mut next = match phase {
+                        Some(q) => q.next_after(monotonic_ns()),
+                        None => monotonic_ns() + interval,
+                    };
                     while !stop.load(Ordering::Relaxed) {
                         sleep_until_ns(next);
-                        next += interval;
                         let now = monotonic_ns();
-                        if next < now {
-                            // Fell behind (suspended): keep the grid, skip the lost slots.
-                            next = now + interval - (now - next) % interval;
+                        if let Some(q) = phase {
+                            // The next slot after now: a suspension skips the lost ones.
+                            next = q.next_after(now.max(next));
+                        } else {
+                            next += interval;
+                            if next < now {
+                                // Fell behind (suspended): keep the grid, skip the lost slots.
+                                next = now + interval - (now - next) % interval;
+                            }
                         }
                         let mut g = series.lock().unwrap_or_else(|e| e.into_inner());
                         sample_once(&mut g);
@@ -1298,6 +1312,7 @@ mod tests {
             capacity: 1000,
             tasks: vec![TaskId::current("test")],
             cpus: Some(vec![cpu]),
+            phase: None,
         })
         .unwrap();
         let t0 = monotonic_ns();
@@ -1343,6 +1358,34 @@ mod tests {
             ..Default::default()
         })
         .is_err());
+    }
+
+    /// With a phase the samples fall at it (a sleep never returns early; the margin before the
+    /// next tick, 18.75 ms, is far more than a late wake-up here) and the series reports the
+    /// phase's interval.
+    #[test]
+    fn a_phased_sampler_samples_between_ticks() {
+        let period = 50_000_000;
+        let q = QuietPhase::new(period, 0, period);
+        assert_eq!(q.offset_ns(), 31_250_000);
+        let sampler = HostSampler::start(SamplerConfig {
+            interval_ns: 1_000_000,
+            phase: Some(q),
+            ..Default::default()
+        })
+        .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(160));
+        let series = sampler.stop();
+        assert_eq!(series.interval_ns(), period);
+        // The first sample is the one taken at start, off the grid.
+        assert!(series.len() >= 3, "{}", series.len());
+        for i in 1..series.len() {
+            let phase = series.get(i).unwrap().t_ns % period;
+            assert!(
+                phase >= q.offset_ns(),
+                "sample {i} at {phase} ns into its period"
+            );
+        }
     }
 
     #[test]

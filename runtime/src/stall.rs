@@ -13,7 +13,9 @@
 //!
 //! How (cyclictest's idea, plus a check): each probe thread sleeps on an absolute
 //! CLOCK_MONOTONIC grid at SCHED_FIFO 99 (above the loop; every 1 ms rather than 0.5 ms for
-//! loops faster than 2 kHz: [`StallProbeConfig::for_period`]), pinned to its CPU. A wake-up later
+//! loops faster than 2 kHz: [`StallProbeConfig::for_loop`]; in the quiet phase of the loop's
+//! aligned grid, between its round trip and its next window: [`crate::clock::QuietPhase`]),
+//! pinned to its CPU. A wake-up later
 //! than `threshold_ns` is a *stall* only if the thread's own run-queue wait
 //! (`/proc/thread-self/schedstat`) over that wake-up is under half the lateness: then the timer
 //! itself fired late (the vCPU did not run, or the kernel held interrupts off), not another task
@@ -41,7 +43,7 @@
 //! 789 at 1 / 0.5 ms, late ticks 214-536 against 300-4250 (the host's noise is larger than
 //! either; those figures were attributed with the probe's interval allowed as part of a
 //! stop, which the attribution no longer does: part of the gain was the looser rule). So
-//! [`StallProbeConfig::for_period`] keeps the probe above the loop at every rate
+//! [`StallProbeConfig::for_loop`] keeps the probe above the loop at every rate
 //! and halves its wake-ups for loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: the instrument
 //! must not make the late ticks it is there to explain.
 //!
@@ -56,7 +58,7 @@ use std::thread::JoinHandle;
 
 use serde::{Deserialize, Serialize};
 
-use crate::clock::{monotonic_ns, sleep_until_ns};
+use crate::clock::{monotonic_ns, sleep_until_ns, QuietPhase};
 
 /// What a [`StallProbe`] watches and how.
 #[derive(Debug, Clone)]
@@ -71,8 +73,11 @@ pub struct StallProbeConfig {
     /// The most stalls kept per CPU (then counted in `dropped`).
     pub capacity: usize,
     /// SCHED_FIFO priority of the probe threads (default 99: above the loop; `hil run` picks it
-    /// per loop period with [`for_period`](Self::for_period); see the module documentation).
+    /// per loop period with [`for_loop`](Self::for_loop); see the module documentation).
     pub priority: i32,
+    /// Wake at this phase of the loop's grid (`None`: free-running from the start, every
+    /// `interval_ns`). With it the interval is the phase's ([`QuietPhase::interval_ns`]).
+    pub phase: Option<QuietPhase>,
 }
 
 /// The shortest loop period, ns, for which the probe wakes every 0.5 ms (see the module
@@ -84,18 +89,23 @@ pub const ABOVE_LOOP_MIN_PERIOD_NS: u64 = 500_000;
 pub const FAST_LOOP_INTERVAL_NS: u64 = 1_000_000;
 
 impl StallProbeConfig {
-    /// The defaults for a loop of period `period_ns`: always above the loop (99); every
-    /// 0.5 ms from [`ABOVE_LOOP_MIN_PERIOD_NS`] up, every [`FAST_LOOP_INTERVAL_NS`] for
-    /// faster loops (half the preemptions of the loop; a stop shorter than that between two
-    /// wake-ups is left to the loop threads' own off-CPU meters, `runtime::offcpu`).
-    pub fn for_period(period_ns: u64) -> Self {
+    /// The defaults for a loop of period `period_ns` whose processes open their polling
+    /// windows `lead_ns` before each tick: always above the loop (99); about every 0.5 ms from
+    /// [`ABOVE_LOOP_MIN_PERIOD_NS`] up, about every [`FAST_LOOP_INTERVAL_NS`] for faster loops
+    /// (half the preemptions of the loop; a stop shorter than that between two wake-ups is left
+    /// to the loop threads' own off-CPU meters, `runtime::offcpu`); in the quiet phase of the
+    /// loop's aligned grid ([`QuietPhase`]), so the preemption never lands on a round trip.
+    pub fn for_loop(period_ns: u64, lead_ns: u64) -> Self {
+        let every = if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
+            500_000
+        } else {
+            FAST_LOOP_INTERVAL_NS
+        };
+        let phase = QuietPhase::new(period_ns, lead_ns, every);
         StallProbeConfig {
             priority: 99,
-            interval_ns: if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
-                500_000
-            } else {
-                FAST_LOOP_INTERVAL_NS
-            },
+            interval_ns: phase.interval_ns(),
+            phase: Some(phase),
             ..StallProbeConfig::default()
         }
     }
@@ -109,6 +119,7 @@ impl Default for StallProbeConfig {
             threshold_ns: 100_000,
             capacity: 1 << 14,
             priority: 99,
+            phase: None,
         }
     }
 }
@@ -151,6 +162,7 @@ pub struct StallProbe {
     interval_ns: u64,
     threshold_ns: u64,
     priority: i32,
+    offset_ns: Option<u64>,
 }
 
 impl StallProbe {
@@ -179,6 +191,7 @@ impl StallProbe {
             interval_ns: config.interval_ns,
             threshold_ns: config.threshold_ns,
             priority: config.priority,
+            offset_ns: config.phase.map(|q| q.offset_ns()),
         })
     }
 
@@ -189,6 +202,7 @@ impl StallProbe {
             interval_ns: self.interval_ns,
             threshold_ns: self.threshold_ns,
             priority: self.priority,
+            offset_ns: self.offset_ns,
             fifo: true,
             ..Stalls::default()
         };
@@ -227,7 +241,10 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
         let t = crate::host::parse_schedstat(std::str::from_utf8(&buf[..n]).ok()?);
         t.valid.then_some(t.wait_ns)
     };
-    let mut due = monotonic_ns() + cfg.interval_ns;
+    let mut due = match cfg.phase {
+        Some(q) => q.next_after(monotonic_ns()),
+        None => monotonic_ns() + cfg.interval_ns,
+    };
     let mut wait_before = wait_ns();
     while !stop.load(Ordering::Relaxed) {
         sleep_until_ns(due);
@@ -264,9 +281,13 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
         }
         // The next grid point after now: a long stall does not produce a burst of catch-up
         // wake-ups.
-        due += cfg.interval_ns;
-        if due <= woke {
-            due = woke - (woke - due) % cfg.interval_ns + cfg.interval_ns;
+        if let Some(q) = cfg.phase {
+            due = q.next_after(woke.max(due));
+        } else {
+            due += cfg.interval_ns;
+            if due <= woke {
+                due = woke - (woke - due) % cfg.interval_ns + cfg.interval_ns;
+            }
         }
     }
     rec
@@ -280,6 +301,9 @@ pub struct Stalls {
     /// The probe threads' SCHED_FIFO priority.
     #[serde(default)]
     pub priority: i32,
+    /// The wake-ups' offset after each tick of the loop's grid (`None`: free-running).
+    #[serde(default)]
+    pub offset_ns: Option<u64>,
     /// Every probe thread ran at SCHED_FIFO (else no stall is recorded at all).
     pub fifo: bool,
     /// Every probe thread is pinned to its CPU.
@@ -300,6 +324,7 @@ impl Default for Stalls {
             interval_ns: 0,
             threshold_ns: 0,
             priority: 0,
+            offset_ns: None,
             fifo: false,
             pinned_all: true,
             cpus: Vec::new(),
@@ -319,6 +344,9 @@ pub struct StallSummary {
     #[serde(default)]
     pub priority: i32,
     pub interval_us: f64,
+    /// The wake-ups' phase after each tick of the loop's grid, us (absent: free-running).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset_us: Option<f64>,
     pub threshold_us: f64,
     pub wakeups: u64,
     pub stalls: u64,
@@ -374,6 +402,7 @@ impl Stalls {
             fifo: self.fifo,
             priority: self.priority,
             interval_us: self.interval_ns as f64 / 1e3,
+            offset_us: self.offset_ns.map(|o| o as f64 / 1e3),
             threshold_us: self.threshold_ns as f64 / 1e3,
             wakeups: self.wakeups,
             stalls: n as u64,
@@ -432,21 +461,29 @@ mod tests {
 
     #[test]
     fn the_probe_is_above_the_loop_and_wakes_less_often_beside_fast_loops() {
-        let of = |p: u64| {
-            let c = StallProbeConfig::for_period(p);
-            (c.priority, c.interval_ns)
+        let of = |p: u64, lead: u64| {
+            let c = StallProbeConfig::for_loop(p, lead);
+            (c.priority, c.interval_ns, c.phase.map(|q| q.offset_ns()))
         };
-        assert_eq!(of(1_000_000), (99, 500_000));
-        assert_eq!(of(500_000), (99, 500_000));
-        assert_eq!(of(100_000), (99, FAST_LOOP_INTERVAL_NS));
+        assert_eq!(of(1_000_000, 200_000), (99, 500_000, Some(212_500)));
+        assert_eq!(of(500_000, 125_000), (99, 500_000, Some(250_000)));
+        assert_eq!(
+            of(100_000, 25_000),
+            (99, FAST_LOOP_INTERVAL_NS, Some(50_000))
+        );
+        // 1.5 kHz: 0.5 ms does not divide its period; half of it does.
+        assert_eq!(of(666_667, 166_666).1, 333_333);
         let probe = StallProbe::start(StallProbeConfig {
             cpus: vec![0],
-            ..StallProbeConfig::for_period(100_000)
+            ..StallProbeConfig::for_loop(100_000, 25_000)
         })
         .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
         let s = probe.stop();
         assert_eq!((s.priority, s.summary().priority), (99, 99));
         assert_eq!(s.summary().interval_us, 1000.0);
+        assert_eq!(s.summary().offset_us, Some(50.0));
+        assert!(s.wakeups >= 1, "the probe woke on its phase");
     }
 
     /// A SCHED_FIFO task above the probe (here at 1, below the task) keeps its CPU for 20 ms:

@@ -143,6 +143,15 @@ impl Wait {
         }
     }
 
+    /// How long before a sample is due its window opens: the lead of [`Wait::Window`], 0 for
+    /// the other variants.
+    pub fn lead_ns(&self) -> u64 {
+        match *self {
+            Wait::Window { lead_ns } => lead_ns,
+            _ => 0,
+        }
+    }
+
     /// The instant a window for a sample expected at `expected_ns` opens: `expected - lead`
     /// for [`Wait::Window`], `None` for the other variants (they never sleep before a wait).
     pub fn window_start_ns(&self, expected_ns: u64) -> Option<u64> {
