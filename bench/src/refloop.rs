@@ -357,7 +357,7 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
         }
     }
     // Aligned as the real plant's grid, so the sampler's phase means the same for both loops.
-    clock.start_at(runtime::clock::aligned_at_or_after(
+    clock.start_at(runtime::clock::grid_start_at_or_after(
         monotonic_ns() + period,
         period,
     ));

@@ -481,8 +481,9 @@ pub fn run(
         }
         if let (Some(clock), 0) = (clock.as_mut(), k) {
             // On a multiple of the period: every tick at phase 0, which the launcher's
-            // helpers avoid without being told (`runtime::clock::QuietPhase`).
-            let t1 = runtime::clock::aligned_at_or_after(monotonic_ns() + period, period);
+            // helpers avoid without being told (`runtime::clock::grid_start_at_or_after`,
+            // `QuietPhase`).
+            let t1 = runtime::clock::grid_start_at_or_after(monotonic_ns() + period, period);
             clock.start_at(t1);
             report.grid_t0_ns = Some(t1 - period);
         }

@@ -362,7 +362,13 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     // Both sample in the quiet phase of the plant's aligned grid (`runtime::clock::QuietPhase`):
     // a /proc read in the kernel, or the probe's preemption, between ticks.
     let period_ns = (1e9 / sc.rate_hz).round() as u64;
-    let lead_ns = sc.runtime.wait.clamped_to_period(period_ns).lead_ns();
+    // Busy before each tick: the window's lead, or the plant clock's spin if longer.
+    let lead_ns = sc
+        .runtime
+        .wait
+        .clamped_to_period(period_ns)
+        .lead_ns()
+        .max(sc.runtime.clock_spin_ns);
     let sampler = HostSampler::start(SamplerConfig {
         tasks,
         cpus: helper_cpus.clone(),

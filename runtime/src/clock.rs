@@ -311,19 +311,30 @@ impl CyclicClock {
     }
 }
 
-/// The first instant at or after `t_ns` that is a multiple of `period_ns` on CLOCK_MONOTONIC.
-/// A loop whose first tick is there has every tick at phase 0 modulo its period, a phase every
-/// process and helper thread of the machine can compute without being told ([`QuietPhase`]).
-pub fn aligned_at_or_after(t_ns: u64, period_ns: u64) -> u64 {
+/// The first instant at or after `t_ns` that is a multiple of `period_ns` on CLOCK_MONOTONIC:
+/// where a cyclic loop's grid starts, so that every process and helper thread of the machine
+/// knows the phase of its ticks (0) without being told ([`QuietPhase`]).
+///
+/// Linux puts its scheduler tick on multiples of its own period (`TICK_NSEC`, 4 ms at
+/// CONFIG_HZ=250) on CLOCK_MONOTONIC, on every CPU together unless booted with `skew_tick=1`;
+/// for a period that divides 4 ms (1, 2, 5, 10, 20 kHz, 500 and 250 Hz) every fourth tick at
+/// 1 kHz then runs in the same timer interrupt as the kernel's (traced 2026-12-24, `perf record
+/// -e timer:hrtimer_expire_entry`: `tick_nohz_handler` beside the plant's `hrtimer_wakeup`).
+/// Half a period off that tick was tried and lost: 25 late ticks in 15 runs of 10 000 ticks
+/// against 2 at phase 0 and 20 in 21 runs at the old free phase, all attributed to the host
+/// (docs/performance-matrix.md, "The launcher's helpers in the loop's quiet phase"); one wake-up
+/// of a halted vCPU for both is the likely reason, not traced.
+pub fn grid_start_at_or_after(t_ns: u64, period_ns: u64) -> u64 {
     assert!(period_ns > 0, "period must be positive");
     t_ns.div_ceil(period_ns) * period_ns
 }
 
-/// Where a helper's periodic wake-ups go beside a loop whose ticks are at phase 0 modulo its
-/// period ([`aligned_at_or_after`]): in the quiet part of the period, after the round trip
-/// and before the next polling window opens. A helper that preempts the loop (the stall probe
-/// at SCHED_FIFO 99) or holds its CPU in the kernel (the host sampler reading /proc, which a
-/// SCHED_FIFO wake-up waits out under `preempt=none`) then does so while the loop sleeps.
+/// Where a helper's periodic wake-ups go beside a loop whose grid starts at
+/// [`grid_start_at_or_after`] (ticks at phase 0): in the quiet part of the
+/// period, after the round trip and, when the window leaves room, before the next polling
+/// window opens. A helper that preempts the loop (the stall probe at SCHED_FIFO 99) or holds
+/// its CPU in the kernel (the host sampler reading /proc, which a SCHED_FIFO wake-up waits out
+/// under `preempt=none`) then does so while the loop sleeps or only polls.
 ///
 /// The interval is made commensurate with the period (a divisor of it, or a multiple), so the
 /// phase holds for the whole run. With a free-running interval the phase is whatever the
@@ -344,9 +355,14 @@ impl QuietPhase {
     /// their polling windows `lead_ns` before each tick (0 for other waits).
     ///
     /// The interval is `period / ceil(period / every)` when `every` is shorter than the period
-    /// (never longer than asked), else `period * floor(every / period)`. The offset lies midway
-    /// between a quarter spacing after the tick (the round trip's allowance) and the opening of
-    /// the next window, the spacing being the interval or the period, whichever is shorter.
+    /// (never longer than asked: a probe's coverage depends on it), else `period * floor(every
+    /// / period)`. The spacing is the interval or the period, whichever is shorter; the offset
+    /// lies midway between a quarter spacing after the tick (the round trip's allowance: 25 us
+    /// at 10 kHz, where a round trip beyond it can still meet a wake-up) and the opening of the
+    /// next window seen from the period's last wake-up. A window longer than that room (a lead
+    /// of more than about three quarters of the spacing) cannot be avoided by wake-ups that
+    /// must come every spacing; they then avoid only the round trip, at 5/8 of the spacing,
+    /// and some fall inside the window, where the processes only poll.
     pub fn new(period_ns: u64, lead_ns: u64, every_ns: u64) -> QuietPhase {
         assert!(
             period_ns > 0 && every_ns > 0,
@@ -359,7 +375,15 @@ impl QuietPhase {
         };
         let spacing = period_ns / per_period;
         let busy_until = spacing / 4;
-        let window_opens = spacing.saturating_sub(lead_ns).max(busy_until);
+        // The last wake-up of a period sits (per_period - 1) spacings after the first.
+        let room = period_ns
+            .saturating_sub(lead_ns)
+            .saturating_sub((per_period - 1) * period_ns / per_period);
+        let window_opens = if room > busy_until {
+            room.min(spacing)
+        } else {
+            spacing
+        };
         QuietPhase {
             period_ns,
             per_period,
@@ -538,29 +562,36 @@ mod tests {
     }
 
     #[test]
-    fn an_aligned_grid_starts_on_a_multiple_of_the_period() {
-        assert_eq!(aligned_at_or_after(0, 1_000), 0);
-        assert_eq!(aligned_at_or_after(1, 1_000), 1_000);
-        assert_eq!(aligned_at_or_after(1_000, 1_000), 1_000);
-        assert_eq!(aligned_at_or_after(5_000_001, 1_000_000), 6_000_000);
+    fn a_grid_starts_on_a_multiple_of_the_period() {
+        assert_eq!(grid_start_at_or_after(0, 1_000), 0);
+        assert_eq!(grid_start_at_or_after(1, 1_000), 1_000);
+        assert_eq!(grid_start_at_or_after(1_000, 1_000), 1_000);
+        assert_eq!(grid_start_at_or_after(5_000_001, 1_000_000), 6_000_000);
+        for period in [50_000, 333_333, 1_000_000, 10_000_000] {
+            let t = grid_start_at_or_after(123_456_789, period);
+            assert!(t >= 123_456_789 && t < 123_456_789 + period && t.is_multiple_of(period));
+        }
     }
 
     /// Every wake-up of a quiet phase, over many periods, lies after the round trip's
-    /// allowance and before the next window opens, at a fixed phase.
+    /// allowance and (when the window leaves room) before the next window opens, evenly
+    /// spaced, beside a grid from [`grid_start_at_or_after`].
     fn assert_quiet(period: u64, lead: u64, every: u64) -> QuietPhase {
         let q = QuietPhase::new(period, lead, every);
-        let t_start = 7_777 * period + 123;
-        let mut t = t_start;
+        let spacing = period.min(q.interval_ns());
+        let window_avoidable = spacing.saturating_sub(lead) > spacing / 4;
+        let t0 = grid_start_at_or_after(7_777 * period + 123, period);
+        let mut t = t0;
         let mut seen = 0;
-        while t < t_start + 40 * period.max(q.interval_ns()) {
+        while t < t0 + 40 * period.max(q.interval_ns()) {
             let w = q.next_after(t);
             assert!(w > t);
-            let phase = w % period;
-            assert!(
-                phase >= period.min(q.interval_ns()) / 4,
-                "{period} {lead} {every}: {phase}"
-            );
-            assert!(phase < period - lead, "{period} {lead} {every}: {phase}");
+            // Phase after the loop's tick.
+            let phase = (w - t0) % period;
+            assert!(phase >= spacing / 4, "{period} {lead} {every}: {phase}");
+            if window_avoidable {
+                assert!(phase < period - lead, "{period} {lead} {every}: {phase}");
+            }
             if seen > 0 {
                 // Evenly spaced, to the nanosecond a period that the interval does not divide
                 // exactly leaves over.
@@ -592,14 +623,20 @@ mod tests {
         );
         assert_quiet(3_333_333, 200_000, 500_000);
         assert_quiet(3_333_333, 200_000, 5_000_000);
-        // 3 kHz and 20 kHz, and waits without a window.
+        // 3 kHz and 20 kHz, waits without a window, and windows as long as the clamp allows
+        // (a quarter period): at 100 and 500 Hz longer than the probe's spacing.
         assert_quiet(333_333, 83_333, 1_000_000);
         assert_quiet(50_000, 12_500, 1_000_000);
         assert_quiet(1_000_000, 0, 500_000);
+        assert_quiet(1_000_000, 250_000, 500_000);
+        assert_quiet(2_000_000, 500_000, 500_000);
+        let q = assert_quiet(10_000_000, 2_500_000, 500_000);
+        assert_eq!(q.offset_ns(), 312_500);
         // Skipping ahead (a helper that fell behind) keeps the phase.
         let q = QuietPhase::new(1_000_000, 200_000, 500_000);
         assert_eq!(q.next_after(9_000_000_000 + 999_999), 9_001_212_500);
         assert_eq!(q.next_after(9_000_212_500), 9_000_712_500);
+        assert_eq!(q.next_after(9_000_212_499), 9_000_212_500);
     }
 
     #[test]

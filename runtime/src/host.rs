@@ -1361,20 +1361,20 @@ mod tests {
     }
 
     /// With a phase the samples fall at it (a sleep never returns early; the margin before the
-    /// next tick, 18.75 ms, is far more than a late wake-up here) and the series reports the
+    /// next tick, 37.5 ms, is far more than a late wake-up here) and the series reports the
     /// phase's interval.
     #[test]
     fn a_phased_sampler_samples_between_ticks() {
-        let period = 50_000_000;
+        let period = 100_000_000;
         let q = QuietPhase::new(period, 0, period);
-        assert_eq!(q.offset_ns(), 31_250_000);
+        assert_eq!(q.offset_ns(), 62_500_000);
         let sampler = HostSampler::start(SamplerConfig {
             interval_ns: 1_000_000,
             phase: Some(q),
             ..Default::default()
         })
         .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(160));
+        std::thread::sleep(std::time::Duration::from_millis(320));
         let series = sampler.stop();
         assert_eq!(series.interval_ns(), period);
         // The first sample is the one taken at start, off the grid.
@@ -1383,7 +1383,7 @@ mod tests {
             let phase = series.get(i).unwrap().t_ns % period;
             assert!(
                 phase >= q.offset_ns(),
-                "sample {i} at {phase} ns into its period"
+                "sample {i} at {phase} ns after its tick"
             );
         }
     }

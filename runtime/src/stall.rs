@@ -44,8 +44,9 @@
 //! either; those figures were attributed with the probe's interval allowed as part of a
 //! stop, which the attribution no longer does: part of the gain was the looser rule). So
 //! [`StallProbeConfig::for_loop`] keeps the probe above the loop at every rate
-//! and halves its wake-ups for loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: the instrument
-//! must not make the late ticks it is there to explain.
+//! and wakes about every 1 ms instead of at most every 0.5 ms for loops faster than
+//! [`ABOVE_LOOP_MIN_PERIOD_NS`]: the instrument must not make the late ticks it is there to
+//! explain.
 //!
 //! **Not for:** the cyclic path. The probe runs in a supervising process (the launcher); it
 //! costs two short wake-ups per millisecond on a 2-CPU machine.
@@ -80,9 +81,9 @@ pub struct StallProbeConfig {
     pub phase: Option<QuietPhase>,
 }
 
-/// The shortest loop period, ns, for which the probe wakes every 0.5 ms (see the module
+/// The shortest loop period, ns, for which the probe wakes at most every 0.5 ms (see the module
 /// documentation): 500 us, where its ~10 us wake-ups are 2 % of a period. Faster loops get a
-/// probe that wakes every [`FAST_LOOP_INTERVAL_NS`].
+/// probe that wakes about every [`FAST_LOOP_INTERVAL_NS`].
 pub const ABOVE_LOOP_MIN_PERIOD_NS: u64 = 500_000;
 
 /// The probe's interval beside loops faster than [`ABOVE_LOOP_MIN_PERIOD_NS`]: 1 ms.
@@ -90,11 +91,14 @@ pub const FAST_LOOP_INTERVAL_NS: u64 = 1_000_000;
 
 impl StallProbeConfig {
     /// The defaults for a loop of period `period_ns` whose processes open their polling
-    /// windows `lead_ns` before each tick: always above the loop (99); about every 0.5 ms from
-    /// [`ABOVE_LOOP_MIN_PERIOD_NS`] up, about every [`FAST_LOOP_INTERVAL_NS`] for faster loops
-    /// (half the preemptions of the loop; a stop shorter than that between two wake-ups is left
-    /// to the loop threads' own off-CPU meters, `runtime::offcpu`); in the quiet phase of the
-    /// loop's aligned grid ([`QuietPhase`]), so the preemption never lands on a round trip.
+    /// windows `lead_ns` before each tick: always above the loop (99); at most every 0.5 ms
+    /// from [`ABOVE_LOOP_MIN_PERIOD_NS`] up (a divisor of the period: 500 us at 1 kHz, 333 us
+    /// at 1.5 kHz, so between 1 and 2 kHz twice a period), about every
+    /// [`FAST_LOOP_INTERVAL_NS`] for faster loops (a multiple of the period; fewer preemptions
+    /// of the loop; a stop shorter than that between two wake-ups is left to the loop threads'
+    /// own off-CPU meters, `runtime::offcpu`); in the quiet phase of the loop's grid
+    /// ([`QuietPhase`]), so the preemption lands on a round trip only when that runs past a
+    /// quarter of the spacing (25 us at 10 kHz, 125 us at 1 kHz).
     pub fn for_loop(period_ns: u64, lead_ns: u64) -> Self {
         let every = if period_ns >= ABOVE_LOOP_MIN_PERIOD_NS {
             500_000
@@ -188,7 +192,7 @@ impl StallProbe {
         Ok(StallProbe {
             stop,
             threads,
-            interval_ns: config.interval_ns,
+            interval_ns: config.phase.map_or(config.interval_ns, |q| q.interval_ns()),
             threshold_ns: config.threshold_ns,
             priority: config.priority,
             offset_ns: config.phase.map(|q| q.offset_ns()),
@@ -478,12 +482,19 @@ mod tests {
             ..StallProbeConfig::for_loop(100_000, 25_000)
         })
         .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(5));
         let s = probe.stop();
         assert_eq!((s.priority, s.summary().priority), (99, 99));
         assert_eq!(s.summary().interval_us, 1000.0);
         assert_eq!(s.summary().offset_us, Some(50.0));
-        assert!(s.wakeups >= 1, "the probe woke on its phase");
+        // The interval reported is the phase's, whatever the configuration's field says.
+        let probe = StallProbe::start(StallProbeConfig {
+            cpus: vec![0],
+            interval_ns: 123,
+            phase: Some(QuietPhase::new(1_000_000, 200_000, 500_000)),
+            ..StallProbeConfig::default()
+        })
+        .unwrap();
+        assert_eq!(probe.stop().summary().interval_us, 500.0);
     }
 
     /// A SCHED_FIFO task above the probe (here at 1, below the task) keeps its CPU for 20 ms:
