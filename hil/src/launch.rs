@@ -1099,6 +1099,32 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 }) {
                     return Cause::Steal;
                 }
+                // A late timed sleep of the role at the burst's first tick (as above: at
+                // SCHED_FIFO, nothing but a sleep) inside which the probe saw the vCPU stopped:
+                // the probe (on the role's CPU, any CPU for a role not pinned, as above),
+                // waking once a millisecond beside fast loops, may see only a stop's
+                // end (at 10 kHz, 0.45 ms of a 1.1 ms stop that held the plant's and the bank's
+                // timers together, 2026-12-24), but the stop held the role's timer too, so the
+                // host's counters' bound on the run-queue wait (5 ms samples) is not needed.
+                // Weighed as a sleep's part is: half a period, the burst no longer than the
+                // sleep's lateness and three periods.
+                if let (true, Some(log), Some(stalls)) =
+                    (fifo(role), &loops.late_wakes[role as usize], host.stalls)
+                {
+                    let cpu = sc.runtime.cores[role as usize];
+                    let held =
+                        log.between(a.saturating_sub(1), a)
+                            .iter()
+                            .any(|&[_, due_ns, late_ns]| {
+                                late_ns >= LateWakeLog::FLOOR_NS
+                                    && 2 * late_ns >= period
+                                    && short_after(late_ns)
+                                    && stalls.stalled_between(due_ns, due_ns + late_ns, cpu) > 0
+                            });
+                    if log.fifo && stalls.fifo && held {
+                        return Cause::Steal;
+                    }
+                }
                 match c {
                     LateCause::Throttling { .. } => Cause::Throttling,
                     LateCause::Steal { .. } => Cause::Steal,
@@ -1513,6 +1539,44 @@ mod tests {
         // preempted).
         let c = attribute_with(&burst, &sc, 800 * us, late_1_2_ms());
         assert_eq!((c.steal, c.preempted), (0, 12));
+        // The same 0.8 ms bound, but the stall probe (waking once a millisecond) saw the
+        // vCPU stopped for the last 0.45 ms of the sleep: the stop held the bank's timer, the
+        // run-queue bound does not matter. A stop seen after the sleep returned, or beside a
+        // sleep at SCHED_OTHER, names nothing.
+        let due = grid(20539) - 25 * us;
+        let seen = |from: u64, to: u64| Stalls {
+            fifo: true,
+            interval_ns: 1_000_000,
+            stalls: vec![Stall {
+                cpu: 1,
+                due_ns: from,
+                woke_ns: to,
+            }],
+            ..Stalls::default()
+        };
+        let with_stall = |stalls: &Stalls, log| {
+            let series = series_with(800 * us);
+            let host = Host {
+                facts: &facts,
+                series: Some(&series),
+                stalls: Some(stalls),
+                awake: None,
+            };
+            let mut late_wakes = NO_WAKES;
+            late_wakes[Role::Bank as usize] = log;
+            let loops = Loops {
+                off_cpu: &NONE,
+                late_wakes: &late_wakes,
+            };
+            attribute(&burst, 60_000, &sc, Some(t0), &host, &loops).0
+        };
+        let inside = seen(due + 750 * us, due + 1_200 * us);
+        let c = with_stall(&inside, late_1_2_ms());
+        assert_eq!((c.steal, c.preempted), (12, 0));
+        let after = seen(due + 1_300 * us, due + 1_500 * us);
+        assert_eq!(with_stall(&after, late_1_2_ms()).preempted, 12);
+        let other = wakes(false, &[[20539, 1_200 * us]]);
+        assert_eq!(with_stall(&inside, other).steal, 0);
         // The kernel ran the bank at SCHED_OTHER, or the config did not ask for SCHED_FIFO.
         let c = attribute_with(&burst, &sc, 30 * us, wakes(false, &[[20539, 1_200 * us]]));
         assert_eq!(c.unexplained, 12);
