@@ -1512,21 +1512,25 @@ mod tests {
             }
             Some(l)
         };
+        let attribute_seen =
+            |late: &LateLog, sc: &Scenario, bank_wait: u64, log, stalls: Option<&Stalls>| {
+                let series = series_with(bank_wait);
+                let host = Host {
+                    facts: &facts,
+                    series: Some(&series),
+                    stalls,
+                    awake: None,
+                };
+                let mut late_wakes = NO_WAKES;
+                late_wakes[Role::Bank as usize] = log;
+                let loops = Loops {
+                    off_cpu: &NONE,
+                    late_wakes: &late_wakes,
+                };
+                attribute(late, 60_000, sc, Some(t0), &host, &loops).0
+            };
         let attribute_with = |late: &LateLog, sc: &Scenario, bank_wait: u64, log| {
-            let series = series_with(bank_wait);
-            let host = Host {
-                facts: &facts,
-                series: Some(&series),
-                stalls: None,
-                awake: None,
-            };
-            let mut late_wakes = NO_WAKES;
-            late_wakes[Role::Bank as usize] = log;
-            let loops = Loops {
-                off_cpu: &NONE,
-                late_wakes: &late_wakes,
-            };
-            attribute(late, 60_000, sc, Some(t0), &host, &loops).0
+            attribute_seen(late, sc, bank_wait, log, None)
         };
         // Ticks 20539..=20550: 1.2 ms. The bank's window for 20539, due at 2.053875 s,
         // opened at 2.055075 s.
@@ -1554,22 +1558,8 @@ mod tests {
             }],
             ..Stalls::default()
         };
-        let with_stall = |stalls: &Stalls, log| {
-            let series = series_with(800 * us);
-            let host = Host {
-                facts: &facts,
-                series: Some(&series),
-                stalls: Some(stalls),
-                awake: None,
-            };
-            let mut late_wakes = NO_WAKES;
-            late_wakes[Role::Bank as usize] = log;
-            let loops = Loops {
-                off_cpu: &NONE,
-                late_wakes: &late_wakes,
-            };
-            attribute(&burst, 60_000, &sc, Some(t0), &host, &loops).0
-        };
+        let with_stall =
+            |stalls: &Stalls, log| attribute_seen(&burst, &sc, 800 * us, log, Some(stalls));
         let inside = seen(due + 750 * us, due + 1_200 * us);
         let c = with_stall(&inside, late_1_2_ms());
         assert_eq!((c.steal, c.preempted), (12, 0));
