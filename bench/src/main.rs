@@ -147,6 +147,10 @@ struct LoopArgs {
     /// Seconds per bare-loop cell (default --duration).
     #[arg(long, value_name = "S")]
     bare_duration: Option<f64>,
+    /// Run each real cell and its references N times in a row, and report every round and
+    /// the median ratios (default 1): on a noisy host one cell does not settle a p99 ratio.
+    #[arg(long, value_name = "N")]
+    rounds: Option<usize>,
     /// Keep each cell's CPUs out of the idle loop (`hil run --keep-awake`), in the real cells
     /// and around their references alike (not in the bare-loop matrix).
     #[arg(long)]
@@ -191,6 +195,7 @@ pub struct Opts {
     pub hops: Option<Vec<refloop::Hops>>,
     pub bare: bool,
     pub bare_duration: Option<f64>,
+    pub rounds: Option<usize>,
     pub keep_awake: bool,
     /// The command line, for the report.
     pub command: String,
@@ -227,6 +232,7 @@ impl Opts {
             hops: l.hops,
             bare: l.bare,
             bare_duration: l.bare_duration,
+            rounds: l.rounds,
             keep_awake: l.keep_awake,
             command,
             soak: None,
@@ -349,6 +355,9 @@ fn loop_main(opts: &Opts) -> Result<(), String> {
     spec.references = !opts.no_refs;
     spec.real = !opts.no_real;
     spec.keep_awake = opts.keep_awake;
+    if let Some(n) = opts.rounds {
+        spec.rounds = n;
+    }
     if let Some(l) = &opts.loads {
         spec.loads = l.clone();
     }

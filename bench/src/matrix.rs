@@ -43,6 +43,10 @@ pub struct Spec {
     /// Keep the cell's CPUs awake (`runtime::awake`) in the real cells (`hil run
     /// --keep-awake`) and around their references alike.
     pub keep_awake: bool,
+    /// Each real cell and its references this many times in a row (>= 1): one 20 s cell does
+    /// not settle a p99 ratio on a host whose noise moves it 1.05-1.76x minutes apart
+    /// (2026-12-24); the report gives each round and the median ratios.
+    pub rounds: usize,
     pub out: PathBuf,
 }
 
@@ -84,6 +88,7 @@ impl Spec {
             bare: None,
             priority: DEFAULT_PRIORITY,
             keep_awake: false,
+            rounds: 1,
             out,
         }
     }
@@ -112,6 +117,7 @@ impl Spec {
             }),
             priority: DEFAULT_PRIORITY,
             keep_awake: false,
+            rounds: 1,
             out,
         }
     }
@@ -128,6 +134,9 @@ impl Spec {
 
     /// Rejects what cannot run here, before anything starts.
     pub fn validate(&self) -> Result<(), String> {
+        if self.rounds == 0 {
+            return Err("--rounds must be at least 1".into());
+        }
         let n = runtime::rt::core_count();
         for p in &self.placements {
             if let Some(c) = p.iter().find(|&&c| c >= n) {
@@ -236,6 +245,8 @@ pub(crate) fn pct_ref(r: &RefResult, lateness: bool) -> Pct {
 /// One cell of the matrix.
 #[derive(Debug, Clone, Serialize)]
 pub struct CellResult {
+    /// Which of the spec's rounds (1-based).
+    pub round: usize,
     /// The real cell's spinners all ran (`runtime.host.keep_awake` of its summary) and so did
     /// its references' (false when keep-awake was not asked for).
     pub kept_awake: bool,
@@ -373,7 +384,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
     std::fs::create_dir_all(&scratch).map_err(|e| e.to_string())?;
     let variants = spec.real_variants();
     let real_cells = if spec.real {
-        spec.loads.len() * spec.rates.len() * spec.placements.len() * variants.len()
+        spec.loads.len() * spec.rates.len() * spec.placements.len() * variants.len() * spec.rounds
     } else {
         0
     };
@@ -398,11 +409,19 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
         let mut hogs = load.start()?;
         for &rate in &spec.rates {
             for &cores in &spec.placements {
-                for v in &variants {
+                for (v, round) in variants
+                    .iter()
+                    .flat_map(|v| (1..=spec.rounds).map(move |r| (v, r)))
+                {
                     let wait = v.wait.clamped_to_period((1e9 / rate).round() as u64);
                     let v = Variant { wait, ..*v };
+                    let of_rounds = if spec.rounds > 1 {
+                        format!(" round {round}/{}", spec.rounds)
+                    } else {
+                        String::new()
+                    };
                     let label = format!(
-                        "{} {:.0}Hz cores {}{}{} {}",
+                        "{} {:.0}Hz cores {}{}{} {}{of_rounds}",
                         load.name(),
                         rate,
                         cores[0],
@@ -413,13 +432,18 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                     progress(i, total, &label);
                     i += 1;
                     let dir = spec.out.join("cells").join(format!(
-                        "{}-{:.0}hz-{}{}{}-{}",
+                        "{}-{:.0}hz-{}{}{}-{}{}",
                         load.name().replace(':', "-"),
                         rate,
                         cores[0],
                         cores[1],
                         cores[2],
-                        v.name().replace([':', '+'], "-")
+                        v.name().replace([':', '+'], "-"),
+                        if spec.rounds > 1 {
+                            format!("-r{round}")
+                        } else {
+                            String::new()
+                        }
                     ));
                     let _ = std::fs::remove_dir_all(&dir);
                     let run_dir = if v.fifo {
@@ -539,6 +563,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         }
                     };
                     cells.push(CellResult {
+                        round,
                         load: load.name(),
                         rate_hz: rate,
                         cores,

@@ -26,6 +26,108 @@ fn p4(p: &Pct) -> String {
     format!("{} / {} / {} / {}", f(p.p50), f(p.p99), f(p.p999), f(p.max))
 }
 
+/// A cell's cores, with its round when the report has several.
+fn cores_of(c: &CellResult, rounds: bool) -> String {
+    let cores = format!("{},{},{}", c.cores[0], c.cores[1], c.cores[2]);
+    if rounds {
+        format!("{cores} r{}", c.round)
+    } else {
+        cores
+    }
+}
+
+/// The median of the finite values (`None` if there is none).
+pub fn median(values: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+/// Each cell run in several rounds: the real loop against its references round by round,
+/// and the medians.
+fn rounds_markdown(cells: &[CellResult]) -> String {
+    let mut s = String::new();
+    let key = |c: &CellResult| {
+        (
+            c.load.clone(),
+            c.rate_hz.to_bits(),
+            c.cores,
+            c.sched.clone(),
+            c.wait.clone(),
+        )
+    };
+    let mut keys: Vec<_> = cells.iter().map(key).collect();
+    keys.dedup();
+    let ratio = |a: f64, b: Option<f64>| b.filter(|&b| b > 0.0).map(|b| a / b).unwrap_or(f64::NAN);
+    for k in keys {
+        let group: Vec<&CellResult> = cells.iter().filter(|c| key(c) == k).collect();
+        if group.len() < 2 {
+            continue;
+        }
+        if s.is_empty() {
+            let _ = writeln!(s, "## Rounds\n");
+            let _ = writeln!(
+                s,
+                "Each cell and its references run back to back, round after round; ratios are \
+                 real / reference (< 1: the real loop is faster), the median over the rounds last.\n"
+            );
+            let _ = writeln!(s, "| load | rate | cores | wait | real / floor p99 | median | real / floor p99.9 | median | real / udp p99 | median |");
+            let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+        }
+        let p99: Vec<f64> = group
+            .iter()
+            .map(|c| ratio(c.round_trip.p99, c.floor.as_ref().map(|f| f.p99)))
+            .collect();
+        let p999: Vec<f64> = group
+            .iter()
+            .map(|c| ratio(c.round_trip.p999, c.floor.as_ref().map(|f| f.p999)))
+            .collect();
+        let udp: Vec<f64> = group
+            .iter()
+            .map(|c| ratio(c.round_trip.p99, c.udp.as_ref().map(|u| u.p99)))
+            .collect();
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|&x| fo(x.is_finite().then_some(x)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let c = group[0];
+        let _ = writeln!(
+            s,
+            "| {} | {:.0} | {},{},{} | {} | {} | {} | {} | {} | {} | {} |",
+            c.load,
+            c.rate_hz,
+            c.cores[0],
+            c.cores[1],
+            c.cores[2],
+            if c.sched == "fifo" {
+                format!("fifo + {}", c.wait)
+            } else {
+                c.wait.clone()
+            },
+            list(&p99),
+            fo(median(&p99)),
+            list(&p999),
+            fo(median(&p999)),
+            list(&udp),
+            fo(median(&udp)),
+        );
+    }
+    if !s.is_empty() {
+        s.push('\n');
+    }
+    s
+}
+
 /// The best cell of a rate: fewest misses, then lowest round-trip p99.
 pub fn best(cells: &[&CellResult]) -> Option<usize> {
     (0..cells.len()).min_by(|&a, &b| {
@@ -95,6 +197,7 @@ pub fn markdown(r: &Report, command: &str) -> String {
         .map(|c| (c.load.clone(), c.rate_hz))
         .collect();
     groups.dedup();
+    let rounds = r.cells.iter().any(|c| c.round > 1);
     for (load, rate) in groups {
         let cells: Vec<&CellResult> = r
             .cells
@@ -117,7 +220,7 @@ pub fn markdown(r: &Report, command: &str) -> String {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} / {} ({:.2e}) | {} / {} | {} / {} | {} / {} ({}, {}) | {} | {} / {} | {} | {} | {} | {} |",
-                bold(format!("{},{},{}", c.cores[0], c.cores[1], c.cores[2])),
+                bold(cores_of(c, rounds)),
                 bold(if c.sched == "fifo" {
                     format!("fifo + {}", c.wait)
                 } else {
@@ -157,10 +260,8 @@ pub fn markdown(r: &Report, command: &str) -> String {
             };
             let _ = writeln!(
                 s,
-                "| {},{},{} | {} | {} | {} | {} | {} | {} |",
-                c.cores[0],
-                c.cores[1],
-                c.cores[2],
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                cores_of(c, rounds),
                 c.wait,
                 h("plant_to_supervisor"),
                 h("plant_to_bank"),
@@ -171,6 +272,7 @@ pub fn markdown(r: &Report, command: &str) -> String {
         }
         let _ = writeln!(s);
     }
+    s.push_str(&rounds_markdown(&r.cells));
     if !r.real_skipped.is_empty() {
         let _ = writeln!(s, "Real-loop cells not run:\n");
         for k in &r.real_skipped {
@@ -186,6 +288,7 @@ pub fn markdown(r: &Report, command: &str) -> String {
 pub fn plots(r: &Report, dir: &Path) -> Vec<PathBuf> {
     let mut files = Vec::new();
     let _ = std::fs::create_dir_all(dir);
+    let rounds = r.cells.iter().any(|c| c.round > 1);
     for c in &r.cells {
         let mut series = Vec::new();
         let pts = |p: &Pct| {
@@ -220,12 +323,17 @@ pub fn plots(r: &Report, dir: &Path) -> Vec<PathBuf> {
             .filter(|(_, v): &(String, Vec<(f64, f64)>)| !v.is_empty())
             .collect();
         let stem = dir.join(format!(
-            "{:.0}hz-{}{}{}-{}",
+            "{:.0}hz-{}{}{}-{}{}",
             c.rate_hz,
             c.cores[0],
             c.cores[1],
             c.cores[2],
-            c.wait.replace(':', "-")
+            c.wait.replace(':', "-"),
+            if rounds {
+                format!("-r{}", c.round)
+            } else {
+                String::new()
+            }
         ));
         let title = format!(
             "{:.0} Hz, cores {},{},{}, {}: round trip",
@@ -236,4 +344,17 @@ pub fn plots(r: &Report, dir: &Path) -> Vec<PathBuf> {
         }
     }
     files
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn the_median_of_the_finite_rounds() {
+        assert_eq!(median(&[]), None);
+        assert_eq!(median(&[f64::NAN]), None);
+        assert_eq!(median(&[1.76, 1.05, 1.22]), Some(1.22));
+        assert_eq!(median(&[1.0, f64::NAN, 3.0, 2.0, 4.0]), Some(2.5));
+    }
 }

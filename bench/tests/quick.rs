@@ -97,3 +97,51 @@ fn quick_loop_report_is_produced_and_complete() {
     assert_eq!(plots.len(), 8, "one SVG and one PNG per cell");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `--rounds 2`: each real cell and its references twice, in distinct directories, and the
+/// report's rounds table with the medians.
+#[test]
+fn rounds_repeat_each_cell_and_report_the_medians() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_bench"));
+    let out = std::env::temp_dir().join(format!("bench-rounds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let o = Command::new(&exe)
+        .current_dir(&root)
+        .args([
+            "loop",
+            "--quick",
+            "--placements",
+            "0,0,0",
+            "--waits",
+            "yield",
+            "--rounds",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("bench runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success(),
+        "bench loop --rounds 2 failed:\n{stderr}"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let cells = json["cells"].as_array().expect("cells");
+    let rounds: Vec<u64> = cells.iter().map(|c| c["round"].as_u64().unwrap()).collect();
+    assert_eq!(rounds, [1, 2], "{json}");
+    let dirs: Vec<&str> = cells
+        .iter()
+        .map(|c| c["run_dir"].as_str().unwrap())
+        .collect();
+    assert_ne!(dirs[0], dirs[1]);
+    for c in cells {
+        assert!(c["round_trip"]["count"].as_u64().unwrap() > 0, "{c}");
+        assert!(c.get("floor").is_some() && c.get("udp").is_some(), "{c}");
+    }
+    assert!(md.contains("## Rounds") && md.contains("0,0,0 r2"), "{md}");
+    let _ = std::fs::remove_dir_all(&out);
+}
