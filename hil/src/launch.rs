@@ -57,8 +57,11 @@ pub struct RunRequest {
     pub sched: Option<String>,
     pub priority: Option<i32>,
     pub duration: Option<f64>,
-    /// Cores of plant, bank, supervisor.
+    /// Cores of plant, bank, supervisor (`--cores a,b,c`).
     pub cores: Option<[usize; 3]>,
+    /// Leave the roles to the scheduler (`--cores none`: `[runtime] placement = "free"`, the
+    /// scenario's own cores ignored).
+    pub unpinned: bool,
     /// Directory of the process binaries (default: next to the running executable).
     pub bin_dir: Option<PathBuf>,
     /// Show the plant's progress bar (drawn only when stderr is a terminal).
@@ -194,6 +197,13 @@ pub fn prepare<const N: usize, M: PlantFile<N>>(
             sc.runtime.cores[i] = Some(*c);
         }
     }
+    if req.unpinned {
+        sc.runtime.placement = crate::runconfig::Placement::Free;
+        sc.runtime.cores = [None; 3];
+    }
+    // After every override: the children get explicit cores (`--core`), so all three and
+    // the launcher's probe and helpers agree on them.
+    sc.runtime.place(&runtime::rt::current_affinity());
     let bin_dir = match &req.bin_dir {
         Some(d) => d.clone(),
         None => std::env::current_exe()
@@ -318,6 +328,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         if let Some(c) = sc.runtime.cores[role as usize] {
             cmd.arg("--core").arg(c.to_string());
         }
+        cmd.arg("--placement").arg("free");
         let loop_cores: Vec<String> = sc
             .runtime
             .cores
@@ -709,6 +720,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
         "sched": sc.runtime.sched.as_str(),
         "priorities": sc.runtime.priorities,
         "cores": sc.runtime.cores,
+        "placement": sc.runtime.placement.as_str(),
         "processes": processes,
         "plant": plant,
         "controller_bank": bank,

@@ -57,6 +57,11 @@ pub(crate) struct RawRuntime {
     /// CPUs awake").
     #[serde(default)]
     pub keep_awake: bool,
+    /// Where the three cyclic threads run when no role names its core: `auto` (realtime:
+    /// plant and bank on the first CPU this process may use, the supervisor on the second,
+    /// [`Placement::Auto`]) or `free` (left to the scheduler).
+    #[serde(default = "d_placement")]
+    pub placement: String,
     /// Scheduling of the three cyclic threads: `fifo` (SCHED_FIFO at `priority`) or `other`.
     pub sched: Option<String>,
     /// SCHED_FIFO priority of the three cyclic threads (a role's own `priority` wins).
@@ -204,6 +209,7 @@ impl Default for RawRuntime {
             lock_memory: true,
             timer_slack_ns: d_slack(),
             keep_awake: false,
+            placement: d_placement(),
             plant: RawRole::default(),
             bank: RawRole::default(),
             supervisor: RawRole::default(),
@@ -240,6 +246,9 @@ fn d_peer_timeout() -> f64 {
 /// Long enough to start three processes by hand in three terminals.
 fn d_connect_timeout() -> f64 {
     10_000.0
+}
+fn d_placement() -> String {
+    "auto".into()
 }
 fn d_true() -> bool {
     true
@@ -390,6 +399,49 @@ impl DriveSettings {
     }
 }
 
+/// Where the cyclic threads run when no role names its core (`[runtime] placement`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// Realtime: plant and bank share the first CPU this process may use, the supervisor
+    /// runs on the second (`0,0,1` on a 2-CPU machine); nothing is pinned with one CPU, or in
+    /// lockstep (time-shared, whatever the placement). Why: on one CPU every hop of the round
+    /// trip is a process switch; across two, the state and the command hops are polled cache
+    /// lines, and the last hop (bank -> plant) a hand-over on one CPU. Measured against the
+    /// scheduler's own placement, the main command at 1 and 10 kHz, quiet and beside two
+    /// hogs: README, "Performance".
+    Auto,
+    /// Left to the scheduler.
+    Free,
+}
+
+impl Placement {
+    pub fn parse(s: &str) -> Result<Placement, String> {
+        match s {
+            "auto" => Ok(Placement::Auto),
+            "free" => Ok(Placement::Free),
+            other => Err(format!(
+                "unknown placement `{other}`; expected auto or free"
+            )),
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Placement::Auto => "auto",
+            Placement::Free => "free",
+        }
+    }
+
+    /// The cores of plant, bank and supervisor [`Placement::Auto`] picks from the CPUs
+    /// `allowed` (ascending): `None` with fewer than two.
+    pub fn auto_cores(allowed: &[usize]) -> Option<[usize; 3]> {
+        match allowed {
+            [first, second, ..] => Some([*first, *first, *second]),
+            _ => None,
+        }
+    }
+}
+
 /// How the cyclic threads are scheduled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Sched {
@@ -449,6 +501,9 @@ pub struct RuntimeSettings {
     pub timer_slack_ns: u64,
     /// `[runtime] keep_awake`: `hil run` keeps the loop's CPUs awake (`runtime::awake`).
     pub keep_awake: bool,
+    /// `[runtime] placement`; [`place`](Self::place) turns it into `cores`.
+    pub placement: Placement,
+    /// The roles' cores (`[runtime.<role>] core`, `--cores`, or [`place`](Self::place)).
     pub cores: [Option<usize>; 3],
     pub priorities: [Option<i32>; 3],
     pub drive: DriveSettings,
@@ -479,6 +534,25 @@ impl RuntimeSettings {
             } else {
                 0
             },
+        }
+    }
+
+    /// Applies [`Placement::Auto`] once every override is in (mode, cores): in realtime, when
+    /// no role names its core, pins the roles to [`Placement::auto_cores`] of `allowed` (the
+    /// CPUs this process may use). True when it pinned them.
+    pub fn place(&mut self, allowed: &[usize]) -> bool {
+        if self.placement != Placement::Auto
+            || self.mode != Mode::Realtime
+            || self.cores.iter().any(Option::is_some)
+        {
+            return false;
+        }
+        match Placement::auto_cores(allowed) {
+            Some(c) => {
+                self.cores = c.map(Some);
+                true
+            }
+            None => false,
         }
     }
 
@@ -605,6 +679,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
     if !(raw.connect_timeout_ms.is_finite() && raw.connect_timeout_ms > 0.0) {
         return Err(("runtime.connect_timeout_ms", "must be positive".into()));
     }
+    let placement = Placement::parse(&raw.placement).map_err(|e| ("runtime.placement", e))?;
     let cores_available = runtime::rt::core_count();
     let roles = [
         ("runtime.plant.core", &raw.plant),
@@ -667,6 +742,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
         keep_awake: raw.keep_awake,
+        placement,
         cores,
         priorities,
         drive: resolve_drive(&raw.drive)?,
@@ -815,4 +891,69 @@ pub(crate) fn resolve_budget(raw: &RawBudget) -> Result<Budget, (&'static str, S
         supervisor_p99_us: raw.supervisor_p99_us,
         max_late_ticks: raw.max_late_ticks,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(mode: Mode, placement: Placement) -> RuntimeSettings {
+        let mut s = resolve_runtime(&RawRuntime::default()).unwrap();
+        s.mode = mode;
+        s.placement = placement;
+        s
+    }
+
+    /// Auto: plant and bank on the first allowed CPU, the supervisor on the second, in
+    /// realtime only, never over a core the scenario or the command line named, and not at
+    /// all with one CPU or with `free`.
+    #[test]
+    fn auto_placement_pins_plant_and_bank_together_and_the_supervisor_apart() {
+        assert_eq!(Placement::auto_cores(&[0, 1]), Some([0, 0, 1]));
+        assert_eq!(Placement::auto_cores(&[2, 5, 7]), Some([2, 2, 5]));
+        assert_eq!(Placement::auto_cores(&[3]), None);
+        assert_eq!(Placement::auto_cores(&[]), None);
+
+        let mut s = settings(Mode::Realtime, Placement::Auto);
+        assert!(s.place(&[0, 1]));
+        assert_eq!(s.cores, [Some(0), Some(0), Some(1)]);
+        assert_eq!(s.rt(Role::Supervisor).core, Some(1));
+        assert_eq!(s.rt(Role::Plant).loop_cores, vec![0, 0, 1]);
+        // Placed once: a second call changes nothing.
+        assert!(!s.place(&[4, 5]));
+        assert_eq!(s.cores, [Some(0), Some(0), Some(1)]);
+
+        let mut s = settings(Mode::Realtime, Placement::Auto);
+        s.cores[1] = Some(1);
+        assert!(!s.place(&[0, 1]));
+        assert_eq!(s.cores, [None, Some(1), None]);
+
+        for (mode, placement, allowed) in [
+            (Mode::Lockstep, Placement::Auto, &[0, 1][..]),
+            (Mode::Realtime, Placement::Free, &[0, 1][..]),
+            (Mode::Realtime, Placement::Auto, &[0][..]),
+        ] {
+            let mut s = settings(mode, placement);
+            assert!(!s.place(allowed), "{mode:?} {placement:?} {allowed:?}");
+            assert_eq!(s.cores, [None; 3]);
+        }
+    }
+
+    #[test]
+    fn placement_parses_auto_and_free_only() {
+        assert_eq!(
+            resolve_runtime(&RawRuntime::default()).unwrap().placement,
+            Placement::Auto
+        );
+        for p in [Placement::Auto, Placement::Free] {
+            assert_eq!(Placement::parse(p.as_str()), Ok(p));
+        }
+        let raw = RawRuntime {
+            placement: "spread".into(),
+            ..RawRuntime::default()
+        };
+        let (key, e) = resolve_runtime(&raw).unwrap_err();
+        assert_eq!(key, "runtime.placement");
+        assert!(e.contains("unknown placement `spread`"), "{e}");
+    }
 }

@@ -758,3 +758,22 @@ fn negative_numbers_are_values_refused_with_a_reason() {
         common::stderr(&o)
     );
 }
+
+#[test]
+fn unknown_placement_names_its_key() {
+    let f = Fixture::paper();
+    let text = f.edit(&f.scenario, |t| {
+        format!("{t}\n[runtime]\nplacement = \"spread\"\n")
+    });
+    let err = f.sim_err();
+    assert_located(
+        &err,
+        &f.scenario,
+        line_of(&text, "placement = \"spread\""),
+        "runtime.placement",
+    );
+    assert!(
+        err.contains("unknown placement `spread`") && err.contains("auto or free"),
+        "{err}"
+    );
+}

@@ -39,6 +39,14 @@ fn json(p: &Path) -> Value {
         .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
 }
 
+/// The CPUs this test may use (the launcher inherits them), as JSON numbers.
+fn allowed_cpus() -> Vec<u64> {
+    runtime::rt::current_affinity()
+        .into_iter()
+        .map(|c| c as u64)
+        .collect()
+}
+
 fn counter(report: &Value, key: &str) -> u64 {
     report["counters"][key]
         .as_u64()
@@ -524,6 +532,32 @@ fn realtime_accounting_at_1khz() {
     assert_eq!(t0 % 1_000_000, 0, "grid_t0_ns {t0}");
     assert_eq!(stalls["offset_us"].as_f64(), Some(212.5), "{stalls}");
     assert_eq!(stalls["interval_us"].as_f64(), Some(500.0), "{stalls}");
+    // The default placement: plant and bank on the first CPU this test may use, the
+    // supervisor on the second (on one CPU, nothing pinned); each loop thread ran there.
+    let allowed = allowed_cpus();
+    let cpus = |r: &Value| -> Vec<u64> {
+        r["cpus"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_u64)
+            .collect()
+    };
+    assert_eq!(summary["runtime"]["placement"], "auto");
+    if let [first, second, ..] = allowed[..] {
+        assert_eq!(
+            summary["runtime"]["cores"],
+            serde_json::json!([first, first, second])
+        );
+        assert_eq!(cpus(&plant), vec![first]);
+        assert_eq!(cpus(&bank), vec![first]);
+        assert_eq!(cpus(&sup), vec![second]);
+    } else {
+        assert_eq!(
+            summary["runtime"]["cores"],
+            serde_json::json!([null, null, null])
+        );
+    }
     // Every role metered its loop thread's off-CPU time once per tick it ran (the last tick's
     // span is open when the loop ends, tick 0 is the handshake), and off_cpu.csv lists the
     // ticks it kept, each over its threshold, in tick order per process.
@@ -728,6 +762,47 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
     assert_no_run_files(&id);
 }
 
+/// `--cores none`: the roles are left to the scheduler (placement `free`), each loop thread
+/// may run on every CPU the launcher could, and the run is recorded as such.
+#[test]
+fn cores_none_leaves_the_roles_to_the_scheduler() {
+    let tmp = TempDir::new("rt-free");
+    let dir = tmp.join("run");
+    let id = run_id("rt-free");
+    let out = hil([
+        "run",
+        PAPER,
+        "--duration",
+        "0.5",
+        "--cores",
+        "none",
+        "--no-shadow",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+        "--allow-fail",
+    ]);
+    ok(&out);
+    let summary = json(&dir.join("summary.json"));
+    assert_eq!(summary["runtime"]["placement"], "free");
+    assert_eq!(
+        summary["runtime"]["cores"],
+        serde_json::json!([null, null, null])
+    );
+    let allowed = allowed_cpus();
+    for r in reports(&dir) {
+        let cpus: Vec<u64> = r["cpus"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_u64)
+            .collect();
+        assert_eq!(cpus, allowed, "{}", r["process"]);
+    }
+    assert_no_run_files(&id);
+}
+
 /// Bad input: exit code 2, `error: ` naming the problem, no run directory, nothing in /dev/shm.
 fn refused(tag: &str, hil_bin: &Path, args: &[&str], expect: &[&str]) {
     let tmp = TempDir::new(tag);
@@ -777,6 +852,12 @@ fn bad_input_refused_before_start() {
         hil_bin(),
         &[PAPER, "--cores", "0,0,99"],
         &["--cores", "core 99", "does not exist"],
+    );
+    refused(
+        "bad-cores3",
+        hil_bin(),
+        &[PAPER, "--cores", "0,x,1"],
+        &["--cores", "`x` is not a core number"],
     );
     refused(
         "bad-cores2",

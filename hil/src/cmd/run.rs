@@ -28,9 +28,11 @@ pub struct Args {
     /// Override the scenario's duration [s].
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
-    /// Cores of plant, bank and supervisor, e.g. 0,0,0 or 0,1,1.
-    #[arg(long, value_delimiter = ',')]
-    cores: Option<Vec<usize>>,
+    /// Cores of plant, bank and supervisor, e.g. 0,0,1 or 0,0,0; `none`: left to the
+    /// scheduler (default in realtime: `[runtime] placement`, auto = plant and bank on the
+    /// first CPU, the supervisor on the second).
+    #[arg(long)]
+    cores: Option<String>,
     /// Use this run id (the processes' iceoryx2 prefix) instead of a fresh one.
     #[arg(long)]
     run_id: Option<String>,
@@ -62,15 +64,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
-    let cores = match a.cores {
-        None => None,
-        Some(c) if c.len() == 3 => Some([c[0], c[1], c[2]]),
-        Some(c) => {
-            return Err(format!(
-                "--cores needs three cores (plant, bank, supervisor), got {}",
-                c.len()
-            ))
-        }
+    let unpinned = a.cores.as_deref() == Some("none");
+    let cores = match a.cores.as_deref() {
+        None | Some("none") => None,
+        Some(s) => Some(parse_cores(s)?),
     };
     let req = hil::launch::RunRequest {
         scenario: a.scenario,
@@ -82,6 +79,7 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         priority: a.priority,
         duration: a.duration,
         cores,
+        unpinned,
         bin_dir: None,
         progress: true,
         run_id: a.run_id,
@@ -147,4 +145,23 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// `--cores a,b,c`: three core numbers (plant, bank, supervisor).
+fn parse_cores(s: &str) -> Result<[usize; 3], String> {
+    let c = s
+        .split(',')
+        .map(|c| {
+            c.trim().parse::<usize>().map_err(|_| {
+                format!("--cores: `{c}` is not a core number (expected e.g. 0,0,1, or none)")
+            })
+        })
+        .collect::<Result<Vec<usize>, String>>()?;
+    match c[..] {
+        [p, b, s] => Ok([p, b, s]),
+        _ => Err(format!(
+            "--cores needs three cores (plant, bank, supervisor), got {}",
+            c.len()
+        )),
+    }
 }

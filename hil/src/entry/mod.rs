@@ -62,6 +62,10 @@ pub struct ProcessArgs {
     /// placement): this process's helper threads avoid them (`runtime::rt::helper_cpus`).
     #[arg(long, value_delimiter = ',')]
     pub loop_cores: Option<Vec<usize>>,
+    /// Override `[runtime] placement` (auto or free). `hil run` passes `free`: it placed the
+    /// roles itself (`--core`) or left them to the scheduler, and no child may re-place.
+    #[arg(long, value_parser = ["auto", "free"])]
+    pub placement: Option<String>,
     /// Show a progress bar on a terminal (the plant does, when launched by `hil run`).
     #[arg(long)]
     pub progress: bool,
@@ -133,6 +137,8 @@ pub struct Setup<const N: usize = 4, M: PlantFile<N> = plant_emulator::PlantConf
     /// The directories this process created for `out`, deepest first (`runs/<id>`, `runs`).
     pub created_dirs: Vec<PathBuf>,
     pub rt_warnings: Vec<String>,
+    /// The CPUs the cyclic thread may run on after the real-time settings (its pin, or all).
+    pub cpus: Vec<usize>,
     pub start_ns: u64,
     /// Write this process's part of the recording (`--no-mcap`: not).
     pub mcap: bool,
@@ -176,6 +182,11 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
     if let Some(core) = args.core {
         scenario.runtime.cores[role as usize] = Some(core);
     }
+    if let Some(p) = &args.placement {
+        scenario.runtime.placement = crate::runconfig::Placement::parse(p)?;
+    }
+    // Started by hand, each of the three resolves the same placement from the same file.
+    scenario.runtime.place(&runtime::rt::current_affinity());
     let timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
     let out = args
         .out
@@ -205,6 +216,7 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
         own_out,
         created_dirs,
         rt_warnings,
+        cpus: runtime::rt::current_affinity(),
         start_ns: monotonic_ns(),
         mcap: !args.no_mcap,
     })
@@ -215,13 +227,17 @@ impl<const N: usize, M: PlantFile<N>> Setup<N, M> {
     /// so three processes started by hand say whether they found each other.
     pub fn announce(&self, peers: &str) {
         eprintln!(
-            "{}: run {} ({}, {} Hz, {} ticks, scenario {}): waiting up to {} s for {peers} with run id {}",
+            "{}: run {} ({}, {} Hz, {} ticks, scenario {}{}): waiting up to {} s for {peers} with run id {}",
             self.role.binary(),
             self.run,
             self.timing.mode.as_str(),
             self.timing.rate_hz,
             self.timing.ticks,
             self.scenario.name,
+            match self.cpus[..] {
+                [cpu] => format!(", on CPU {cpu}"),
+                _ => String::new(),
+            },
             self.timing.connect_timeout_ns as f64 / 1e9,
             self.run,
         );
@@ -306,6 +322,8 @@ pub struct ProcessReport<R: Serialize> {
     pub counters: Option<R>,
     pub latency: std::collections::BTreeMap<String, Percentiles>,
     pub rt_warnings: Vec<String>,
+    /// The CPUs the cyclic thread was allowed (`[runtime] placement`, `--cores`).
+    pub cpus: Vec<usize>,
 }
 
 /// Flushes the recorders and the writer and writes `<process>.json`.
@@ -351,6 +369,7 @@ pub fn finish_with<R: Serialize, const S: usize, const N: usize, M: PlantFile<N>
         counters,
         latency,
         rt_warnings: setup.rt_warnings.clone(),
+        cpus: setup.cpus.clone(),
     };
     write_json(
         &setup.out.join(format!("{}.json", setup.role.binary())),
