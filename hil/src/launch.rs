@@ -1025,6 +1025,13 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         if kinds.contains(&LateKind::StateMissed) {
             suspects.extend([Role::Plant, Role::Supervisor]);
         }
+        // The CPUs the suspects run on (`None`: any, when one of them is not pinned): the
+        // chain waits while any of them is stopped, so a stop of the supervisor's CPU makes
+        // the bank's command stale on the other one.
+        let chain_cpus: Option<Vec<usize>> = suspects
+            .iter()
+            .map(|&r| sc.runtime.cores[r as usize])
+            .collect();
         let due = t0 + a * period;
         let ran = t0 + (b + 1) * period;
 
@@ -1094,16 +1101,17 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                         return Cause::Steal;
                     }
                 }
-                // The vCPU the role runs on stopped for at least half the burst (from the
-                // period before it, when the work that came late began; the stall as seen, a
-                // lower bound of the stop), or, for a short burst, for at least half a period
-                // around its first tick, allowing the probe's interval there (a stop began up
-                // to one interval before the probe saw it): the machine.
-                let cpu = sc.runtime.cores[role as usize];
+                // The vCPUs the burst's chain runs on (`chain_cpus`) stopped for at least
+                // half the burst (from the period before it, when the work that came late
+                // began; the stall as seen, a lower bound of the stop), or, for a short burst,
+                // for at least half a period around its first tick, allowing the probe's
+                // interval there (a stop began up to one interval before the probe saw it):
+                // the machine.
+                let cpus = chain_cpus.as_deref();
                 if host.stalls.is_some_and(|s| {
                     let from = due.saturating_sub(period);
-                    let whole = s.stalled_between(from, ran, cpu);
-                    let first = s.stalled_between(from, due + period, cpu);
+                    let whole = s.stalled_on(from, ran, cpus);
+                    let first = s.stalled_on(from, due + period, cpus);
                     let first_max = first + s.interval_ns;
                     s.fifo
                         && ((whole > 0 && 2 * whole >= ran - due)
@@ -1325,6 +1333,57 @@ mod tests {
         };
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 6));
+    }
+
+    /// Roles pinned plant and bank on CPU 0, the supervisor on CPU 1 (the default placement):
+    /// a burst of stale commands while the two vCPUs stopped by turns (2026-12-25, a `bench
+    /// loop` cell) is the host's, since the chain plant -> supervisor -> bank waits while
+    /// either is stopped, though neither CPU alone was stopped for half the burst. A burst of
+    /// the plant's own skipped grid points looks at the plant's CPU only.
+    #[test]
+    fn stops_of_any_cpu_of_the_chain_explain_its_burst() {
+        let mut sc = scenario();
+        sc.runtime.cores = [Some(0), Some(0), Some(1)];
+        let (t0, ms, us) = (1_000_000_000u64, 1_000_000u64, 1_000u64);
+        let at = |k: u64, from_us: u64, to_us: u64, cpu: u16| Stall {
+            cpu,
+            due_ns: t0 + k * ms + from_us * us,
+            woke_ns: t0 + k * ms + to_us * us,
+        };
+        let stalls = Stalls {
+            fifo: true,
+            interval_ns: 500_000,
+            stalls: vec![
+                at(500, 200, 500, 1),
+                at(501, 200, 800, 0),
+                at(502, 200, 1500, 1),
+                at(503, 700, 1400, 0),
+                at(503, 700, 1400, 1),
+            ],
+            ..Stalls::default()
+        };
+        let facts = HostFacts::read();
+        let series = HostSeries::empty();
+        let host = Host {
+            facts: &facts,
+            series: Some(&series),
+            stalls: Some(&stalls),
+            awake: None,
+        };
+        let mut stale = LateLog::with_capacity(16);
+        for k in 500..=503 {
+            stale.record(LateKind::CommandStale, k);
+        }
+        stale.record(LateKind::StateMissed, 501);
+        let (counts, _) = attribute(&stale, 1000, &sc, Some(t0), &host, &loops(&NONE));
+        assert_eq!((counts.steal, counts.unexplained), (4, 0));
+
+        let mut skipped = LateLog::with_capacity(16);
+        for k in 500..=503 {
+            skipped.record(LateKind::GridSkipped, k);
+        }
+        let (counts, _) = attribute(&skipped, 1000, &sc, Some(t0), &host, &loops(&NONE));
+        assert_eq!((counts.steal, counts.unexplained), (0, 4));
     }
 
     /// A 0.7 ms stop of the vCPU at a burst's first tick names the whole 3-tick burst it

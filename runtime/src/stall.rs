@@ -371,10 +371,17 @@ impl Stalls {
     /// the overlap of that window with the stalls, counted once where several CPUs' stalls
     /// overlap.
     pub fn stalled_between(&self, t0_ns: u64, t1_ns: u64, cpu: Option<usize>) -> u64 {
+        self.stalled_on(t0_ns, t1_ns, cpu.as_ref().map(core::slice::from_ref))
+    }
+
+    /// [`stalled_between`](Self::stalled_between) for any of `cpus` (`None`: any CPU): the
+    /// time at least one of them was stalled, counted once where their stalls overlap. A loop
+    /// whose roles run on several CPUs in a chain waits while any of them is stopped.
+    pub fn stalled_on(&self, t0_ns: u64, t1_ns: u64, cpus: Option<&[usize]>) -> u64 {
         let mut covered = 0;
         let mut reach = t0_ns;
         for s in &self.stalls {
-            if cpu.is_some_and(|c| c != s.cpu as usize) {
+            if cpus.is_some_and(|c| !c.contains(&(s.cpu as usize))) {
                 continue;
             }
             if s.due_ns >= t1_ns {
