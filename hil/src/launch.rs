@@ -1108,15 +1108,18 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 // interval there (a stop began up to one interval before the probe saw it):
                 // the machine.
                 let cpus = chain_cpus.as_deref();
-                if host.stalls.is_some_and(|s| {
-                    let from = due.saturating_sub(period);
-                    let whole = s.stalled_on(from, ran, cpus);
-                    let first = s.stalled_on(from, due + period, cpus);
-                    let first_max = first + s.interval_ns;
-                    s.fifo
-                        && ((whole > 0 && 2 * whole >= ran - due)
-                            || (first > 0 && 2 * first_max >= period && short_after(first_max)))
-                }) {
+                let probe_saw = |seen: &dyn Fn(&Stalls, u64, u64) -> u64| {
+                    host.stalls.is_some_and(|s| {
+                        let from = due.saturating_sub(period);
+                        let whole = seen(s, from, ran);
+                        let first = seen(s, from, due + period);
+                        let first_max = first + s.interval_ns;
+                        s.fifo
+                            && ((whole > 0 && 2 * whole >= ran - due)
+                                || (first > 0 && 2 * first_max >= period && short_after(first_max)))
+                    })
+                };
+                if probe_saw(&|s, t0, t1| s.stalled_on(t0, t1, cpus)) {
                     return Cause::Steal;
                 }
                 // A late timed sleep of the role at the burst's first tick (as above: at
@@ -1163,6 +1166,15 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                         Cause::Steal
                     }
                     LateCause::Preempted { .. } if fifo(role) => Cause::Preempted,
+                    // The probe on the chain's CPUs, at SCHED_FIFO 99, woken but held off
+                    // its CPU as the stall rule weighs a stop (`runtime::stall`: a
+                    // non-preemptible kernel path of another task, or the host stopping the
+                    // vCPU after the wake-up): what held a thread above the loop held the
+                    // loop's too. The role at SCHED_FIFO: at SCHED_OTHER load is the loop's
+                    // own exposure.
+                    _ if fifo(role) && probe_saw(&|s, t0, t1| s.delayed_on(t0, t1, cpus)) => {
+                        Cause::Preempted
+                    }
                     _ => Cause::Unexplained,
                 }
             })
@@ -1188,7 +1200,8 @@ fn attribute<const N: usize, M: PlantFile<N>>(
 }
 
 /// `late.csv`: every late tick of the run with its kinds and the cause it was given, and
-/// `stalls.csv`: every vCPU stall the probe saw; times in s from the grid's t_0.
+/// `stalls.csv`: every vCPU stall the probe saw (`stall`) and every wake-up of it held off its
+/// CPU (`delay`); times in s from the grid's t_0.
 fn write_late_records(
     dir: &Path,
     late: &LateLog,
@@ -1214,17 +1227,20 @@ fn write_late_records(
     let (Some(stalls), Some(t0)) = (stalls, grid_t0_ns) else {
         return Ok(());
     };
-    let mut text = String::from("cpu,due_s,woke_s,len_us\n");
+    let mut text = String::from("kind,cpu,due_s,woke_s,len_us\n");
     let s = |t: u64| (t as i128 - t0 as i128) as f64 / 1e9;
-    for st in &stalls.stalls {
-        let _ = writeln!(
-            text,
-            "{},{},{},{}",
-            st.cpu,
-            s(st.due_ns),
-            s(st.woke_ns),
-            st.len_ns() as f64 / 1e3
-        );
+    let kinds = [("stall", &stalls.stalls), ("delay", &stalls.delays)];
+    for (kind, list) in kinds {
+        for st in list {
+            let _ = writeln!(
+                text,
+                "{kind},{},{},{},{}",
+                st.cpu,
+                s(st.due_ns),
+                s(st.woke_ns),
+                st.len_ns() as f64 / 1e3
+            );
+        }
     }
     let path = dir.join("stalls.csv");
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
@@ -1384,6 +1400,50 @@ mod tests {
         }
         let (counts, _) = attribute(&skipped, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained), (0, 4));
+    }
+
+    /// Beside two hogs at 1 kHz (2026-12-25): two skipped grid points, the plant's and the
+    /// bank's sleeps ~2.9 ms late on CPU 0, no stall seen, but the probe on CPU 0 woken and
+    /// held off its CPU for 2.8 ms. Neither load at SCHED_OTHER nor the loop holds a thread at
+    /// SCHED_FIFO 99 so: the burst is the machine's preemption (the kernel or a stop after the
+    /// wake-up), not unexplained. The same delay on the supervisor's CPU does not name the
+    /// plant's own skipped ticks, nor does it name anything for a plant at SCHED_OTHER.
+    #[test]
+    fn a_probe_held_off_the_chains_cpu_names_its_burst_preempted() {
+        let mut sc = scenario();
+        sc.runtime.cores = [Some(0), Some(0), Some(1)];
+        let (t0, ms, us) = (1_000_000_000u64, 1_000_000u64, 1_000u64);
+        let delayed_on = |cpu: u16| Stalls {
+            fifo: true,
+            interval_ns: 500_000,
+            delays: vec![Stall {
+                cpu,
+                due_ns: t0 + 31_706 * ms - 300 * us,
+                woke_ns: t0 + 31_708 * ms + 500 * us,
+            }],
+            ..Stalls::default()
+        };
+        let facts = HostFacts::read();
+        let series = HostSeries::empty();
+        let mut late = LateLog::with_capacity(16);
+        late.record(LateKind::GridSkipped, 31_706);
+        late.record(LateKind::GridSkipped, 31_707);
+        let counts = |stalls: &Stalls, sc: &Scenario| {
+            let host = Host {
+                facts: &facts,
+                series: Some(&series),
+                stalls: Some(stalls),
+                awake: None,
+            };
+            let c = attribute(&late, 60_000, sc, Some(t0), &host, &loops(&NONE)).0;
+            (c.preempted, c.unexplained)
+        };
+        assert_eq!(counts(&delayed_on(0), &sc), (2, 0));
+        assert_eq!(counts(&delayed_on(1), &sc), (0, 2));
+        assert_eq!(counts(&Stalls::default(), &sc), (0, 2));
+        let mut other = sc.clone();
+        other.runtime.priorities[Role::Plant as usize] = None;
+        assert_eq!(counts(&delayed_on(0), &other), (0, 2));
     }
 
     /// A 0.7 ms stop of the vCPU at a burst's first tick names the whole 3-tick burst it

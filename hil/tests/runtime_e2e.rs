@@ -524,8 +524,22 @@ fn realtime_accounting_at_1khz() {
     // The stall probe ran beside the loop and stalls.csv lists what it counted.
     let stalls = &summary["runtime"]["host"]["stalls"];
     assert!(stalls["wakeups"].as_u64().unwrap() > 0, "{stalls}");
-    let listed = read(&dir.join("stalls.csv")).lines().count() as u64 - 1;
-    assert_eq!(listed, stalls["stalls"].as_u64().unwrap(), "{stalls}");
+    let csv = read(&dir.join("stalls.csv"));
+    let listed = |kind: &str| csv.lines().filter(|l| l.starts_with(kind)).count() as u64;
+    assert_eq!(
+        listed("stall,"),
+        stalls["stalls"].as_u64().unwrap(),
+        "{stalls}"
+    );
+    assert_eq!(
+        listed("delay,"),
+        stalls["delays"].as_u64().unwrap(),
+        "{stalls}"
+    );
+    assert_eq!(
+        csv.lines().count() as u64 - 1,
+        listed("stall,") + listed("delay,")
+    );
     // The plant's grid is aligned (every tick a multiple of the 1 ms period on
     // CLOCK_MONOTONIC) and the probe woke in its quiet phase, 212.5 us after each half period.
     let t0 = plant["counters"]["grid_t0_ns"].as_u64().unwrap();

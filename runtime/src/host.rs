@@ -1095,6 +1095,53 @@ pub struct HostFacts {
     /// VM's kernel can change under the same name. Empty where it cannot be read.
     #[serde(default)]
     pub kernel: String,
+    /// The kernel's DAMON monitors (`kdamond` threads): on this project's VM one samples the
+    /// physical memory every 500 ms (512 ms at HZ 250) for proactive reclaim and holds the CPU
+    /// it runs on for ~0.2-0.7 ms each time on a kernel without preemption (traced 2026-12-25:
+    /// `kdamond.0` before the stall probe, at SCHED_FIFO 99, every 512 ms); a loop thread woken
+    /// then waits behind it.
+    #[serde(default)]
+    pub damon: Vec<Kdamond>,
+}
+
+/// One DAMON monitor as `/sys/kernel/mm/damon/admin/kdamonds/<n>` shows it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Kdamond {
+    /// `on` or `off`.
+    pub state: String,
+    /// Its thread (`kdamond.<n>`; absent when off).
+    pub pid: Option<u32>,
+    /// The first context's address space (`paddr`: physical memory, `vaddr`: processes).
+    pub operations: String,
+    /// The first context's sampling interval, us.
+    pub sample_us: Option<u64>,
+}
+
+/// The DAMON monitors under `root` (`/sys/kernel/mm/damon/admin` on a live system): none
+/// where DAMON is not built in or not configured.
+pub fn read_damon(root: &std::path::Path) -> Vec<Kdamond> {
+    let read = |p: std::path::PathBuf| {
+        std::fs::read_to_string(p)
+            .map(|t| t.trim().to_string())
+            .unwrap_or_default()
+    };
+    let dir = root.join("kdamonds");
+    let n: usize = read(dir.join("nr_kdamonds")).parse().unwrap_or(0);
+    // The count comes from the kernel; bounded anyway.
+    (0..n.min(16))
+        .map(|i| {
+            let k = dir.join(i.to_string());
+            let ctx = k.join("contexts/0");
+            Kdamond {
+                state: read(k.join("state")),
+                pid: read(k.join("pid")).parse().ok().filter(|&p| p > 0),
+                operations: read(ctx.join("operations")),
+                sample_us: read(ctx.join("monitoring_attrs/intervals/sample_us"))
+                    .parse()
+                    .ok(),
+            }
+        })
+        .collect()
 }
 
 impl HostFacts {
@@ -1108,6 +1155,7 @@ impl HostFacts {
             kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
                 .map(|r| r.trim().to_string())
                 .unwrap_or_default(),
+            damon: read_damon(std::path::Path::new("/sys/kernel/mm/damon/admin")),
         }
     }
 }
@@ -1115,6 +1163,35 @@ impl HostFacts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn damon_monitors_are_read_from_sysfs() {
+        let root = std::env::temp_dir().join(format!("damon-{}", std::process::id()));
+        let k = root.join("kdamonds/0");
+        let ctx = k.join("contexts/0/monitoring_attrs/intervals");
+        std::fs::create_dir_all(&ctx).unwrap();
+        let put = |p: std::path::PathBuf, v: &str| std::fs::write(p, v).unwrap();
+        put(root.join("kdamonds/nr_kdamonds"), "2\n");
+        put(k.join("state"), "on\n");
+        put(k.join("pid"), "350\n");
+        put(k.join("contexts/0/operations"), "paddr\n");
+        put(ctx.join("sample_us"), "500000\n");
+        let found = read_damon(&root);
+        // The second monitor's directory is missing: reported empty, not an error.
+        assert_eq!(found.len(), 2);
+        assert_eq!(
+            found[0],
+            Kdamond {
+                state: "on".into(),
+                pid: Some(350),
+                operations: "paddr".into(),
+                sample_us: Some(500_000),
+            }
+        );
+        assert_eq!((found[1].state.as_str(), found[1].pid), ("", None));
+        assert!(read_damon(&root.join("absent")).is_empty());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 
     fn sample(t_ns: u64, steal: [u64; 2], wait_ns: u64) -> HostSample {
         let mut s = HostSample {

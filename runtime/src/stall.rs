@@ -21,6 +21,11 @@
 //! itself fired late (the vCPU did not run, or the kernel held interrupts off), not another task
 //! of the guest (a kernel thread in a non-preemptible path makes the probe wait on the run
 //! queue). Stalls go into a preallocated list; the probe never touches the loop's threads.
+//! The other late wake-ups, woken but held off the CPU at least half their lateness, go into a
+//! second list (*delays*): at priority 99 on a kernel without preemption only a non-preemptible
+//! kernel path of another task can hold the probe so, or the host stopping the vCPU after the
+//! timer woke it (the run-queue clock runs on through steal); the guest cannot tell the two apart,
+//! and neither is the loop's doing (its cyclic path makes no long system call).
 //!
 //! Why above the loop: a probe below it (it was at 1) shares its CPU with a running SCHED_FIFO
 //! loop thread; when the host stops the vCPU during that thread's slice, the probe's timer
@@ -150,11 +155,14 @@ impl Stall {
 struct CpuRecord {
     cpu: usize,
     stalls: Vec<Stall>,
-    /// Late wake-ups with a run-queue wait of at least half their lateness: the guest's own
-    /// scheduling (a higher-priority task), not the machine.
+    /// Late wake-ups with a run-queue wait of at least half their lateness (a non-preemptible
+    /// kernel path, or a stop after the wake-up), kept as far as the list goes.
+    delays: Vec<Stall>,
+    /// All such wake-ups, kept or not (also those with no run-queue reading).
     preempted: u64,
     wakeups: u64,
     dropped: u64,
+    delays_dropped: u64,
     fifo: bool,
     pinned: bool,
 }
@@ -218,10 +226,13 @@ impl StallProbe {
                 out.wakeups += r.wakeups;
                 out.preempted += r.preempted;
                 out.dropped += r.dropped;
+                out.delays_dropped += r.delays_dropped;
                 out.stalls.extend(r.stalls);
+                out.delays.extend(r.delays);
             }
         }
         out.stalls.sort_by_key(|s| (s.due_ns, s.cpu));
+        out.delays.sort_by_key(|s| (s.due_ns, s.cpu));
         out
     }
 }
@@ -230,6 +241,7 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
     let mut rec = CpuRecord {
         cpu,
         stalls: Vec::with_capacity(cfg.capacity),
+        delays: Vec::with_capacity(cfg.capacity),
         ..CpuRecord::default()
     };
     rec.pinned = crate::rt::pin_current_thread(cpu);
@@ -262,16 +274,25 @@ fn probe(cpu: usize, cfg: &StallProbeConfig, stop: &AtomicBool) -> CpuRecord {
                 _ => None,
             };
             wait_before = wait_after;
+            let seen = Stall {
+                cpu: cpu as u16,
+                due_ns: due,
+                woke_ns: woke,
+            };
             match waited {
                 Some(w) if rec.fifo && w < late / 2 => {
                     if rec.stalls.len() < cfg.capacity {
-                        rec.stalls.push(Stall {
-                            cpu: cpu as u16,
-                            due_ns: due,
-                            woke_ns: woke,
-                        });
+                        rec.stalls.push(seen);
                     } else {
                         rec.dropped += 1;
+                    }
+                }
+                Some(_) if rec.fifo => {
+                    rec.preempted += 1;
+                    if rec.delays.len() < cfg.capacity {
+                        rec.delays.push(seen);
+                    } else {
+                        rec.delays_dropped += 1;
                     }
                 }
                 _ => rec.preempted += 1,
@@ -320,6 +341,14 @@ pub struct Stalls {
     pub dropped: u64,
     /// Oldest first.
     pub stalls: Vec<Stall>,
+    /// The `preempted` wake-ups of a SCHED_FIFO probe with a run-queue reading, oldest first:
+    /// woken, then held off the CPU (a non-preemptible kernel path, or a stop after the
+    /// wake-up).
+    #[serde(default)]
+    pub delays: Vec<Stall>,
+    /// Delays beyond the preallocated lists: counted, not kept.
+    #[serde(default)]
+    pub delays_dropped: u64,
 }
 
 impl Default for Stalls {
@@ -336,6 +365,8 @@ impl Default for Stalls {
             preempted: 0,
             dropped: 0,
             stalls: Vec::new(),
+            delays: Vec::new(),
+            delays_dropped: 0,
         }
     }
 }
@@ -356,6 +387,13 @@ pub struct StallSummary {
     pub stalls: u64,
     pub dropped: u64,
     pub preempted: u64,
+    /// The delays kept ([`Stalls::delays`]), their total over all CPUs (ms) and those dropped.
+    #[serde(default)]
+    pub delays: u64,
+    #[serde(default)]
+    pub delayed_ms: f64,
+    #[serde(default)]
+    pub delays_dropped: u64,
     /// Sum of the stalls' lengths over all CPUs, ms.
     pub stalled_ms: f64,
     pub longest_ms: f64,
@@ -378,22 +416,13 @@ impl Stalls {
     /// time at least one of them was stalled, counted once where their stalls overlap. A loop
     /// whose roles run on several CPUs in a chain waits while any of them is stopped.
     pub fn stalled_on(&self, t0_ns: u64, t1_ns: u64, cpus: Option<&[usize]>) -> u64 {
-        let mut covered = 0;
-        let mut reach = t0_ns;
-        for s in &self.stalls {
-            if cpus.is_some_and(|c| !c.contains(&(s.cpu as usize))) {
-                continue;
-            }
-            if s.due_ns >= t1_ns {
-                break;
-            }
-            let (a, b) = (s.due_ns.max(reach), s.woke_ns.min(t1_ns));
-            if b > a {
-                covered += b - a;
-                reach = b;
-            }
-        }
-        covered
+        covered(&self.stalls, t0_ns, t1_ns, cpus)
+    }
+
+    /// [`stalled_on`](Self::stalled_on) for the [`delays`](Self::delays): the time at least
+    /// one of `cpus` held a woken probe off its CPU.
+    pub fn delayed_on(&self, t0_ns: u64, t1_ns: u64, cpus: Option<&[usize]>) -> u64 {
+        covered(&self.delays, t0_ns, t1_ns, cpus)
     }
 
     pub fn summary(&self) -> StallSummary {
@@ -419,12 +448,36 @@ impl Stalls {
             stalls: n as u64,
             dropped: self.dropped,
             preempted: self.preempted,
+            delays: self.delays.len() as u64,
+            delayed_ms: self.delays.iter().map(|s| s.len_ns()).sum::<u64>() as f64 / 1e6,
+            delays_dropped: self.delays_dropped,
             stalled_ms: self.stalls.iter().map(|s| s.len_ns()).sum::<u64>() as f64 / 1e6,
             longest_ms: self.stalls.iter().map(|s| s.len_ns()).max().unwrap_or(0) as f64 / 1e6,
             end_phase_mod_100ms: phase,
             end_phase_fraction: fraction,
         }
     }
+}
+
+/// The overlap of `[t0_ns, t1_ns]` with the late wake-ups `list` (sorted by due time) of
+/// `cpus` (`None`: any), counted once where they overlap.
+fn covered(list: &[Stall], t0_ns: u64, t1_ns: u64, cpus: Option<&[usize]>) -> u64 {
+    let mut covered = 0;
+    let mut reach = t0_ns;
+    for s in list {
+        if cpus.is_some_and(|c| !c.contains(&(s.cpu as usize))) {
+            continue;
+        }
+        if s.due_ns >= t1_ns {
+            break;
+        }
+        let (a, b) = (s.due_ns.max(reach), s.woke_ns.min(t1_ns));
+        if b > a {
+            covered += b - a;
+            reach = b;
+        }
+    }
+    covered
 }
 
 #[cfg(test)]
@@ -545,6 +598,12 @@ mod tests {
             s.preempted >= 1,
             "the 20 ms hog must show as a preemption: {s:?}"
         );
+        // ... kept with its times: the probe was held off CPU 0 for most of the 20 ms.
+        assert!(
+            s.delayed_on(0, u64::MAX, Some(&[0][..])) >= 10_000_000,
+            "{s:?}"
+        );
+        assert_eq!(s.summary().delays, s.delays.len() as u64);
         // Whatever the host did meanwhile, the hog's 20 ms is not counted as a stall.
         assert!(
             s.stalled_between(0, u64::MAX, Some(0)) < 15_000_000,
