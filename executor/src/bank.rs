@@ -236,11 +236,9 @@ pub fn run<const N: usize>(
         } else {
             None
         };
-        let Some(first) = states.wait_windowed(
-            &timing.wait,
-            window_end,
-            monotonic_ns() + timing.peer_timeout_ns,
-        )?
+        let timeout_ns = timing.state_timeout_ns(guard.last_seq());
+        let Some(first) =
+            states.wait_windowed(&timing.wait, window_end, monotonic_ns() + timeout_ns)?
         else {
             if signals::stop_requested() {
                 break;
@@ -248,7 +246,7 @@ pub fn run<const N: usize>(
             node_counters(&mut report, &node);
             return Err(BankError::PlantGone {
                 after_seq: guard.last_seq(),
-                waited_ms: timing.peer_timeout_ns / 1_000_000,
+                waited_ms: timeout_ns / 1_000_000,
                 report: Box::new(report),
             });
         };

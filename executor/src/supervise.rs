@@ -377,18 +377,17 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         } else {
             None
         };
-        let Some(first) = states.wait_windowed(
-            &timing.wait,
-            window_end,
-            monotonic_ns() + timing.peer_timeout_ns,
-        )?
+        let after_seq = expected.and_then(|e| e.checked_sub(1));
+        let timeout_ns = timing.state_timeout_ns(after_seq);
+        let Some(first) =
+            states.wait_windowed(&timing.wait, window_end, monotonic_ns() + timeout_ns)?
         else {
             if signals::stop_requested() {
                 break;
             }
             return Err(ProcessError::PlantGone {
-                after_seq: expected.and_then(|e| e.checked_sub(1)),
-                waited_ms: timing.peer_timeout_ns / 1_000_000,
+                after_seq,
+                waited_ms: timeout_ns / 1_000_000,
                 report: Box::new(report),
             });
         };

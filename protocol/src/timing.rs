@@ -67,7 +67,54 @@ impl Timing {
         (1e9 / self.rate_hz).round() as u64
     }
 
+    /// How long a reader of the plant's states waits for the next one after the sample of
+    /// tick `last_seq` (`None`: none yet) before it calls the plant gone. Until tick 0's
+    /// handshake is over (the first state, and the one after it) the plant may itself be
+    /// waiting up to the connect timeout for the bank's first torque, so the readers wait as
+    /// long; after that the peer timeout.
+    pub fn state_timeout_ns(&self, last_seq: Option<u64>) -> u64 {
+        match last_seq {
+            None | Some(0) => self.connect_timeout_ns.max(self.peer_timeout_ns),
+            Some(_) => self.peer_timeout_ns,
+        }
+    }
+
     pub fn dt(&self) -> f64 {
         1.0 / self.rate_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The first state and the one after tick 0's handshake may take the connect timeout
+    /// (the plant waits that long for the bank's first torque); later gaps the peer timeout.
+    #[test]
+    fn the_handshake_gets_the_connect_timeout_then_the_peer_timeout() {
+        let t = Timing {
+            mode: Mode::Realtime,
+            rate_hz: 1000.0,
+            ticks: 100,
+            wait: Wait::Yield,
+            clock_spin_ns: 0,
+            torque_deadline_ns: 500_000,
+            command_deadline_ns: 400_000,
+            safe_state_after: 50,
+            degraded_after: 25,
+            peer_timeout_ns: 1_000_000_000,
+            connect_timeout_ns: 10_000_000_000,
+            lockstep_tick_ns: 0,
+        };
+        assert_eq!(t.state_timeout_ns(None), 10_000_000_000);
+        assert_eq!(t.state_timeout_ns(Some(0)), 10_000_000_000);
+        assert_eq!(t.state_timeout_ns(Some(1)), 1_000_000_000);
+        assert_eq!(t.state_timeout_ns(Some(5_000)), 1_000_000_000);
+        // A connect timeout shorter than the peer timeout never shortens the wait.
+        let short = Timing {
+            connect_timeout_ns: 100_000_000,
+            ..t
+        };
+        assert_eq!(short.state_timeout_ns(Some(0)), 1_000_000_000);
     }
 }
