@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 
 pub mod campaign;
 pub mod mcap;
+pub mod pagewrites;
 pub mod summary;
 pub mod trajectory;
 

@@ -26,6 +26,7 @@ use serde::ser::{SerializeMap, Serializer};
 use serde::Serialize;
 use serde_json::{json, Value};
 
+use crate::pagewrites::PageWrites;
 use crate::RecordError;
 
 /// The channels of a run recording.
@@ -345,7 +346,7 @@ pub struct LatencyRecord {
 
 /// Writes one MCAP file: a part of a run (one process's channels) or a whole run.
 pub struct McapWriter {
-    inner: ::mcap::Writer<BufWriter<File>>,
+    inner: ::mcap::Writer<BufWriter<PageWrites<File>>>,
     layout: Layout,
     channels: [Option<u16>; Topic::ALL.len()],
     sequence: [u32; Topic::ALL.len()],
@@ -396,8 +397,10 @@ impl McapWriter {
             .profile("")
             .compression_level(level)
             .compression_threads(0);
+        // A page per system call: a compressed chunk in one call would hold a loop CPU
+        // (`crate::pagewrites`).
         let mut inner = options
-            .create(BufWriter::new(file))
+            .create(BufWriter::new(PageWrites(file)))
             .map_err(|e| mcap_error(path, e))?;
         let mut channels = [None; Topic::ALL.len()];
         for &topic in topics {
