@@ -174,15 +174,23 @@ fn processes_of_run(id: &RunId) -> Vec<i32> {
     pids
 }
 
-/// Running (not gone, not a zombie: a zombie holds no locks and no mappings).
+/// Running: some thread of the process is neither gone nor a zombie. A killed process's
+/// main thread shows `Z` while its other threads still exit, and the files they share (the
+/// iceoryx2 node's lock among them) close only with the last one: a CI run once found the
+/// four killed nodes still alive right after every main thread had turned zombie (this, most
+/// likely: their other threads were still exiting).
 fn alive(pid: i32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+    let running = |stat: &str| {
         // `pid (comm) S ...`: the state follows the last `)`.
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .is_some_and(|(_, rest)| !rest.trim_start().starts_with(['Z', 'X'])),
-        Err(_) => false,
-    }
+        stat.rsplit_once(')')
+            .is_some_and(|(_, rest)| !rest.trim_start().starts_with(['Z', 'X']))
+    };
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return false;
+    };
+    tasks
+        .flatten()
+        .any(|t| std::fs::read_to_string(t.path().join("stat")).is_ok_and(|stat| running(&stat)))
 }
 
 fn assert_no_run_files(id: &RunId) {
