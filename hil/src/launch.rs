@@ -999,6 +999,22 @@ fn attribute<const N: usize, M: PlantFile<N>>(
             .iter()
             .any(|&o| o != role && sc.runtime.priorities[o as usize] > p)
     };
+    // The deadline a role's own lateness misses, counted from the tick's grid instant (the
+    // real one runs from the plant's wake-up or the state's publication, a few us later): the
+    // supervisor's command misses the bank's command deadline (`command_stale`), the bank's
+    // torque the plant's torque deadline (`torque_deadline`).
+    let missed_by = |role: Role, kinds: &[LateKind]| -> Option<u64> {
+        let of_period = |fraction: f64| (fraction * period as f64) as u64;
+        match role {
+            Role::Supervisor if kinds.contains(&LateKind::CommandStale) => {
+                Some(of_period(sc.runtime.command_deadline))
+            }
+            Role::Bank if kinds.contains(&LateKind::TorqueDeadline) => {
+                Some(of_period(sc.runtime.torque_deadline))
+            }
+            _ => None,
+        }
+    };
     let steal_margin = 1_000_000_000 / runtime::host::clock_ticks_per_s();
     // The bursts: runs of consecutive late ticks, attributed once each.
     let distinct = late.distinct_ticks();
@@ -1081,22 +1097,37 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 // wake-ups are late by less. Weighed as the off-CPU time is: at least half the
                 // burst, or half a period at the first tick of a short burst.
                 if let (true, Some(log)) = (fifo(role), &loops.late_wakes[role as usize]) {
+                    let unwoken_one = |&[_, due_ns, late_ns]: &[u64; 3]| -> u64 {
+                        series
+                            .runqueue_wait_bound(role as usize, due_ns, due_ns + late_ns)
+                            .map_or(0, |w| late_ns.saturating_sub(w))
+                    };
                     let unwoken = |wakes: &[[u64; 3]]| -> u64 {
                         wakes
                             .iter()
-                            .map(|&[_, due_ns, late_ns]| {
-                                series
-                                    .runqueue_wait_bound(role as usize, due_ns, due_ns + late_ns)
-                                    .map_or(0, |w| late_ns.saturating_sub(w))
-                            })
+                            .map(unwoken_one)
                             .filter(|&u| u >= LateWakeLog::FLOOR_NS)
                             .sum()
                     };
                     let from = a.saturating_sub(1);
                     let first = unwoken(log.between(from, a));
+                    // Or the sleep for the burst's first tick, unwoken until after the deadline
+                    // this role had to meet for that tick (`missed_by`): it could not have been
+                    // on time, however short its slack. Half a period is only a weight; with a
+                    // command deadline of 0.15 T the supervisor's slack (the window's lead and
+                    // the deadline, 350 us at 1 kHz) is shorter than that.
+                    let past_deadline = missed_by(role, &kinds).is_some_and(|deadline_ns| {
+                        log.between(a, a).iter().any(|w| {
+                            let u = unwoken_one(w);
+                            u >= LateWakeLog::FLOOR_NS
+                                && w[1] + u >= t0 + a * period + deadline_ns
+                                && short_after(u)
+                        })
+                    });
                     if log.fifo
                         && (2 * unwoken(log.between(from, b)) >= ran - due
-                            || (2 * first >= period && short_after(first)))
+                            || (2 * first >= period && short_after(first))
+                            || past_deadline)
                     {
                         return Cause::Steal;
                     }
@@ -1587,7 +1618,6 @@ mod tests {
     /// below the floor explain nothing; sleeps across a longer burst explain it only together.
     #[test]
     fn a_late_timed_sleep_that_did_not_wait_explains_its_burst() {
-        use runtime::host::{HostSample, TaskCounters, TaskId};
         let mut sc = scenario();
         sc.rate_hz = 10_000.0;
         let (t0, us) = (1_000_000_000u64, 1_000u64);
@@ -1596,34 +1626,13 @@ mod tests {
         // the run queue between the samples at 2.055 and 2.060 s (the burst's sleep was due
         // before 2.055 s and returned after it).
         let series_with = |bank_wait: u64| {
-            let samples = (0..700u64)
-                .map(|i| {
-                    let t_ns = t0 + i * 5_000 * us;
-                    let mut s = HostSample {
-                        t_ns,
-                        read_end_ns: t_ns + 50 * us,
-                        ..Default::default()
-                    };
-                    let waited = if t_ns >= t0 + 2_060_000 * us {
-                        bank_wait
-                    } else {
-                        0
-                    };
-                    for (task, wait_ns) in [(0, 0), (1, waited), (2, 0)] {
-                        s.tasks[task] = TaskCounters {
-                            run_ns: 0,
-                            wait_ns,
-                            valid: true,
-                        };
-                    }
-                    s
-                })
-                .collect();
-            let tasks = Role::ALL
-                .iter()
-                .map(|r| TaskId::process(r.binary(), 1))
-                .collect();
-            HostSeries::from_samples(samples, 2, tasks, 10_000 * us)
+            samples_every_5_ms(t0, |t_ns| {
+                if t_ns >= t0 + 2_060_000 * us {
+                    bank_wait
+                } else {
+                    0
+                }
+            })
         };
         let facts = HostFacts::read();
         let ticks = |from: u64, to: u64| {
@@ -1762,6 +1771,111 @@ mod tests {
         assert_eq!(c.unexplained, 3);
         let c = attribute_with(&ticks(2053, 2055), &khz, 0, at_1khz(600 * us));
         assert_eq!(c.steal, 3);
+        // Or the sleep for the burst's first tick returned after the deadline the role had
+        // to meet: the bank's window (200 us lead) for a torque due 0.2 T after the tick.
+        // 0.45 ms (past it, under half a period) names the tick; 0.35 ms (inside the slack)
+        // does not, nor does 0.45 ms for a kind the bank's torque does not make (a stale
+        // command).
+        let mut tight = khz.clone();
+        tight.runtime.torque_deadline = 0.2;
+        let c = attribute_with(&ticks(2053, 2053), &tight, 0, at_1khz(450 * us));
+        assert_eq!(c.steal, 1);
+        let c = attribute_with(&ticks(2053, 2053), &khz, 0, at_1khz(450 * us));
+        assert_eq!(c.unexplained, 1);
+        let c = attribute_with(&ticks(2053, 2053), &tight, 0, at_1khz(350 * us));
+        assert_eq!(c.unexplained, 1);
+        let mut stale = LateLog::with_capacity(8);
+        stale.record(LateKind::CommandStale, 2053);
+        let c = attribute_with(&stale, &tight, 0, at_1khz(450 * us));
+        assert_eq!(c.unexplained, 1);
+    }
+
+    /// What the launcher saw of the host: its facts and counters, no probe, no keep-awake.
+    fn sampled_only<'a>(facts: &'a HostFacts, series: &'a HostSeries) -> Host<'a> {
+        Host {
+            facts,
+            series: Some(series),
+            stalls: None,
+            awake: None,
+        }
+    }
+
+    /// The host's counters every 5 ms from `t0` for 3.5 s, each read in 50 us: no role ran,
+    /// the bank waited `bank_wait(t_ns)` on the run queue up to each sample (the others none).
+    fn samples_every_5_ms(t0: u64, bank_wait: impl Fn(u64) -> u64) -> HostSeries {
+        use runtime::host::{HostSample, TaskCounters, TaskId};
+        let us = 1_000u64;
+        let samples = (0..700u64)
+            .map(|i| {
+                let t_ns = t0 + i * 5_000 * us;
+                let mut s = HostSample {
+                    t_ns,
+                    read_end_ns: t_ns + 50 * us,
+                    ..Default::default()
+                };
+                for (task, wait_ns) in [(0, 0), (1, bank_wait(t_ns)), (2, 0)] {
+                    s.tasks[task] = TaskCounters {
+                        run_ns: 0,
+                        wait_ns,
+                        valid: true,
+                    };
+                }
+                s
+            })
+            .collect();
+        let tasks = Role::ALL
+            .iter()
+            .map(|r| TaskId::process(r.binary(), 1))
+            .collect();
+        HostSeries::from_samples(samples, 2, tasks, 10_000 * us)
+    }
+
+    /// A supervisor whose window sleep was not woken until after the bank's command deadline
+    /// explains the stale command, whatever the deadline: at 0.15 T its slack (the window's
+    /// 200 us lead and the 150 us deadline) is below the half period that otherwise weighs a
+    /// sleep. Seen 2026-12-25: stale commands after window sleeps 370-410 us late.
+    #[test]
+    fn a_sleep_past_its_deadline_explains_a_stale_command() {
+        let mut sc = scenario();
+        sc.runtime.command_deadline = 0.15;
+        let (t0, us) = (1_000_000_000u64, 1_000u64);
+        let series = samples_every_5_ms(t0, |_| 0);
+        let facts = HostFacts::read();
+        let host = sampled_only(&facts, &series);
+        let k = 1759u64;
+        let stale = |kinds: &[LateKind]| {
+            let mut l = LateLog::with_capacity(8);
+            for &kind in kinds {
+                l.record(kind, k);
+            }
+            l
+        };
+        let named = |sc: &Scenario, late: &LateLog, late_us: u64, fifo: bool| {
+            let mut log = LateWakeLog::with_capacity(8, LateWakeLog::FLOOR_NS);
+            log.fifo = fifo;
+            let due = t0 + k * 1_000 * us - 200 * us;
+            log.record(k, due, due + late_us * us, true);
+            let mut late_wakes = NO_WAKES;
+            late_wakes[Role::Supervisor as usize] = Some(log);
+            let loops = Loops {
+                off_cpu: &NONE,
+                late_wakes: &late_wakes,
+            };
+            attribute(late, 60_000, sc, Some(t0), &host, &loops).0
+        };
+        let one = stale(&[LateKind::CommandStale]);
+        assert_eq!(named(&sc, &one, 407, true).steal, 1);
+        // Woken inside the slack (200 + 150 us): something else made it late.
+        assert_eq!(named(&sc, &one, 300, true).unexplained, 1);
+        // At 0.4 T the same 407 us is inside the slack (600 us) and under half a period.
+        let mut wide = sc.clone();
+        wide.runtime.command_deadline = 0.4;
+        assert_eq!(named(&wide, &one, 407, true).unexplained, 1);
+        // A sleep at SCHED_OTHER (timer slack) is no evidence; a supervisor's sleep does not
+        // explain a late torque alone (the bank's deadline is not the supervisor's).
+        assert_eq!(named(&sc, &one, 407, false).unexplained, 1);
+        let torque = stale(&[LateKind::TorqueDeadline]);
+        assert_eq!(named(&sc, &torque, 407, true).unexplained, 1);
     }
 
     /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing
