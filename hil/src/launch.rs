@@ -717,6 +717,11 @@ fn merge<const N: usize, M: PlantFile<N>>(
         "run_id": run_id.as_str(),
         "mode": sc.runtime.mode.as_str(),
         "wait": sc.runtime.wait.to_string(),
+        // What each process waited with: the supervisor's window may open earlier
+        // (`RuntimeSettings::wait_for`).
+        "waits": role_waits(sc),
+        "command_deadline": sc.runtime.command_deadline_at(1e9 / sc.rate_hz),
+        "torque_deadline": sc.runtime.torque_deadline,
         "sched": sc.runtime.sched.as_str(),
         "priorities": sc.runtime.priorities,
         "cores": sc.runtime.cores,
@@ -775,6 +780,19 @@ struct Host<'a> {
 
 /// The CPUs for the launcher's own threads: those this thread may use but the roles' pinned
 /// cores when another is left ([`runtime::rt::helper_cpus`]); `None` when no role is pinned.
+/// `runtime.waits` of `summary.json`: the wait each process used, by binary.
+fn role_waits<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Value {
+    let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
+    Role::ALL
+        .iter()
+        .map(|&r| {
+            let wait = sc.runtime.wait_for(r, &timing).to_string();
+            (r.binary().to_string(), Value::from(wait))
+        })
+        .collect::<serde_json::Map<String, Value>>()
+        .into()
+}
+
 fn helpers_off_loop_cores(cores: &[Option<usize>; 3]) -> Option<Vec<usize>> {
     let loop_cores: Vec<usize> = cores.iter().flatten().copied().collect();
     (!loop_cores.is_empty())
@@ -1007,7 +1025,7 @@ fn attribute<const N: usize, M: PlantFile<N>>(
         let of_period = |fraction: f64| (fraction * period as f64) as u64;
         match role {
             Role::Supervisor if kinds.contains(&LateKind::CommandStale) => {
-                Some(of_period(sc.runtime.command_deadline))
+                Some(of_period(sc.runtime.command_deadline_at(period as f64)))
             }
             Role::Bank if kinds.contains(&LateKind::TorqueDeadline) => {
                 Some(of_period(sc.runtime.torque_deadline))
@@ -1837,7 +1855,7 @@ mod tests {
     #[test]
     fn a_sleep_past_its_deadline_explains_a_stale_command() {
         let mut sc = scenario();
-        sc.runtime.command_deadline = 0.15;
+        sc.runtime.command_deadline = Some(0.15);
         let (t0, us) = (1_000_000_000u64, 1_000u64);
         let series = samples_every_5_ms(t0, |_| 0);
         let facts = HostFacts::read();
@@ -1869,7 +1887,7 @@ mod tests {
         assert_eq!(named(&sc, &one, 300, true).unexplained, 1);
         // At 0.4 T the same 407 us is inside the slack (600 us) and under half a period.
         let mut wide = sc.clone();
-        wide.runtime.command_deadline = 0.4;
+        wide.runtime.command_deadline = Some(0.4);
         assert_eq!(named(&wide, &one, 407, true).unexplained, 1);
         // A sleep at SCHED_OTHER (timer slack) is no evidence; a supervisor's sleep does not
         // explain a late torque alone (the bank's deadline is not the supervisor's).

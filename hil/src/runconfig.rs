@@ -29,8 +29,8 @@ pub(crate) struct RawRuntime {
     pub clock_spin_us: f64,
     #[serde(default = "d_torque_deadline")]
     pub torque_deadline: f64,
-    #[serde(default = "d_command_deadline")]
-    pub command_deadline: f64,
+    /// Unset: [`RuntimeSettings::command_deadline_at`]'s default, which depends on the rate.
+    pub command_deadline: Option<f64>,
     /// Consecutive late ticks that latch the plant's safe state (overrides `safe_state_after_ms`).
     pub safe_state_after: Option<u32>,
     /// How long torque may be missing before the plant latches its safe state [ms]: a time, so
@@ -200,7 +200,7 @@ impl Default for RawRuntime {
             priority: None,
             clock_spin_us: 0.0,
             torque_deadline: d_torque_deadline(),
-            command_deadline: d_command_deadline(),
+            command_deadline: None,
             safe_state_after: None,
             safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
@@ -230,9 +230,21 @@ fn d_wait() -> String {
 fn d_torque_deadline() -> f64 {
     0.5
 }
-fn d_command_deadline() -> f64 {
-    0.4
-}
+/// The bank's default command deadline, as a fraction of the period: a stale command (the
+/// supervisor's vCPU stopped) then costs the round trip 0.15 T, inside the p99.9 budget of a
+/// quarter period; the supervisor's longer window keeps its slack
+/// ([`RuntimeSettings::wait_for`]). Measured against 0.4 T in README, "The command deadline".
+pub const DEFAULT_COMMAND_DEADLINE: f64 = 0.15;
+
+/// The default command deadline is never shorter than this, ns: the supervisor's own path
+/// (the state's hop to its CPU, its step, the command's hop back) reaches 17 us at p99 and
+/// 40-80 us at p99.9 on this 2-vCPU VM (`hop_*` histograms), so 0.15 T at 10 kHz (15 us)
+/// made stale commands of ordinary ticks: 3-5x the late ticks of 0.4 T beside two hogs.
+pub const MIN_COMMAND_DEADLINE_NS: f64 = 40_000.0;
+
+/// The supervisor's slack on a CPU of its own, as a fraction of the period: from its window's
+/// opening to the bank's command deadline ([`RuntimeSettings::wait_for`]).
+pub const SUPERVISOR_SLACK: f64 = 0.6;
 /// The plant's default safe-state delay: a drive's own watchdog is typically tens of ms; the
 /// longest vCPU stall measured here under load is ~8 ms.
 pub const DEFAULT_SAFE_STATE_AFTER_MS: f64 = 50.0;
@@ -487,9 +499,10 @@ pub struct RuntimeSettings {
     pub mode: Mode,
     pub wait: Wait,
     pub clock_spin_ns: u64,
-    /// Fractions of the period.
+    /// Fractions of the period (`command_deadline`: the scenario's; unset, see
+    /// [`command_deadline_at`](Self::command_deadline_at)).
     pub torque_deadline: f64,
-    pub command_deadline: f64,
+    pub command_deadline: Option<f64>,
     /// Consecutive late ticks (`Some`), or a time [ms] turned into ticks at the run's rate.
     pub safe_state_after: Option<u32>,
     pub safe_state_after_ms: f64,
@@ -524,7 +537,7 @@ impl RuntimeSettings {
             wait: self.wait.clamped_to_period(period as u64),
             clock_spin_ns: self.clock_spin_ns,
             torque_deadline_ns: (self.torque_deadline * period) as u64,
-            command_deadline_ns: (self.command_deadline * period) as u64,
+            command_deadline_ns: (self.command_deadline_at(period) * period) as u64,
             safe_state_after: safe_after,
             degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
@@ -566,6 +579,53 @@ impl RuntimeSettings {
                 Sched::Other => None,
             });
         }
+    }
+
+    /// The wait `role`'s process uses: the timing's (`timing.wait`, a window clamped to a
+    /// quarter period), except the supervisor's window in real time on a CPU of its own, which
+    /// opens at least [`SUPERVISOR_SLACK`] of the period before the bank's command deadline
+    /// (at most half a period before the tick). Its slack is what absorbs a late wake-up of
+    /// its window (a vCPU the host woke late, a kernel thread that held its CPU): 0.6 T at the
+    /// old deadline of 0.4 T, which a shorter deadline would have cut. A longer window only
+    /// where its polling delays no other role (and stays far below RT throttling: half the
+    /// CPU at most); on a shared CPU the clamp stands.
+    /// The bank's command deadline for a period of `period_ns`, as a fraction of it: the
+    /// scenario's `command_deadline`, or [`DEFAULT_COMMAND_DEADLINE`] but at least
+    /// [`MIN_COMMAND_DEADLINE_NS`] (0.4 T at 10 kHz), and never past 0.8 of the torque
+    /// deadline (the bank must answer before the plant gives up).
+    pub fn command_deadline_at(&self, period_ns: f64) -> f64 {
+        self.command_deadline.unwrap_or_else(|| {
+            DEFAULT_COMMAND_DEADLINE
+                .max(MIN_COMMAND_DEADLINE_NS / period_ns)
+                .min(0.8 * self.torque_deadline)
+        })
+    }
+
+    pub fn wait_for(&self, role: Role, timing: &Timing) -> Wait {
+        let period = timing.period_ns();
+        let Wait::Window { lead_ns } = timing.wait else {
+            return timing.wait;
+        };
+        if role != Role::Supervisor || timing.mode != Mode::Realtime || !self.own_cpu(role) {
+            return timing.wait;
+        }
+        let slack = (SUPERVISOR_SLACK * period as f64) as u64;
+        Wait::Window {
+            lead_ns: lead_ns
+                .max(slack.saturating_sub(timing.command_deadline_ns))
+                .min(period / 2),
+        }
+    }
+
+    /// Whether `role` is pinned to a CPU that no other role may run on (every role pinned,
+    /// none to its CPU).
+    pub fn own_cpu(&self, role: Role) -> bool {
+        self.cores[role as usize].is_some_and(|c| {
+            Role::ALL
+                .iter()
+                .filter(|&&r| r != role)
+                .all(|&r| self.cores[r as usize].is_some_and(|o| o != c))
+        })
     }
 
     pub fn rt(&self, role: Role) -> RtSettings {
@@ -633,14 +693,20 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         return Err(("runtime.clock_spin_us", "must be >= 0".into()));
     }
     for (key, v) in [
-        ("runtime.torque_deadline", raw.torque_deadline),
+        ("runtime.torque_deadline", Some(raw.torque_deadline)),
         ("runtime.command_deadline", raw.command_deadline),
     ] {
-        if !(v.is_finite() && v > 0.0 && v < 1.0) {
-            return Err((key, format!("a fraction of the period in (0, 1), got {v}")));
+        match v {
+            Some(v) if !(v.is_finite() && v > 0.0 && v < 1.0) => {
+                return Err((key, format!("a fraction of the period in (0, 1), got {v}")));
+            }
+            _ => {}
         }
     }
-    if raw.command_deadline >= raw.torque_deadline {
+    if raw
+        .command_deadline
+        .is_some_and(|c| c >= raw.torque_deadline)
+    {
         return Err((
             "runtime.command_deadline",
             format!(
@@ -937,6 +1003,58 @@ mod tests {
             assert!(!s.place(allowed), "{mode:?} {placement:?} {allowed:?}");
             assert_eq!(s.cores, [None; 3]);
         }
+    }
+
+    /// The supervisor's window on a CPU of its own opens 0.6 T before the command deadline
+    /// (0.45 T before the tick at the default 0.15 T); everyone else keeps the timing's
+    /// window, and so does the supervisor on a shared or unpinned CPU, in lockstep, or with
+    /// another wait.
+    #[test]
+    fn the_supervisor_on_its_own_cpu_opens_its_window_before_its_slack() {
+        let lead = |s: &RuntimeSettings, role: Role, rate_hz: f64| match s
+            .wait_for(role, &s.timing(rate_hz, 10))
+        {
+            Wait::Window { lead_ns } => Some(lead_ns),
+            _ => None,
+        };
+        let mut s = settings(Mode::Realtime, Placement::Auto);
+        assert_eq!(s.command_deadline, None);
+        assert_eq!(s.command_deadline_at(1e6), 0.15);
+        assert!(s.place(&[0, 1]));
+        assert_eq!(lead(&s, Role::Supervisor, 1000.0), Some(450_000));
+        // At 10 kHz the default deadline is 40 us (0.4 T): the timing's 25 us lead keeps
+        // more than the slack.
+        assert_eq!(s.command_deadline_at(1e5), 0.4);
+        assert_eq!(lead(&s, Role::Supervisor, 10_000.0), Some(25_000));
+        // At 4 kHz the floor too (40 us, 0.16 T): 0.6 T before it is 110 us before the tick.
+        assert_eq!(lead(&s, Role::Supervisor, 4000.0), Some(110_000));
+        assert_eq!(lead(&s, Role::Bank, 1000.0), Some(200_000));
+        assert_eq!(lead(&s, Role::Plant, 10_000.0), Some(25_000));
+        // A deadline that leaves the slack keeps the timing's lead; the lead never passes
+        // half a period.
+        s.command_deadline = Some(0.4);
+        assert_eq!(lead(&s, Role::Supervisor, 1000.0), Some(200_000));
+        s.command_deadline = Some(0.01);
+        assert_eq!(lead(&s, Role::Supervisor, 1000.0), Some(500_000));
+        s.command_deadline = None;
+        for cores in [
+            [Some(0), Some(1), Some(1)],
+            [Some(0), Some(0), None],
+            [Some(1), Some(0), Some(1)],
+        ] {
+            s.cores = cores;
+            assert_eq!(
+                lead(&s, Role::Supervisor, 1000.0),
+                Some(200_000),
+                "{cores:?}"
+            );
+        }
+        s.cores = [Some(0), Some(0), Some(1)];
+        s.wait = Wait::Event;
+        assert_eq!(lead(&s, Role::Supervisor, 1000.0), None);
+        s.wait = Wait::Window { lead_ns: 200_000 };
+        s.mode = Mode::Lockstep;
+        assert_eq!(lead(&s, Role::Supervisor, 1000.0), Some(200_000));
     }
 
     #[test]

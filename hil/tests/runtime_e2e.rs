@@ -40,6 +40,15 @@ fn json(p: &Path) -> Value {
 }
 
 /// The CPUs this test may use (the launcher inherits them), as JSON numbers.
+/// The lead of a process report's polling window (`window:<ns>`), ns.
+fn lead(report: &Value) -> Option<u64> {
+    report["wait"]
+        .as_str()?
+        .strip_prefix("window:")?
+        .parse()
+        .ok()
+}
+
 fn allowed_cpus() -> Vec<u64> {
     runtime::rt::current_affinity()
         .into_iter()
@@ -558,6 +567,10 @@ fn realtime_accounting_at_1khz() {
             .collect()
     };
     assert_eq!(summary["runtime"]["placement"], "auto");
+    for r in [&plant, &bank, &sup] {
+        let process = r["process"].as_str().unwrap();
+        assert_eq!(r["wait"], summary["runtime"]["waits"][process], "{process}");
+    }
     if let [first, second, ..] = allowed[..] {
         assert_eq!(
             summary["runtime"]["cores"],
@@ -566,6 +579,12 @@ fn realtime_accounting_at_1khz() {
         assert_eq!(cpus(&plant), vec![first]);
         assert_eq!(cpus(&bank), vec![first]);
         assert_eq!(cpus(&sup), vec![second]);
+        // On its own CPU the supervisor's window opens 0.6 T before the command deadline
+        // (0.15 T): 0.45 T before the tick, where the others keep the timing's.
+        let period_ns = (1e9 / plant["rate_hz"].as_f64().unwrap()).round() as u64;
+        assert_eq!(lead(&sup), Some(period_ns * 45 / 100), "{}", sup["wait"]);
+        assert_eq!(lead(&bank), lead(&plant));
+        assert!(lead(&bank) < lead(&sup), "{} {}", bank["wait"], sup["wait"]);
     } else {
         assert_eq!(
             summary["runtime"]["cores"],
@@ -813,6 +832,8 @@ fn cores_none_leaves_the_roles_to_the_scheduler() {
             .filter_map(Value::as_u64)
             .collect();
         assert_eq!(cpus, allowed, "{}", r["process"]);
+        // Unpinned, the supervisor may share a CPU: every window opens as the timing says.
+        assert_eq!(r["wait"], summary["runtime"]["wait"], "{}", r["process"]);
     }
     assert_no_run_files(&id);
 }

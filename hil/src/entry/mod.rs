@@ -59,7 +59,10 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub core: Option<usize>,
     /// Every core a cyclic thread of the run is pinned to (the launcher passes its
-    /// placement): this process's helper threads avoid them (`runtime::rt::helper_cpus`).
+    /// placement: one entry per pinned role, in the order plant, bank, supervisor):
+    /// this process's helper threads avoid them (`runtime::rt::helper_cpus`). With one entry
+    /// per role it is the run's placement, which the supervisor's window depends on
+    /// (`RuntimeSettings::wait_for`).
     #[arg(long, value_delimiter = ',')]
     pub loop_cores: Option<Vec<usize>>,
     /// Override `[runtime] placement` (auto or free). `hil run` passes `free`: it placed the
@@ -182,12 +185,24 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
     if let Some(core) = args.core {
         scenario.runtime.cores[role as usize] = Some(core);
     }
+    // The launcher's placement of every role, when it pinned all three (this process's own
+    // `--core` is one of them).
+    if let Some(cores) = args
+        .loop_cores
+        .as_deref()
+        .filter(|c| c.len() == Role::ALL.len())
+    {
+        if cores[role as usize] == scenario.runtime.cores[role as usize].unwrap_or(usize::MAX) {
+            scenario.runtime.cores = [Some(cores[0]), Some(cores[1]), Some(cores[2])];
+        }
+    }
     if let Some(p) = &args.placement {
         scenario.runtime.placement = crate::runconfig::Placement::parse(p)?;
     }
     // Started by hand, each of the three resolves the same placement from the same file.
     scenario.runtime.place(&runtime::rt::current_affinity());
-    let timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
+    let mut timing = scenario.runtime.timing(scenario.rate_hz, scenario.ticks());
+    timing.wait = scenario.runtime.wait_for(role, &timing);
     let out = args
         .out
         .clone()
