@@ -43,6 +43,30 @@ pub fn blocking<R>(f: impl FnOnce() -> R) -> R {
     r
 }
 
+thread_local! {
+    /// Whether this thread's poll-loop yields may hand the CPU to a sibling ([`poll_yield`]).
+    static YIELDS_HAND_OVER: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Tells the meter whether a yield of this thread's poll loops may hand the CPU away: false
+/// for a loop thread alone at its priority on its CPU (the supervisor on a CPU of its own),
+/// whose yields return at once. Its poll loop then spends most of its time inside
+/// `sched_yield`, so a vCPU stopped while it polls would otherwise be booked as blocking and
+/// never show as off-CPU.
+pub fn set_yields_hand_over(hand_over: bool) {
+    YIELDS_HAND_OVER.with(|y| y.set(hand_over));
+}
+
+/// A poll loop's `sched_yield`: booked as [`blocking`] where it may run a sibling of the same
+/// priority until that sleeps (its time, not this thread's want of the CPU), else not booked.
+pub fn poll_yield() {
+    if YIELDS_HAND_OVER.with(Cell::get) {
+        blocking(crate::wait::yield_now);
+    } else {
+        crate::wait::yield_now();
+    }
+}
+
 /// Wall time this thread has spent inside [`blocking`] calls, ns.
 pub fn blocked_ns() -> u64 {
     BLOCKED_NS.with(Cell::get)

@@ -56,7 +56,7 @@ use iceoryx2::prelude::{
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::clock::monotonic_ns;
-use crate::wait::{yield_now, Wait};
+use crate::wait::Wait;
 
 /// Subscriber buffer, in samples, of every service.
 pub const SUBSCRIBER_BUFFER: usize = 64;
@@ -971,8 +971,9 @@ impl<T: Payload> Subscriber<T> {
                     core::hint::spin_loop();
                 } else {
                     // A yield runs a sibling of the same priority until it sleeps: its time,
-                    // not this thread's want of the CPU (out of the off-CPU measure).
-                    crate::offcpu::blocking(yield_now);
+                    // not this thread's want of the CPU (out of the off-CPU measure, where a
+                    // sibling may share the CPU).
+                    crate::offcpu::poll_yield();
                 }
             },
             Wait::Event => self.wait_event(deadline_ns),

@@ -48,6 +48,12 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
     let writer_thread = runtime::rt::spawn_other("trajectory-writer", move || {
         write_rows(&scw, &out, dt, &rx, part)
     });
+    // Alone on its CPU, its poll loop's yields hand the CPU to nobody: a stop while it polls
+    // is off-CPU time, not blocking.
+    runtime::offcpu::set_yields_hand_over(
+        setup.timing.mode != protocol::timing::Mode::Realtime
+            || !sc.runtime.own_cpu(crate::runconfig::Role::Supervisor),
+    );
     let result = supervise::run(
         &setup.timing,
         &sc.bank,
