@@ -6,8 +6,8 @@
 //! `TorqueSample{seq k, torque = u_active(x̂_k), every candidate}`. A late command: keep
 //! the last active controller and set `FLAG_STALE_COMMAND`; `degraded_after` late commands in a
 //! row (the supervisor is gone) also set `FLAG_DEGRADED` until a command arrives again; while
-//! degraded the bank waits only a quarter of the command deadline (the torque must not come
-//! close to the plant's deadline because a supervisor is missing). Every
+//! degraded the bank waits only a tenth of the period, or the command deadline when shorter
+//! (the torque must not come close to the plant's deadline because a supervisor is missing). Every
 //! state sample passes the [`guard`](crate::guard) first: a repeated, reordered or implausible
 //! sequence number, a clock going backwards, a NaN, infinite or out-of-range value: rejected
 //! and counted per kind; no torque is published for it (the plant holds its last torque). A
@@ -286,10 +286,13 @@ pub fn run<const N: usize>(
         let deadline = match timing.mode {
             // Tick 0 is the plant's handshake: every process answers it, however late.
             Mode::Realtime if s.seq == 0 => t_recv + timing.connect_timeout_ns,
-            // Degraded (the supervisor is gone): wait a quarter of the command deadline only,
-            // so the torque still leaves well before the plant's deadline while a machine
-            // busy with, say, a supervisor restarting on the same cores delays the bank.
-            Mode::Realtime if node.degraded() => s.t_pub_ns + timing.command_deadline_ns / 4,
+            // Degraded (the supervisor is gone): wait a tenth of the period only (or the
+            // command deadline, when shorter), so the torque still leaves well before the
+            // plant's deadline while a machine busy with, say, a supervisor restarting on the
+            // same cores delays the bank.
+            Mode::Realtime if node.degraded() => {
+                s.t_pub_ns + (timing.period_ns() / 10).min(timing.command_deadline_ns)
+            }
             Mode::Realtime => s.t_pub_ns + timing.command_deadline_ns,
             Mode::Lockstep => t_recv + timing.peer_timeout_ns,
         };

@@ -24,7 +24,7 @@ pub mod supervise;
 
 use protocol::late::LateWakeLog;
 use protocol::timing::{Mode, Timing};
-use runtime::offcpu::{blocking, OffCpu, Switches};
+use runtime::offcpu::{OffCpu, Switches};
 use runtime::wait::Wait;
 
 /// The bank's and the supervisor's window: sleeps until the window for the state due at
@@ -53,10 +53,11 @@ fn open_window_logged(
 /// sleeps, so without this the sender's bookkeeping after the send (rows, status, the span's
 /// meters, the window's sleep) lay on the round trip: 9-15 us of a 28 us round trip in a
 /// `perf sched` trace (2026-12-24). On another core the yield returns at once. Costs one
-/// `sched_yield` (about 1 us here); a yield hands the CPU away, so it is booked as blocking.
-/// Not at SCHED_OTHER, where a yield beside CPU load can hand a hog a whole time slice.
+/// `sched_yield` (about 1 us here); a yield may hand the CPU away, so it is booked as blocking
+/// where it can (`runtime::offcpu::poll_yield`). Not at SCHED_OTHER, where a yield beside CPU
+/// load can hand a hog a whole time slice.
 fn hand_over(timing: &Timing, fifo: bool) {
     if fifo && timing.mode == Mode::Realtime {
-        blocking(runtime::wait::yield_now);
+        runtime::offcpu::poll_yield();
     }
 }

@@ -778,8 +778,6 @@ struct Host<'a> {
     awake: Option<&'a AwakeReport>,
 }
 
-/// The CPUs for the launcher's own threads: those this thread may use but the roles' pinned
-/// cores when another is left ([`runtime::rt::helper_cpus`]); `None` when no role is pinned.
 /// `runtime.waits` of `summary.json`: the wait each process used, by binary.
 fn role_waits<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Value {
     let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
@@ -793,6 +791,8 @@ fn role_waits<const N: usize, M: PlantFile<N>>(sc: &Scenario<N, M>) -> Value {
         .into()
 }
 
+/// The CPUs for the launcher's own threads: those this thread may use but the roles' pinned
+/// cores when another is left ([`runtime::rt::helper_cpus`]); `None` when no role is pinned.
 fn helpers_off_loop_cores(cores: &[Option<usize>; 3]) -> Option<Vec<usize>> {
     let loop_cores: Vec<usize> = cores.iter().flatten().copied().collect();
     (!loop_cores.is_empty())
@@ -1033,6 +1033,15 @@ fn attribute<const N: usize, M: PlantFile<N>>(
             _ => None,
         }
     };
+    // The part of a role's window lead beyond the run's (the supervisor's on a CPU of its
+    // own, `RuntimeSettings::wait_for`): a stop or an unwoken sleep inside it ends before the
+    // run's own window would have opened, so the weights below take it as slack, not as
+    // lateness (0 for every other role).
+    let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
+    let extra_lead = |role: Role| {
+        let own = sc.runtime.wait_for(role, &timing).lead_ns();
+        own.saturating_sub(timing.wait.lead_ns())
+    };
     let steal_margin = 1_000_000_000 / runtime::host::clock_ticks_per_s();
     // The bursts: runs of consecutive late ticks, attributed once each.
     let distinct = late.distinct_ticks();
@@ -1095,11 +1104,11 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 // burst: the host held the vCPU.
                 if let (true, Some(log)) = (fifo(role), &off_cpu[role as usize]) {
                     let from = a.saturating_sub(1);
-                    let first = log.between(from, a);
+                    let first = log.between(from, a).saturating_sub(extra_lead(role));
+                    let whole = log.between(from, b).saturating_sub(extra_lead(role));
                     if log.fifo
                         && !outranked(role)
-                        && (2 * log.between(from, b) >= ran - due
-                            || (2 * first >= period && short_after(first)))
+                        && (2 * whole >= ran - due || (2 * first >= period && short_after(first)))
                     {
                         return Cause::Steal;
                     }
@@ -1128,7 +1137,7 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                             .sum()
                     };
                     let from = a.saturating_sub(1);
-                    let first = unwoken(log.between(from, a));
+                    let first = unwoken(log.between(from, a)).saturating_sub(extra_lead(role));
                     // Or the sleep for the burst's first tick, unwoken until after the deadline
                     // this role had to meet for that tick (`missed_by`): it could not have been
                     // on time, however short its slack. Half a period is only a weight; with a
@@ -1143,7 +1152,8 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                         })
                     });
                     if log.fifo
-                        && (2 * unwoken(log.between(from, b)) >= ran - due
+                        && (2 * unwoken(log.between(from, b)).saturating_sub(extra_lead(role))
+                            >= ran - due
                             || (2 * first >= period && short_after(first))
                             || past_deadline)
                     {
@@ -1189,8 +1199,8 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                             .iter()
                             .any(|&[_, due_ns, late_ns]| {
                                 late_ns >= LateWakeLog::FLOOR_NS
-                                    && 2 * late_ns >= period
-                                    && short_after(late_ns)
+                                    && 2 * late_ns.saturating_sub(extra_lead(role)) >= period
+                                    && short_after(late_ns.saturating_sub(extra_lead(role)))
                                     && stalls.stalled_between(due_ns, due_ns + late_ns, cpu) > 0
                             });
                     if log.fifo && stalls.fifo && held {
@@ -1871,7 +1881,10 @@ mod tests {
         let named = |sc: &Scenario, late: &LateLog, late_us: u64, fifo: bool| {
             let mut log = LateWakeLog::with_capacity(8, LateWakeLog::FLOOR_NS);
             log.fifo = fifo;
-            let due = t0 + k * 1_000 * us - 200 * us;
+            // The supervisor's window opens its lead before the tick.
+            let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
+            let lead = sc.runtime.wait_for(Role::Supervisor, &timing).lead_ns();
+            let due = t0 + k * 1_000 * us - lead;
             log.record(k, due, due + late_us * us, true);
             let mut late_wakes = NO_WAKES;
             late_wakes[Role::Supervisor as usize] = Some(log);
@@ -1894,6 +1907,15 @@ mod tests {
         assert_eq!(named(&sc, &one, 407, false).unexplained, 1);
         let torque = stale(&[LateKind::TorqueDeadline]);
         assert_eq!(named(&sc, &torque, 407, true).unexplained, 1);
+        // On a CPU of its own its window opens 450 us before the tick: 550 us unwoken leaves
+        // it 100 us after the tick, inside the deadline, and the 250 us it opened earlier than
+        // the run's window are slack, not lateness (no half period); 620 us passes the deadline.
+        let mut own = sc.clone();
+        own.runtime.cores = [Some(0), Some(0), Some(1)];
+        assert_eq!(named(&own, &one, 550, true).unexplained, 1);
+        assert_eq!(named(&own, &one, 620, true).steal, 1);
+        // The run's 200 us window, 550 us unwoken: half a period, as before.
+        assert_eq!(named(&sc, &one, 550, true).steal, 1);
     }
 
     /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing

@@ -537,7 +537,7 @@ impl RuntimeSettings {
             wait: self.wait.clamped_to_period(period as u64),
             clock_spin_ns: self.clock_spin_ns,
             torque_deadline_ns: (self.torque_deadline * period) as u64,
-            command_deadline_ns: (self.command_deadline_at(period) * period) as u64,
+            command_deadline_ns: (self.command_deadline_at(period) * period).round() as u64,
             safe_state_after: safe_after,
             degraded_after: safe_after.div_ceil(2).max(1),
             peer_timeout_ns: self.peer_timeout_ns,
@@ -581,18 +581,11 @@ impl RuntimeSettings {
         }
     }
 
-    /// The wait `role`'s process uses: the timing's (`timing.wait`, a window clamped to a
-    /// quarter period), except the supervisor's window in real time on a CPU of its own, which
-    /// opens at least [`SUPERVISOR_SLACK`] of the period before the bank's command deadline
-    /// (at most half a period before the tick). Its slack is what absorbs a late wake-up of
-    /// its window (a vCPU the host woke late, a kernel thread that held its CPU): 0.6 T at the
-    /// old deadline of 0.4 T, which a shorter deadline would have cut. A longer window only
-    /// where its polling delays no other role (and stays far below RT throttling: half the
-    /// CPU at most); on a shared CPU the clamp stands.
     /// The bank's command deadline for a period of `period_ns`, as a fraction of it: the
     /// scenario's `command_deadline`, or [`DEFAULT_COMMAND_DEADLINE`] but at least
     /// [`MIN_COMMAND_DEADLINE_NS`] (0.4 T at 10 kHz), and never past 0.8 of the torque
-    /// deadline (the bank must answer before the plant gives up).
+    /// deadline (the bank must answer before the plant gives up; above 12.5 kHz that cap is
+    /// below 40 us).
     pub fn command_deadline_at(&self, period_ns: f64) -> f64 {
         self.command_deadline.unwrap_or_else(|| {
             DEFAULT_COMMAND_DEADLINE
@@ -601,6 +594,15 @@ impl RuntimeSettings {
         })
     }
 
+    /// The wait `role`'s process uses: the timing's (`timing.wait`, a window clamped to a
+    /// quarter period), except the supervisor's window in real time on a CPU of its own, which
+    /// opens at least [`SUPERVISOR_SLACK`] of the period before the bank's command deadline
+    /// (at most half a period before the tick). Its slack is what absorbs a late wake-up of
+    /// its window (a vCPU the host woke late, a kernel thread that held its CPU): 0.6 T at the
+    /// old deadline of 0.4 T, which a shorter deadline would have cut. A longer window only
+    /// where its polling delays no other role; on a shared CPU the clamp stands. (A window
+    /// polls until the state comes, or to the torque deadline when it does not: late states
+    /// keep the supervisor polling most of the period, alone on its CPU.)
     pub fn wait_for(&self, role: Role, timing: &Timing) -> Wait {
         let period = timing.period_ns();
         let Wait::Window { lead_ns } = timing.wait else {
@@ -618,14 +620,17 @@ impl RuntimeSettings {
     }
 
     /// Whether `role` is pinned to a CPU that no other role may run on (every role pinned,
-    /// none to its CPU).
+    /// none to its CPU, and no drive emulator spawned beside them: `hil run` leaves that one
+    /// unpinned at the plant's priority).
     pub fn own_cpu(&self, role: Role) -> bool {
-        self.cores[role as usize].is_some_and(|c| {
-            Role::ALL
-                .iter()
-                .filter(|&&r| r != role)
-                .all(|&r| self.cores[r as usize].is_some_and(|o| o != c))
-        })
+        let emulator = self.drive.spawn_emulator && self.drive.backend != Backend::Emulator;
+        !emulator
+            && self.cores[role as usize].is_some_and(|c| {
+                Role::ALL
+                    .iter()
+                    .filter(|&&r| r != role)
+                    .all(|&r| self.cores[r as usize].is_some_and(|o| o != c))
+            })
     }
 
     pub fn rt(&self, role: Role) -> RtSettings {

@@ -39,7 +39,6 @@ fn json(p: &Path) -> Value {
         .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
 }
 
-/// The CPUs this test may use (the launcher inherits them), as JSON numbers.
 /// The lead of a process report's polling window (`window:<ns>`), ns.
 fn lead(report: &Value) -> Option<u64> {
     report["wait"]
@@ -49,6 +48,7 @@ fn lead(report: &Value) -> Option<u64> {
         .ok()
 }
 
+/// The CPUs this test may use (the launcher inherits them), as JSON numbers.
 fn allowed_cpus() -> Vec<u64> {
     runtime::rt::current_affinity()
         .into_iter()

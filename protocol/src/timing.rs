@@ -33,7 +33,9 @@ impl Mode {
     }
 }
 
-/// Deadlines and counts every process of a run agrees on.
+/// Deadlines and counts every process of a run agrees on. `wait` is each process's own: the
+/// launcher's is the run's, and the supervisor alone on its CPU may open its window earlier
+/// (`hil::runconfig::RuntimeSettings::wait_for`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timing {
     pub mode: Mode,
