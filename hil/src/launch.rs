@@ -1021,14 +1021,14 @@ fn attribute<const N: usize, M: PlantFile<N>>(
     // real one runs from the plant's wake-up or the state's publication, a few us later): the
     // supervisor's command misses the bank's command deadline (`command_stale`), the bank's
     // torque the plant's torque deadline (`torque_deadline`).
+    let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
     let missed_by = |role: Role, kinds: &[LateKind]| -> Option<u64> {
-        let of_period = |fraction: f64| (fraction * period as f64) as u64;
         match role {
             Role::Supervisor if kinds.contains(&LateKind::CommandStale) => {
-                Some(of_period(sc.runtime.command_deadline_at(period as f64)))
+                Some(timing.command_deadline_ns)
             }
             Role::Bank if kinds.contains(&LateKind::TorqueDeadline) => {
-                Some(of_period(sc.runtime.torque_deadline))
+                Some(timing.torque_deadline_ns)
             }
             _ => None,
         }
@@ -1037,7 +1037,6 @@ fn attribute<const N: usize, M: PlantFile<N>>(
     // own, `RuntimeSettings::wait_for`): a stop or an unwoken sleep inside it ends before the
     // run's own window would have opened, so the weights below take it as slack, not as
     // lateness (0 for every other role).
-    let timing = sc.runtime.timing(sc.rate_hz, sc.ticks());
     let extra_lead = |role: Role| {
         let own = sc.runtime.wait_for(role, &timing).lead_ns();
         own.saturating_sub(timing.wait.lead_ns())
