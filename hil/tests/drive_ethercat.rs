@@ -294,20 +294,24 @@ fn ethercat_realtime_link_faults_are_counted_exactly_as_injected() {
     // A frame that never came back (answer dropped, request dropped or failing the frame
     // check) is a lost frame; an answer with a working counter altered is a wrong one. In
     // realtime an exchange gives up after half a period: a reply later than that (a loaded
-    // machine's scheduling) is lost to its exchange and counted late when it arrives.
+    // machine's scheduling) is lost to its exchange and counted late when it arrives, even
+    // when its working counter was altered (ethercrab cannot match it to read it). A reply
+    // to the last exchange may still be on its way when the run ends: that one is lost and
+    // never counted late.
     let (lost, wkc, late) = (
         n(d, "frames_lost"),
         n(d, "working_counter_errors"),
         n(d, "frames_late"),
     );
-    assert_eq!(
-        lost + wkc,
-        dropped + rx_dropped + rx_corrupted + corrupted + late,
-        "{d}\n{inj}"
-    );
+    let never_back = dropped + rx_dropped + rx_corrupted;
     assert!(
-        wkc <= corrupted && lost >= dropped + rx_dropped + rx_corrupted,
-        "{d}\n{inj}"
+        lost == never_back + late || lost == never_back + late + 1,
+        "lost frames are the injected ones plus the late ones: {d}\n{inj}"
+    );
+    let tail = lost - never_back - late;
+    assert!(
+        wkc <= corrupted && corrupted - wkc <= late + tail,
+        "each altered answer is a working counter error or came late: {d}\n{inj}"
     );
     assert_eq!(n(d, "frames_corrupted"), 0, "{d}");
     // No torque the MainDevice did not send was applied, none non-finite, no illegal command.
