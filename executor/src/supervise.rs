@@ -28,7 +28,7 @@
 
 use nalgebra::SVector;
 use plant_emulator::PlantModel;
-use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog, UnseenLog};
 use protocol::samples::padded;
 use protocol::samples::{
     Command, StateSample, TorqueSample, EVENT_ACCEPTED, EVENT_DETECTED, EVENT_EXHAUSTED,
@@ -98,6 +98,9 @@ pub struct SupervisorReport {
     /// Realtime: the loop thread's spans (wake-up to next sleep) of at least a period, with
     /// what it ran and blocked on in each.
     pub long_spans: LongSpanLog,
+    /// Realtime: the states that waited while the poll loop, alone on its CPU, did not run,
+    /// with how late each tick's command left.
+    pub unseen: UnseenLog,
     /// The events the summary reports, kept by the loop beside the rows (which may drop).
     pub events: EventLog,
 }
@@ -327,6 +330,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             LateWakeLog::FLOOR_NS,
         ),
         long_spans: LongSpanLog::with_capacity(LongSpanLog::DEFAULT_CAPACITY, timing.period_ns()),
+        unseen: UnseenLog::with_capacity(UnseenLog::DEFAULT_CAPACITY, UnseenLog::THRESHOLD_NS),
         events: EventLog::with_capacity(EventLog::DEFAULT_CAPACITY),
         ..Default::default()
     };
@@ -347,6 +351,8 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     let mut meter = OffCpu::new();
     report.off_cpu.fifo = runtime::rt::current_policy().is_fifo();
     report.late_wakes.fifo = report.off_cpu.fifo;
+    report.unseen.fifo = report.off_cpu.fifo;
+    report.unseen.alone = !runtime::offcpu::yields_hand_over();
     // The tick the next window is for (the one after the newest state served).
     let mut next_tick = 0u64;
     let mut span_ticks = WindowTicks::default();
@@ -409,6 +415,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             continue;
         };
         let t_recv = monotonic_ns();
+        let unseen_ns = runtime::offcpu::unseen_ns(s.t_pub_ns, t_recv);
         span_ticks.served(s.seq);
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
@@ -466,8 +473,19 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             flags: 0,
             dim: N as u32,
         })?;
+        // Visible to the bank by now (the latest instant it became so: a stop inside the
+        // send makes it late too).
+        let t_sent = monotonic_ns();
         crate::hand_over(timing, report.off_cpu.fifo);
         report.commands_published += 1;
+        if timing.mode == Mode::Realtime && report.unseen.alone {
+            // The bank's deadline for this command (`bank::run`): the state's publication
+            // plus the command deadline.
+            let due = s.t_pub_ns + timing.command_deadline_ns;
+            report
+                .unseen
+                .record(s.seq, unseen_ns, t_sent.saturating_sub(due));
+        }
         // The bank's torque samples: only their transport is measured here (the costs use
         // the node's own candidates).
         while let Some(t) = torques.try_recv()? {

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog};
+use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog, UnseenLog};
 use protocol::timing::Mode;
 use runtime::awake::{AwakeReport, KeepAwake};
 use runtime::clock::QuietPhase;
@@ -635,9 +635,14 @@ fn merge<const N: usize, M: PlantFile<N>>(
         role_logs([&plant, &bank, &sup], "long_spans", |l: &LongSpanLog| {
             l.spans > 0
         });
+    let unseen = role_logs([&plant, &bank, &sup], "unseen", |l: &UnseenLog| {
+        l.pickups > 0
+    })[Role::Supervisor as usize]
+        .take();
     let loops = Loops {
         off_cpu: &off_cpu,
         late_wakes: &late_wakes,
+        unseen: unseen.as_ref(),
     };
     let (late_ticks, named) = attribute(&late, ticks, sc, grid_t0_ns, host, &loops);
     if sc.runtime.mode == Mode::Realtime {
@@ -645,6 +650,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
         write_off_cpu(dir, &off_cpu, sc.rate_hz)?;
         write_late_wakes(dir, &late_wakes, grid_t0_ns)?;
         write_long_spans(dir, &long_spans, sc.rate_hz)?;
+        write_unseen(dir, unseen.as_ref(), sc.rate_hz)?;
     }
     let shortest_dwell_s = summary
         .get("switches")
@@ -740,6 +746,15 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "keep_awake": host.awake,
             "off_cpu": off_cpu_summary(&off_cpu),
             "late_wakes": late_wakes_summary(&late_wakes),
+            "unseen": unseen.as_ref().map(|l| serde_json::json!({
+                "fifo": l.fifo,
+                "alone": l.alone,
+                "pickups": l.pickups,
+                "max_us": l.max_ns as f64 / 1e3,
+                "threshold_us": l.threshold_ns as f64 / 1e3,
+                "kept": l.pickups_unseen.len() as u64 + l.dropped,
+                "dropped": l.dropped,
+            })),
             "long_spans": per_role(&long_spans, |l| serde_json::json!({
                 "spans": l.spans,
                 "threshold_us": l.threshold_ns as f64 / 1e3,
@@ -917,6 +932,24 @@ fn write_late_wakes(
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// `unseen.csv`: every state pickup of the supervisor that waited at least the log's threshold
+/// while its poll loop did not run, with how late that tick's command left (0: on time).
+fn write_unseen(dir: &Path, log: Option<&UnseenLog>, rate_hz: f64) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut text = String::from("tick,time_s,unseen_us,command_late_us\n");
+    for &[k, unseen, late] in log.iter().flat_map(|l| &l.pickups_unseen) {
+        let _ = writeln!(
+            text,
+            "{k},{},{},{}",
+            k as f64 / rate_hz,
+            unseen as f64 / 1e3,
+            late as f64 / 1e3
+        );
+    }
+    let path = dir.join("unseen.csv");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// `long_spans.csv`: every span (wake-up to next sleep) of a loop thread of at least a
 /// period, by role, with what it ran and blocked on.
 fn write_long_spans(
@@ -947,6 +980,8 @@ fn write_long_spans(
 struct Loops<'a> {
     off_cpu: &'a [Option<OffCpuLog>; 3],
     late_wakes: &'a [Option<LateWakeLog>; 3],
+    /// The supervisor's states that waited while its poll loop did not run.
+    unseen: Option<&'a UnseenLog>,
 }
 
 /// `runtime.host.off_cpu` of `summary.json`: per role, the time its loop thread wanted the
@@ -1159,6 +1194,24 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                         return Cause::Steal;
                     }
                 }
+                // The supervisor's poll loop, alone on its CPU at SCHED_FIFO, did not run
+                // while the burst's first state waited for it (`UnseenLog`), for at least as
+                // long as that tick's command came after its deadline: without the gap the
+                // command would have been on time. Placed to the microsecond, where the span's
+                // off-CPU total above cannot say whether a stop fell before the state came.
+                if let (Role::Supervisor, true, Some(log)) = (role, fifo(role), loops.unseen) {
+                    let held = log.of(a).is_some_and(|[_, unseen, late]| {
+                        late > 0 && unseen >= late && short_after(unseen)
+                    });
+                    if log.fifo
+                        && log.alone
+                        && !outranked(role)
+                        && kinds.contains(&LateKind::CommandStale)
+                        && held
+                    {
+                        return Cause::Steal;
+                    }
+                }
                 // The vCPUs the burst's chain runs on (`chain_cpus`) stopped for at least
                 // half the burst (from the period before it, when the work that came late
                 // began; the stall as seen, a lower bound of the stop), or, for a short burst,
@@ -1329,6 +1382,7 @@ mod tests {
         Loops {
             off_cpu,
             late_wakes: &NO_WAKES,
+            unseen: None,
         }
     }
 
@@ -1693,6 +1747,7 @@ mod tests {
                 let loops = Loops {
                     off_cpu: &NONE,
                     late_wakes: &late_wakes,
+                    unseen: None,
                 };
                 attribute(late, 60_000, sc, Some(t0), &host, &loops).0
             };
@@ -1890,6 +1945,7 @@ mod tests {
             let loops = Loops {
                 off_cpu: &NONE,
                 late_wakes: &late_wakes,
+                unseen: None,
             };
             attribute(late, 60_000, sc, Some(t0), &host, &loops).0
         };
@@ -1915,6 +1971,85 @@ mod tests {
         assert_eq!(named(&own, &one, 620, true).steal, 1);
         // The run's 200 us window, 550 us unwoken: half a period, as before.
         assert_eq!(named(&sc, &one, 550, true).steal, 1);
+    }
+
+    /// A stale command whose state waited unseen (the supervisor's poll loop, alone on its
+    /// CPU, did not run) at least as long as the command was late is the machine's; a shorter
+    /// wait, a loop on a shared CPU or one at SCHED_OTHER explains nothing. Seen 2026-12-25
+    /// (run i): 8 stale commands with 125-356 us of the supervisor's off-CPU time in the span,
+    /// which the span's total could not place before or after the state came.
+    #[test]
+    fn a_state_that_waited_unseen_explains_a_stale_command() {
+        let mut sc = scenario();
+        sc.runtime.command_deadline = Some(0.15);
+        sc.runtime.cores = [Some(0), Some(0), Some(1)];
+        let t0 = 1_000_000_000u64;
+        let series = samples_every_5_ms(t0, |_| 0);
+        let facts = HostFacts::read();
+        let host = sampled_only(&facts, &series);
+        let k = 4242u64;
+        let late_of = |kinds: &[LateKind]| {
+            let mut l = LateLog::with_capacity(8);
+            for &kind in kinds {
+                l.record(kind, k);
+            }
+            l
+        };
+        let named = |sc: &Scenario, late: &LateLog, row: [u64; 3], fifo: bool, alone: bool| {
+            let mut log = UnseenLog::with_capacity(8, UnseenLog::THRESHOLD_NS);
+            (log.fifo, log.alone) = (fifo, alone);
+            log.record(k - 1, 300_000, 250_000);
+            log.record(k, row[0], row[1]);
+            let loops = Loops {
+                off_cpu: &NONE,
+                late_wakes: &NO_WAKES,
+                unseen: Some(&log),
+            };
+            attribute(late, 60_000, sc, Some(t0), &host, &loops).0
+        };
+        let stale = late_of(&[LateKind::CommandStale]);
+        assert_eq!(
+            named(&sc, &stale, [250_000, 120_000, 0], true, true).steal,
+            1
+        );
+        assert_eq!(
+            named(&sc, &stale, [120_000, 120_000, 0], true, true).steal,
+            1
+        );
+        // Waited less than the command was late: the rest is someone else's.
+        assert_eq!(
+            named(&sc, &stale, [100_000, 120_000, 0], true, true).unexplained,
+            1
+        );
+        // A command on time by the supervisor's clock names nothing.
+        assert_eq!(
+            named(&sc, &stale, [250_000, 0, 0], true, true).unexplained,
+            1
+        );
+        // SCHED_OTHER, or a loop that shares its CPU: no evidence.
+        assert_eq!(
+            named(&sc, &stale, [250_000, 120_000, 0], false, true).unexplained,
+            1
+        );
+        assert_eq!(
+            named(&sc, &stale, [250_000, 120_000, 0], true, false).unexplained,
+            1
+        );
+        // A late torque alone is the bank's deadline, not the supervisor's.
+        let torque = late_of(&[LateKind::TorqueDeadline]);
+        assert_eq!(
+            named(&sc, &torque, [250_000, 120_000, 0], true, true).unexplained,
+            1
+        );
+        // A burst far longer than the wait and three periods: not this gap's.
+        let mut long = LateLog::with_capacity(64);
+        for j in k..k + 20 {
+            long.record(LateKind::CommandStale, j);
+        }
+        assert_eq!(
+            named(&sc, &long, [250_000, 120_000, 0], true, true).unexplained,
+            20
+        );
     }
 
     /// One jiffy (10 ms) of `/proc/stat` steal around a burst names a burst of a few ms, allowing

@@ -704,6 +704,40 @@ fn realtime_accounting_at_1khz() {
     }
     kept.retain(|_, n| *n > 0);
     assert_eq!(listed, kept, "late_wakes.csv rows vs the reports");
+    // The supervisor alone on its CPU measured every state pickup for an unseen wait (its poll
+    // loop off the CPU) and kept the ones over the threshold, which unseen.csv lists in order;
+    // on a shared CPU it measures nothing.
+    let unseen = &summary["runtime"]["host"]["unseen"];
+    let unseen_rows: Vec<String> = read(&dir.join("unseen.csv"))
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert_eq!(
+        unseen_rows.first().map(String::as_str),
+        Some("tick,time_s,unseen_us,command_late_us")
+    );
+    if allowed.len() >= 2 {
+        let log = &sup["counters"]["unseen"];
+        assert_eq!(log["alone"], true, "{log}");
+        assert_eq!(unseen["alone"], true, "{unseen}");
+        assert_eq!(
+            unseen["pickups"], sup["counters"]["commands_published"],
+            "{unseen}"
+        );
+        let n = log["pickups_unseen"].as_array().unwrap().len();
+        assert_eq!(unseen_rows.len() - 1, n, "unseen.csv rows vs the report");
+        let mut last = None;
+        for line in &unseen_rows[1..] {
+            let f: Vec<&str> = line.split(',').collect();
+            let tick: u64 = f[0].parse().unwrap();
+            assert!(last.is_none_or(|t| t < tick), "{line}");
+            last = Some(tick);
+            assert!(f[2].parse::<f64>().unwrap() >= 20.0, "{line}");
+        }
+    } else {
+        assert!(unseen.is_null(), "{unseen}");
+        assert_eq!(unseen_rows.len(), 1);
+    }
     // Every role's spans of at least a period are listed in long_spans.csv, none blocked
     // for longer than it lasted.
     let spans = &summary["runtime"]["host"]["long_spans"];

@@ -10,8 +10,10 @@
 //! [`timing::Mode`]: lockstep or realtime), and the late ticks each process records by kind
 //! without allocating ([`late::LateLog`], [`late::LateKind`]: torque deadline, grid skipped,
 //! command stale, state missed; [`late::OffCpuLog`]: the time a loop thread wanted the CPU
-//! and did not have it, per tick; [`late::LateWakeLog`]: its timed sleeps that returned late), and the live status each process publishes at a low rate for
-//! `hil top` ([`status::StatusSample`], handed over by the loop through a
+//! and did not have it, per tick; [`late::LateWakeLog`]: its timed sleeps that returned
+//! late; [`late::UnseenLog`]: the supervisor's states that waited while its poll loop did not
+//! run), and the live status each process publishes at a low rate for `hil top`
+//! ([`status::StatusSample`], handed over by the loop through a
 //! [`status::StatusBoard`] without allocating or locking).
 //!
 //! **Not for:** transport, clocks or waiting (that is [`runtime`]), the drive link (the `drive`

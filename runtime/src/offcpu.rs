@@ -57,6 +57,11 @@ pub fn set_yields_hand_over(hand_over: bool) {
     YIELDS_HAND_OVER.with(|y| y.set(hand_over));
 }
 
+/// Whether this thread's poll-loop yields may hand the CPU away ([`set_yields_hand_over`]).
+pub fn yields_hand_over() -> bool {
+    YIELDS_HAND_OVER.with(Cell::get)
+}
+
 /// A poll loop's `sched_yield`: booked as [`blocking`] where it may run a sibling of the same
 /// priority until that sleeps (its time, not this thread's want of the CPU), else not booked.
 pub fn poll_yield() {
@@ -64,6 +69,38 @@ pub fn poll_yield() {
         blocking(crate::wait::yield_now);
     } else {
         crate::wait::yield_now();
+    }
+}
+
+thread_local! {
+    /// The last instant this thread's poll loop read the clock with nothing received (0:
+    /// unknown: no poll loop, or one that went on to block).
+    static POLLED_AT: Cell<u64> = const { Cell::new(0) };
+}
+
+/// A poll loop of this thread saw itself running at `now_ns` with nothing received yet.
+pub fn polled(now_ns: u64) {
+    POLLED_AT.with(|p| p.set(now_ns));
+}
+
+/// The wait that follows is not a poll loop (an event wait): [`unseen_ns`] knows nothing.
+pub fn poll_unknown() {
+    POLLED_AT.with(|p| p.set(0));
+}
+
+/// How long a sample published at `t_pub_ns` and picked up at `now_ns` waited while this
+/// thread's poll loop did not run, ns: from the later of its publication and the loop's last
+/// look ([`polled`]) to the pickup. A loop that runs looks about once a microsecond, so more
+/// is time it was off its CPU, placed to the microsecond where the per-span off-CPU total
+/// cannot be. Only for a thread whose yields hand nothing over ([`set_yields_hand_over`]:
+/// alone on its CPU), 0 otherwise: there a gap is a sibling's turn.
+pub fn unseen_ns(t_pub_ns: u64, now_ns: u64) -> u64 {
+    if yields_hand_over() {
+        return 0;
+    }
+    match POLLED_AT.with(Cell::get) {
+        0 => 0,
+        at => now_ns.saturating_sub(at.max(t_pub_ns)),
     }
 }
 

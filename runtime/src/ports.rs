@@ -952,6 +952,9 @@ impl<T: Payload> Subscriber<T> {
         deadline_ns: Option<u64>,
     ) -> Result<Option<T>, PortError> {
         let uses_events = strategy.uses_events();
+        // A sample already there was not waited for by this loop (a late window is the
+        // sleep's, `LateWakeLog`).
+        crate::offcpu::poll_unknown();
         if let Some(s) = self.try_recv()? {
             if uses_events {
                 self.drain_events()?;
@@ -961,10 +964,11 @@ impl<T: Payload> Subscriber<T> {
         let expired = |now: u64| deadline_ns.is_some_and(|d| now >= d);
         match *strategy {
             Wait::Spin | Wait::Yield | Wait::Window { .. } => loop {
-                if let Some(s) = self.try_recv()? {
-                    return Ok(Some(s));
-                }
-                if expired(monotonic_ns()) {
+                // Each look at the clock marks the loop running (`offcpu::unseen_ns`): the
+                // first one follows the empty `try_recv` above.
+                let now = monotonic_ns();
+                crate::offcpu::polled(now);
+                if expired(now) {
                     return Ok(None);
                 }
                 if *strategy == Wait::Spin {
@@ -974,6 +978,9 @@ impl<T: Payload> Subscriber<T> {
                     // not this thread's want of the CPU (out of the off-CPU measure, where a
                     // sibling may share the CPU).
                     crate::offcpu::poll_yield();
+                }
+                if let Some(s) = self.try_recv()? {
+                    return Ok(Some(s));
                 }
             },
             Wait::Event => self.wait_event(deadline_ns),
@@ -1020,6 +1027,8 @@ impl<T: Payload> Subscriber<T> {
     }
 
     fn wait_event(&mut self, deadline_ns: Option<u64>) -> Result<Option<T>, PortError> {
+        // Blocked, not polling: a wake-up's latency is not time the loop failed to run.
+        crate::offcpu::poll_unknown();
         loop {
             // A sample is always delivered before its notification: check, then block.
             if let Some(s) = self.try_recv()? {

@@ -620,3 +620,50 @@ fn a_stuck_observer_does_not_stall_the_publisher() {
     }
     run.finish();
 }
+
+/// A poll loop marks its last look at the clock, so a state's unseen wait is counted from the
+/// later of its publication and that look (`offcpu::unseen_ns`); a sample there at once, an
+/// event wait, or a loop that shares its CPU leaves nothing unseen.
+#[test]
+fn a_poll_loop_marks_where_it_looked() {
+    use runtime::offcpu::{set_yields_hand_over, unseen_ns};
+    let run = TestRun::new();
+    {
+        let a = Ports::open(&run.id, "plant").unwrap();
+        let b = Ports::open(&run.id, "supervisor").unwrap();
+        let mut sub = b.subscriber::<StateSample>().unwrap();
+        let mut publ = a.publisher::<StateSample>().unwrap();
+        set_yields_hand_over(false);
+        let window = Wait::Window { lead_ns: 200_000 };
+        for w in [window, Wait::Yield, Wait::Spin] {
+            let deadline = monotonic_ns() + 2_000_000;
+            assert_eq!(sub.wait(&w, Some(deadline)).unwrap(), None, "{w}");
+            // Published "long ago" (before the loop's last look): counted from the look.
+            let long_ago = deadline - 1_000_000;
+            let now = monotonic_ns();
+            let unseen = unseen_ns(long_ago, now);
+            assert!(
+                unseen <= now - deadline && unseen < now - long_ago,
+                "{w}: {unseen} ns"
+            );
+            // Published after the look: counted from the publication.
+            assert_eq!(unseen_ns(now - 10, now), 10, "{w}");
+        }
+        // There at once: this loop did not wait for it.
+        publ.send(&state(1)).unwrap();
+        assert!(sub.wait(&window, None).unwrap().is_some());
+        assert_eq!(unseen_ns(0, monotonic_ns()), 0);
+        // An event wait: blocked, not polling.
+        let deadline = monotonic_ns() + 1_000_000;
+        assert_eq!(sub.wait(&Wait::Event, Some(deadline)).unwrap(), None);
+        assert_eq!(unseen_ns(0, monotonic_ns()), 0);
+        // Sharing its CPU, a gap is a sibling's turn.
+        assert_eq!(
+            sub.wait(&window, Some(monotonic_ns() + 100_000)).unwrap(),
+            None
+        );
+        set_yields_hand_over(true);
+        assert_eq!(unseen_ns(0, monotonic_ns()), 0);
+    }
+    run.finish();
+}
