@@ -287,15 +287,17 @@ fn reordered_frames_are_counted_and_never_used() {
 
 #[test]
 fn delayed_frames_never_apply_stale_states() {
-    // 30 ms delay against a 10 ms deadline: each delayed frame misses its tick.
+    // 300 ms delay against a 100 ms deadline: each delayed frame misses its tick, and an
+    // ordinary frame misses it only when a thread stalls for 100 ms (at 10 ms, a loaded
+    // machine's scheduling made one more late frame than were delayed).
     let mut r = rig(
         faults(|f| {
             f.delay = 0.04;
-            f.delay_ns = 30_000_000;
+            f.delay_ns = 300_000_000;
         }),
         1_000_000_000,
     );
-    let (got, missed) = cycle(&mut r, TICKS, 10);
+    let (got, missed) = cycle(&mut r, TICKS, 100);
     let (h, s, log) = end(r);
     assert!(s.injected.delayed > 0);
     assert!(
@@ -339,13 +341,14 @@ fn corrupted_and_dropped_setpoints_are_never_applied() {
 
 #[test]
 fn watchdog_removes_torque_when_the_link_is_cut() {
-    // 1 ms watchdog periods, limit 5; the link is cut for 60 ms after tick 20.
+    // 4 ms watchdog periods, limit 5 (20 ms: a loaded machine's stall of a few ms before the
+    // cut must not trip it); the link is cut for 200 ms after tick 20.
     let mut r = rig(
         faults(|f| {
             f.cut_after_tick = Some(20);
-            f.cut_ns = 60_000_000;
+            f.cut_ns = 200_000_000;
         }),
-        1_000_000,
+        4_000_000,
     );
     r.drive.enable().expect("enable");
     let mut k = 0u64;

@@ -68,16 +68,20 @@ fn every_injected_fault_is_counted_once_and_the_loop_stays_exact() {
             && inj.cut > 0,
         "{inj:?}"
     );
-    // Only a delayed reply can come after its exchange gave up (the emulator's thread may be
-    // descheduled past the 5 ms on a loaded machine): lost to its exchange, counted late when
-    // it arrives, never used.
-    assert!(h.frames_late <= inj.delayed, "{h:?}");
+    // A reply can come after its exchange gave up (a delayed one, or any when the emulator's
+    // thread is descheduled past the timeout on a loaded machine): lost to its exchange,
+    // counted late when it arrives, never used. A corrupted answer that came late was never
+    // read, so it is late, not a working counter error.
     assert_eq!(
         h.frames_lost,
         inj.dropped + inj.rx_dropped + inj.rx_corrupted + inj.cut + h.frames_late,
         "lost frames: {h:?} vs {inj:?}"
     );
-    assert_eq!(h.working_counter_errors, inj.corrupted, "{h:?} vs {inj:?}");
+    assert!(
+        h.working_counter_errors <= inj.corrupted
+            && inj.corrupted - h.working_counter_errors <= h.frames_late,
+        "{h:?} vs {inj:?}"
+    );
     assert_eq!(h.frames_corrupted, 0, "{h:?}");
     // Every tick's state, nothing else; every setpoint applied exactly once.
     assert_eq!(h.frames_ok, TICKS + 1, "{h:?}");

@@ -48,9 +48,11 @@ fn every_injected_fault_is_one_lost_frame_or_one_wrong_working_counter() {
     );
     const CYCLES: u64 = 400;
     let (mut ok, mut lost, mut wrong_wkc) = (0u64, 0u64, 0u64);
+    let mut picked = 0u64;
     block_on(async {
         let group = md.init_single_group::<2, 256>(ethercat_now).await.unwrap();
         let group = group.into_op(&md).await.expect("OP");
+        let picked_before = wire.picked.load(std::sync::atomic::Ordering::Relaxed);
         for k in 0..CYCLES {
             {
                 let sd = group.subdevice(&md, 0).unwrap();
@@ -71,19 +73,30 @@ fn every_injected_fault_is_one_lost_frame_or_one_wrong_working_counter() {
                 Err(e) => panic!("cycle {k}: {e:?}"),
             }
         }
+        picked = wire.picked.load(std::sync::atomic::Ordering::Relaxed) - picked_before;
     });
     let inj = wire.faults.lock().unwrap().injected.clone();
     let esc = wire.esc.lock().unwrap();
     let late = wire.late.load(std::sync::atomic::Ordering::Relaxed);
-    eprintln!("injected {inj:?}; late replies {late}; ok {ok} lost {lost} wrong wkc {wrong_wkc}");
+    let late_corrupted = wire
+        .late_corrupted
+        .load(std::sync::atomic::Ordering::Relaxed);
+    eprintln!(
+        "injected {inj:?}; late replies {late} ({late_corrupted} corrupted); picked {picked}; \
+         ok {ok} lost {lost} wrong wkc {wrong_wkc}"
+    );
     assert!(inj.dropped > 0 && inj.delayed > 0 && inj.corrupted > 0);
     assert!(inj.rx_dropped > 0 && inj.rx_corrupted > 0 && inj.cut > 1);
-    // A reply that came after its exchange gave up is lost too (on a busy machine), counted.
+    // A reply that came after its exchange gave up is lost too (on a busy machine), counted;
+    // so is a frame ethercrab gave up on before the wire's thread, starved, picked it up.
+    // The cut frames are picked up and vanish.
+    let unpicked = CYCLES - picked;
     assert_eq!(
         lost,
-        inj.dropped + inj.rx_dropped + inj.rx_corrupted + inj.cut + late
+        inj.dropped + inj.rx_dropped + inj.rx_corrupted + inj.cut + late + unpicked
     );
-    assert_eq!(wrong_wkc, inj.corrupted);
+    // A corrupted answer that came late was never read: lost, not a wrong working counter.
+    assert_eq!(wrong_wkc + late_corrupted, inj.corrupted);
     assert_eq!(ok + lost + wrong_wkc, CYCLES);
     // A frame that failed its frame check is counted by the ESC (0x0300) and never used.
     assert_eq!(

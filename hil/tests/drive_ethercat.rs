@@ -488,22 +488,27 @@ fn the_watchdog_removes_torque_after_the_maindevice_is_killed() {
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .spawn()
         .expect("hil runs");
-    // Kill the MainDevice (the plant process) once it runs its cycle.
+    // Kill the MainDevice (the plant process) once it runs its cycle: trajectory rows on disk
+    // (the supervisor's writer flushes every few kB), so the bus is in OP and the sync
+    // manager's watchdog armed. The plant's .hlog only says the process started, before the
+    // bus scan, which a slow machine may stretch past any fixed wait.
     let t0 = std::time::Instant::now();
+    let traj = tmp.join("run").join("trajectory.csv");
     let plant = loop {
         let pids = pids_of("plant-emulator", id.as_str());
-        let cycling =
-            tmp.join("run").join("plant-emulator.hlog").exists() || t0.elapsed().as_secs() > 8;
-        if let (Some(pid), true) = (pids.first(), cycling) {
+        let rows = std::fs::read_to_string(&traj)
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if let (Some(pid), true) = (pids.first(), rows > 10) {
             break *pid;
         }
         assert!(
-            t0.elapsed().as_secs() < 20,
-            "the plant process never started"
+            t0.elapsed().as_secs() < 25,
+            "the loop never ran (plant pids {pids:?}, {rows} trajectory rows)"
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    std::thread::sleep(std::time::Duration::from_millis(500));
     unsafe { libc::kill(plant, libc::SIGKILL) };
     let _ = run.wait();
     // Give the watchdog its time (50 ms) many times over, then end the emulator.

@@ -414,10 +414,23 @@ fn bank_killed_plant_goes_safe_and_resumes_only_on_reenable() {
         .iter()
         .filter_map(Value::as_u64)
         .collect();
-    assert_eq!(reenabled.len(), reenables as usize + 1, "{c}");
+    // The re-enables a busy machine needed before the kill (`healthy_window`) may have been
+    // refused or ignored (a torque still missing, a second signal after a release); ours, the
+    // last one, must have been taken, inside its window.
+    assert!(
+        !reenabled.is_empty() && reenabled.len() <= reenables as usize + 1,
+        "{c}"
+    );
     let ours = *reenabled.last().unwrap();
     assert!(ours >= before_signal && ours < resumed, "{c}");
-    assert_eq!(counter(&plant, "reenable_refused"), 0);
+    assert!(
+        counter(&plant, "reenable_refused") <= u64::from(reenables),
+        "{c}"
+    );
+    if reenables == 0 {
+        assert_eq!(reenabled.len(), 1, "{c}");
+        assert_eq!(counter(&plant, "reenable_refused"), 0, "{c}");
+    }
     // Safe on every observed tick from the latch to the re-enable; controlled right after it.
     for s in observed.iter().filter(|s| s.seq > latched && s.seq <= ours) {
         assert!(

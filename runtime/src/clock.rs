@@ -544,10 +544,12 @@ mod tests {
         let period = 1_000_000;
         let spin = 200_000;
         let mut c = CyclicClock::new(1000.0, spin).unwrap();
-        let t0 = monotonic_ns() + 2 * period;
+        // Far enough ahead that a preemption before the sleep (a loaded machine) cannot
+        // leave it nothing to sleep.
+        let t0 = monotonic_ns() + 50 * period;
         c.start_at(t0);
         let t = c.wait();
-        let s = t.slept.expect("two periods ahead: the clock slept");
+        let s = t.slept.expect("50 periods ahead: the clock slept");
         // The sleep was due a spin before the deadline and returned before the spin ended
         // the wait (or, on a slow wake-up, with it).
         assert_eq!(s.due_ns, t0 - spin);

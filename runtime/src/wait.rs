@@ -334,7 +334,7 @@ mod tests {
             assert_eq!(o.open_ns, expected.saturating_sub(1_000_000));
         }
         // A window in the future: sleeps, and never returns before it opens.
-        let expected = crate::clock::monotonic_ns() + 3_000_000;
+        let expected = crate::clock::monotonic_ns() + 50_000_000;
         let o = w.open_window(expected);
         assert!(o.slept);
         assert_eq!(o.open_ns, expected - 1_000_000);

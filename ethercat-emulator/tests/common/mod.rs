@@ -76,6 +76,12 @@ pub struct Wire {
     /// Replies that came after ethercrab gave up on their exchange (a delayed frame, or this
     /// thread starved on a busy machine): each one is a timeout there, not an injected fault.
     pub late: Arc<AtomicU64>,
+    /// Of the late replies, the ones whose working counters this wire had altered (a
+    /// corrupted answer ethercrab never read: not a working counter error there).
+    pub late_corrupted: Arc<AtomicU64>,
+    /// Frames this thread picked up from ethercrab's queue (one it had not picked up when
+    /// ethercrab gave up on it, this thread starved, never reached the wire).
+    pub picked: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -97,7 +103,9 @@ impl Wire {
         let inj = Arc::new(Mutex::new(LinkFaultInjector::new(faults)));
         let late = Arc::new(AtomicU64::new(0));
         let (e, s, c, f) = (esc.clone(), stop.clone(), connected.clone(), inj.clone());
-        let l = late.clone();
+        let late_corrupted = Arc::new(AtomicU64::new(0));
+        let picked = Arc::new(AtomicU64::new(0));
+        let (l, lc, p) = (late.clone(), late_corrupted.clone(), picked.clone());
         let handle = thread::spawn(move || {
             let waker = Waker::from(Arc::new(Unpark(thread::current())));
             let mut delayed: Vec<(u64, Vec<u8>)> = Vec::new();
@@ -125,6 +133,7 @@ impl Wire {
                         })
                         .expect("send");
                     sent = true;
+                    p.fetch_add(1, Ordering::Relaxed);
                     if !c.load(Ordering::Acquire) {
                         continue;
                     }
@@ -138,10 +147,14 @@ impl Wire {
                     if esc.process(&mut buf, now) != Verdict::Reply {
                         continue;
                     }
+                    let corrupted = inj.injected.corrupted;
                     match inj.tx(&esc, &mut buf, cyclic, now) {
                         TxAction::Send => {
                             if rx.receive_frame(&buf).is_err() {
                                 l.fetch_add(1, Ordering::Relaxed);
+                                if inj.injected.corrupted > corrupted {
+                                    lc.fetch_add(1, Ordering::Relaxed);
+                                }
                             }
                         }
                         TxAction::Discard => {}
@@ -162,6 +175,8 @@ impl Wire {
             connected,
             faults: inj,
             late,
+            late_corrupted,
+            picked,
             handle: Some(handle),
         }
     }
