@@ -39,6 +39,12 @@ fn twenty_crash_cycles_leave_no_shared_memory_behind() {
             4,
             "cycle {cycle}: launcher + 3 processes: {pids:?}"
         );
+        // Stopped first, the launcher before its children: none can react to another's
+        // death (the launcher ends the survivors, a child's parent-death signal ends it), so
+        // every node dies by SIGKILL and leaves its files.
+        for pid in std::iter::once(launcher).chain(pids.iter().map(|(p, _)| *p)) {
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+        }
         for (pid, _) in pids.iter().filter(|(p, _)| *p != launcher) {
             kill9(*pid);
         }
