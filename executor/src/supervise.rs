@@ -482,9 +482,17 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             // The bank's deadline for this command (`bank::run`): the state's publication
             // plus the command deadline.
             let due = s.t_pub_ns + timing.command_deadline_ns;
+            // The pickup to the send takes a few microseconds: only a longer one asks the
+            // thread's CPU clock what it lost there.
+            let after = t_sent.saturating_sub(t_recv);
+            let off_after = if after >= report.unseen.threshold_ns {
+                meter.off_outside_polls(t_sent).map_or(0, |o| o.min(after))
+            } else {
+                0
+            };
             report
                 .unseen
-                .record(s.seq, unseen_ns, t_sent.saturating_sub(due));
+                .record(s.seq, unseen_ns, off_after, t_sent.saturating_sub(due));
         }
         // The bank's torque samples: only their transport is measured here (the costs use
         // the node's own candidates).

@@ -752,7 +752,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
                 "pickups": l.pickups,
                 "max_us": l.max_ns as f64 / 1e3,
                 "threshold_us": l.threshold_ns as f64 / 1e3,
-                "kept": l.pickups_unseen.len() as u64 + l.dropped,
+                "kept": l.held.len() as u64 + l.dropped,
                 "dropped": l.dropped,
             })),
             "long_spans": per_role(&long_spans, |l| serde_json::json!({
@@ -932,17 +932,19 @@ fn write_late_wakes(
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// `unseen.csv`: every state pickup of the supervisor that waited at least the log's threshold
-/// while its poll loop did not run, with how late that tick's command left (0: on time).
+/// `unseen.csv`: every tick the supervisor lost at least the log's threshold off the CPU
+/// while its state waited for its poll loop or after the pickup, with how late that tick's
+/// command left (0: on time).
 fn write_unseen(dir: &Path, log: Option<&UnseenLog>, rate_hz: f64) -> Result<(), String> {
     use std::fmt::Write as _;
-    let mut text = String::from("tick,time_s,unseen_us,command_late_us\n");
-    for &[k, unseen, late] in log.iter().flat_map(|l| &l.pickups_unseen) {
+    let mut text = String::from("tick,time_s,unseen_us,off_after_us,command_late_us\n");
+    for &[k, unseen, off_after, late] in log.iter().flat_map(|l| &l.held) {
         let _ = writeln!(
             text,
-            "{k},{},{},{}",
+            "{k},{},{},{},{}",
             k as f64 / rate_hz,
             unseen as f64 / 1e3,
+            off_after as f64 / 1e3,
             late as f64 / 1e3
         );
     }
@@ -1194,14 +1196,16 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                         return Cause::Steal;
                     }
                 }
-                // The supervisor's poll loop, alone on its CPU at SCHED_FIFO, did not run
-                // while the burst's first state waited for it (`UnseenLog`), for at least as
-                // long as that tick's command came after its deadline: without the gap the
-                // command would have been on time. Placed to the microsecond, where the span's
-                // off-CPU total above cannot say whether a stop fell before the state came.
+                // The supervisor, alone on its CPU at SCHED_FIFO, was off it while the burst's
+                // first state waited for its poll loop and from the pickup to the send
+                // (`UnseenLog`), for at least as long as that tick's command came after its
+                // deadline: without those stops the command would have been on time. Placed
+                // to the microsecond, where the span's off-CPU total above cannot say
+                // whether a stop fell before the state came.
                 if let (Role::Supervisor, true, Some(log)) = (role, fifo(role), loops.unseen) {
-                    let held = log.of(a).is_some_and(|[_, unseen, late]| {
-                        late > 0 && unseen >= late && short_after(unseen)
+                    let held = log.of(a).is_some_and(|[_, unseen, off_after, late]| {
+                        let lost = unseen + off_after;
+                        late > 0 && lost >= late && short_after(lost)
                     });
                     if log.fifo
                         && log.alone
@@ -1998,8 +2002,8 @@ mod tests {
         let named = |sc: &Scenario, late: &LateLog, row: [u64; 3], fifo: bool, alone: bool| {
             let mut log = UnseenLog::with_capacity(8, UnseenLog::THRESHOLD_NS);
             (log.fifo, log.alone) = (fifo, alone);
-            log.record(k - 1, 300_000, 250_000);
-            log.record(k, row[0], row[1]);
+            log.record(k - 1, 300_000, 0, 250_000);
+            log.record(k, row[0], row[2], row[1]);
             let loops = Loops {
                 off_cpu: &NONE,
                 late_wakes: &NO_WAKES,
@@ -2014,6 +2018,19 @@ mod tests {
         );
         assert_eq!(
             named(&sc, &stale, [120_000, 120_000, 0], true, true).steal,
+            1
+        );
+        // Or lost after the pickup (in the node's step or the send), or both together.
+        assert_eq!(
+            named(&sc, &stale, [0, 120_000, 130_000], true, true).steal,
+            1
+        );
+        assert_eq!(
+            named(&sc, &stale, [60_000, 120_000, 60_000], true, true).steal,
+            1
+        );
+        assert_eq!(
+            named(&sc, &stale, [50_000, 120_000, 60_000], true, true).unexplained,
             1
         );
         // Waited less than the command was late: the rest is someone else's.

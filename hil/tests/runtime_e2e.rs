@@ -714,7 +714,7 @@ fn realtime_accounting_at_1khz() {
         .collect();
     assert_eq!(
         unseen_rows.first().map(String::as_str),
-        Some("tick,time_s,unseen_us,command_late_us")
+        Some("tick,time_s,unseen_us,off_after_us,command_late_us")
     );
     if allowed.len() >= 2 {
         let log = &sup["counters"]["unseen"];
@@ -724,7 +724,7 @@ fn realtime_accounting_at_1khz() {
             unseen["pickups"], sup["counters"]["commands_published"],
             "{unseen}"
         );
-        let n = log["pickups_unseen"].as_array().unwrap().len();
+        let n = log["held"].as_array().unwrap().len();
         assert_eq!(unseen_rows.len() - 1, n, "unseen.csv rows vs the report");
         let mut last = None;
         for line in &unseen_rows[1..] {
@@ -732,7 +732,8 @@ fn realtime_accounting_at_1khz() {
             let tick: u64 = f[0].parse().unwrap();
             assert!(last.is_none_or(|t| t < tick), "{line}");
             last = Some(tick);
-            assert!(f[2].parse::<f64>().unwrap() >= 20.0, "{line}");
+            let (unseen, off_after): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
+            assert!(unseen.max(off_after) >= 20.0, "{line}");
         }
     } else {
         assert!(unseen.is_null(), "{unseen}");

@@ -308,16 +308,18 @@ impl LateWakeLog {
     }
 }
 
-/// The supervisor's state pickups that waited while its poll loop did not run
-/// (`runtime::offcpu::unseen_ns`), with how late the command of that tick left, recorded on
-/// the cyclic path without allocating.
+/// The supervisor's ticks that lost time off the CPU where it costs the command: a state that
+/// waited while its poll loop did not run (`runtime::offcpu::unseen_ns`), and the work after
+/// the pickup (`OffCpu::off_outside_polls`), with how late the tick's command left; recorded
+/// on the cyclic path without allocating.
 ///
 /// Why: the off-CPU meter sums a whole span (the window's opening to the next one's, most of
 /// a period at 0.15 T) and cannot say whether a stop fell before the state came, where it costs
 /// nothing, or after, where it makes the command stale. A loop alone on its CPU looks about
 /// once a microsecond, so a state that waited `unseen` for it waited on a thread that was off
-/// the CPU. When that wait is at least the command's lateness the command would have been on
-/// time without it.
+/// the CPU; what the thread lost after the pickup is its off-CPU time outside the poll
+/// loop's gaps, bounded by the wall time from the pickup to the send. When the two add up to
+/// the command's lateness, the command would have been on time without them.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct UnseenLog {
     /// Whether the loop thread ran at SCHED_FIFO (read from the kernel).
@@ -325,57 +327,60 @@ pub struct UnseenLog {
     /// Whether its poll loop was alone on its CPU, where a gap is time it did not run (on a
     /// shared CPU a gap is a sibling's turn and nothing is measured).
     pub alone: bool,
-    /// State pickups measured.
+    /// Ticks measured (one per command sent).
     pub pickups: u64,
-    /// The longest wait of one, ns.
+    /// The longest unseen wait of one, ns.
     pub max_ns: u64,
-    /// Pickups kept: waited at least this, ns.
+    /// Ticks kept: at least this unseen or lost after the pickup, ns.
     pub threshold_ns: u64,
-    /// `[tick, unseen_ns, command_late_ns]` of the pickups kept, in tick order: how long the
-    /// state waited unseen, how long after the command deadline the command's send returned
-    /// (0: on time; the latest instant it became visible to the bank).
-    pub pickups_unseen: Vec<[u64; 3]>,
-    /// Pickups of at least the threshold not kept (past the capacity).
+    /// `[tick, unseen_ns, off_after_ns, command_late_ns]` of the ticks kept, in tick order:
+    /// how long the state waited unseen, how long the thread was off the CPU from the pickup
+    /// to the send, how long after the command deadline the send returned (0: on time; the
+    /// latest instant the command became visible to the bank).
+    pub held: Vec<[u64; 4]>,
+    /// Ticks of at least the threshold not kept (past the capacity).
     pub dropped: u64,
 }
 
 impl UnseenLog {
-    /// Pickups kept by default.
+    /// Ticks kept by default.
     pub const DEFAULT_CAPACITY: usize = 16_384;
 
-    /// The least wait kept, ns: 20 us, well above a loop's look (about 1 us) and the stall
+    /// The least time kept, ns: 20 us, well above a loop's look (about 1 us) and the stall
     /// probe's preemption (about 1.5 us), well below a command deadline (40 us at least).
     pub const THRESHOLD_NS: u64 = 20_000;
 
-    /// A log keeping pickups that waited at least `threshold_ns`, up to `capacity` of them
+    /// A log keeping ticks that lost at least `threshold_ns`, up to `capacity` of them
     /// (allocated now, never later).
     pub fn with_capacity(capacity: usize, threshold_ns: u64) -> UnseenLog {
         UnseenLog {
             threshold_ns,
-            pickups_unseen: Vec::with_capacity(capacity),
+            held: Vec::with_capacity(capacity),
             ..UnseenLog::default()
         }
     }
 
-    /// Records tick `k`'s pickup: its state waited `unseen_ns` unseen, its command left
-    /// `command_late_ns` after the deadline. Never allocates.
-    pub fn record(&mut self, k: u64, unseen_ns: u64, command_late_ns: u64) {
+    /// Records tick `k`: its state waited `unseen_ns` unseen, the thread lost `off_after_ns`
+    /// after the pickup, the command left `command_late_ns` after the deadline. Never
+    /// allocates.
+    pub fn record(&mut self, k: u64, unseen_ns: u64, off_after_ns: u64, command_late_ns: u64) {
         self.pickups += 1;
         self.max_ns = self.max_ns.max(unseen_ns);
-        if unseen_ns < self.threshold_ns.max(1) {
+        if unseen_ns.max(off_after_ns) < self.threshold_ns.max(1) {
             return;
         }
-        if self.pickups_unseen.len() < self.pickups_unseen.capacity() {
-            self.pickups_unseen.push([k, unseen_ns, command_late_ns]);
+        if self.held.len() < self.held.capacity() {
+            self.held
+                .push([k, unseen_ns, off_after_ns, command_late_ns]);
         } else {
             self.dropped += 1;
         }
     }
 
-    /// The pickup kept for tick `k`, if any.
-    pub fn of(&self, k: u64) -> Option<[u64; 3]> {
-        let i = self.pickups_unseen.partition_point(|p| p[0] < k);
-        self.pickups_unseen.get(i).copied().filter(|p| p[0] == k)
+    /// The row kept for tick `k`, if any.
+    pub fn of(&self, k: u64) -> Option<[u64; 4]> {
+        let i = self.held.partition_point(|p| p[0] < k);
+        self.held.get(i).copied().filter(|p| p[0] == k)
     }
 }
 
@@ -462,20 +467,25 @@ mod tests {
 
     #[test]
     fn unseen_pickups_keep_the_waits_over_the_threshold_and_count_every_one() {
-        let mut log = UnseenLog::with_capacity(2, UnseenLog::THRESHOLD_NS);
-        log.record(1, 900, 0);
-        log.record(4, 300_000, 120_000);
-        log.record(5, 19_999, 0);
-        log.record(7, 20_000, 0);
-        log.record(9, 500_000, 400_000);
-        assert_eq!(log.pickups, 5);
+        let mut log = UnseenLog::with_capacity(3, UnseenLog::THRESHOLD_NS);
+        log.record(1, 900, 3_000, 0);
+        log.record(4, 300_000, 0, 120_000);
+        log.record(5, 19_999, 19_999, 0);
+        log.record(6, 1_000, 200_000, 70_000);
+        log.record(7, 20_000, 0, 0);
+        log.record(9, 500_000, 0, 400_000);
+        assert_eq!(log.pickups, 6);
         assert_eq!(log.max_ns, 500_000);
         assert_eq!(
-            log.pickups_unseen,
-            vec![[4, 300_000, 120_000], [7, 20_000, 0]]
+            log.held,
+            vec![
+                [4, 300_000, 0, 120_000],
+                [6, 1_000, 200_000, 70_000],
+                [7, 20_000, 0, 0]
+            ]
         );
         assert_eq!(log.dropped, 1, "tick 9 is past the capacity");
-        assert_eq!(log.of(4), Some([4, 300_000, 120_000]));
+        assert_eq!(log.of(4), Some([4, 300_000, 0, 120_000]));
         assert_eq!(log.of(5), None);
         assert_eq!(log.of(9), None);
         assert_eq!(log.of(0), None);

@@ -76,11 +76,28 @@ thread_local! {
     /// The last instant this thread's poll loop read the clock with nothing received (0:
     /// unknown: no poll loop, or one that went on to block).
     static POLLED_AT: Cell<u64> = const { Cell::new(0) };
+    /// The gaps between two looks of this thread's poll loops of at least [`POLL_GAP_NS`],
+    /// summed, ns.
+    static POLL_GAPS_NS: Cell<u64> = const { Cell::new(0) };
 }
+
+/// The least gap between two looks of a poll loop that [`poll_gaps_ns`] sums: a look costs
+/// about a microsecond (a `try_recv`, a clock read, a yield).
+pub const POLL_GAP_NS: u64 = 5_000;
 
 /// A poll loop of this thread saw itself running at `now_ns` with nothing received yet.
 pub fn polled(now_ns: u64) {
-    POLLED_AT.with(|p| p.set(now_ns));
+    let at = POLLED_AT.with(|p| p.replace(now_ns));
+    let gap = now_ns.saturating_sub(at);
+    if at != 0 && gap >= POLL_GAP_NS {
+        POLL_GAPS_NS.with(|g| g.set(g.get().saturating_add(gap)));
+    }
+}
+
+/// The gaps of at least [`POLL_GAP_NS`] between two looks of this thread's poll loops, summed
+/// since the thread started, ns: on a CPU of its own, time it did not run while it polled.
+pub fn poll_gaps_ns() -> u64 {
+    POLL_GAPS_NS.with(Cell::get)
 }
 
 /// The wait that follows is not a poll loop (an event wait): [`unseen_ns`] knows nothing.
@@ -173,6 +190,7 @@ impl Switches {
 pub struct OffCpu {
     woke_ns: u64,
     blocked_at_wake: u64,
+    gaps_at_wake: u64,
     cpu_ns: u64,
     open: bool,
     last: Span,
@@ -199,6 +217,7 @@ impl OffCpu {
         OffCpu {
             woke_ns: 0,
             blocked_at_wake: 0,
+            gaps_at_wake: 0,
             cpu_ns: thread_cpu_ns(),
             open: false,
             last: Span::default(),
@@ -214,7 +233,29 @@ impl OffCpu {
     pub fn woke(&mut self, now_ns: u64) {
         self.woke_ns = now_ns;
         self.blocked_at_wake = blocked_ns();
+        self.gaps_at_wake = poll_gaps_ns();
         self.open = true;
+    }
+
+    /// The open span's off-CPU time up to `now_ns` outside its poll loops' gaps
+    /// ([`poll_gaps_ns`]), ns: on a CPU of its own, what the thread lost outside its polling
+    /// (after a pickup: the work the sample started). `None` without an open span. Reads
+    /// the thread's CPU clock (a system call, ~0.6 us here): for the rare tick that needs it.
+    /// Gaps under [`POLL_GAP_NS`] count here, a few microseconds per span at most.
+    pub fn off_outside_polls(&self, now_ns: u64) -> Option<u64> {
+        if !self.open {
+            return None;
+        }
+        let ran = thread_cpu_ns().saturating_sub(self.cpu_ns);
+        let blocked = blocked_ns().saturating_sub(self.blocked_at_wake);
+        let gaps = poll_gaps_ns().saturating_sub(self.gaps_at_wake);
+        Some(
+            now_ns
+                .saturating_sub(self.woke_ns)
+                .saturating_sub(ran)
+                .saturating_sub(blocked)
+                .saturating_sub(gaps),
+        )
     }
 
     /// The span ends at `now_ns` (the thread is about to sleep): the time since
@@ -307,6 +348,55 @@ mod tests {
         assert!(blocked >= 5_000_000, "blocked {blocked} ns");
         // The blocked time is out of the measure: what is left is at most the span without it.
         assert!(off <= (t1 - t0) - blocked, "off {off} ns of {} ns", t1 - t0);
+    }
+
+    #[test]
+    fn a_gap_between_two_looks_of_a_poll_loop_is_out_of_the_time_lost_outside_polls() {
+        let mut m = OffCpu::new();
+        let gaps0 = poll_gaps_ns();
+        poll_unknown();
+        let t0 = monotonic_ns();
+        m.woke(t0);
+        polled(monotonic_ns());
+        // Two looks 5 ms apart (asleep, not booked: a stopped vCPU looks the same).
+        std::thread::sleep(Duration::from_millis(5));
+        polled(monotonic_ns());
+        let gap = poll_gaps_ns() - gaps0;
+        assert!(gap >= 5_000_000, "gap {gap} ns");
+        let t1 = monotonic_ns();
+        let outside = m.off_outside_polls(t1).unwrap();
+        assert!(outside <= (t1 - t0) - gap, "outside {outside} ns");
+        // Then 5 ms lost after the polling (the work a sample started): outside the gaps.
+        std::thread::sleep(Duration::from_millis(5));
+        let outside = m.off_outside_polls(monotonic_ns()).unwrap();
+        assert!(outside >= 5_000_000, "outside {outside} ns");
+        // An unknown look starts no gap; looks closer than the floor add none.
+        poll_unknown();
+        std::thread::sleep(Duration::from_millis(1));
+        let before = poll_gaps_ns();
+        polled(monotonic_ns());
+        polled(monotonic_ns());
+        assert_eq!(poll_gaps_ns(), before);
+        assert!(m.span_end(monotonic_ns()).is_some());
+        assert_eq!(m.off_outside_polls(monotonic_ns()), None, "no span open");
+    }
+
+    #[test]
+    fn unseen_counts_from_the_later_of_the_publication_and_the_last_look() {
+        set_yields_hand_over(false);
+        polled(1_000);
+        assert_eq!(unseen_ns(500, 5_000), 4_000);
+        assert_eq!(unseen_ns(2_000, 5_000), 3_000);
+        assert_eq!(unseen_ns(6_000, 5_000), 0);
+        poll_unknown();
+        assert_eq!(unseen_ns(500, 5_000), 0);
+        polled(1_000);
+        set_yields_hand_over(true);
+        assert_eq!(
+            unseen_ns(500, 5_000),
+            0,
+            "a shared CPU: a gap is a sibling's turn"
+        );
     }
 
     #[test]

@@ -952,9 +952,12 @@ impl<T: Payload> Subscriber<T> {
         deadline_ns: Option<u64>,
     ) -> Result<Option<T>, PortError> {
         let uses_events = strategy.uses_events();
-        // A sample already there was not waited for by this loop (a late window is the
-        // sleep's, `LateWakeLog`).
+        // The loop's first look (a sample already there waited for it from here at most;
+        // a late window is the sleep's, `LateWakeLog`).
         crate::offcpu::poll_unknown();
+        if !uses_events {
+            crate::offcpu::polled(monotonic_ns());
+        }
         if let Some(s) = self.try_recv()? {
             if uses_events {
                 self.drain_events()?;
@@ -964,8 +967,8 @@ impl<T: Payload> Subscriber<T> {
         let expired = |now: u64| deadline_ns.is_some_and(|d| now >= d);
         match *strategy {
             Wait::Spin | Wait::Yield | Wait::Window { .. } => loop {
-                // Each look at the clock marks the loop running (`offcpu::unseen_ns`): the
-                // first one follows the empty `try_recv` above.
+                // Each look at the clock marks the loop running (`offcpu::unseen_ns`, and
+                // the gaps between looks, `offcpu::poll_gaps_ns`).
                 let now = monotonic_ns();
                 crate::offcpu::polled(now);
                 if expired(now) {

@@ -622,8 +622,8 @@ fn a_stuck_observer_does_not_stall_the_publisher() {
 }
 
 /// A poll loop marks its last look at the clock, so a state's unseen wait is counted from the
-/// later of its publication and that look (`offcpu::unseen_ns`); a sample there at once, an
-/// event wait, or a loop that shares its CPU leaves nothing unseen.
+/// later of its publication and that look (`offcpu::unseen_ns`); an event wait, or a loop that
+/// shares its CPU, leaves nothing unseen.
 #[test]
 fn a_poll_loop_marks_where_it_looked() {
     use runtime::offcpu::{set_yields_hand_over, unseen_ns};
@@ -649,10 +649,12 @@ fn a_poll_loop_marks_where_it_looked() {
             // Published after the look: counted from the publication.
             assert_eq!(unseen_ns(now - 10, now), 10, "{w}");
         }
-        // There at once: this loop did not wait for it.
+        // There at once: it waited for this loop from its first look at most.
         publ.send(&state(1)).unwrap();
+        let entered = monotonic_ns();
         assert!(sub.wait(&window, None).unwrap().is_some());
-        assert_eq!(unseen_ns(0, monotonic_ns()), 0);
+        let now = monotonic_ns();
+        assert!(unseen_ns(0, now) <= now - entered);
         // An event wait: blocked, not polling.
         let deadline = monotonic_ns() + 1_000_000;
         assert_eq!(sub.wait(&Wait::Event, Some(deadline)).unwrap(), None);
