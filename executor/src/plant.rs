@@ -483,7 +483,10 @@ pub fn run(
             // On a multiple of the period: every tick at phase 0, which the launcher's
             // helpers avoid without being told (`runtime::clock::grid_start_at_or_after`,
             // `QuietPhase`).
-            let t1 = runtime::clock::grid_start_at_or_after(monotonic_ns() + period, period);
+            let t1 = runtime::clock::grid_start_at_or_after(
+                monotonic_ns() + timing.first_tick_after_ns(),
+                period,
+            );
             clock.start_at(t1);
             report.grid_t0_ns = Some(t1 - period);
         }

@@ -356,6 +356,8 @@ pub fn run<const N: usize, M: PlantModel<N>>(
     // The tick the next window is for (the one after the newest state served).
     let mut next_tick = 0u64;
     let mut span_ticks = WindowTicks::default();
+    // Tick 0, the handshake, served: the next state is tick 1's.
+    let mut handshake_served = false;
     loop {
         if signals::stop_requested() {
             break;
@@ -380,6 +382,12 @@ pub fn run<const N: usize, M: PlantModel<N>>(
                 &mut report.late_wakes,
             );
             Some(next_grid_ns + timing.torque_deadline_ns)
+        } else if timing.mode == Mode::Realtime && handshake_served {
+            // Tick 1: the grid's first instant comes with its state (the plant begins it
+            // `first_tick_after_ns` after the handshake, on the period's next multiple).
+            // Polled until then, then blocked: woken by an event, the first pickup missed
+            // its deadline in most 10 kHz runs.
+            Some(monotonic_ns() + timing.first_tick_within_ns())
         } else {
             None
         };
@@ -422,6 +430,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             next_grid_ns = s.t_grid_ns + timing.period_ns();
             next_tick = s.seq + 1;
         }
+        handshake_served |= s.seq == 0;
 
         if s.flags & FLAG_LAST != 0 {
             report.saw_last = true;

@@ -733,7 +733,8 @@ fn realtime_accounting_at_1khz() {
             assert!(last.is_none_or(|t| t < tick), "{line}");
             last = Some(tick);
             let (unseen, off_after): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
-            assert!(unseen.max(off_after) >= 20.0, "{line}");
+            let late: f64 = f[4].parse().unwrap();
+            assert!(unseen.max(off_after) >= 20.0 || late > 0.0, "{line}");
         }
     } else {
         assert!(unseen.is_null(), "{unseen}");

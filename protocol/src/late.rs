@@ -331,7 +331,8 @@ pub struct UnseenLog {
     pub pickups: u64,
     /// The longest unseen wait of one, ns.
     pub max_ns: u64,
-    /// Ticks kept: at least this unseen or lost after the pickup, ns.
+    /// Ticks kept: at least this unseen or lost after the pickup, ns (and every tick whose
+    /// command was late).
     pub threshold_ns: u64,
     /// `[tick, unseen_ns, off_after_ns, command_late_ns]` of the ticks kept, in tick order:
     /// how long the state waited unseen, how long the thread was off the CPU from the pickup
@@ -366,7 +367,9 @@ impl UnseenLog {
     pub fn record(&mut self, k: u64, unseen_ns: u64, off_after_ns: u64, command_late_ns: u64) {
         self.pickups += 1;
         self.max_ns = self.max_ns.max(unseen_ns);
-        if unseen_ns.max(off_after_ns) < self.threshold_ns.max(1) {
+        // A late command is kept whatever it lost: a prompt supervisor whose command was
+        // late anyway is the case for someone else's evidence.
+        if unseen_ns.max(off_after_ns) < self.threshold_ns.max(1) && command_late_ns == 0 {
             return;
         }
         if self.held.len() < self.held.capacity() {
@@ -467,21 +470,24 @@ mod tests {
 
     #[test]
     fn unseen_pickups_keep_the_waits_over_the_threshold_and_count_every_one() {
-        let mut log = UnseenLog::with_capacity(3, UnseenLog::THRESHOLD_NS);
+        let mut log = UnseenLog::with_capacity(4, UnseenLog::THRESHOLD_NS);
         log.record(1, 900, 3_000, 0);
         log.record(4, 300_000, 0, 120_000);
         log.record(5, 19_999, 19_999, 0);
         log.record(6, 1_000, 200_000, 70_000);
         log.record(7, 20_000, 0, 0);
+        // Late with nothing lost: kept.
+        log.record(8, 2_000, 0, 5_000);
         log.record(9, 500_000, 0, 400_000);
-        assert_eq!(log.pickups, 6);
+        assert_eq!(log.pickups, 7);
         assert_eq!(log.max_ns, 500_000);
         assert_eq!(
             log.held,
             vec![
                 [4, 300_000, 0, 120_000],
                 [6, 1_000, 200_000, 70_000],
-                [7, 20_000, 0, 0]
+                [7, 20_000, 0, 0],
+                [8, 2_000, 0, 5_000]
             ]
         );
         assert_eq!(log.dropped, 1, "tick 9 is past the capacity");

@@ -33,6 +33,12 @@ impl Mode {
     }
 }
 
+/// The least time from the handshake to the grid's first tick, ns: the peers' first work
+/// after it (first-touch page faults, the first telemetry hand-over, the writers' start) must
+/// not make tick 1 late. With the grid a period after it, tick 1's command was stale in most
+/// 10 kHz runs (2026-12-25: sent 17.6 us after its deadline, nothing lost off the CPU).
+pub const FIRST_TICK_AFTER_NS: u64 = 2_000_000;
+
 /// Deadlines and counts every process of a run agrees on. `wait` is each process's own: the
 /// launcher's is the run's, and the supervisor alone on its CPU may open its window earlier
 /// (`hil::runconfig::RuntimeSettings::wait_for`).
@@ -67,6 +73,22 @@ pub struct Timing {
 impl Timing {
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.rate_hz).round() as u64
+    }
+
+    /// Realtime: how long after the handshake (the plant's receipt of torque 0) the plant
+    /// begins the grid at the earliest, ns: a period, and at least [`FIRST_TICK_AFTER_NS`].
+    pub fn first_tick_after_ns(&self) -> u64 {
+        self.period_ns().max(FIRST_TICK_AFTER_NS)
+    }
+
+    /// Realtime: how long a peer polls for tick 1's state once the handshake is served
+    /// before it blocks, ns: twice the plant's
+    /// [`first_tick_after_ns`](Self::first_tick_after_ns) (the peer may begin before the
+    /// plant's receipt of torque 0, the plant's first wake-up may be late), and two periods
+    /// (the grid's next multiple, slack). With one `first_tick_after_ns` the window ended
+    /// before tick 1's state in some 10 kHz runs.
+    pub fn first_tick_within_ns(&self) -> u64 {
+        2 * self.first_tick_after_ns() + 2 * self.period_ns()
     }
 
     /// How long a reader of the plant's states waits for the next one after the sample of
@@ -118,5 +140,13 @@ mod tests {
             ..t
         };
         assert_eq!(short.state_timeout_ns(Some(0)), 1_000_000_000);
+        // The grid begins 2 ms after the handshake at least, a period at the slowest rates.
+        assert_eq!(t.first_tick_after_ns(), FIRST_TICK_AFTER_NS);
+        assert_eq!(t.first_tick_within_ns(), 2 * FIRST_TICK_AFTER_NS + 2_000_000);
+        let slow = Timing {
+            rate_hz: 100.0,
+            ..t
+        };
+        assert_eq!(slow.first_tick_after_ns(), 10_000_000);
     }
 }
