@@ -484,7 +484,7 @@ pub fn run(
             // helpers avoid without being told (`runtime::clock::grid_start_at_or_after`,
             // `QuietPhase`).
             let t1 = runtime::clock::grid_start_at_or_after(
-                monotonic_ns() + timing.first_tick_after_ns(),
+                monotonic_ns() + timing.first_tick_after_ns,
                 period,
             );
             clock.start_at(t1);

@@ -423,7 +423,7 @@ pub fn run<const N: usize, M: PlantModel<N>>(
             continue;
         };
         let t_recv = monotonic_ns();
-        let unseen_ns = runtime::offcpu::unseen_ns(s.t_pub_ns, t_recv);
+        let unseen_ns = runtime::offcpu::picked_up(s.t_pub_ns, t_recv);
         span_ticks.served(s.seq);
         hop_state.record(t_recv.saturating_sub(s.t_pub_ns));
         if s.t_grid_ns > 0 {
@@ -487,21 +487,29 @@ pub fn run<const N: usize, M: PlantModel<N>>(
         let t_sent = monotonic_ns();
         crate::hand_over(timing, report.off_cpu.fifo);
         report.commands_published += 1;
-        if timing.mode == Mode::Realtime && report.unseen.alone {
-            // The bank's deadline for this command (`bank::run`): the state's publication
-            // plus the command deadline.
+        // Tick 0 is the handshake, judged by the connect timeout.
+        if timing.mode == Mode::Realtime && report.unseen.alone && s.seq > 0 {
+            // The bank's deadline for this command (`bank::run`; a bank degraded by this
+            // supervisor's absence waits less, which only makes this lenient).
             let due = s.t_pub_ns + timing.command_deadline_ns;
-            // The pickup to the send takes a few microseconds: only a longer one asks the
-            // thread's CPU clock what it lost there.
+            let late = t_sent.saturating_sub(due);
+            // The pickup to the send takes a few microseconds.
             let after = t_sent.saturating_sub(t_recv);
-            let off_after = if after >= report.unseen.threshold_ns {
-                meter.off_outside_polls(t_sent).map_or(0, |o| o.min(after))
+            let threshold = report.unseen.threshold_ns;
+            let (unseen, off_after) = if late > 0 || unseen_ns >= threshold || after >= threshold {
+                // The rare tick worth the thread's CPU clock: both parts within what the
+                // span lost off the CPU (interrupt time is the thread's there).
+                match meter.off_so_far(t_sent) {
+                    Some([total, outside]) => {
+                        let unseen = unseen_ns.min(total);
+                        (unseen, outside.min(after).min(total - unseen))
+                    }
+                    None => (0, 0),
+                }
             } else {
-                0
+                (unseen_ns, 0)
             };
-            report
-                .unseen
-                .record(s.seq, unseen_ns, off_after, t_sent.saturating_sub(due));
+            report.unseen.record(s.seq, unseen, off_after, late);
         }
         // The bank's torque samples: only their transport is measured here (the costs use
         // the node's own candidates).

@@ -45,6 +45,7 @@ fn timing() -> Timing {
         peer_timeout_ns: 10_000_000_000,
         connect_timeout_ns: 10_000_000_000,
         lockstep_tick_ns: 0,
+        first_tick_after_ns: 2_000_000,
     }
 }
 

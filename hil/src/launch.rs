@@ -750,9 +750,9 @@ fn merge<const N: usize, M: PlantFile<N>>(
                 "fifo": l.fifo,
                 "alone": l.alone,
                 "pickups": l.pickups,
-                "max_us": l.max_ns as f64 / 1e3,
+                "max_lost_us": l.max_ns as f64 / 1e3,
                 "threshold_us": l.threshold_ns as f64 / 1e3,
-                "kept": l.held.len() as u64 + l.dropped,
+                "over_threshold": l.held.len() as u64 + l.dropped,
                 "dropped": l.dropped,
             })),
             "long_spans": per_role(&long_spans, |l| serde_json::json!({
@@ -1203,8 +1203,11 @@ fn attribute<const N: usize, M: PlantFile<N>>(
                 // to the microsecond, where the span's off-CPU total above cannot say
                 // whether a stop fell before the state came.
                 if let (Role::Supervisor, true, Some(log)) = (role, fifo(role), loops.unseen) {
+                    // Each part counts from the log's threshold: a look's microsecond, the
+                    // probe's preemption, are not a stop.
+                    let part = |ns: u64| if ns >= log.threshold_ns { ns } else { 0 };
                     let held = log.of(a).is_some_and(|[_, unseen, off_after, late]| {
-                        let lost = unseen + off_after;
+                        let lost = part(unseen) + part(off_after);
                         late > 0 && lost >= late && short_after(lost)
                     });
                     if log.fifo
@@ -2031,6 +2034,15 @@ mod tests {
         );
         assert_eq!(
             named(&sc, &stale, [50_000, 120_000, 60_000], true, true).unexplained,
+            1
+        );
+        // Microseconds (a look, the probe's preemption) are no stop, however late by little.
+        assert_eq!(
+            named(&sc, &stale, [3_000, 2_000, 1_000], true, true).unexplained,
+            1
+        );
+        assert_eq!(
+            named(&sc, &stale, [19_000, 19_000, 19_000], true, true).unexplained,
             1
         );
         // Waited less than the command was late: the rest is someone else's.

@@ -547,7 +547,20 @@ impl RuntimeSettings {
             } else {
                 0
             },
+            first_tick_after_ns: Timing::first_tick_after_for(
+                period as u64,
+                self.drive_watchdog_ns(period),
+            ),
         }
+    }
+
+    /// The setpoint watchdog of the run's drive, ns (`None`: the plant emulated in-process).
+    fn drive_watchdog_ns(&self, period_ns: f64) -> Option<u64> {
+        let d = &self.drive;
+        (d.backend != Backend::Emulator).then(|| match d.watchdog_periods {
+            Some(n) => (f64::from(n) * period_ns) as u64,
+            None => (d.watchdog_ms * 1e6) as u64,
+        })
     }
 
     /// Applies [`Placement::Auto`] once every override is in (mode, cores): in realtime, when

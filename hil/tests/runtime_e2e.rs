@@ -720,8 +720,10 @@ fn realtime_accounting_at_1khz() {
         let log = &sup["counters"]["unseen"];
         assert_eq!(log["alone"], true, "{log}");
         assert_eq!(unseen["alone"], true, "{unseen}");
+        // Every command but the handshake's (tick 0).
         assert_eq!(
-            unseen["pickups"], sup["counters"]["commands_published"],
+            unseen["pickups"].as_u64().unwrap() + 1,
+            sup["counters"]["commands_published"].as_u64().unwrap(),
             "{unseen}"
         );
         let n = log["held"].as_array().unwrap().len();

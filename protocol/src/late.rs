@@ -310,7 +310,7 @@ impl LateWakeLog {
 
 /// The supervisor's ticks that lost time off the CPU where it costs the command: a state that
 /// waited while its poll loop did not run (`runtime::offcpu::unseen_ns`), and the work after
-/// the pickup (`OffCpu::off_outside_polls`), with how late the tick's command left; recorded
+/// the pickup (`OffCpu::off_so_far`), with how late the tick's command left; recorded
 /// on the cyclic path without allocating.
 ///
 /// Why: the off-CPU meter sums a whole span (the window's opening to the next one's, most of
@@ -329,7 +329,7 @@ pub struct UnseenLog {
     pub alone: bool,
     /// Ticks measured (one per command sent).
     pub pickups: u64,
-    /// The longest unseen wait of one, ns.
+    /// The most one tick lost (unseen and after the pickup), ns.
     pub max_ns: u64,
     /// Ticks kept: at least this unseen or lost after the pickup, ns (and every tick whose
     /// command was late).
@@ -366,7 +366,7 @@ impl UnseenLog {
     /// allocates.
     pub fn record(&mut self, k: u64, unseen_ns: u64, off_after_ns: u64, command_late_ns: u64) {
         self.pickups += 1;
-        self.max_ns = self.max_ns.max(unseen_ns);
+        self.max_ns = self.max_ns.max(unseen_ns + off_after_ns);
         // A late command is kept whatever it lost: a prompt supervisor whose command was
         // late anyway is the case for someone else's evidence.
         if unseen_ns.max(off_after_ns) < self.threshold_ns.max(1) && command_late_ns == 0 {

@@ -68,6 +68,10 @@ pub struct Timing {
     /// (0: as fast as the peers answer). Slows a deterministic run down to watch it
     /// (`hil top`); what it computes does not change.
     pub lockstep_tick_ns: u64,
+    /// Realtime: how long after the handshake (the plant's receipt of torque 0) the plant
+    /// begins the grid at the earliest, ns (`RuntimeSettings::timing`: a period, and
+    /// [`FIRST_TICK_AFTER_NS`] where no drive's watchdog is shorter than twice that).
+    pub first_tick_after_ns: u64,
 }
 
 impl Timing {
@@ -75,20 +79,22 @@ impl Timing {
         (1e9 / self.rate_hz).round() as u64
     }
 
-    /// Realtime: how long after the handshake (the plant's receipt of torque 0) the plant
-    /// begins the grid at the earliest, ns: a period, and at least [`FIRST_TICK_AFTER_NS`].
-    pub fn first_tick_after_ns(&self) -> u64 {
-        self.period_ns().max(FIRST_TICK_AFTER_NS)
+    /// The grid's first tick after the handshake, for a run whose drive (if any) has a
+    /// setpoint watchdog of `watchdog_ns`: [`FIRST_TICK_AFTER_NS`], but no more than half the
+    /// watchdog (the drive holds setpoint 0 until then), and never less than a period.
+    pub fn first_tick_after_for(period_ns: u64, watchdog_ns: Option<u64>) -> u64 {
+        let wanted = watchdog_ns.map_or(FIRST_TICK_AFTER_NS, |w| FIRST_TICK_AFTER_NS.min(w / 2));
+        wanted.max(period_ns)
     }
 
     /// Realtime: how long a peer polls for tick 1's state once the handshake is served
     /// before it blocks, ns: twice the plant's
-    /// [`first_tick_after_ns`](Self::first_tick_after_ns) (the peer may begin before the
+    /// `first_tick_after_ns` (the peer may begin before the
     /// plant's receipt of torque 0, the plant's first wake-up may be late), and two periods
     /// (the grid's next multiple, slack). With one `first_tick_after_ns` the window ended
     /// before tick 1's state in some 10 kHz runs.
     pub fn first_tick_within_ns(&self) -> u64 {
-        2 * self.first_tick_after_ns() + 2 * self.period_ns()
+        2 * self.first_tick_after_ns + 2 * self.period_ns()
     }
 
     /// How long a reader of the plant's states waits for the next one after the sample of
@@ -129,6 +135,7 @@ mod tests {
             peer_timeout_ns: 1_000_000_000,
             connect_timeout_ns: 10_000_000_000,
             lockstep_tick_ns: 0,
+            first_tick_after_ns: 2_000_000,
         };
         assert_eq!(t.state_timeout_ns(None), 10_000_000_000);
         assert_eq!(t.state_timeout_ns(Some(0)), 10_000_000_000);
@@ -140,13 +147,17 @@ mod tests {
             ..t
         };
         assert_eq!(short.state_timeout_ns(Some(0)), 1_000_000_000);
-        // The grid begins 2 ms after the handshake at least, a period at the slowest rates.
-        assert_eq!(t.first_tick_after_ns(), FIRST_TICK_AFTER_NS);
-        assert_eq!(t.first_tick_within_ns(), 2 * FIRST_TICK_AFTER_NS + 2_000_000);
-        let slow = Timing {
-            rate_hz: 100.0,
-            ..t
-        };
-        assert_eq!(slow.first_tick_after_ns(), 10_000_000);
+        // The grid begins 2 ms after the handshake at least, a period at the slowest rates,
+        // within half a drive's watchdog.
+        let ms = 1_000_000;
+        assert_eq!(Timing::first_tick_after_for(ms, None), FIRST_TICK_AFTER_NS);
+        assert_eq!(Timing::first_tick_after_for(10 * ms, None), 10 * ms);
+        assert_eq!(Timing::first_tick_after_for(100_000, Some(ms / 2)), 250_000);
+        assert_eq!(Timing::first_tick_after_for(ms, Some(ms)), ms);
+        assert_eq!(
+            Timing::first_tick_after_for(ms, Some(50 * ms)),
+            FIRST_TICK_AFTER_NS
+        );
+        assert_eq!(t.first_tick_within_ns(), 2 * 2 * ms + 2 * ms);
     }
 }

@@ -110,7 +110,8 @@ pub fn poll_unknown() {
 /// look ([`polled`]) to the pickup. A loop that runs looks about once a microsecond, so more
 /// is time it was off its CPU, placed to the microsecond where the per-span off-CPU total
 /// cannot be. Only for a thread whose yields hand nothing over ([`set_yields_hand_over`]:
-/// alone on its CPU), 0 otherwise: there a gap is a sibling's turn.
+/// alone on its CPU), 0 otherwise: there a gap is a sibling's turn. A pure reading; see
+/// [`picked_up`] for the loop's end.
 pub fn unseen_ns(t_pub_ns: u64, now_ns: u64) -> u64 {
     if yields_hand_over() {
         return 0;
@@ -119,6 +120,16 @@ pub fn unseen_ns(t_pub_ns: u64, now_ns: u64) -> u64 {
         0 => 0,
         at => now_ns.saturating_sub(at.max(t_pub_ns)),
     }
+}
+
+/// The poll loop picked up a sample published at `t_pub_ns` at `now_ns`: its unseen wait
+/// ([`unseen_ns`]), and the loop's last gap (its last look to the pickup) booked with the
+/// others ([`poll_gaps_ns`]), so a stop there is not counted again as time lost after it.
+pub fn picked_up(t_pub_ns: u64, now_ns: u64) -> u64 {
+    let unseen = unseen_ns(t_pub_ns, now_ns);
+    polled(now_ns);
+    poll_unknown();
+    unseen
 }
 
 /// Wall time this thread has spent inside [`blocking`] calls, ns.
@@ -237,25 +248,26 @@ impl OffCpu {
         self.open = true;
     }
 
-    /// The open span's off-CPU time up to `now_ns` outside its poll loops' gaps
-    /// ([`poll_gaps_ns`]), ns: on a CPU of its own, what the thread lost outside its polling
-    /// (after a pickup: the work the sample started). `None` without an open span. Reads
-    /// the thread's CPU clock (a system call, ~0.6 us here): for the rare tick that needs it.
-    /// Gaps under [`POLL_GAP_NS`] count here, a few microseconds per span at most.
-    pub fn off_outside_polls(&self, now_ns: u64) -> Option<u64> {
+    /// The open span's off-CPU time up to `now_ns`, ns: in all (wall minus what the thread ran
+    /// and blocked, as [`span_end`](Self::span_end) counts it) and outside its poll loops'
+    /// gaps ([`poll_gaps_ns`]): on a CPU of its own, what the thread lost outside its polling
+    /// (after a pickup: the work the sample started). `None` without an open span. Reads the
+    /// thread's CPU clock (a system call, ~0.6 us here): for the rare tick that needs it.
+    /// Gaps under [`POLL_GAP_NS`] count as outside, a few microseconds per span at most; the
+    /// total, from the CPU clock, leaves out interrupt time charged to the thread, which the
+    /// gaps (wall time) do not.
+    pub fn off_so_far(&self, now_ns: u64) -> Option<[u64; 2]> {
         if !self.open {
             return None;
         }
         let ran = thread_cpu_ns().saturating_sub(self.cpu_ns);
         let blocked = blocked_ns().saturating_sub(self.blocked_at_wake);
         let gaps = poll_gaps_ns().saturating_sub(self.gaps_at_wake);
-        Some(
-            now_ns
-                .saturating_sub(self.woke_ns)
-                .saturating_sub(ran)
-                .saturating_sub(blocked)
-                .saturating_sub(gaps),
-        )
+        let total = now_ns
+            .saturating_sub(self.woke_ns)
+            .saturating_sub(ran)
+            .saturating_sub(blocked);
+        Some([total, total.saturating_sub(gaps)])
     }
 
     /// The span ends at `now_ns` (the thread is about to sleep): the time since
@@ -352,6 +364,7 @@ mod tests {
 
     #[test]
     fn a_gap_between_two_looks_of_a_poll_loop_is_out_of_the_time_lost_outside_polls() {
+        set_yields_hand_over(false);
         let mut m = OffCpu::new();
         let gaps0 = poll_gaps_ns();
         poll_unknown();
@@ -364,21 +377,35 @@ mod tests {
         let gap = poll_gaps_ns() - gaps0;
         assert!(gap >= 5_000_000, "gap {gap} ns");
         let t1 = monotonic_ns();
-        let outside = m.off_outside_polls(t1).unwrap();
-        assert!(outside <= (t1 - t0) - gap, "outside {outside} ns");
-        // Then 5 ms lost after the polling (the work a sample started): outside the gaps.
+        let [total, outside] = m.off_so_far(t1).unwrap();
+        assert!(
+            total >= 4_000_000 && outside <= (t1 - t0) - gap,
+            "{total} {outside} ns"
+        );
+        // Asleep 5 ms after the last look, then picked up: that gap is booked with the
+        // others, not lost outside them.
         std::thread::sleep(Duration::from_millis(5));
-        let outside = m.off_outside_polls(monotonic_ns()).unwrap();
+        assert!(picked_up(0, monotonic_ns()) >= 5_000_000);
+        let [total, outside] = m.off_so_far(monotonic_ns()).unwrap();
+        assert!(
+            total >= 9_000_000 && outside < 5_000_000,
+            "{total} {outside} ns"
+        );
+        // Then 5 ms lost after the pickup (the work a sample started): outside the gaps.
+        std::thread::sleep(Duration::from_millis(5));
+        let [_, outside] = m.off_so_far(monotonic_ns()).unwrap();
         assert!(outside >= 5_000_000, "outside {outside} ns");
         // An unknown look starts no gap; looks closer than the floor add none.
         poll_unknown();
-        std::thread::sleep(Duration::from_millis(1));
         let before = poll_gaps_ns();
-        polled(monotonic_ns());
-        polled(monotonic_ns());
+        polled(1_000_000);
+        polled(1_000_000 + POLL_GAP_NS - 1);
         assert_eq!(poll_gaps_ns(), before);
+        polled(1_000_000 + 2 * POLL_GAP_NS);
+        assert_eq!(poll_gaps_ns(), before + POLL_GAP_NS + 1);
         assert!(m.span_end(monotonic_ns()).is_some());
-        assert_eq!(m.off_outside_polls(monotonic_ns()), None, "no span open");
+        assert_eq!(m.off_so_far(monotonic_ns()), None, "no span open");
+        set_yields_hand_over(true);
     }
 
     #[test]
@@ -390,6 +417,12 @@ mod tests {
         assert_eq!(unseen_ns(6_000, 5_000), 0);
         poll_unknown();
         assert_eq!(unseen_ns(500, 5_000), 0);
+        // The pickup ends the loop: its last gap booked, nothing more to see.
+        polled(1_000);
+        let gaps = poll_gaps_ns();
+        assert_eq!(picked_up(500, 9_000), 8_000);
+        assert_eq!(poll_gaps_ns(), gaps + 8_000);
+        assert_eq!(unseen_ns(500, 9_500), 0);
         polled(1_000);
         set_yields_hand_over(true);
         assert_eq!(

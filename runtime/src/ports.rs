@@ -955,7 +955,7 @@ impl<T: Payload> Subscriber<T> {
         // The loop's first look (a sample already there waited for it from here at most;
         // a late window is the sleep's, `LateWakeLog`).
         crate::offcpu::poll_unknown();
-        if !uses_events {
+        if strategy.polls() {
             crate::offcpu::polled(monotonic_ns());
         }
         if let Some(s) = self.try_recv()? {
@@ -995,7 +995,9 @@ impl<T: Payload> Subscriber<T> {
                         self.drain_events()?;
                         return Ok(Some(s));
                     }
-                    if monotonic_ns() >= spin_until {
+                    let now = monotonic_ns();
+                    crate::offcpu::polled(now);
+                    if now >= spin_until {
                         break;
                     }
                     core::hint::spin_loop();
