@@ -480,12 +480,13 @@ pub fn run(
             }
         }
         if let (Some(clock), 0) = (clock.as_mut(), k) {
-            // On a multiple of the period: every tick at phase 0, which the launcher's
-            // helpers avoid without being told (`runtime::clock::grid_start_at_or_after`,
-            // `QuietPhase`).
-            let t1 = runtime::clock::grid_start_at_or_after(
+            // At the timing's phase past a multiple of the period (off the kernel's tick at
+            // 1 kHz), which the launcher's helpers know from the same timing
+            // (`runtime::clock::grid_start_at_phase`, `QuietPhase::at_grid_phase`).
+            let t1 = runtime::clock::grid_start_at_phase(
                 monotonic_ns() + timing.first_tick_after_ns,
                 period,
+                timing.grid_phase_ns,
             );
             clock.start_at(t1);
             report.grid_t0_ns = Some(t1 - period);

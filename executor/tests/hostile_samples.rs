@@ -46,6 +46,7 @@ fn timing() -> Timing {
         connect_timeout_ns: 10_000_000_000,
         lockstep_tick_ns: 0,
         first_tick_after_ns: 2_000_000,
+        grid_phase_ns: 0,
     }
 }
 

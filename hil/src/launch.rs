@@ -373,6 +373,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     // Both sample in the quiet phase of the plant's aligned grid (`runtime::clock::QuietPhase`):
     // a /proc read in the kernel, or the probe's preemption, between ticks.
     let period_ns = (1e9 / sc.rate_hz).round() as u64;
+    let grid_phase_ns = sc.runtime.timing(sc.rate_hz, sc.ticks()).grid_phase_ns;
     // Busy before each tick: the window's lead, or the plant clock's spin if longer.
     let lead_ns = sc
         .runtime
@@ -383,7 +384,9 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     let sampler = HostSampler::start(SamplerConfig {
         tasks,
         cpus: helper_cpus.clone(),
-        phase: Some(QuietPhase::new(period_ns, lead_ns, DEFAULT_INTERVAL_NS)),
+        phase: Some(
+            QuietPhase::new(period_ns, lead_ns, DEFAULT_INTERVAL_NS).at_grid_phase(grid_phase_ns),
+        ),
         ..SamplerConfig::default()
     })
     .map_err(|e| eprintln!("hil run: warning: no host sampling: {e}"))
@@ -392,7 +395,11 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     // /proc/stat's 10 ms steal resolution misses the host's shorter stalls; above the loop,
     // waking half as often beside loops faster than 2 kHz.
     let probe = (sc.runtime.mode == Mode::Realtime && req.stall_probe)
-        .then(|| StallProbe::start(StallProbeConfig::for_loop(period_ns, lead_ns)))
+        .then(|| {
+            let mut cfg = StallProbeConfig::for_loop(period_ns, lead_ns);
+            cfg.phase = cfg.phase.map(|q| q.at_grid_phase(grid_phase_ns));
+            StallProbe::start(cfg)
+        })
         .and_then(|p| {
             p.map_err(|e| eprintln!("hil run: warning: no stall probe: {e}"))
                 .ok()
@@ -727,6 +734,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
         // (`RuntimeSettings::wait_for`).
         "waits": role_waits(sc),
         "command_deadline": sc.runtime.command_deadline_at(1e9 / sc.rate_hz),
+        "grid_phase": sc.runtime.grid_phase_at(1e9 / sc.rate_hz),
         "torque_deadline": sc.runtime.torque_deadline,
         "sched": sc.runtime.sched.as_str(),
         "priorities": sc.runtime.priorities,

@@ -31,6 +31,10 @@ pub(crate) struct RawRuntime {
     pub torque_deadline: f64,
     /// Unset: [`RuntimeSettings::command_deadline_at`]'s default, which depends on the rate.
     pub command_deadline: Option<f64>,
+    /// The grid's ticks this fraction of a period past multiples of the period (0: on them,
+    /// where the kernel's own tick falls). Unset: [`RuntimeSettings::grid_phase_at`]'s
+    /// default, which depends on the rate.
+    pub grid_phase: Option<f64>,
     /// Consecutive late ticks that latch the plant's safe state (overrides `safe_state_after_ms`).
     pub safe_state_after: Option<u32>,
     /// How long torque may be missing before the plant latches its safe state [ms]: a time, so
@@ -201,6 +205,7 @@ impl Default for RawRuntime {
             clock_spin_us: 0.0,
             torque_deadline: d_torque_deadline(),
             command_deadline: None,
+            grid_phase: None,
             safe_state_after: None,
             safe_state_after_ms: d_safe_after_ms(),
             peer_timeout_ms: d_peer_timeout(),
@@ -490,6 +495,10 @@ impl Sched {
     }
 }
 
+/// The default `[runtime] grid_phase` at 1 kHz and slower
+/// ([`RuntimeSettings::grid_phase_at`]).
+pub const DEFAULT_GRID_PHASE: f64 = 0.75;
+
 /// Resolved `[runtime]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RuntimeSettings {
@@ -503,6 +512,9 @@ pub struct RuntimeSettings {
     /// [`command_deadline_at`](Self::command_deadline_at)).
     pub torque_deadline: f64,
     pub command_deadline: Option<f64>,
+    /// `[runtime] grid_phase`, a fraction of the period in [0, 1) (unset: see
+    /// [`grid_phase_at`](Self::grid_phase_at)).
+    pub grid_phase: Option<f64>,
     /// Consecutive late ticks (`Some`), or a time [ms] turned into ticks at the run's rate.
     pub safe_state_after: Option<u32>,
     pub safe_state_after_ms: f64,
@@ -551,7 +563,27 @@ impl RuntimeSettings {
                 period as u64,
                 self.drive_watchdog_ns(period),
             ),
+            grid_phase_ns: ((self.grid_phase_at(period) * period) as u64).min(period as u64 - 1),
         }
+    }
+
+    /// The grid's phase at a period of `period_ns`, a fraction of the period: the scenario's
+    /// `grid_phase`, or [`DEFAULT_GRID_PHASE`] at 1 kHz and slower, 0 faster.
+    ///
+    /// Why: Linux puts its scheduler tick (4 ms here) on multiples of its period on
+    /// CLOCK_MONOTONIC, so a grid at phase 0 meets it every fourth tick at 1 kHz, in the
+    /// microseconds in which the supervisor picks up the state. 80-91 % of the supervisor's
+    /// pickups late by 20 us or more fell on one tick in four (2026-12-25), and the round
+    /// trip's p99 was made of them. At 0.75 the kernel's tick falls a quarter period after a
+    /// grid instant, where the loop sleeps. A/B at 1 kHz beside two hogs, three rounds of
+    /// 20 000 ticks: p99 35.0, 40.5, 33.0 us at 0 against 24.8, 25.8, 19.1 at 0.75, late ticks
+    /// alike; at 10 kHz beside the hogs 0.75 lost (late 171-301 against 350-445).
+    pub fn grid_phase_at(&self, period_ns: f64) -> f64 {
+        self.grid_phase.unwrap_or(if period_ns >= 1e6 {
+            DEFAULT_GRID_PHASE
+        } else {
+            0.0
+        })
     }
 
     /// The setpoint watchdog of the run's drive, ns (`None`: the plant emulated in-process).
@@ -721,6 +753,15 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
             _ => {}
         }
     }
+    if let Some(p) = raw
+        .grid_phase
+        .filter(|p| !(p.is_finite() && (0.0..1.0).contains(p)))
+    {
+        return Err((
+            "runtime.grid_phase",
+            format!("a fraction of the period in [0, 1), got {p}"),
+        ));
+    }
     if raw
         .command_deadline
         .is_some_and(|c| c >= raw.torque_deadline)
@@ -818,6 +859,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         clock_spin_ns: (raw.clock_spin_us * 1e3) as u64,
         torque_deadline: raw.torque_deadline,
         command_deadline: raw.command_deadline,
+        grid_phase: raw.grid_phase,
         safe_state_after: raw.safe_state_after,
         safe_state_after_ms: raw.safe_state_after_ms,
         peer_timeout_ns: (raw.peer_timeout_ms * 1e6) as u64,
@@ -1021,6 +1063,22 @@ mod tests {
             assert!(!s.place(allowed), "{mode:?} {placement:?} {allowed:?}");
             assert_eq!(s.cores, [None; 3]);
         }
+    }
+
+    /// The grid sits a quarter period before the kernel's tick (0.75) at 1 kHz and slower,
+    /// on it (0) faster, unless the scenario says; the timing carries it in ns.
+    #[test]
+    fn the_grid_phase_defaults_by_rate() {
+        let mut s = settings(Mode::Realtime, Placement::Auto);
+        assert_eq!(s.grid_phase_at(1e6), DEFAULT_GRID_PHASE);
+        assert_eq!(s.grid_phase_at(2e6), DEFAULT_GRID_PHASE);
+        assert_eq!(s.grid_phase_at(5e5), 0.0);
+        assert_eq!(s.timing(1000.0, 10).grid_phase_ns, 750_000);
+        assert_eq!(s.timing(10_000.0, 10).grid_phase_ns, 0);
+        s.grid_phase = Some(0.5);
+        assert_eq!(s.timing(10_000.0, 10).grid_phase_ns, 50_000);
+        s.grid_phase = Some(0.0);
+        assert_eq!(s.timing(1000.0, 10).grid_phase_ns, 0);
     }
 
     /// The supervisor's window on a CPU of its own opens 0.6 T before the command deadline

@@ -183,6 +183,18 @@ fn deadlines_are_fractions_of_the_period_and_ordered() {
 }
 
 #[test]
+fn the_grid_phase_is_a_fraction_of_the_period_from_0() {
+    for v in ["1.0", "-0.25", "2"] {
+        assert_at(
+            &format!("[runtime]\ngrid_phase = {v}\n"),
+            "runtime.grid_phase",
+            &format!("grid_phase = {v}"),
+            "[0, 1)",
+        );
+    }
+}
+
+#[test]
 fn safe_state_peer_timeout_spin_mode_and_wait() {
     assert_at(
         "[runtime]\nsafe_state_after = 0\n",

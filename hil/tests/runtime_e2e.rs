@@ -549,10 +549,12 @@ fn realtime_accounting_at_1khz() {
         csv.lines().count() as u64 - 1,
         listed("stall,") + listed("delay,")
     );
-    // The plant's grid is aligned (every tick a multiple of the 1 ms period on
+    // The plant's grid is aligned (every tick 0.75 ms past a multiple of the 1 ms period on
     // CLOCK_MONOTONIC) and the probe woke in its quiet phase, 212.5 us after each half period.
     let t0 = plant["counters"]["grid_t0_ns"].as_u64().unwrap();
-    assert_eq!(t0 % 1_000_000, 0, "grid_t0_ns {t0}");
+    // At 1 kHz the grid sits 0.75 T past multiples of the period (`runtime.grid_phase`).
+    assert_eq!(summary["runtime"]["grid_phase"], 0.75);
+    assert_eq!(t0 % 1_000_000, 750_000, "grid_t0_ns {t0}");
     assert_eq!(stalls["offset_us"].as_f64(), Some(212.5), "{stalls}");
     assert_eq!(stalls["interval_us"].as_f64(), Some(500.0), "{stalls}");
     // The default placement: plant and bank on the first CPU this test may use, the

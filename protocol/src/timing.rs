@@ -72,6 +72,9 @@ pub struct Timing {
     /// begins the grid at the earliest, ns (`RuntimeSettings::timing`: a period, and
     /// [`FIRST_TICK_AFTER_NS`] where no drive's watchdog is shorter than twice that).
     pub first_tick_after_ns: u64,
+    /// Realtime: the grid's ticks sit this far past multiples of the period, ns (0: on them;
+    /// `runtime::clock::grid_start_at_phase`).
+    pub grid_phase_ns: u64,
 }
 
 impl Timing {
@@ -136,6 +139,7 @@ mod tests {
             connect_timeout_ns: 10_000_000_000,
             lockstep_tick_ns: 0,
             first_tick_after_ns: 2_000_000,
+            grid_phase_ns: 0,
         };
         assert_eq!(t.state_timeout_ns(None), 10_000_000_000);
         assert_eq!(t.state_timeout_ns(Some(0)), 10_000_000_000);

@@ -323,10 +323,21 @@ impl CyclicClock {
 /// Half a period off that tick was tried and lost: 25 late ticks in 15 runs of 10 000 ticks
 /// against 2 at phase 0 and 20 in 21 runs at the old free phase, all attributed to the host
 /// (docs/performance-matrix.md, "The launcher's helpers in the loop's quiet phase"); one wake-up
-/// of a halted vCPU for both is the likely reason, not traced.
+/// of a halted vCPU for both is the likely reason, not traced. Three quarters of a period off
+/// (the kernel's tick a quarter period after a grid instant, where the loop sleeps) won at
+/// 1 kHz beside two hogs on the round trip's p99 (2026-12-25): the supervisor, polling on its
+/// own CPU, no longer picks up a state inside the kernel's tick ([`grid_start_at_phase`]).
 pub fn grid_start_at_or_after(t_ns: u64, period_ns: u64) -> u64 {
+    grid_start_at_phase(t_ns, period_ns, 0)
+}
+
+/// The first instant at or after `t_ns` that is `phase_ns` past a multiple of `period_ns`
+/// (`phase_ns < period_ns`): a grid whose ticks sit at that phase, off the kernel's tick
+/// ([`grid_start_at_or_after`] is phase 0).
+pub fn grid_start_at_phase(t_ns: u64, period_ns: u64, phase_ns: u64) -> u64 {
     assert!(period_ns > 0, "period must be positive");
-    t_ns.div_ceil(period_ns) * period_ns
+    assert!(phase_ns < period_ns, "the phase is within a period");
+    t_ns.saturating_sub(phase_ns).div_ceil(period_ns) * period_ns + phase_ns
 }
 
 /// Where a helper's periodic wake-ups go beside a loop whose grid starts at
@@ -348,6 +359,9 @@ pub struct QuietPhase {
     periods: u64,
     /// Phase of the wake-ups after a tick (or after each `period / per_period`), ns.
     offset_ns: u64,
+    /// The grid's ticks sit this far past multiples of the period
+    /// ([`grid_start_at_phase`]), ns.
+    grid_phase_ns: u64,
 }
 
 impl QuietPhase {
@@ -389,6 +403,16 @@ impl QuietPhase {
             per_period,
             periods,
             offset_ns: (busy_until + window_opens) / 2,
+            grid_phase_ns: 0,
+        }
+    }
+
+    /// The same wake-ups beside a grid whose ticks sit `phase_ns` past multiples of the
+    /// period ([`grid_start_at_phase`]).
+    pub fn at_grid_phase(self, phase_ns: u64) -> QuietPhase {
+        QuietPhase {
+            grid_phase_ns: phase_ns % self.period_ns,
+            ..self
         }
     }
 
@@ -406,7 +430,8 @@ impl QuietPhase {
     pub fn next_after(&self, t_ns: u64) -> u64 {
         let step = self.period_ns * self.periods;
         // The wake-ups of the grid cycle starting at `base`, in order; the next cycle's first.
-        let base = t_ns / step * step;
+        let phase = self.grid_phase_ns;
+        let base = t_ns.saturating_sub(phase) / step * step + phase;
         for cycle in [base, base + step] {
             for i in 0..self.per_period {
                 let w = cycle + i * self.period_ns / self.per_period + self.offset_ns;
@@ -572,6 +597,37 @@ mod tests {
         for period in [50_000, 333_333, 1_000_000, 10_000_000] {
             let t = grid_start_at_or_after(123_456_789, period);
             assert!(t >= 123_456_789 && t < 123_456_789 + period && t.is_multiple_of(period));
+        }
+    }
+
+    #[test]
+    fn a_grid_at_a_phase_starts_that_far_past_a_multiple_and_its_quiet_phase_follows() {
+        assert_eq!(
+            grid_start_at_phase(5_000_001, 1_000_000, 750_000),
+            5_750_000
+        );
+        assert_eq!(
+            grid_start_at_phase(5_750_000, 1_000_000, 750_000),
+            5_750_000
+        );
+        assert_eq!(
+            grid_start_at_phase(5_750_001, 1_000_000, 750_000),
+            6_750_000
+        );
+        assert_eq!(grid_start_at_phase(5_000_001, 1_000_000, 0), 6_000_000);
+        let q = QuietPhase::new(1_000_000, 200_000, 1_000_000);
+        let shifted = q.at_grid_phase(750_000);
+        let t0 = grid_start_at_phase(123_456_789, 1_000_000, 750_000);
+        let mut t = t0;
+        for _ in 0..20 {
+            let (w, w0) = (shifted.next_after(t), q.next_after(t - 750_000));
+            assert_eq!(
+                w,
+                w0 + 750_000,
+                "the same offset after each tick of the grid"
+            );
+            assert_eq!((w - t0) % 1_000_000, q.offset_ns());
+            t = w;
         }
     }
 
