@@ -158,6 +158,8 @@ impl EventLog {
     }
 }
 
+/// Why the supervisor process stopped. It never waits on the bank (torques are only timed
+/// here), so a dead bank is the plant's to detect: no variant for it.
 #[derive(Debug)]
 pub enum ProcessError {
     Port(PortError),
@@ -168,10 +170,6 @@ pub enum ProcessError {
         after_seq: Option<u64>,
         waited_ms: u64,
         report: Box<SupervisorReport>,
-    },
-    BankGone {
-        seq: u64,
-        waited_ms: u64,
     },
     NotConnected {
         topic: &'static str,
@@ -193,9 +191,6 @@ impl std::fmt::Display for ProcessError {
                     "no state sample for {waited_ms} ms {}: the plant is gone",
                     crate::guard::after(*after_seq)
                 )
-            }
-            ProcessError::BankGone { seq, waited_ms } => {
-                write!(f, "no torque sample for tick {seq} within {waited_ms} ms: the controller bank is gone")
             }
             ProcessError::NotConnected { topic } => {
                 write!(f, "topic {topic}: peers did not connect in time")
