@@ -279,6 +279,9 @@ pub struct CellResult {
     pub udp_misses: Option<u64>,
     pub threads: Option<Pct>,
     pub threads_misses: Option<u64>,
+    /// The phase the iceoryx2 floor's grid ran at, µs past multiples of the period: the real
+    /// cell's (`runtime.grid_phase` of its summary).
+    pub floor_grid_phase_us: Option<f64>,
     /// real p50 / floor p50 and real p99 / floor p99.
     pub overhead_p50: Option<f64>,
     pub overhead_p99: Option<f64>,
@@ -517,6 +520,11 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         torque_deadline: 0.5,
                         sched: v.sched(spec.priority),
                         hops: Hops::Three,
+                        // The real cell's phase: the kernel's tick falls alike for both.
+                        grid_phase_ns: summary["runtime"]["grid_phase"]
+                            .as_f64()
+                            .map(|f| (f * 1e9 / rate) as u64)
+                            .unwrap_or_else(|| crate::sched::grid_phase_ns(rate)),
                     };
                     let tag = format!("{i}");
                     // The references get what the real cell got: its CPUs kept awake or not.
@@ -607,6 +615,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         udp_misses: udp.as_ref().map(|r| r.deadline_misses),
                         threads: tp,
                         threads_misses: threads.as_ref().map(|r| r.deadline_misses),
+                        floor_grid_phase_us: floor.as_ref().and_then(|r| r.grid_phase_us(rate)),
                         kept_awake: refs_awake
                             && serde_json::from_value::<runtime::awake::AwakeReport>(
                                 rtm["host"]["keep_awake"].clone(),

@@ -138,6 +138,9 @@ pub struct Cell {
     pub torque_deadline: f64,
     pub sched: Sched,
     pub hops: Hops,
+    /// The plant's grid sits this far past multiples of the period, ns: the real run's
+    /// `[runtime] grid_phase`, so both loops meet the kernel's tick alike.
+    pub grid_phase_ns: u64,
 }
 
 /// The kind of a late tick.
@@ -204,9 +207,18 @@ pub struct RefResult {
     /// Warnings of the roles' real-time setup (SCHED_FIFO refused...).
     #[serde(default)]
     pub rt_warnings: Vec<String>,
+    /// The plant's first grid instant, CLOCK_MONOTONIC ns: its phase is the one the loop ran at.
+    #[serde(default)]
+    pub grid_start_ns: u64,
 }
 
 impl RefResult {
+    /// The phase the plant's grid ran at, µs past multiples of the period (`None`: no grid).
+    pub fn grid_phase_us(&self, rate_hz: f64) -> Option<f64> {
+        let period = (1e9 / rate_hz).round() as u64;
+        (self.grid_start_ns > 0 && period > 0).then(|| (self.grid_start_ns % period) as f64 / 1e3)
+    }
+
     /// Late ticks of both kinds.
     pub fn late_ticks(&self) -> u64 {
         self.deadline_misses + self.skipped
@@ -356,10 +368,12 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
             }
         }
     }
-    // Aligned as the real plant's grid, so the sampler's phase means the same for both loops.
-    clock.start_at(runtime::clock::grid_start_at_or_after(
+    // Aligned as the real plant's grid (same phase), so the kernel's tick and the sampler
+    // fall alike for both loops.
+    clock.start_at(runtime::clock::grid_start_at_phase(
         monotonic_ns() + period,
         period,
+        cell.grid_phase_ns % period,
     ));
     let mut applied = 0.0f64;
     // Grid index i serves seq k = i + 1; the run is the grid points 0..ticks-1 (seq
@@ -445,6 +459,7 @@ fn plant_loop(link: &mut dyn Link, cell: &Cell) -> RefResult {
     let mut r = summarize(last, misses, skipped, &rt, &late);
     r.late_events = events;
     r.late_events_dropped = dropped;
+    r.grid_start_ns = clock.t0_ns();
     r
 }
 
@@ -976,6 +991,7 @@ pub fn run_processes(
             .arg(cell.torque_deadline.to_string())
             .arg(cell.sched.arg())
             .arg(cell.hops.count().to_string())
+            .arg(cell.grid_phase_ns.to_string())
             .arg(&out);
         children.push(c.spawn().map_err(|e| e.to_string())?);
     }
@@ -993,11 +1009,14 @@ pub fn run_processes(
             &runtime::rt::current_affinity(),
             &cell.cores,
         )),
-        phase: Some(runtime::clock::QuietPhase::new(
-            period_ns,
-            cell.wait.clamped_to_period(period_ns).lead_ns(),
-            runtime::host::DEFAULT_INTERVAL_NS,
-        )),
+        phase: Some(
+            runtime::clock::QuietPhase::new(
+                period_ns,
+                cell.wait.clamped_to_period(period_ns).lead_ns(),
+                runtime::host::DEFAULT_INTERVAL_NS,
+            )
+            .at_grid_phase(cell.grid_phase_ns),
+        ),
         ..Default::default()
     })
     .ok();
@@ -1100,6 +1119,8 @@ pub struct RoleCli {
     /// 2 or 3.
     #[arg(value_parser = Hops::parse_arg)]
     hops: Hops,
+    /// The grid's phase past multiples of the period, ns.
+    grid_phase_ns: u64,
     out: std::path::PathBuf,
 }
 
@@ -1132,6 +1153,7 @@ impl TryFrom<RoleCli> for RoleArgs {
                 torque_deadline: a.torque_deadline,
                 sched: a.sched,
                 hops: a.hops,
+                grid_phase_ns: a.grid_phase_ns,
             },
             out: a.out,
         })
@@ -1167,6 +1189,7 @@ mod tests {
             torque_deadline: 0.5,
             sched: Sched::Other,
             hops,
+            grid_phase_ns: 0,
         }
     }
 
@@ -1214,6 +1237,7 @@ mod tests {
             "0.5",
             "fifo:70",
             "2",
+            "750000",
             "/tmp/x.json",
         ]
         .iter()
@@ -1223,6 +1247,7 @@ mod tests {
         assert_eq!(a.cell.sched, Sched::Fifo(70));
         assert_eq!(a.cell.hops, Hops::Two);
         assert_eq!(a.cell.wait, Wait::Window { lead_ns: 5000 });
-        assert!(parse_role(&args[..11]).is_err());
+        assert_eq!(a.cell.grid_phase_ns, 750_000);
+        assert!(parse_role(&args[..12]).is_err());
     }
 }

@@ -99,6 +99,8 @@ pub struct SchedCell {
     /// The longest late event (due to ran), ms.
     pub longest_late_ms: Option<f64>,
     pub rt_warnings: Vec<String>,
+    /// The phase the plant's grid ran at, µs past multiples of the period.
+    pub grid_phase_us: Option<f64>,
     /// Why the cell has no figures.
     pub error: Option<String>,
 }
@@ -166,6 +168,8 @@ pub fn run(
                             torque_deadline: 0.5,
                             sched,
                             hops,
+                            // The phase `hil run` takes at this rate by default.
+                            grid_phase_ns: grid_phase_ns(rate),
                         };
                         let r = refloop::run_processes(
                             Transport::Iox,
@@ -195,6 +199,7 @@ pub fn run(
                             steal_ms: None,
                             longest_late_ms: None,
                             rt_warnings: Vec::new(),
+                            grid_phase_us: None,
                             error: None,
                         };
                         match r {
@@ -213,6 +218,7 @@ pub fn run(
                                     .iter()
                                     .map(|e| (e.ran_ns - e.due_ns) as f64 / 1e6)
                                     .reduce(f64::max);
+                                c.grid_phase_us = r.grid_phase_us(rate);
                                 c.rt_warnings = r.rt_warnings;
                             }
                             Err(e) => c.error = Some(e),
@@ -228,6 +234,13 @@ pub fn run(
         drop(hogs);
     }
     Ok(out)
+}
+
+/// The grid phase, ns, that `hil run` takes by default at `rate_hz`
+/// (`hil::runconfig::default_grid_phase`).
+pub fn grid_phase_ns(rate_hz: f64) -> u64 {
+    let period = 1e9 / rate_hz;
+    (hil::runconfig::default_grid_phase(period) * period) as u64
 }
 
 fn f(v: f64) -> String {
@@ -402,6 +415,7 @@ mod tests {
             steal_ms: Some(20.0),
             longest_late_ms: Some(1.5),
             rt_warnings: vec![],
+            grid_phase_us: Some(750.0),
             error: None,
         };
         let cells = vec![cell("event", 3, 5, 50.0), cell("window:200000", 2, 2, 30.0)];

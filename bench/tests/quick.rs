@@ -51,6 +51,15 @@ fn quick_loop_report_is_produced_and_complete() {
             assert!(c.get(r).is_some(), "cell lacks the {r} reference: {c}");
         }
         let dir = PathBuf::from(c["run_dir"].as_str().unwrap());
+        // The floor ran at the real cell's grid phase (0.75 T at 1 kHz by default).
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        let phase = summary["runtime"]["grid_phase"]
+            .as_f64()
+            .expect("grid_phase");
+        assert_eq!(phase, 0.75, "{summary}");
+        assert_eq!(c["floor_grid_phase_us"].as_f64(), Some(750.0), "{c}");
         for f in [
             "plant-emulator.hlog",
             "controller-bank.hlog",
@@ -79,6 +88,8 @@ fn quick_loop_report_is_produced_and_complete() {
             assert!(c.get(key).is_some(), "bare cell lacks {key}: {c}");
         }
         assert!(c["round_trip"]["count"].as_u64().unwrap() > 0, "{c}");
+        // At the phase `hil run` takes by default at this rate.
+        assert_eq!(c["grid_phase_us"].as_f64(), Some(750.0), "{c}");
         let a = &c["attribution"];
         let attributed: u64 = ["steal", "throttling", "preempted", "unexplained"]
             .iter()

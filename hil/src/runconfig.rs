@@ -495,9 +495,20 @@ impl Sched {
     }
 }
 
-/// The default `[runtime] grid_phase` at 1 kHz and slower
+/// The default `[runtime] grid_phase` at 2 kHz and slower
 /// ([`RuntimeSettings::grid_phase_at`]).
 pub const DEFAULT_GRID_PHASE: f64 = 0.75;
+
+/// The grid's phase a run takes at a period of `period_ns` when its scenario names none, a
+/// fraction of the period ([`RuntimeSettings::grid_phase_at`]).
+pub fn default_grid_phase(period_ns: f64) -> f64 {
+    // The kernel's tick then comes at least 125 us after a grid instant, past the round trip.
+    if period_ns >= 5e5 {
+        DEFAULT_GRID_PHASE
+    } else {
+        0.0
+    }
+}
 
 /// Resolved `[runtime]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -568,7 +579,7 @@ impl RuntimeSettings {
     }
 
     /// The grid's phase at a period of `period_ns`, a fraction of the period: the scenario's
-    /// `grid_phase`, or [`DEFAULT_GRID_PHASE`] at 1 kHz and slower, 0 faster.
+    /// `grid_phase`, or [`DEFAULT_GRID_PHASE`] at 2 kHz and slower, 0 faster.
     ///
     /// Why: Linux puts its scheduler tick (4 ms here) on multiples of its period on
     /// CLOCK_MONOTONIC, so a grid at phase 0 meets it every fourth tick at 1 kHz, in the
@@ -577,13 +588,13 @@ impl RuntimeSettings {
     /// trip's p99 was made of them. At 0.75 the kernel's tick falls a quarter period after a
     /// grid instant, where the loop sleeps. A/B at 1 kHz beside two hogs, three rounds of
     /// 20 000 ticks: p99 35.0, 40.5, 33.0 us at 0 against 24.8, 25.8, 19.1 at 0.75, late ticks
-    /// alike; at 10 kHz beside the hogs 0.75 lost (late 171-301 against 350-445).
+    /// alike; at 10 kHz beside the hogs 0.75 lost (late 171-301 against 350-445). At 2 kHz
+    /// (the kernel's tick 125 us after a grid instant) 0.75 won quiet and beside the hogs (p99
+    /// 15.4-20.0 us against 26.4-32.6 beside the hogs; unexplained ticks 2 in six runs against 18); at
+    /// 5 kHz (50 us after) it lost beside the hogs (late 135-148 against 53-112).
     pub fn grid_phase_at(&self, period_ns: f64) -> f64 {
-        self.grid_phase.unwrap_or(if period_ns >= 1e6 {
-            DEFAULT_GRID_PHASE
-        } else {
-            0.0
-        })
+        self.grid_phase
+            .unwrap_or_else(|| default_grid_phase(period_ns))
     }
 
     /// The setpoint watchdog of the run's drive, ns (`None`: the plant emulated in-process).
@@ -1065,15 +1076,18 @@ mod tests {
         }
     }
 
-    /// The grid sits a quarter period before the kernel's tick (0.75) at 1 kHz and slower,
+    /// The grid sits a quarter period before the kernel's tick (0.75) at 2 kHz and slower,
     /// on it (0) faster, unless the scenario says; the timing carries it in ns.
     #[test]
     fn the_grid_phase_defaults_by_rate() {
         let mut s = settings(Mode::Realtime, Placement::Auto);
         assert_eq!(s.grid_phase_at(1e6), DEFAULT_GRID_PHASE);
         assert_eq!(s.grid_phase_at(2e6), DEFAULT_GRID_PHASE);
-        assert_eq!(s.grid_phase_at(5e5), 0.0);
+        assert_eq!(s.grid_phase_at(5e5), DEFAULT_GRID_PHASE);
+        assert_eq!(s.grid_phase_at(2e5), 0.0);
         assert_eq!(s.timing(1000.0, 10).grid_phase_ns, 750_000);
+        assert_eq!(s.timing(2000.0, 10).grid_phase_ns, 375_000);
+        assert_eq!(s.timing(5000.0, 10).grid_phase_ns, 0);
         assert_eq!(s.timing(10_000.0, 10).grid_phase_ns, 0);
         s.grid_phase = Some(0.5);
         assert_eq!(s.timing(10_000.0, 10).grid_phase_ns, 50_000);
