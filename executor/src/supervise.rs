@@ -122,6 +122,18 @@ pub struct EventLog {
     pub final_active: Option<usize>,
 }
 
+/// Whether the summary reports `e` (and [`EventLog`] keeps it): detections, switches,
+/// prunings, acceptances.
+pub fn reported(e: &Event) -> bool {
+    matches!(
+        e,
+        Event::Detected { .. }
+            | Event::Switched { .. }
+            | Event::Pruned { .. }
+            | Event::Accepted { .. }
+    )
+}
+
 impl EventLog {
     /// Room for this many events before any is dropped.
     pub const DEFAULT_CAPACITY: usize = 16_384;
@@ -138,14 +150,7 @@ impl EventLog {
     /// acceptances) and its active controller (never allocates: full means dropped).
     pub fn record<const N: usize>(&mut self, t: &SupervisorTick<N>) {
         for e in &t.events[..t.n_events] {
-            let reported = matches!(
-                e,
-                Event::Detected { .. }
-                    | Event::Switched { .. }
-                    | Event::Pruned { .. }
-                    | Event::Accepted { .. }
-            );
-            if !reported {
+            if !reported(e) {
                 continue;
             }
             if self.events.len() < self.events.capacity() {

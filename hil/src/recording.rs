@@ -6,8 +6,10 @@
 //! - `hil run`: each process writes its part off its loop, from a writer thread fed through
 //!   the bounded queue the loop already hands its telemetry rows to: the plant `plant.mcap`
 //!   (`/state`, `/torque/*`, `/latency`), the supervisor `supervisor.mcap` (`/lyapunov`,
-//!   `/supervisor`, `/events`, `/latency/supervisor`). After the run the launcher writes the
-//!   late ticks it joined as `/events` and merges the parts into `run.mcap` ([`finish_run`]).
+//!   `/supervisor`, `/events`, `/latency/supervisor`; the reported events of rows it dropped
+//!   in `supervisor-events.mcap`, [`SupervisorPart::finish`]). After the run the launcher
+//!   writes the late ticks it joined as `/events` and merges the parts into `run.mcap`
+//!   ([`finish_run`]).
 //!
 //! The supervisor's channels are written by one function for both executors
 //! ([`write_supervisor_tick`]), so a lockstep run's `/lyapunov`, `/supervisor` and `/events`
@@ -33,6 +35,9 @@ pub const PLANT_PART: &str = "plant.mcap";
 pub const SUPERVISOR_PART: &str = "supervisor.mcap";
 /// The launcher's part (the joined late ticks), merged and removed like the others.
 const LAUNCHER_PART: &str = "late.mcap";
+/// The supervisor's reported events whose rows its writer never got (dropped in real time),
+/// from the loop's own log after the run ([`SupervisorPart::finish`]); merged like the others.
+pub const SUPERVISOR_EVENTS_PART: &str = "supervisor-events.mcap";
 
 /// The channels `hil sim` records.
 pub const SIM_TOPICS: [Topic; 6] = [
@@ -238,16 +243,7 @@ pub fn write_supervisor_tick<const N: usize>(
     w.lyapunov(t.tick, &t.v[..m], t.threshold, t.active)?;
     for e in &t.events[..t.n_events] {
         track.observe(e);
-        let (kind, level, message, controller, reason) = describe(e, &w.layout().controllers);
-        w.event(&EventRecord {
-            tick: t.tick,
-            kind,
-            level,
-            source: "supervisor",
-            message: &message,
-            controller,
-            reason,
-        })?;
+        write_event(w, t.tick, e)?;
     }
     w.supervisor(&SupervisorRecord {
         tick: t.tick,
@@ -256,6 +252,20 @@ pub fn write_supervisor_tick<const N: usize>(
         state: track.state,
         judged: t.judged,
         window_ticks: t.window_ticks,
+    })
+}
+
+/// One supervisor event on `/events`.
+fn write_event(w: &mut McapWriter, tick: u64, e: &Event) -> Result<(), RecordError> {
+    let (kind, level, message, controller, reason) = describe(e, &w.layout().controllers);
+    w.event(&EventRecord {
+        tick,
+        kind,
+        level,
+        source: "supervisor",
+        message: &message,
+        controller,
+        reason,
     })
 }
 
@@ -369,11 +379,16 @@ pub fn finish_run<const N: usize, M: PlantFile<N>>(
         .map_err(|e| e.to_string())?;
     }
     w.finish().map_err(|e| e.to_string())?;
-    let parts: Vec<PathBuf> = [PLANT_PART, SUPERVISOR_PART, LAUNCHER_PART]
-        .iter()
-        .map(|p| dir.join(p))
-        .filter(|p| p.exists())
-        .collect();
+    let parts: Vec<PathBuf> = [
+        PLANT_PART,
+        SUPERVISOR_PART,
+        SUPERVISOR_EVENTS_PART,
+        LAUNCHER_PART,
+    ]
+    .iter()
+    .map(|p| dir.join(p))
+    .filter(|p| p.exists())
+    .collect();
     let refs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     let report = record::mcap::merge(&refs, &dir.join(RUN_FILE), &layout, &Topic::ALL)
         .map_err(|e| e.to_string())?;
@@ -482,10 +497,17 @@ fn plant_tick(
 }
 
 /// The supervisor process's part: `supervisor.mcap`, written by its trajectory writer thread
-/// from the rows the loop hands it.
+/// from the rows the loop hands it. A row the loop dropped (the writer fell behind) takes its
+/// events with it; the reported ones come back at [`finish`](Self::finish) from the loop's
+/// own log, in a part of their own so that every part stays in log-time order for [`merge`].
+///
+/// [`merge`]: record::mcap::merge
 pub struct SupervisorPart {
     writer: McapWriter,
     track: SupervisorTrack,
+    /// The reported events written from rows (`executor::supervise::reported`), in order.
+    written: Vec<(u64, std::mem::Discriminant<Event>)>,
+    dir: PathBuf,
 }
 
 impl SupervisorPart {
@@ -498,22 +520,180 @@ impl SupervisorPart {
         Ok(SupervisorPart {
             writer,
             track: SupervisorTrack::default(),
+            written: Vec::new(),
+            dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
         })
     }
 
     pub fn row<const N: usize>(&mut self, r: &executor::supervise::Row<N>) -> Result<(), String> {
-        write_supervisor_tick(&mut self.writer, &mut self.track, &r.node)
+        let t = &r.node;
+        write_supervisor_tick(&mut self.writer, &mut self.track, t)
             .and_then(|()| {
-                if r.node.judged {
-                    self.writer.supervisor_latency(r.node.tick, r.compute_ns)
+                if t.judged {
+                    self.writer.supervisor_latency(t.tick, r.compute_ns)
                 } else {
                     Ok(())
                 }
             })
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string())?;
+        self.written.extend(
+            t.events[..t.n_events]
+                .iter()
+                .filter(|e| executor::supervise::reported(e))
+                .map(|e| (t.tick, std::mem::discriminant(e))),
+        );
+        Ok(())
     }
 
-    pub fn finish(self) -> Result<(), String> {
-        self.writer.finish().map_err(|e| e.to_string())
+    /// Closes the part; with the loop's log, writes the reported events no row brought
+    /// ([`SUPERVISOR_EVENTS_PART`]) and returns how many.
+    pub fn finish(self, log: Option<&executor::supervise::EventLog>) -> Result<usize, String> {
+        let layout = self.writer.layout().clone();
+        self.writer.finish().map_err(|e| e.to_string())?;
+        let missing = log.map_or_else(Vec::new, |l| missing_events(&l.events, &self.written));
+        if missing.is_empty() {
+            return Ok(0);
+        }
+        let path = self.dir.join(SUPERVISOR_EVENTS_PART);
+        let mut w =
+            McapWriter::create_part(&path, &layout, &[Topic::Events]).map_err(|e| e.to_string())?;
+        for (tick, e) in &missing {
+            write_event(&mut w, *tick, e).map_err(|e| e.to_string())?;
+        }
+        w.finish().map_err(|e| e.to_string())?;
+        Ok(missing.len())
+    }
+}
+
+/// The events of `all` (the loop's log, in order) that `written` (a subsequence of it: the
+/// rows' reported events) lacks. Greedy in order, so repeated kinds on one tick count right.
+fn missing_events(
+    all: &[(u64, Event)],
+    written: &[(u64, std::mem::Discriminant<Event>)],
+) -> Vec<(u64, Event)> {
+    let mut next = written.iter().peekable();
+    all.iter()
+        .filter(|(tick, e)| {
+            if next.peek() == Some(&&(*tick, std::mem::discriminant(e))) {
+                next.next();
+                false
+            } else {
+                true
+            }
+        })
+        .copied()
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use executor::supervise::{EventLog, Row};
+    use supervisor::algorithm::{Why, MAX_EVENTS};
+    use supervisor::bank::MAX_CONTROLLERS;
+
+    fn row(tick: u64, events: &[Event]) -> Row {
+        let mut node = SupervisorTick {
+            tick,
+            seen: [0.0; 4],
+            active: 4,
+            v: [0.5; MAX_CONTROLLERS],
+            threshold: 1.0,
+            torque: 0.0,
+            events: [Event::Detected {
+                controller: 0,
+                v: 0.0,
+                threshold: 0.0,
+            }; MAX_EVENTS],
+            n_events: events.len(),
+            window_ticks: 0,
+            judged: true,
+        };
+        node.events[..events.len()].copy_from_slice(events);
+        Row {
+            x: [0.0; 4],
+            node,
+            compute_ns: 100,
+        }
+    }
+
+    /// A row the loop dropped loses none of the events the summary reports: the part writes
+    /// the ones no row brought from the loop's log, and `run.mcap` has each once, in order.
+    #[test]
+    fn events_of_dropped_rows_come_back_from_the_loops_log() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let sc: Scenario =
+            Scenario::load(&root.join("config/scenarios/paper-case1.toml")).expect("scenario");
+        let dir = std::env::temp_dir().join(format!("hil-events-part-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let detected = Event::Detected {
+            controller: 4,
+            v: 2.0,
+            threshold: 1.0,
+        };
+        let switched = |to| Event::Switched {
+            to,
+            why: Why::Detected,
+            step: 0,
+            dwell_ticks: Some(10),
+        };
+        let rows = [
+            row(1, &[]),
+            row(2, &[detected, switched(1)]),
+            row(3, &[]),
+            row(4, &[switched(2)]),
+            row(5, &[switched(3)]),
+        ];
+        let mut log = EventLog::with_capacity(16);
+        for r in &rows {
+            log.record(&r.node);
+        }
+        let mut part = SupervisorPart::create(&dir.join(SUPERVISOR_PART), &sc).unwrap();
+        // Rows 2 and 5 were dropped.
+        for r in [&rows[0], &rows[2], &rows[3]] {
+            part.row(r).unwrap();
+        }
+        assert_eq!(part.finish(Some(&log)).unwrap(), 3);
+        let restored = record::mcap::read(&dir.join(SUPERVISOR_EVENTS_PART)).unwrap();
+        let kinds: Vec<(u64, String)> = restored.channels["/events"]
+            .messages
+            .iter()
+            .map(|m| {
+                (
+                    m.value["tick"].as_u64().unwrap(),
+                    m.value["kind"].as_str().unwrap().to_string(),
+                )
+            })
+            .collect();
+        assert_eq!(kinds.len(), 3, "{kinds:?}");
+        assert_eq!(
+            kinds.iter().map(|k| k.0).collect::<Vec<_>>(),
+            [2, 2, 5],
+            "{kinds:?}"
+        );
+        assert_ne!(kinds[0].1, kinds[1].1, "a detection and a switch");
+
+        finish_run(&dir, &sc, &LateLog::default()).unwrap();
+        let run = record::mcap::read(&dir.join(RUN_FILE)).unwrap();
+        let ticks: Vec<u64> = run.channels["/events"]
+            .messages
+            .iter()
+            .map(|m| m.value["tick"].as_u64().unwrap())
+            .collect();
+        assert_eq!(ticks, [2, 2, 4, 5], "every reported event once, in order");
+        assert!(
+            !dir.join(SUPERVISOR_EVENTS_PART).exists(),
+            "merged and removed"
+        );
+
+        // Nothing dropped: no extra part.
+        let mut part = SupervisorPart::create(&dir.join(SUPERVISOR_PART), &sc).unwrap();
+        for r in &rows {
+            part.row(r).unwrap();
+        }
+        assert_eq!(part.finish(Some(&log)).unwrap(), 0);
+        assert!(!dir.join(SUPERVISOR_EVENTS_PART).exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

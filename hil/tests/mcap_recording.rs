@@ -329,7 +329,12 @@ fn lockstep_run_records_what_sim_records_plus_latencies() {
         }
     }
     // The parts were merged and removed; nothing dropped.
-    for part in ["plant.mcap", "supervisor.mcap", "late.mcap"] {
+    for part in [
+        "plant.mcap",
+        "supervisor.mcap",
+        "supervisor-events.mcap",
+        "late.mcap",
+    ] {
         assert!(!d_run.join(part).exists(), "{part} left behind");
     }
     let plant = json(&d_run.join("plant-emulator.json"));

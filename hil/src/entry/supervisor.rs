@@ -84,6 +84,15 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
         Ok(r) => Some(r),
         Err(e) => e.report(),
     };
+    let (seen, part) = seen.take_part();
+    match part.map(|p| p.finish(report.map(|r| &r.events))) {
+        Some(Ok(n)) if n > 0 => eprintln!(
+            "supervisor: {n} event(s) of dropped rows written to {} from the loop's log",
+            crate::recording::SUPERVISOR_EVENTS_PART
+        ),
+        Some(Err(e)) => eprintln!("supervisor: warning: {e}"),
+        _ => {}
+    }
     summarize(&sc, seen, report, ticks)
         .write(&setup.out.join("summary.json"))
         .map_err(|e| e.to_string())?;
@@ -120,11 +129,19 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
 }
 
 /// What the writer saw of the rows: the tracker fed with them, how many, the last active
-/// controller.
+/// controller; and the MCAP part, closed once the loop's event log is known.
 struct Seen<const N: usize> {
     tracker: Tracker<N>,
     rows: u64,
     last_active: usize,
+    part: Option<crate::recording::SupervisorPart>,
+}
+
+impl<const N: usize> Seen<N> {
+    fn take_part(mut self) -> (Seen<N>, Option<crate::recording::SupervisorPart>) {
+        let p = self.part.take();
+        (self, p)
+    }
 }
 
 /// The summary: the state figures from the rows the writer saw; the events, the final
@@ -140,6 +157,7 @@ fn summarize<const N: usize, M: PlantFile<N>>(
         mut tracker,
         rows,
         last_active,
+        ..
     } = seen;
     let Some(r) = report else {
         return tracker.finish(sc, sc.choice, last_active, rows.min(ticks));
@@ -229,13 +247,11 @@ fn write_rows<const N: usize, M: PlantFile<N>>(
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     w.flush().map_err(|e| e.to_string())?;
-    if let Some(Err(e)) = part.map(|p| p.finish()) {
-        eprintln!("supervisor: warning: {e}");
-    }
     Ok(Seen {
         tracker,
         rows,
         last_active,
+        part,
     })
 }
 
@@ -263,6 +279,7 @@ mod tests {
             tracker: Tracker::new(&sc, dt),
             rows: 4_000,
             last_active: wrong,
+            part: None,
         };
         let mut report = supervise::SupervisorReport {
             events: supervise::EventLog::with_capacity(4),
@@ -306,6 +323,7 @@ mod tests {
             tracker,
             rows: 4_000,
             last_active: right,
+            part: None,
         };
         report.rows_dropped = 0;
         report.events.dropped = 1;
@@ -320,6 +338,7 @@ mod tests {
             tracker: Tracker::new(&sc, dt),
             rows: 4_000,
             last_active: wrong,
+            part: None,
         };
         let s = summarize(&sc, seen, None, 6_000);
         assert_eq!((s.detections, s.ticks, s.rows_dropped), (0, 4_000, 0));
