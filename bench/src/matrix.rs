@@ -310,6 +310,16 @@ pub struct Report {
     pub sched_cells: Vec<SchedCell>,
 }
 
+/// The phase the real cell's plant ran its grid at, ns past multiples of the period (its
+/// `grid_t0_ns`), or `hil run`'s default when the summary lacks it.
+fn ran_at_phase_ns(plant: &Value, rate_hz: f64) -> u64 {
+    plant["counters"]["grid_t0_ns"]
+        .as_u64()
+        .filter(|&t0| t0 > 0)
+        .map(|t0| t0 % (1e9 / rate_hz).round() as u64)
+        .unwrap_or_else(|| crate::sched::grid_phase_ns(rate_hz))
+}
+
 /// Whether the `hil` binary next to this one accepts `hil run --sched` (the lead's flags of
 /// issue 10).
 pub fn hil_accepts_sched() -> bool {
@@ -520,11 +530,8 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                         torque_deadline: 0.5,
                         sched: v.sched(spec.priority),
                         hops: Hops::Three,
-                        // The real cell's phase: the kernel's tick falls alike for both.
-                        grid_phase_ns: summary["runtime"]["grid_phase"]
-                            .as_f64()
-                            .map(|f| (f * 1e9 / rate) as u64)
-                            .unwrap_or_else(|| crate::sched::grid_phase_ns(rate)),
+                        // The kernel's tick falls alike for both.
+                        grid_phase_ns: ran_at_phase_ns(plant, rate),
                     };
                     let tag = format!("{i}");
                     // The references get what the real cell got: its CPUs kept awake or not.
@@ -659,4 +666,22 @@ fn fifo_permitted() -> bool {
     })
     .join()
     .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The references take the phase the real plant ran at, not the configured one.
+    #[test]
+    fn references_run_at_the_phase_the_real_plant_ran_at() {
+        let plant = serde_json::json!({"counters": {"grid_t0_ns": 7_000_500_000u64}});
+        assert_eq!(ran_at_phase_ns(&plant, 1000.0), 500_000);
+        assert_eq!(ran_at_phase_ns(&plant, 2000.0), 0);
+        // No grid recorded: `hil run`'s default at the rate.
+        let none = serde_json::json!({"counters": {}});
+        assert_eq!(ran_at_phase_ns(&none, 1000.0), 750_000);
+        assert_eq!(ran_at_phase_ns(&none, 2000.0), 375_000);
+        assert_eq!(ran_at_phase_ns(&none, 10_000.0), 0);
+    }
 }

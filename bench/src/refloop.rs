@@ -1094,7 +1094,7 @@ pub fn attribute(r: &mut RefResult, series: &runtime::host::HostSeries, fifo: bo
     r.steal_ns = Some(series.summary().steal.total_ns);
 }
 
-/// `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE SCHED HOPS OUT`:
+/// `bench ref-role TRANSPORT ROLE RUN_ID PORTS RATE TICKS WAIT CORES DEADLINE SCHED HOPS PHASE OUT`:
 /// the command line of a reference role, as `bench loop` starts it (all positional).
 #[derive(clap::Args, Debug, Clone)]
 pub struct RoleCli {

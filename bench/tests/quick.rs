@@ -51,14 +51,15 @@ fn quick_loop_report_is_produced_and_complete() {
             assert!(c.get(r).is_some(), "cell lacks the {r} reference: {c}");
         }
         let dir = PathBuf::from(c["run_dir"].as_str().unwrap());
-        // The floor ran at the real cell's grid phase (0.75 T at 1 kHz by default).
+        // The floor ran at the phase the real cell's grid ran at (0.75 T at 1 kHz by default).
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
                 .unwrap();
-        let phase = summary["runtime"]["grid_phase"]
-            .as_f64()
-            .expect("grid_phase");
-        assert_eq!(phase, 0.75, "{summary}");
+        assert_eq!(summary["runtime"]["grid_phase"], 0.75, "{summary}");
+        let t0 = summary["runtime"]["plant"]["counters"]["grid_t0_ns"]
+            .as_u64()
+            .expect("grid_t0_ns");
+        assert_eq!(t0 % 1_000_000, 750_000);
         assert_eq!(c["floor_grid_phase_us"].as_f64(), Some(750.0), "{c}");
         for f in [
             "plant-emulator.hlog",

@@ -517,11 +517,14 @@ impl SupervisorPart {
     ) -> Result<SupervisorPart, String> {
         let writer = McapWriter::create_part(path, &layout(scenario)?, &SUPERVISOR_TOPICS)
             .map_err(|e| e.to_string())?;
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        // An earlier run's, in a directory used again: never this run's events.
+        let _ = std::fs::remove_file(dir.join(SUPERVISOR_EVENTS_PART));
         Ok(SupervisorPart {
             writer,
             track: SupervisorTrack::default(),
             written: Vec::new(),
-            dir: path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            dir,
         })
     }
 
@@ -554,14 +557,22 @@ impl SupervisorPart {
         if missing.is_empty() {
             return Ok(0);
         }
-        let path = self.dir.join(SUPERVISOR_EVENTS_PART);
-        let mut w =
-            McapWriter::create_part(&path, &layout, &[Topic::Events]).map_err(|e| e.to_string())?;
-        for (tick, e) in &missing {
-            write_event(&mut w, *tick, e).map_err(|e| e.to_string())?;
+        // Under a temporary name until whole: an unfinished part would stop the merge.
+        let tmp = self.dir.join(format!("{SUPERVISOR_EVENTS_PART}.part"));
+        let written = McapWriter::create_part(&tmp, &layout, &[Topic::Events]).and_then(|mut w| {
+            for (tick, e) in &missing {
+                write_event(&mut w, *tick, e)?;
+            }
+            w.finish()
+        });
+        let done = written.map_err(|e| e.to_string()).and_then(|()| {
+            std::fs::rename(&tmp, self.dir.join(SUPERVISOR_EVENTS_PART))
+                .map_err(|e| format!("{}: {e}", tmp.display()))
+        });
+        if done.is_err() {
+            let _ = std::fs::remove_file(&tmp);
         }
-        w.finish().map_err(|e| e.to_string())?;
-        Ok(missing.len())
+        done.map(|()| missing.len())
     }
 }
 
@@ -687,7 +698,8 @@ mod tests {
             "merged and removed"
         );
 
-        // Nothing dropped: no extra part.
+        // Nothing dropped: no extra part, and an earlier run's is not left to be merged.
+        std::fs::write(dir.join(SUPERVISOR_EVENTS_PART), b"an earlier run's").unwrap();
         let mut part = SupervisorPart::create(&dir.join(SUPERVISOR_PART), &sc).unwrap();
         for r in &rows {
             part.row(r).unwrap();

@@ -502,7 +502,8 @@ pub const DEFAULT_GRID_PHASE: f64 = 0.75;
 /// The grid's phase a run takes at a period of `period_ns` when its scenario names none, a
 /// fraction of the period ([`RuntimeSettings::grid_phase_at`]).
 pub fn default_grid_phase(period_ns: f64) -> f64 {
-    // The kernel's tick then comes at least 125 us after a grid instant, past the round trip.
+    // At 1 and 2 kHz the kernel's 4 ms tick then comes 250 or 125 us after a grid instant,
+    // past the round trip (at periods that do not divide 4 ms it drifts through the period).
     if period_ns >= 5e5 {
         DEFAULT_GRID_PHASE
     } else {

@@ -93,6 +93,13 @@ pub fn run<const N: usize, M: PlantFile<N>>(setup: &Setup<N, M>) -> Result<(), S
         Some(Err(e)) => eprintln!("supervisor: warning: {e}"),
         _ => {}
     }
+    if let Some(r) = report.filter(|r| r.events.dropped > 0 && r.rows_dropped > 0) {
+        eprintln!(
+            "supervisor: warning: the loop's event log was full ({} events not kept) and {} rows \
+             were dropped: run.mcap's /events may lack some of theirs",
+            r.events.dropped, r.rows_dropped
+        );
+    }
     summarize(&sc, seen, report, ticks)
         .write(&setup.out.join("summary.json"))
         .map_err(|e| e.to_string())?;
