@@ -691,7 +691,18 @@ fn merge<const N: usize, M: PlantFile<N>>(
         &late_ticks,
         &safety,
     );
-    let mut reasons = verdict::reasons(&checks);
+    let mut reasons = match sc.runtime.mode {
+        Mode::Realtime => verdict::reasons(&checks),
+        // Lockstep waits for every sample: its latencies are not a budget's business.
+        Mode::Lockstep => {
+            let judged: Vec<verdict::Check> = checks
+                .iter()
+                .filter(|c| !verdict::judges_timing(c))
+                .cloned()
+                .collect();
+            verdict::reasons(&judged)
+        }
+    };
     for p in processes.iter().filter(|p| !p.ok) {
         reasons.push(p.describe());
     }

@@ -207,6 +207,20 @@ macro_rules! for_plant {
     };
 }
 
+/// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
+/// that key's line (the path is resolved against the scenario's directory).
+fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
+    std::fs::File::open(path).map(drop).map_err(|e| {
+        src.error(
+            key,
+            format!(
+                "names {}, which cannot be read: {e} (a relative path is taken from the scenario's directory)",
+                path.display()
+            ),
+        )
+    })
+}
+
 impl AnyScenario {
     /// Loads a scenario with the plant model its plant file names.
     pub fn load(path: &Path) -> Result<AnyScenario, ConfigError> {
@@ -220,8 +234,9 @@ impl AnyScenario {
     }
 
     fn from_raw(raw: RawScenario, src: &Source) -> Result<AnyScenario, ConfigError> {
-        // The plant file's `model` key picks the model (a missing file: its path, "cannot read").
+        // The plant file's `model` key picks the model.
         let plant_path = src.resolve(&raw.plant);
+        readable(src, "plant", &plant_path)?;
         Ok(match plant_emulator::model_of(&plant_path)? {
             PlantKind::FlexibleJoint => AnyScenario::FlexibleJoint(Scenario::from_raw(raw, src)?),
             PlantKind::TwoMass => AnyScenario::TwoMass(Scenario::from_raw(raw, src)?),
@@ -252,6 +267,8 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
         check_name(&raw.name).map_err(|m| src.error("name", m))?;
         let plant_path = src.resolve(&raw.plant);
         let bank_path = src.resolve(&raw.bank);
+        readable(src, "plant", &plant_path)?;
+        readable(src, "bank", &bank_path)?;
         let plant = M::load(&plant_path)?;
         let bank = Bank::<N>::load(&bank_path)?;
         if bank.len() != plant.mode_count() {

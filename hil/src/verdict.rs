@@ -195,6 +195,12 @@ pub fn checks(
     checks
 }
 
+/// Whether a check judges timing (late ticks, latencies): a lockstep run has no clock to
+/// judge, so its verdict is "n/a" and these give no reason (the safety checks still do).
+pub fn judges_timing(c: &Check) -> bool {
+    !matches!(c.name.as_str(), "safe_state_latched" | "drive_faults")
+}
+
 /// The failed checks as sentences.
 pub fn reasons(checks: &[Check]) -> Vec<String> {
     checks
@@ -337,6 +343,16 @@ mod tests {
             &Safety::default(),
         );
         assert_eq!(reasons(&c), vec!["late_ticks = 1 exceeds the budget 0"]);
+        // Timing checks are the ones a lockstep run leaves unjudged; safety is always judged.
+        let timing: Vec<&str> = c
+            .iter()
+            .filter(|c| judges_timing(c))
+            .map(|c| c.name.as_str())
+            .collect();
+        assert_eq!(
+            timing,
+            ["late_ticks", "round_trip_p999_us", "supervisor_p99_us"]
+        );
     }
 
     #[test]

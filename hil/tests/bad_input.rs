@@ -327,8 +327,11 @@ fn missing_plant_file_is_named() {
     });
     let err = f.sim_err();
     let missing = f.tmp.join("no-such-plant.toml");
+    // The scenario's error, at the `plant` key, naming the file it could not open.
     assert!(
-        err.contains(&format!("{}: cannot read", missing.display())),
+        err.contains(&format!("{}, which cannot be read", missing.display()))
+            && err.contains(&format!("{}:", f.scenario.display()))
+            && err.contains("key `plant`"),
         "names the missing file:\n{err}"
     );
 }
@@ -341,8 +344,11 @@ fn missing_bank_file_is_named() {
     });
     let err = f.sim_err();
     let missing = f.tmp.join("no-such-bank.toml");
+    // The scenario's error, at the `bank` key, naming the file it could not open.
     assert!(
-        err.contains(&format!("{}: cannot read", missing.display())),
+        err.contains(&format!("{}, which cannot be read", missing.display()))
+            && err.contains(&format!("{}:", f.scenario.display()))
+            && err.contains("key `bank`"),
         "names the missing file:\n{err}"
     );
 }

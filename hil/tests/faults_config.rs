@@ -250,3 +250,36 @@ fn unknown_runtime_and_budget_keys() {
         assert_eq!(err.line, Some(common::line_of(&text, key)), "{err}");
     }
 }
+
+/// A scenario copied elsewhere keeps its relative `plant` path, which then names no file: the
+/// error is the scenario's, at that key's line, and says where the path was taken from.
+#[test]
+fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
+    let shipped = config("scenarios/paper-case1.toml");
+    let text = read(&shipped);
+    let elsewhere = std::env::temp_dir()
+        .join(format!("hil-moved-{}", std::process::id()))
+        .join("paper-case1.toml");
+    for key in ["plant", "bank"] {
+        let text = text.replace(
+            &format!("{key} = \"../{key}.toml\""),
+            &format!("{key} = \"../no-{key}.toml\""),
+        );
+        let path = if key == "plant" { &elsewhere } else { &shipped };
+        let e = hil::scenario::AnyScenario::parse(path, &text)
+            .map(|_| ())
+            .expect_err("a missing file");
+        let line = text
+            .lines()
+            .position(|l| l.starts_with(&format!("{key} =")))
+            .unwrap()
+            + 1;
+        assert_eq!(
+            (&e.file, e.line, e.key.as_deref()),
+            (path, Some(line), Some(key)),
+            "{e}"
+        );
+        assert!(e.message.contains("cannot be read"), "{e}");
+        assert!(e.message.contains(&format!("no-{key}.toml")), "{e}");
+    }
+}

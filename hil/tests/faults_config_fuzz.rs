@@ -170,13 +170,9 @@ proptest! {
             Err(e) => {
                 let shown = e.to_string();
                 prop_assert!(!e.message.is_empty(), "{shown}");
-                // An edited `plant`/`bank` path: the error names the missing file (today not
-                // the scenario's line; see the fault-tolerance report).
-                let unreadable = e.file != *path && e.message.starts_with("cannot read the file");
-                prop_assert!(e.file == *path || e.file.exists() || unreadable, "{shown}");
-                if !unreadable {
-                    prop_assert!(e.line.is_some() || e.key.is_some(), "unlocated: {shown}");
-                }
+                // An edited `plant`/`bank` path is the scenario's error, at that key's line.
+                prop_assert!(e.file == *path || e.file.exists(), "{shown}");
+                prop_assert!(e.line.is_some() || e.key.is_some(), "unlocated: {shown}");
                 if e.file == *path {
                     if let Some(l) = e.line {
                         prop_assert!(l >= 1 && l <= lines, "{shown}: line past the end ({lines})");

@@ -269,6 +269,13 @@ fn lockstep_equals_sim(tag: &str, run_scenario: &str, extra: &[&str], sim_scenar
     assert_eq!(sup["counters"]["saw_last"], Value::Bool(true));
     let summary = json(&d_run.join("summary.json"));
     assert_eq!(summary["runtime"]["verdict"]["verdict"], "n/a (lockstep)");
+    // Lockstep's latencies are not judged: no budget reason under "n/a".
+    assert_eq!(
+        summary["runtime"]["verdict"]["reasons"],
+        Value::Array(vec![]),
+        "{}",
+        summary["runtime"]["verdict"]
+    );
     assert_eq!(summary["runtime"]["run_id"], id.as_str());
     assert_no_run_files(&id);
 }
