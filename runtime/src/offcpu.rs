@@ -386,15 +386,19 @@ mod tests {
         // others, not lost outside them.
         std::thread::sleep(Duration::from_millis(5));
         assert!(picked_up(0, monotonic_ns()) >= 5_000_000);
-        let [total, outside] = m.off_so_far(monotonic_ns()).unwrap();
+        let [total, before] = m.off_so_far(monotonic_ns()).unwrap();
         assert!(
-            total >= 9_000_000 && outside < 5_000_000,
-            "{total} {outside} ns"
+            total >= 9_000_000 && before < 5_000_000,
+            "{total} {before} ns"
         );
-        // Then 5 ms lost after the pickup (the work a sample started): outside the gaps.
+        // Then 5 ms lost after the pickup (the work a sample started): outside the gaps. (Off
+        // the CPU for a little less than the 5 ms: the sleep's own system call is CPU time.)
         std::thread::sleep(Duration::from_millis(5));
         let [_, outside] = m.off_so_far(monotonic_ns()).unwrap();
-        assert!(outside >= 5_000_000, "outside {outside} ns");
+        assert!(
+            outside >= before + 4_000_000,
+            "outside {outside} ns, {before} before"
+        );
         // An unknown look starts no gap; looks closer than the floor add none.
         poll_unknown();
         let before = poll_gaps_ns();
