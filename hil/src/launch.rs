@@ -658,6 +658,11 @@ fn merge<const N: usize, M: PlantFile<N>>(
         write_late_wakes(dir, &late_wakes, grid_t0_ns)?;
         write_long_spans(dir, &long_spans, sc.rate_hz)?;
         write_unseen(dir, unseen.as_ref(), sc.rate_hz)?;
+        if let (Some(series), Some(t0)) = (host.series, grid_t0_ns) {
+            let path = dir.join("host.csv");
+            std::fs::write(&path, series.to_csv(t0))
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
     }
     let shortest_dwell_s = summary
         .get("switches")

@@ -778,6 +778,42 @@ fn realtime_accounting_at_1khz() {
         listed += 1;
     }
     assert_eq!(listed, kept, "{spans}");
+    // host.csv: the host sampler's series, in time order, each loop thread's run-queue wait
+    // cumulative and ending at the summary's total for it.
+    let csv = read(&dir.join("host.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "time_s,read_us,steal_ms,plant-emulator_wait_us,controller-bank_wait_us,\
+             supervisor_wait_us"
+        )
+    );
+    let mut last_t = f64::NEG_INFINITY;
+    let mut last_wait = [None::<f64>; 3];
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 6, "{line}");
+        let t: f64 = f[0].parse().unwrap();
+        assert!(t > last_t, "{line}");
+        last_t = t;
+        for (w, v) in last_wait.iter_mut().zip(&f[3..]) {
+            if !v.is_empty() {
+                let v: f64 = v.parse().unwrap();
+                assert!(w.is_none_or(|w| v >= w), "{line}");
+                *w = Some(v);
+            }
+        }
+    }
+    let totals = &summary["runtime"]["host"]["sampled"]["runqueue_wait_ns"];
+    for (i, w) in last_wait.iter().enumerate() {
+        let total_ns = totals[i][1].as_u64().unwrap();
+        assert_eq!(
+            w.map(|w| (w * 1e3).round() as u64),
+            Some(total_ns),
+            "{totals}"
+        );
+    }
     // The bank's stale commands are also in the trajectory: its rows never record NaN
     // torque for a tick the supervisor judged.
     for row in &rows {

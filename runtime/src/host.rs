@@ -525,14 +525,15 @@ impl HostSeries {
     ///    (a vCPU the host did not run; its tasks look runnable to the guest, so this comes
     ///    before the run-queue rules).
     /// 2. `fifo`, the tick late by at least half the throttling stall (`throttle.stall_ns()`,
-    ///    50 ms by default), the task's run-queue wait over the covered interval at least as
-    ///    long, and the kernel log not known to be free of throttling
+    ///    50 ms by default), the task's run-queue wait around the tick
+    ///    ([`runqueue_wait_bound`](Self::runqueue_wait_bound)) at least as long, and the kernel log not known to be free of throttling
     ///    (`throttle.throttled_since_boot != Some(false)`; read it after the run):
     ///    [`LateCause::Throttling`].
     /// 3. Steal in the covered interval that, widened by one counter tick (its resolution, a
     ///    jiffy), reaches half the lateness: [`LateCause::Steal`] (a 10 ms jiffy names a burst
     ///    of a few ms, not one of a second).
-    /// 4. The task's run-queue wait is at least half the lateness: [`LateCause::Preempted`]
+    /// 4. The task's run-queue wait around the tick (the bound, as for rule 2) is at least half
+    ///    the lateness: [`LateCause::Preempted`]
     ///    (another task of its priority or above ran; at SCHED_FIFO on a `Dynamic Preempt:
     ///    none` kernel, mostly another task's non-preemptible kernel path).
     /// 5. Otherwise [`LateCause::Unexplained`].
@@ -547,7 +548,10 @@ impl HostSeries {
         throttle: &RtThrottle,
     ) -> LateCause {
         let late_ns = ran_ns.saturating_sub(due_ns);
-        let wait = task.and_then(|t| self.runqueue_wait_between(t, due_ns, ran_ns));
+        // The bound, not the plain cover: a sample whose files were read late (the sampler
+        // held off its CPU, as the loop was) already holds the tick's wait, and the plain
+        // cover from it would miss it.
+        let wait = task.and_then(|t| self.runqueue_wait_bound(t, due_ns, ran_ns));
         let steal = self.steal_between(due_ns, ran_ns).total_ns;
         if steal > 0 && steal >= late_ns / 2 {
             return LateCause::Steal { steal_ns: steal };
@@ -574,6 +578,48 @@ impl HostSeries {
         LateCause::Unexplained
     }
 
+    /// The series as CSV, one row per sample, for checking an attribution by hand (`host.csv`
+    /// of a run): `time_s` (the sample's clock read, from `t0_ns`), `read_us` (how long its
+    /// files took), `steal_ms` (all CPUs), then `<label>_wait_us` per watched task (its
+    /// run-queue wait); counters cumulative from the first sample (a task's from the first it
+    /// was read in; empty where it was not).
+    pub fn to_csv(&self, t0_ns: u64) -> String {
+        use std::fmt::Write as _;
+        let tasks = &self.tasks[..self.tasks.len().min(MAX_TASKS)];
+        let mut text = String::from("time_s,read_us,steal_ms");
+        for t in tasks {
+            let _ = write!(text, ",{}_wait_us", t.label);
+        }
+        text.push('\n');
+        let steal = |s: &HostSample| -> u64 {
+            s.cpus[..self.cpus].iter().map(|c| c.steal).sum::<u64>() * self.ns_per_tick
+        };
+        let Some(first) = self.get(0) else {
+            return text;
+        };
+        let mut wait0: Vec<Option<u64>> = vec![None; tasks.len()];
+        for s in (0..self.len()).filter_map(|i| self.get(i)) {
+            let _ = write!(
+                text,
+                "{},{},{}",
+                (s.t_ns as i128 - t0_ns as i128) as f64 / 1e9,
+                s.read_end_ns.saturating_sub(s.t_ns) as f64 / 1e3,
+                steal(s).saturating_sub(steal(first)) as f64 / 1e6
+            );
+            for (i, w0) in wait0.iter_mut().enumerate() {
+                let c = s.tasks[i];
+                if c.valid {
+                    let base = *w0.get_or_insert(c.wait_ns);
+                    let _ = write!(text, ",{}", c.wait_ns.saturating_sub(base) as f64 / 1e3);
+                } else {
+                    text.push(',');
+                }
+            }
+            text.push('\n');
+        }
+        text
+    }
+
     /// Totals over the whole series.
     pub fn summary(&self) -> SeriesSummary {
         let n = self.samples.len();
@@ -598,16 +644,18 @@ impl HostSeries {
             steal: self.steal_between(first.t_ns, last.t_ns),
             iowait_ns: sum(|c| c.iowait),
             irq_ns: sum(|c| c.irq),
+            // From the first to the last sample the task's file was read in: a launcher's
+            // sampler outlives the children it watches, so its last samples find no task.
             runqueue_wait_ns: self
                 .tasks
                 .iter()
                 .enumerate()
                 .take(MAX_TASKS)
                 .map(|(i, t)| {
-                    let w = if first.tasks[i].valid && last.tasks[i].valid {
-                        last.tasks[i].wait_ns.saturating_sub(first.tasks[i].wait_ns)
-                    } else {
-                        0
+                    let valid = |k: usize| self.get(k).map(|s| s.tasks[i]).filter(|c| c.valid);
+                    let w = match ((0..n).find_map(valid), (0..n).rev().find_map(valid)) {
+                        (Some(a), Some(b)) => b.wait_ns.saturating_sub(a.wait_ns),
+                        _ => 0,
                     };
                     (t.label.clone(), w)
                 })
@@ -1249,6 +1297,42 @@ mod tests {
         assert_eq!(s.runqueue_wait_bound(1, 2 * ms, 3 * ms), None);
     }
 
+    #[test]
+    fn a_task_read_in_only_some_samples_counts_from_its_first_to_its_last() {
+        let ms = 1_000_000;
+        let gone = |t_ns, steal| {
+            let mut s = sample(t_ns, steal, 0);
+            s.tasks[0].valid = false;
+            s
+        };
+        let mut read = sample(10 * ms, [5, 7], 2 * ms);
+        read.read_end_ns = 10 * ms + 25_000;
+        let s = HostSeries::from_samples(
+            vec![
+                gone(5 * ms, [5, 7]),
+                read,
+                sample(15 * ms, [5, 8], 2 * ms + 300_500),
+                gone(20 * ms, [5, 8]),
+            ],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        // Not started at the first sample, exited before the last: 300.5 us between.
+        assert_eq!(
+            s.summary().runqueue_wait_ns,
+            vec![("plant".into(), 300_500)]
+        );
+        assert_eq!(
+            s.to_csv(10 * ms),
+            "time_s,read_us,steal_ms,plant_wait_us\n\
+             -0.005,0,0,\n\
+             0,25,0,0\n\
+             0.005,0,10,300.5\n\
+             0.01,0,10,\n"
+        );
+    }
+
     fn series() -> HostSeries {
         // Samples every 5 ms; steal: cpu1 +1 tick between 10 and 15 ms; task wait +30 ms
         // between 20 and 25 ms (a throttled FIFO task), +1 ms between 30 and 35 ms.
@@ -1353,6 +1437,25 @@ mod tests {
         assert_eq!(
             s.attribute(31 * ms, 34 * ms, Some(0), false, &throttle),
             LateCause::Unexplained
+        );
+        // A sample clocked before the tick whose files were read after it (the sampler held
+        // off its CPU as the loop was, 2026-12-25 at 10 kHz): it already holds the tick's
+        // 0.5 ms wait, which the covering interval from it would miss.
+        let mut held = sample(10 * ms, [0, 0], 500_000);
+        held.read_end_ns = 12 * ms;
+        let delayed = HostSeries::from_samples(
+            vec![
+                sample(5 * ms, [0, 0], 0),
+                held,
+                sample(15 * ms, [0, 0], 500_000),
+            ],
+            2,
+            vec![TaskId::process("plant", 1)],
+            10 * ms,
+        );
+        assert_eq!(
+            delayed.attribute(11 * ms, 11 * ms + 600_000, Some(0), true, &throttle),
+            LateCause::Preempted { wait_ns: 500_000 }
         );
         assert!(!LateCause::Unexplained.explained());
         let disabled = RtThrottle {
