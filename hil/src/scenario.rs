@@ -210,7 +210,15 @@ macro_rules! for_plant {
 /// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
 /// that key's line (the path is resolved against the scenario's directory).
 fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
-    std::fs::File::open(path).map(drop).map_err(|e| {
+    // Opening a directory succeeds: an empty path names the scenario's own.
+    let file = std::fs::File::open(path).and_then(|f| match f.metadata()?.is_dir() {
+        true => Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "a directory, not a file",
+        )),
+        false => Ok(()),
+    });
+    file.map_err(|e| {
         src.error(
             key,
             format!(

@@ -281,5 +281,16 @@ fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
         );
         assert!(e.message.contains("cannot be read"), "{e}");
         assert!(e.message.contains(&format!("no-{key}.toml")), "{e}");
+        // An empty path names the scenario's directory, which opens but is no file (the fuzz
+        // test found it, 2026-12-25).
+        let text = read(&shipped).replace(
+            &format!("{key} = \"../{key}.toml\""),
+            &format!("{key} = \"\""),
+        );
+        let e = hil::scenario::AnyScenario::parse(&shipped, &text)
+            .map(|_| ())
+            .expect_err("a directory");
+        assert_eq!((e.line, e.key.as_deref()), (Some(line), Some(key)), "{e}");
+        assert!(e.message.contains("a directory, not a file"), "{e}");
     }
 }
