@@ -325,9 +325,12 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             None => cmd.arg("--sched").arg("other"),
         };
         cmd.arg("--duration").arg(sc.duration_s.to_string());
-        if let Some(c) = sc.runtime.cores[role as usize] {
-            cmd.arg("--core").arg(c.to_string());
-        }
+        // Explicit either way: a child reads the scenario's cores too, which the launcher may
+        // have overridden (`--cores none`).
+        match sc.runtime.cores[role as usize] {
+            Some(c) => cmd.arg("--core").arg(c.to_string()),
+            None => cmd.arg("--no-core"),
+        };
         cmd.arg("--placement").arg("free");
         let loop_cores: Vec<String> = sc
             .runtime

@@ -879,46 +879,54 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
 }
 
 /// `--cores none`: the roles are left to the scheduler (placement `free`), each loop thread
-/// may run on every CPU the launcher could, and the run is recorded as such.
+/// may run on every CPU the launcher could, and the run is recorded as such; also when the
+/// scenario names the roles' cores, which the children read too.
 #[test]
 fn cores_none_leaves_the_roles_to_the_scheduler() {
     let tmp = TempDir::new("rt-free");
-    let dir = tmp.join("run");
-    let id = run_id("rt-free");
-    let out = hil([
-        "run",
-        PAPER,
-        "--duration",
-        "0.5",
-        "--cores",
-        "none",
-        "--no-shadow",
-        "--out",
-        path(&dir),
-        "--run-id",
-        id.as_str(),
-        "--allow-fail",
-    ]);
-    ok(&out);
-    let summary = json(&dir.join("summary.json"));
-    assert_eq!(summary["runtime"]["placement"], "free");
-    assert_eq!(
-        summary["runtime"]["cores"],
-        serde_json::json!([null, null, null])
-    );
+    let pinned = tmp.join("pinned.toml");
+    let text = common::shipped_scenario_text("scenarios/paper-case1.toml");
+    let cores =
+        "[runtime.plant]\ncore = 0\n[runtime.bank]\ncore = 0\n[runtime.supervisor]\ncore = 0\n";
+    std::fs::write(&pinned, format!("{text}\n{cores}")).unwrap();
     let allowed = allowed_cpus();
-    for r in reports(&dir) {
-        let cpus: Vec<u64> = r["cpus"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter_map(Value::as_u64)
-            .collect();
-        assert_eq!(cpus, allowed, "{}", r["process"]);
-        // Unpinned, the supervisor may share a CPU: every window opens as the timing says.
-        assert_eq!(r["wait"], summary["runtime"]["wait"], "{}", r["process"]);
+    for (tag, scenario) in [("rt-free", PAPER), ("rt-free-pinned", path(&pinned))] {
+        let dir = tmp.join(tag);
+        let id = run_id(tag);
+        let out = hil([
+            "run",
+            scenario,
+            "--duration",
+            "0.5",
+            "--cores",
+            "none",
+            "--no-shadow",
+            "--out",
+            path(&dir),
+            "--run-id",
+            id.as_str(),
+            "--allow-fail",
+        ]);
+        ok(&out);
+        let summary = json(&dir.join("summary.json"));
+        assert_eq!(summary["runtime"]["placement"], "free");
+        assert_eq!(
+            summary["runtime"]["cores"],
+            serde_json::json!([null, null, null])
+        );
+        for r in reports(&dir) {
+            let cpus: Vec<u64> = r["cpus"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(Value::as_u64)
+                .collect();
+            assert_eq!(cpus, allowed, "{tag}: {}", r["process"]);
+            // Unpinned, the supervisor may share a CPU: every window opens as the timing says.
+            assert_eq!(r["wait"], summary["runtime"]["wait"], "{}", r["process"]);
+        }
+        assert_no_run_files(&id);
     }
-    assert_no_run_files(&id);
 }
 
 /// Bad input: exit code 2, `error: ` naming the problem, no run directory, nothing in /dev/shm.

@@ -58,6 +58,10 @@ pub struct ProcessArgs {
     /// Override the core of this process (`[runtime.<role>] core`).
     #[arg(long)]
     pub core: Option<usize>,
+    /// Leave this process unpinned whatever the scenario names (`hil run` passes it for a
+    /// role it did not pin, as with `--cores none`); without `--loop-cores`, no role is pinned.
+    #[arg(long, conflicts_with = "core")]
+    pub no_core: bool,
     /// Every core a cyclic thread of the run is pinned to (the launcher passes its
     /// placement: one entry per pinned role, in the order plant, bank, supervisor):
     /// this process's helper threads avoid them (`runtime::rt::helper_cpus`). With one entry
@@ -184,6 +188,12 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
     }
     if let Some(core) = args.core {
         scenario.runtime.cores[role as usize] = Some(core);
+    }
+    if args.no_core {
+        scenario.runtime.cores[role as usize] = None;
+        if args.loop_cores.is_none() {
+            scenario.runtime.cores = [None; 3];
+        }
     }
     // The launcher's placement of every role, when it pinned all three (this process's own
     // `--core` is one of them).
