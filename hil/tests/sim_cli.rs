@@ -118,6 +118,14 @@ fn paper_case1_writes_summary_and_trajectory() {
     for debug in ["Number(", "{", "[", "Some(", "None", "\""] {
         assert!(!stdout.contains(debug), "`{debug}` in:\n{stdout}");
     }
+    // The paper's result: u2, designed for mode 2, holds mode 1; said as such, not as `false`.
+    assert!(
+        stdout.contains(
+            "final u2 (not mode 1's own controller: accepted at the end of its dwell, its \
+             certificate unbroken)"
+        ),
+        "{stdout}"
+    );
 
     let s = summary(&out);
     assert_eq!(s["scenario"], "paper-case1");
@@ -236,7 +244,11 @@ fn paper_case1_writes_summary_and_trajectory() {
 fn demo_scenario_detects_switches_and_accepts_u2() {
     let tmp = TempDir::new("sim-demo");
     let out = tmp.join("run");
-    sim(DEMO, &out, &[]);
+    let stdout = sim(DEMO, &out, &[]);
+    assert!(
+        stdout.contains("final u2 (mode 2's own controller)"),
+        "{stdout}"
+    );
     let s = summary(&out);
     assert_eq!(s["algorithm"], 2, "the demo scenario runs Algorithm 2");
     let det = s["detection_time_s"]

@@ -47,10 +47,22 @@ pub fn print_summary(s: &record::Summary) {
         .settle_time_s
         .map_or("never".to_string(), |t| format!("{t:.3} s"));
     let peaks: Vec<String> = s.max_abs_state.iter().map(|v| format!("{v:.4}")).collect();
+    // The paper's own result ends on another mode's controller (case 1 on u2): say why it
+    // holds rather than print a bare `false` that reads like a failure.
+    let own = match &s.fault {
+        Some(f) => format!("mode {}'s own controller", f.mode),
+        None => "the healthy plant's own controller".to_string(),
+    };
+    let whose = match (s.final_controller_matches_fault, s.switches.last()) {
+        (true, _) => own,
+        (false, Some(w)) if w.why == "accepted" && w.controller == s.final_controller => {
+            format!("not {own}: accepted at the end of its dwell, its certificate unbroken")
+        }
+        (false, _) => format!("not {own}"),
+    };
     println!(
-        "final {} (matches fault: {}), max|x| after onset {}, settled {settle}",
+        "final {} ({whose}), max|x| after onset {}, settled {settle}",
         s.final_controller,
-        s.final_controller_matches_fault,
         peaks.join(" ")
     );
     if s.rows_dropped > 0 {
