@@ -290,6 +290,25 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
                 ),
             ));
         }
+        // Controller i is mode i's (the supervisor, the detector's expected mode and the
+        // summary's `final_controller_matches_fault` index both alike): a bank written in
+        // another order would be wrong silently.
+        for (i, c) in bank.controllers.iter().enumerate() {
+            if c.mode != plant.mode_name(i) {
+                return Err(src.error(
+                    "bank",
+                    format!(
+                        "controller {} (number {}) is designed for mode `{}`, but mode {} of the plant file {} is `{}`: the bank must list one controller per mode in the plant file's order; regenerate it with `hil design`",
+                        c.name,
+                        i + 1,
+                        c.mode,
+                        i + 1,
+                        plant_path.display(),
+                        plant.mode_name(i)
+                    ),
+                ));
+            }
+        }
         if raw.x0.len() != N {
             return Err(src.error(
                 "x0",

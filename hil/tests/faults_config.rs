@@ -294,3 +294,37 @@ fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
         assert!(e.message.contains("a directory, not a file"), "{e}");
     }
 }
+
+#[test]
+fn a_bank_out_of_the_plant_files_mode_order_is_the_scenarios_error() {
+    // u1 and u2 swapped: each still designed for a mode of the plant, but controller i is no
+    // longer mode i's, which the supervisor and the summary assume.
+    let bank = read(&config("bank.toml"));
+    let swapped = bank
+        .replacen("mode = \"friction\"", "mode = \"@\"", 1)
+        .replacen("mode = \"stiffness-severe\"", "mode = \"friction\"", 1)
+        .replacen("mode = \"@\"", "mode = \"stiffness-severe\"", 1);
+    assert_ne!(swapped, bank);
+    let dir = std::env::temp_dir().join(format!("hil-bank-order-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bank_path = dir.join("bank.toml");
+    std::fs::write(&bank_path, swapped).unwrap();
+    let text = common::shipped_scenario_text("scenarios/paper-case1.toml");
+    let shipped_bank = format!("bank = {:?}", config("bank.toml").to_str().unwrap());
+    let text = text.replace(
+        &shipped_bank,
+        &format!("bank = {:?}", bank_path.to_str().unwrap()),
+    );
+    let path = dir.join("s.toml");
+    let e = hil::scenario::AnyScenario::parse(&path, &text)
+        .map(|_| ())
+        .expect_err("a bank in another order");
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(e.key.as_deref(), Some("bank"), "{e}");
+    assert_eq!(e.line, Some(common::line_of(&text, "bank = ")), "{e}");
+    assert!(
+        e.message
+            .contains("controller u1 (number 1) is designed for mode `stiffness-severe`"),
+        "{e}"
+    );
+}
