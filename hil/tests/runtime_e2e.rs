@@ -785,7 +785,7 @@ fn realtime_accounting_at_1khz() {
     assert_eq!(
         lines.next(),
         Some(
-            "time_s,read_us,steal_ms,plant-emulator_wait_us,controller-bank_wait_us,\
+            "time_s,read_us,steal_ms,plant_emulator_wait_us,controller_bank_wait_us,\
              supervisor_wait_us"
         )
     );

@@ -9,7 +9,7 @@
 //! * [`HostSampler`]: a background thread (SCHED_OTHER, blocking sleeps, never polling) that
 //!   reads every CPU's steal/iowait/irq counters from `/proc/stat` and the run-queue wait of the
 //!   watched tasks (`/proc/<pid>/task/<tid>/schedstat`) every few ms into a preallocated ring.
-//!   After the run, [`HostSeries::steal_between`] and [`HostSeries::runqueue_wait_between`]
+//!   After the run, [`HostSeries::steal_between`] and [`HostSeries::runqueue_wait_bound`]
 //!   say what happened around a late tick, and [`HostSeries::attribute`] names the cause.
 //! * [`preemption`]: the kernel's preemption model and where it was read.
 //! * [`RtThrottle::read`]: the RT throttling budget, and whether the kernel logged throttling.
@@ -327,7 +327,8 @@ pub struct SeriesSummary {
     pub iowait_ns: u64,
     /// irq + softirq over the span, all CPUs, ns.
     pub irq_ns: u64,
-    /// Run-queue wait of every watched task over the span, ns.
+    /// Run-queue wait of every watched task, ns: from the first to the last sample its file
+    /// was read in (0 when it never was; `host.csv` leaves those fields empty).
     pub runqueue_wait_ns: Vec<(String, u64)>,
     /// Failed reads of /proc files.
     pub read_errors: u64,
@@ -498,7 +499,8 @@ impl HostSeries {
     /// wait from the last sample whose files had all been read by `t0_ns` to the first that
     /// began reading at or after `t1_ns`, so that no wait inside the interval falls outside
     /// (the kernel adds a wait when the task gets the CPU). `None` as for
-    /// [`runqueue_wait_between`](Self::runqueue_wait_between).
+    /// [`runqueue_wait_between`](Self::runqueue_wait_between), and also when no sample was
+    /// clocked at or after `t1_ns`, or none had been read by `t0_ns` in which the task was.
     pub fn runqueue_wait_bound(&self, task: usize, t0_ns: u64, t1_ns: u64) -> Option<u64> {
         if task >= self.tasks.len().min(MAX_TASKS) {
             return None;
@@ -550,8 +552,12 @@ impl HostSeries {
         let late_ns = ran_ns.saturating_sub(due_ns);
         // The bound, not the plain cover: a sample whose files were read late (the sampler
         // held off its CPU, as the loop was) already holds the tick's wait, and the plain
-        // cover from it would miss it.
-        let wait = task.and_then(|t| self.runqueue_wait_bound(t, due_ns, ran_ns));
+        // cover from it would miss it. Where there is no bound (past the last sample, or
+        // before the task's first), the plain cover, as before.
+        let wait = task.and_then(|t| {
+            self.runqueue_wait_bound(t, due_ns, ran_ns)
+                .or_else(|| self.runqueue_wait_between(t, due_ns, ran_ns))
+        });
         let steal = self.steal_between(due_ns, ran_ns).total_ns;
         if steal > 0 && steal >= late_ns / 2 {
             return LateCause::Steal { steal_ns: steal };
@@ -588,7 +594,8 @@ impl HostSeries {
         let tasks = &self.tasks[..self.tasks.len().min(MAX_TASKS)];
         let mut text = String::from("time_s,read_us,steal_ms");
         for t in tasks {
-            let _ = write!(text, ",{}_wait_us", t.label);
+            // A column name other tools take as an identifier (R, attribute access).
+            let _ = write!(text, ",{}_wait_us", t.label.replace(['-', ' '], "_"));
         }
         text.push('\n');
         let steal = |s: &HostSample| -> u64 {

@@ -59,7 +59,9 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub core: Option<usize>,
     /// Leave this process unpinned whatever the scenario names (`hil run` passes it for a
-    /// role it did not pin, as with `--cores none`); without `--loop-cores`, no role is pinned.
+    /// role it did not pin, as with `--cores none`). Without `--loop-cores`, this process also
+    /// takes no other role to be pinned (its view of the placement: the supervisor's window
+    /// depends on it); three processes started by hand should all be given it, or none.
     #[arg(long, conflicts_with = "core")]
     pub no_core: bool,
     /// Every core a cyclic thread of the run is pinned to (the launcher passes its
