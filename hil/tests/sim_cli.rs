@@ -397,3 +397,33 @@ fn every_shipped_scenario_runs() {
         }
     }
 }
+
+/// The final line says why the final controller is not the fault's own: a run that ends in
+/// its dwell, a fault never detected.
+#[test]
+fn the_final_line_says_why_the_controller_is_not_the_faults_own() {
+    let tmp = TempDir::new("sim-final");
+    for (rel, from, to, says) in [
+        (
+            "scenarios/paper-case1.toml",
+            "duration_s = 6.0",
+            // Switched to u2 at 1.929 s for a 7 ms dwell.
+            "duration_s = 1.932",
+            "final u2 (not mode 1's own controller: still in its dwell at the end of the run)",
+        ),
+        (
+            "scenarios/case4-actuator-gain.toml",
+            "c = 35.0",
+            "c = 30.0",
+            "final u5 (not mode 4's own controller: the fault was never detected)",
+        ),
+    ] {
+        let text = common::shipped_scenario_text(rel);
+        let scenario = tmp.join("s.toml");
+        std::fs::write(&scenario, common::replace_once(&text, from, to)).unwrap();
+        let out = tmp.join("run");
+        let stdout = sim(scenario.to_str().unwrap(), &out, &[]);
+        assert!(stdout.contains(says), "{stdout}");
+        assert_eq!(summary(&out)["final_controller_matches_fault"], false);
+    }
+}

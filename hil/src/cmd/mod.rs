@@ -46,19 +46,41 @@ pub fn print_summary(s: &record::Summary) {
     let settle = s
         .settle_time_s
         .map_or("never".to_string(), |t| format!("{t:.3} s"));
-    let peaks: Vec<String> = s.max_abs_state.iter().map(|v| format!("{v:.4}")).collect();
-    // The paper's own result ends on another mode's controller (case 1 on u2): say why it
-    // holds rather than print a bare `false` that reads like a failure.
+    // A fault whose onset the run never reached leaves nothing "after onset" to report.
+    let unreached = s.fault.as_ref().filter(|f| f.onset_s >= s.duration_s);
+    let peaks: Vec<String> = match unreached {
+        Some(_) => vec!["-".to_string()],
+        None => s.max_abs_state.iter().map(|v| format!("{v:.4}")).collect(),
+    };
+    // The paper's own result ends on another mode's controller (case 1 on u2): say why the
+    // final one is not the fault's own rather than print a bare `false` that reads like a
+    // failure.
     let own = match &s.fault {
         Some(f) => format!("mode {}'s own controller", f.mode),
         None => "the healthy plant's own controller".to_string(),
     };
-    let whose = match (s.final_controller_matches_fault, s.switches.last()) {
+    let last = s
+        .switches
+        .last()
+        .filter(|w| w.controller == s.final_controller);
+    let why_not = if let Some(f) = unreached {
+        Some(format!(
+            "the fault's onset at {} s is after the run's end",
+            f.onset_s
+        ))
+    } else if s.fault.is_some() && s.detection_time_s.is_none() {
+        Some("the fault was never detected".to_string())
+    } else if last.is_some_and(|w| w.why == "accepted") {
+        Some("accepted at the end of its dwell, its certificate unbroken".to_string())
+    } else if last.is_some_and(|w| w.dwell_s.is_some_and(|d| w.time_s + d > s.duration_s)) {
+        Some("still in its dwell at the end of the run".to_string())
+    } else {
+        None
+    };
+    let whose = match (s.final_controller_matches_fault, why_not) {
         (true, _) => own,
-        (false, Some(w)) if w.why == "accepted" && w.controller == s.final_controller => {
-            format!("not {own}: accepted at the end of its dwell, its certificate unbroken")
-        }
-        (false, _) => format!("not {own}"),
+        (false, Some(why)) => format!("not {own}: {why}"),
+        (false, None) => format!("not {own}"),
     };
     println!(
         "final {} ({whose}), max|x| after onset {}, settled {settle}",
