@@ -209,6 +209,17 @@ macro_rules! for_plant {
 
 /// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
 /// that key's line (the path is resolved against the scenario's directory).
+/// The file the scenario's `key` names (relative to the scenario's directory), refused at the
+/// key when blank or not a readable file.
+fn named_file(src: &Source, key: &str, value: &str) -> Result<PathBuf, ConfigError> {
+    if value.trim().is_empty() {
+        return Err(src.error(key, format!("is empty: give the {key} file's path")));
+    }
+    let path = src.resolve(value);
+    readable(src, key, &path)?;
+    Ok(path)
+}
+
 fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
     // Opening a directory succeeds: an empty path names the scenario's own.
     let file = std::fs::File::open(path).and_then(|f| match f.metadata()?.is_dir() {
@@ -243,8 +254,7 @@ impl AnyScenario {
 
     fn from_raw(raw: RawScenario, src: &Source) -> Result<AnyScenario, ConfigError> {
         // The plant file's `model` key picks the model.
-        let plant_path = src.resolve(&raw.plant);
-        readable(src, "plant", &plant_path)?;
+        let plant_path = named_file(src, "plant", &raw.plant)?;
         Ok(match plant_emulator::model_of(&plant_path)? {
             PlantKind::FlexibleJoint => AnyScenario::FlexibleJoint(Scenario::from_raw(raw, src)?),
             PlantKind::TwoMass => AnyScenario::TwoMass(Scenario::from_raw(raw, src)?),
@@ -273,10 +283,8 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
 
     fn from_raw(raw: RawScenario, src: &Source) -> Result<Scenario<N, M>, ConfigError> {
         check_name(&raw.name).map_err(|m| src.error("name", m))?;
-        let plant_path = src.resolve(&raw.plant);
-        let bank_path = src.resolve(&raw.bank);
-        readable(src, "plant", &plant_path)?;
-        readable(src, "bank", &bank_path)?;
+        let plant_path = named_file(src, "plant", &raw.plant)?;
+        let bank_path = named_file(src, "bank", &raw.bank)?;
         let plant = M::load(&plant_path)?;
         let bank = Bank::<N>::load(&bank_path)?;
         if bank.len() != plant.mode_count() {
@@ -294,6 +302,17 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
         // summary's `final_controller_matches_fault` index both alike): a bank written in
         // another order would be wrong silently.
         for (i, c) in bank.controllers.iter().enumerate() {
+            if !(0..plant.mode_count()).any(|m| plant.mode_name(m) == c.mode) {
+                return Err(src.error(
+                    "bank",
+                    format!(
+                        "controller {} is designed for mode `{}`, which the plant file {} does not have",
+                        c.name,
+                        c.mode,
+                        plant_path.display()
+                    ),
+                ));
+            }
             if c.mode != plant.mode_name(i) {
                 return Err(src.error(
                     "bank",

@@ -281,17 +281,19 @@ fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
         );
         assert!(e.message.contains("cannot be read"), "{e}");
         assert!(e.message.contains(&format!("no-{key}.toml")), "{e}");
-        // An empty path names the scenario's directory, which opens but is no file (the fuzz
+        // A blank path, and one that names a directory (which opens, but is no file; the fuzz
         // test found it, 2026-12-25).
-        let text = read(&shipped).replace(
-            &format!("{key} = \"../{key}.toml\""),
-            &format!("{key} = \"\""),
-        );
-        let e = hil::scenario::AnyScenario::parse(&shipped, &text)
-            .map(|_| ())
-            .expect_err("a directory");
-        assert_eq!((e.line, e.key.as_deref()), (Some(line), Some(key)), "{e}");
-        assert!(e.message.contains("a directory, not a file"), "{e}");
+        for (value, says) in [("  ", "is empty"), (".", "a directory, not a file")] {
+            let text = read(&shipped).replace(
+                &format!("{key} = \"../{key}.toml\""),
+                &format!("{key} = \"{value}\""),
+            );
+            let e = hil::scenario::AnyScenario::parse(&shipped, &text)
+                .map(|_| ())
+                .expect_err("no file");
+            assert_eq!((e.line, e.key.as_deref()), (Some(line), Some(key)), "{e}");
+            assert!(e.message.contains(says), "{e}");
+        }
     }
 }
 
@@ -325,6 +327,20 @@ fn a_bank_out_of_the_plant_files_mode_order_is_the_scenarios_error() {
     assert!(
         e.message
             .contains("controller u1 (number 1) is designed for mode `stiffness-severe`"),
+        "{e}"
+    );
+    // A mode the plant does not have is said as such.
+    let misspelt = bank.replacen("mode = \"friction\"", "mode = \"frixion\"", 1);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(&bank_path, misspelt).unwrap();
+    let e = hil::scenario::AnyScenario::parse(&path, &text)
+        .map(|_| ())
+        .expect_err("a mode the plant does not have");
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(e.key.as_deref(), Some("bank"), "{e}");
+    assert!(
+        e.message
+            .contains("controller u1 is designed for mode `frixion`, which the plant file"),
         "{e}"
     );
 }
