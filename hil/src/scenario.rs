@@ -207,8 +207,6 @@ macro_rules! for_plant {
     };
 }
 
-/// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
-/// that key's line (the path is resolved against the scenario's directory).
 /// The file the scenario's `key` names (relative to the scenario's directory), refused at the
 /// key when blank or not a readable file.
 fn named_file(src: &Source, key: &str, value: &str) -> Result<PathBuf, ConfigError> {
@@ -220,8 +218,10 @@ fn named_file(src: &Source, key: &str, value: &str) -> Result<PathBuf, ConfigErr
     Ok(path)
 }
 
+/// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
+/// that key's line (the path is resolved against the scenario's directory).
 fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
-    // Opening a directory succeeds: an empty path names the scenario's own.
+    // Opening a directory succeeds (`plant = "."`): refuse it here, not in the loader.
     let file = std::fs::File::open(path).and_then(|f| match f.metadata()?.is_dir() {
         true => Err(std::io::Error::new(
             std::io::ErrorKind::IsADirectory,
@@ -298,9 +298,9 @@ impl<const N: usize, M: PlantFile<N>> Scenario<N, M> {
                 ),
             ));
         }
-        // Controller i is mode i's (the supervisor, the detector's expected mode and the
-        // summary's `final_controller_matches_fault` index both alike): a bank written in
-        // another order would be wrong silently.
+        // Controller i is mode i's: the supervisor, the detector and the summary's
+        // `final_controller_matches_fault` all index them so, and a bank written in another
+        // order would run wrong silently.
         for (i, c) in bank.controllers.iter().enumerate() {
             if !(0..plant.mode_count()).any(|m| plant.mode_name(m) == c.mode) {
                 return Err(src.error(
