@@ -155,6 +155,10 @@ struct LoopArgs {
     /// and around their references alike (not in the bare-loop matrix).
     #[arg(long)]
     keep_awake: bool,
+    /// Make no CPU latency request (by default `bench loop` holds one of 0 us for its whole
+    /// run, covering every cell and reference alike, as `hil run` does for its runs).
+    #[arg(long)]
+    no_pm_qos: bool,
 }
 
 fn parse_placements(v: &str) -> Result<Vec<[usize; 3]>, String> {
@@ -197,6 +201,7 @@ pub struct Opts {
     pub bare_duration: Option<f64>,
     pub rounds: Option<usize>,
     pub keep_awake: bool,
+    pub no_pm_qos: bool,
     /// The command line, for the report.
     pub command: String,
     /// `bench soak`'s own options.
@@ -234,6 +239,7 @@ impl Opts {
             bare_duration: l.bare_duration,
             rounds: l.rounds,
             keep_awake: l.keep_awake,
+            no_pm_qos: l.no_pm_qos,
             command,
             soak: None,
             role: None,
@@ -355,6 +361,7 @@ fn loop_main(opts: &Opts) -> Result<(), String> {
     spec.references = !opts.no_refs;
     spec.real = !opts.no_real;
     spec.keep_awake = opts.keep_awake;
+    spec.pm_qos = !opts.no_pm_qos;
     if let Some(n) = opts.rounds {
         spec.rounds = n;
     }

@@ -43,6 +43,9 @@ pub struct Spec {
     /// Keep the cell's CPUs awake (`runtime::awake`) in the real cells (`hil run
     /// --keep-awake`) and around their references alike.
     pub keep_awake: bool,
+    /// Hold a CPU latency request of 0 us for the whole run (`runtime::awake::PollingIdle`),
+    /// every cell and reference alike; false passes `--no-pm-qos` to the real cells.
+    pub pm_qos: bool,
     /// Each real cell and its references this many times in a row (>= 1): one 20 s cell does
     /// not settle a p99 ratio on a host whose noise moves it 1.05-1.76x minutes apart
     /// (2026-12-24); the report gives each round and the median ratios.
@@ -88,6 +91,7 @@ impl Spec {
             bare: None,
             priority: DEFAULT_PRIORITY,
             keep_awake: false,
+            pm_qos: true,
             rounds: 1,
             out,
         }
@@ -117,6 +121,7 @@ impl Spec {
             }),
             priority: DEFAULT_PRIORITY,
             keep_awake: false,
+            pm_qos: true,
             rounds: 1,
             out,
         }
@@ -303,6 +308,8 @@ pub struct Report {
     pub duration_s: f64,
     /// The real cells and their references ran with the cell's CPUs kept awake.
     pub keep_awake: bool,
+    /// The run's CPU latency request and what each CPU's idle loop did.
+    pub cpu_latency: runtime::awake::CpuLatencyReport,
     pub cells: Vec<CellResult>,
     /// Real-loop cells not run, and why.
     pub real_skipped: Vec<String>,
@@ -364,6 +371,9 @@ fn run_hil_cli(
     if spec.keep_awake {
         c.arg("--keep-awake");
     }
+    if !spec.pm_qos {
+        c.arg("--no-pm-qos");
+    }
     if v.fifo {
         c.args(["--sched", "fifo", "--priority"])
             .arg(spec.priority.to_string());
@@ -392,6 +402,12 @@ fn read_json(p: &Path) -> Value {
 /// Runs the matrix; `progress` is called before each cell with (index, total, label).
 pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<Report, String> {
     spec.validate()?;
+    // One request for the whole run: the references and the bare matrix get what the real
+    // cells' launcher holds for them.
+    let polling = runtime::awake::PollingIdle::start(spec.pm_qos);
+    if let Some(w) = polling.warning() {
+        eprintln!("bench loop: warning: {w}");
+    }
     std::fs::create_dir_all(&spec.out).map_err(|e| format!("{}: {e}", spec.out.display()))?;
     let scratch = spec.out.join("scratch");
     std::fs::create_dir_all(&scratch).map_err(|e| e.to_string())?;
@@ -476,6 +492,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                             duration: Some(spec.duration_s),
                             cores: Some(cores),
                             keep_awake: Some(spec.keep_awake),
+                            pm_qos: Some(spec.pm_qos),
                             ..Default::default()
                         };
                         let t0 = Instant::now();
@@ -652,6 +669,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
         scenario: spec.scenario.display().to_string(),
         duration_s: spec.duration_s,
         keep_awake: spec.keep_awake,
+        cpu_latency: polling.finish(),
         cells,
         real_skipped,
         sched_cells,

@@ -142,11 +142,13 @@ pub fn markdown(r: &Report, command: &str) -> String {
     let mut s = String::new();
     let m = &r.machine;
     let _ = writeln!(s, "# Closed-loop latency on this machine\n");
-    let _ = writeln!(
+    let _ =
+        writeln!(
         s,
         "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (each cell runs at the \
          scheduling it names, SCHED_OTHER unless `fifo`; timer slack 1 ns). Scenario `{}`, {} s \
-         per cell. Keep-awake (`runtime::awake`, the real cells and their references): {}.\n",
+         per cell. Keep-awake (`runtime::awake`, the real cells and their references): {}. \
+         CPU latency request (0 us, the whole run): {}; cpuidle driver `{}`, governor `{}`.\n",
         m["cpu"].as_str().unwrap_or("?"),
         m["logical_cpus"],
         m["kernel"].as_str().unwrap_or("?"),
@@ -158,7 +160,14 @@ pub fn markdown(r: &Report, command: &str) -> String {
             (true, true) => "on",
             (true, false) =>
                 "asked for, but some spinners did not run (see report.json, kept_awake)",
-        }
+        },
+        match (&r.cpu_latency.requested, &r.cpu_latency.held, &r.cpu_latency.error) {
+            (false, ..) => "off (--no-pm-qos)".to_string(),
+            (true, true, _) => "held".to_string(),
+            (true, false, e) => format!("refused ({})", e.as_deref().unwrap_or("?")),
+        },
+        r.cpu_latency.cpuidle.driver,
+        r.cpu_latency.cpuidle.governor,
     );
     let h = &r.host;
     let _ =

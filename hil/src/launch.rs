@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use protocol::late::{LateKind, LateLog, LateWakeLog, LongSpanLog, OffCpuLog, UnseenLog};
 use protocol::timing::Mode;
-use runtime::awake::{AwakeReport, KeepAwake};
+use runtime::awake::{AwakeReport, CpuLatencyReport, KeepAwake, PollingIdle};
 use runtime::clock::QuietPhase;
 use runtime::host::{
     HostFacts, HostSampler, HostSeries, LateCause, SamplerConfig, TaskId, DEFAULT_INTERVAL_NS,
@@ -79,6 +79,9 @@ pub struct RunRequest {
     /// Realtime: keep the loop's CPUs awake (`runtime::awake`); `None`: the scenario's
     /// `[runtime] keep_awake`.
     pub keep_awake: Option<bool>,
+    /// Realtime: hold a CPU latency request of 0 us for the run (`runtime::awake::
+    /// CpuLatency`); `None`: the scenario's `[runtime] pm_qos`.
+    pub pm_qos: Option<bool>,
 }
 
 /// How one process ended.
@@ -269,6 +272,14 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             eprintln!("hil run: warning: {}", facts.fifo.consequence());
         }
     }
+    // Realtime: the run's CPU latency request (runtime::awake), held before any child starts;
+    // it covers them all, so they get `--no-pm-qos`.
+    let polling = PollingIdle::start(
+        sc.runtime.mode == Mode::Realtime && req.pm_qos.unwrap_or(sc.runtime.pm_qos),
+    );
+    if let Some(w) = polling.warning() {
+        eprintln!("hil run: warning: {w}");
+    }
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();
     let ds = &sc.runtime.drive;
@@ -332,6 +343,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
             None => cmd.arg("--no-core"),
         };
         cmd.arg("--placement").arg("free");
+        cmd.arg("--no-pm-qos");
         let loop_cores: Vec<String> = sc
             .runtime
             .cores
@@ -486,6 +498,7 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     let series = sampler.map(HostSampler::stop);
     let stalls = probe.map(StallProbe::stop);
     let awake = keep_awake.map(KeepAwake::stop);
+    let cpu_latency = polling.finish();
     if let Some(a) = &awake {
         if !a.all_spinning() {
             eprintln!(
@@ -494,18 +507,13 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
                 a.idle_cpus()
             );
         }
-        if !a.pm_qos {
-            eprintln!(
-                "hil run: note: /dev/cpu_dma_latency not writable (root's): no PM QoS request; \
-                 it matters only on a machine with a cpuidle driver"
-            );
-        }
     }
     let host = Host {
         facts: &facts,
         series: series.as_ref(),
         stalls: stalls.as_ref(),
         awake: awake.as_ref(),
+        cpu_latency: Some(&cpu_latency),
     };
     let (verdict, shadow) = match merge(&dir, &sc, &run_id, &processes, req.shadow, &host) {
         Ok((v, s)) => (Some(v), s),
@@ -771,6 +779,7 @@ fn merge<const N: usize, M: PlantFile<N>>(
             "sampled": host.series.map(|s| s.summary()),
             "stalls": host.stalls.map(|s| s.summary()),
             "keep_awake": host.awake,
+            "cpu_latency": host.cpu_latency,
             "off_cpu": off_cpu_summary(&off_cpu),
             "late_wakes": late_wakes_summary(&late_wakes),
             "unseen": unseen.as_ref().map(|l| serde_json::json!({
@@ -818,6 +827,8 @@ struct Host<'a> {
     stalls: Option<&'a Stalls>,
     /// What kept the loop's CPUs awake (realtime runs with `keep_awake`).
     awake: Option<&'a AwakeReport>,
+    /// The run's CPU latency request and what the idle loop did.
+    cpu_latency: Option<&'a CpuLatencyReport>,
 }
 
 /// `runtime.waits` of `summary.json`: the wait each process used, by binary.
@@ -1478,6 +1489,7 @@ mod tests {
             series: Some(&series),
             stalls: Some(&stalls),
             awake: None,
+            cpu_latency: None,
         };
         let (counts, named) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained, counts.total), (5, 1, 6));
@@ -1531,6 +1543,7 @@ mod tests {
             series: Some(&series),
             stalls: Some(&stalls),
             awake: None,
+            cpu_latency: None,
         };
         let mut stale = LateLog::with_capacity(16);
         for k in 500..=503 {
@@ -1580,6 +1593,7 @@ mod tests {
                 series: Some(&series),
                 stalls: Some(stalls),
                 awake: None,
+                cpu_latency: None,
             };
             let c = attribute(&late, 60_000, sc, Some(t0), &host, &loops(&NONE)).0;
             (c.preempted, c.unexplained)
@@ -1622,6 +1636,7 @@ mod tests {
             series: Some(&series),
             stalls: Some(&at_first),
             awake: None,
+            cpu_latency: None,
         };
         let (counts, _) = attribute(&late, 1000, &sc, Some(t0), &host, &loops(&NONE));
         assert_eq!((counts.steal, counts.unexplained, counts.total), (3, 0, 3));
@@ -1667,6 +1682,7 @@ mod tests {
             series: Some(&series),
             stalls: None,
             awake: None,
+            cpu_latency: None,
         };
         let log = |ticks: &[[u64; 2]]| {
             let mut l = OffCpuLog::with_capacity(8, 100_000);
@@ -1775,6 +1791,7 @@ mod tests {
                     series: Some(&series),
                     stalls,
                     awake: None,
+                    cpu_latency: None,
                 };
                 let mut late_wakes = NO_WAKES;
                 late_wakes[Role::Bank as usize] = log;
@@ -1913,6 +1930,7 @@ mod tests {
             series: Some(series),
             stalls: None,
             awake: None,
+            cpu_latency: None,
         }
     }
 
@@ -2139,6 +2157,7 @@ mod tests {
             series: Some(&series),
             stalls: None,
             awake: None,
+            cpu_latency: None,
         };
         // 30 ticks: more than twice the 10 ms counted, within twice it and one counter tick.
         let mut short = LateLog::with_capacity(64);

@@ -61,6 +61,11 @@ pub(crate) struct RawRuntime {
     /// CPUs awake").
     #[serde(default)]
     pub keep_awake: bool,
+    /// Realtime: hold a CPU latency QoS request of 0 us for the run (`runtime::awake::
+    /// CpuLatency`: an idle CPU polls instead of halting, taking no CPU time from any task).
+    /// On by default; refused without root (README, "Keeping the loop's CPUs awake").
+    #[serde(default = "d_true")]
+    pub pm_qos: bool,
     /// Where the three cyclic threads run when no role names its core: `auto` (realtime:
     /// plant and bank on the first CPU this process may use, the supervisor on the second,
     /// [`Placement::Auto`]) or `free` (left to the scheduler).
@@ -214,6 +219,7 @@ impl Default for RawRuntime {
             lock_memory: true,
             timer_slack_ns: d_slack(),
             keep_awake: false,
+            pm_qos: true,
             placement: d_placement(),
             plant: RawRole::default(),
             bank: RawRole::default(),
@@ -538,6 +544,9 @@ pub struct RuntimeSettings {
     pub timer_slack_ns: u64,
     /// `[runtime] keep_awake`: `hil run` keeps the loop's CPUs awake (`runtime::awake`).
     pub keep_awake: bool,
+    /// `[runtime] pm_qos`: a real-time run holds a CPU latency request of 0 us
+    /// (`runtime::awake::CpuLatency`).
+    pub pm_qos: bool,
     /// `[runtime] placement`; [`place`](Self::place) turns it into `cores`.
     pub placement: Placement,
     /// The roles' cores (`[runtime.<role>] core`, `--cores`, or [`place`](Self::place)).
@@ -880,6 +889,7 @@ pub(crate) fn resolve_runtime(raw: &RawRuntime) -> Result<RuntimeSettings, (&'st
         lock_memory: raw.lock_memory,
         timer_slack_ns: raw.timer_slack_ns,
         keep_awake: raw.keep_awake,
+        pm_qos: raw.pm_qos,
         placement,
         cores,
         priorities,

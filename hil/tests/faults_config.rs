@@ -118,6 +118,22 @@ fn keep_awake_is_off_unless_asked_and_must_be_a_bool() {
 }
 
 #[test]
+fn pm_qos_is_on_unless_turned_off_and_must_be_a_bool() {
+    let path = config("scenarios/paper-case1.toml");
+    let shipped = Scenario::<4>::parse(&path, &read(&path)).expect("shipped text");
+    assert!(shipped.runtime.pm_qos);
+    let text = format!("{}\n[runtime]\npm_qos = false\n", read(&path));
+    let off = Scenario::<4>::parse(&path, &text).expect("pm_qos = false");
+    assert!(!off.runtime.pm_qos);
+    let (err, text) = scenario_err("[runtime]\npm_qos = 1\n");
+    assert_eq!(
+        err.line,
+        Some(common::line_of(&text, "pm_qos = 1")),
+        "{err}"
+    );
+}
+
+#[test]
 fn core_must_exist() {
     for role in ["plant", "bank", "supervisor"] {
         assert_at(

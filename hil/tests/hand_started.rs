@@ -29,6 +29,17 @@ fn run_id(tag: &str) -> RunId {
 
 /// The paper's scenario in `tmp`, lockstep, `duration` s, with `connect_timeout_ms`.
 fn scenario(tmp: &TempDir, name: &str, duration: &str, connect_timeout_ms: u32) -> PathBuf {
+    scenario_in(tmp, name, duration, connect_timeout_ms, "lockstep")
+}
+
+/// [`scenario`] in `mode` (`lockstep`, `realtime`).
+fn scenario_in(
+    tmp: &TempDir,
+    name: &str,
+    duration: &str,
+    connect_timeout_ms: u32,
+    mode: &str,
+) -> PathBuf {
     let text = shipped_scenario_text("scenarios/paper-case1.toml");
     let text = replace_once(
         &text,
@@ -40,7 +51,7 @@ fn scenario(tmp: &TempDir, name: &str, duration: &str, connect_timeout_ms: u32) 
     std::fs::write(
         &p,
         format!(
-            "{text}\n[runtime]\nmode = \"lockstep\"\nconnect_timeout_ms = {connect_timeout_ms}\n"
+            "{text}\n[runtime]\nmode = \"{mode}\"\nconnect_timeout_ms = {connect_timeout_ms}\n"
         ),
     )
     .unwrap();
@@ -79,20 +90,31 @@ fn wait(child: &mut Child, role: &str, log: &Path) -> i32 {
     }
 }
 
+/// The three roles started in `tmp`, waited for, and the run's shared memory cleaned: each
+/// role with its log, and the exit codes.
+fn run_three(
+    tmp: &TempDir,
+    id: &RunId,
+    sc: &Path,
+) -> (Vec<(&'static str, Child, PathBuf)>, Vec<i32>) {
+    let mut procs: Vec<_> = ROLES
+        .iter()
+        .map(|r| {
+            let (c, l) = start(tmp.path(), r, id, sc);
+            (*r, c, l)
+        })
+        .collect();
+    let codes = procs.iter_mut().map(|(r, c, l)| wait(c, r, l)).collect();
+    let _ = Ports::cleanup_run(id);
+    (procs, codes)
+}
+
 #[test]
 fn three_processes_by_hand_say_who_they_are_and_end_with_a_verdict() {
     let tmp = TempDir::new("hand-started");
     let id = run_id("ok");
     let sc = scenario(&tmp, "hand.toml", "0.5", 60_000);
-    let mut procs: Vec<_> = ROLES
-        .iter()
-        .map(|r| {
-            let (c, l) = start(tmp.path(), r, &id, &sc);
-            (r, c, l)
-        })
-        .collect();
-    let codes: Vec<i32> = procs.iter_mut().map(|(r, c, l)| wait(c, r, l)).collect();
-    let _ = Ports::cleanup_run(&id);
+    let (procs, codes) = run_three(&tmp, &id, &sc);
     for ((role, _, log), code) in procs.iter().zip(codes) {
         let text = read(log);
         assert_eq!(code, 0, "{role}:\n{text}");
@@ -108,7 +130,7 @@ fn three_processes_by_hand_say_who_they_are_and_end_with_a_verdict() {
             .unwrap_or_else(|| panic!("{role}: no end line:\n{text}"));
         assert!(end.contains("verdict n/a (lockstep)"), "{role}: {end}");
         // Its own counters, the numbers of this run.
-        let counted = match **role {
+        let counted = match *role {
             "plant-emulator" => "500 ticks (500 published)",
             "controller-bank" => "500 torques published",
             _ => "500 commands published",
@@ -118,6 +140,47 @@ fn three_processes_by_hand_say_who_they_are_and_end_with_a_verdict() {
     let dir = tmp.join(&format!("runs/{id}"));
     for f in ["plant-emulator.json", "supervisor.json", "trajectory.csv"] {
         assert!(dir.join(f).exists(), "{f} in {}", dir.display());
+    }
+    let plant: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("plant-emulator.json"))).unwrap();
+    assert_eq!(plant["cpu_latency_held"], serde_json::Value::Bool(false));
+    assert!(Ports::run_files(&id).is_empty());
+}
+
+/// Real time by hand: each process names the CPU it was placed on and holds a CPU latency
+/// request of its own where it may (no launcher holds one for it); lockstep holds none.
+#[test]
+fn real_time_processes_by_hand_hold_their_own_cpu_latency_request() {
+    let tmp = TempDir::new("hand-rt");
+    let id = run_id("rt");
+    let sc = scenario_in(&tmp, "hand-rt.toml", "0.3", 60_000, "realtime");
+    let (procs, codes) = run_three(&tmp, &id, &sc);
+    let may = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
+    let dir = tmp.join(&format!("runs/{id}"));
+    for ((role, _, log), code) in procs.iter().zip(codes) {
+        let text = read(log);
+        // A late tick fails a real-time verdict (exit 3); the run itself completed.
+        assert!(code == 0 || code == 3, "{role} exited {code}:\n{text}");
+        let first = text.lines().next().unwrap_or_default();
+        assert!(
+            first.contains(", on CPU ") || first.contains(", unpinned on CPUs "),
+            "{role}: the first line names its CPUs:\n{text}"
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&read(&dir.join(format!("{role}.json")))).unwrap();
+        assert_eq!(
+            report["cpu_latency_held"],
+            serde_json::Value::Bool(may),
+            "{role}:\n{text}"
+        );
+        assert_eq!(
+            text.contains("no CPU latency request"),
+            !may,
+            "{role} warns exactly when refused:\n{text}"
+        );
     }
     assert!(Ports::run_files(&id).is_empty());
 }

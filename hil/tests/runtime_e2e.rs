@@ -825,6 +825,81 @@ fn realtime_accounting_at_1khz() {
     }
     // Off by default: nothing kept the CPUs awake.
     assert_eq!(summary["runtime"]["host"]["keep_awake"], Value::Null);
+    // On by default: the launcher held the run's CPU latency request where it may (root's
+    // device), and the children none of their own.
+    let q = &summary["runtime"]["host"]["cpu_latency"];
+    assert_eq!(q["requested"], Value::Bool(true), "{q}");
+    assert_eq!(q["held"], Value::Bool(may_request_cpu_latency()), "{q}");
+    assert_eq!(q["error"].is_null(), may_request_cpu_latency(), "{q}");
+    for r in [&plant, &bank, &sup] {
+        assert_eq!(
+            r["cpu_latency_held"],
+            Value::Bool(false),
+            "{}",
+            r["process"]
+        );
+    }
+    // The idle loop's counters, one entry per CPU with the driver's states, in its order.
+    let driver = std::fs::read_to_string("/sys/devices/system/cpu/cpuidle/current_driver")
+        .map(|d| d.trim().to_string())
+        .unwrap_or_default();
+    assert_eq!(q["cpuidle"]["driver"], Value::from(driver.clone()), "{q}");
+    let names = q["cpuidle"]["states"].clone();
+    for cpu in q["idle"].as_array().unwrap() {
+        let states: Vec<Value> = cpu["states"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["name"].clone())
+            .collect();
+        assert_eq!(Value::from(states), names, "{q}");
+    }
+    if !driver.is_empty() {
+        assert_eq!(q["idle"].as_array().unwrap().len(), runtime_cpus(), "{q}");
+    }
+    assert_no_run_files(&id);
+}
+
+/// `/dev/cpu_dma_latency` is root's: a request is held exactly when this process may write it.
+fn may_request_cpu_latency() -> bool {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok()
+}
+
+/// The CPUs the kernel lists in sysfs (what the idle counters are read for).
+fn runtime_cpus() -> usize {
+    (0..)
+        .take_while(|c| Path::new(&format!("/sys/devices/system/cpu/cpu{c}")).is_dir())
+        .count()
+}
+
+/// `--no-pm-qos`: no request, said so in summary.json, and no warning about it.
+#[test]
+fn no_pm_qos_makes_no_cpu_latency_request() {
+    let tmp = TempDir::new("rt-noqos");
+    let dir = tmp.join("run");
+    let id = run_id("rt-noqos");
+    let out = hil([
+        "run",
+        PAPER,
+        "--duration",
+        "0.3",
+        "--no-pm-qos",
+        "--no-shadow",
+        "--out",
+        path(&dir),
+        "--run-id",
+        id.as_str(),
+        "--allow-fail",
+    ]);
+    ok(&out);
+    let summary = json(&dir.join("summary.json"));
+    let q = &summary["runtime"]["host"]["cpu_latency"];
+    assert_eq!(q["requested"], Value::Bool(false), "{q}");
+    assert_eq!(q["held"], Value::Bool(false), "{q}");
+    assert!(!stderr(&out).contains("CPU latency"), "{}", stderr(&out));
     assert_no_run_files(&id);
 }
 
@@ -859,12 +934,7 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
     assert_eq!(spinners[0]["pinned"], Value::Bool(true), "{k}");
     assert_eq!(spinners[0]["nice_19"], Value::Bool(true), "{k}");
     assert!(spinners[0]["cpu_time_ms"].as_f64().unwrap() >= 0.0, "{k}");
-    // /dev/cpu_dma_latency is root's: held exactly when this process may write it.
-    let may = std::fs::OpenOptions::new()
-        .write(true)
-        .open("/dev/cpu_dma_latency")
-        .is_ok();
-    assert_eq!(k["pm_qos"], Value::Bool(may), "{k}");
+    assert_eq!(k["pm_qos"], Value::Bool(may_request_cpu_latency()), "{k}");
     let err = stderr(&out);
     assert!(err.contains("keeping CPUs [0] awake"), "{err}");
     assert!(!err.contains("no spinner ran"), "{err}");

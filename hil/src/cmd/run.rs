@@ -61,6 +61,14 @@ pub struct Args {
     /// Let the loop's CPUs idle between ticks (overrides `[runtime] keep_awake`).
     #[arg(long)]
     no_keep_awake: bool,
+    /// Hold a CPU latency request of 0 us for a real-time run, so that an idle CPU polls
+    /// instead of halting (as root; the default, `[runtime] pm_qos`).
+    #[arg(long, conflicts_with = "no_pm_qos")]
+    pm_qos: bool,
+    /// Make no CPU latency request: idle CPUs halt between ticks (overrides `[runtime]
+    /// pm_qos`; README, "Keeping the loop's CPUs awake").
+    #[arg(long)]
+    no_pm_qos: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode, String> {
@@ -88,6 +96,11 @@ pub fn run(a: Args) -> Result<ExitCode, String> {
         mcap: !a.no_mcap,
         stall_probe: !a.no_stall_probe,
         keep_awake: match (a.keep_awake, a.no_keep_awake) {
+            (true, _) => Some(true),
+            (_, true) => Some(false),
+            _ => None,
+        },
+        pm_qos: match (a.pm_qos, a.no_pm_qos) {
             (true, _) => Some(true),
             (_, true) => Some(false),
             _ => None,

@@ -81,6 +81,11 @@ pub struct ProcessArgs {
     /// Do not write this process's part of run.mcap (`plant.mcap`, `supervisor.mcap`).
     #[arg(long)]
     pub no_mcap: bool,
+    /// Make no CPU latency request of this process's own (`[runtime] pm_qos`): `hil run`
+    /// passes it, holding the run's request itself; a real-time process started by hand holds
+    /// one for its run unless given this.
+    #[arg(long)]
+    pub no_pm_qos: bool,
 }
 
 pub mod bank;
@@ -146,6 +151,9 @@ pub struct Setup<const N: usize = 4, M: PlantFile<N> = plant_emulator::PlantConf
     /// The directories this process created for `out`, deepest first (`runs/<id>`, `runs`).
     pub created_dirs: Vec<PathBuf>,
     pub rt_warnings: Vec<String>,
+    /// This process's own CPU latency request, held until it exits (a real-time process
+    /// started by hand; under `hil run` the launcher holds the run's).
+    pub cpu_latency: Option<runtime::awake::CpuLatency>,
     /// The CPUs the cyclic thread may run on after the real-time settings (its pin, or all).
     pub cpus: Vec<usize>,
     pub start_ns: u64,
@@ -229,7 +237,21 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
     let mut rt = scenario.runtime.rt(role);
     rt.loop_cores.extend(args.loop_cores.iter().flatten());
     let warnings = runtime::rt::apply(&rt).map_err(|e| e.to_string())?;
-    let rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
+    let mut rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
+    let polling =
+        scenario.runtime.mode == Mode::Realtime && scenario.runtime.pm_qos && !args.no_pm_qos;
+    let cpu_latency = match polling.then(runtime::awake::CpuLatency::hold) {
+        Some(Ok(held)) => Some(held),
+        Some(Err(e)) => {
+            rt_warnings.push(format!(
+                "no CPU latency request ({}: {e}): idle CPUs halt between ticks (README, \
+                 \"Keeping the loop's CPUs awake\")",
+                runtime::awake::CpuLatency::DEVICE
+            ));
+            None
+        }
+        None => None,
+    };
     for w in &rt_warnings {
         eprintln!("{}: warning: {w}", role.binary());
     }
@@ -243,6 +265,7 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
         own_out,
         created_dirs,
         rt_warnings,
+        cpu_latency,
         cpus: runtime::rt::current_affinity(),
         start_ns: monotonic_ns(),
         mcap: !args.no_mcap,
@@ -263,7 +286,11 @@ impl<const N: usize, M: PlantFile<N>> Setup<N, M> {
             self.scenario.name,
             match self.cpus[..] {
                 [cpu] => format!(", on CPU {cpu}"),
-                _ => String::new(),
+                [] => String::new(),
+                ref cpus => format!(
+                    ", unpinned on CPUs {}",
+                    cpus.iter().map(usize::to_string).collect::<Vec<_>>().join(",")
+                ),
             },
             self.timing.connect_timeout_ns as f64 / 1e9,
             self.run,
@@ -349,6 +376,9 @@ pub struct ProcessReport<R: Serialize> {
     pub counters: Option<R>,
     pub latency: std::collections::BTreeMap<String, Percentiles>,
     pub rt_warnings: Vec<String>,
+    /// This process held a CPU latency request of its own (started by hand; under `hil
+    /// run`, `runtime.host.cpu_latency` of summary.json is the run's).
+    pub cpu_latency_held: bool,
     /// The CPUs the cyclic thread was allowed (`[runtime] placement`, `--cores`).
     pub cpus: Vec<usize>,
 }
@@ -396,6 +426,7 @@ pub fn finish_with<R: Serialize, const S: usize, const N: usize, M: PlantFile<N>
         counters,
         latency,
         rt_warnings: setup.rt_warnings.clone(),
+        cpu_latency_held: setup.cpu_latency.is_some(),
         cpus: setup.cpus.clone(),
     };
     write_json(
