@@ -42,6 +42,9 @@ steal = (r.get("host", {}).get("sampled") or {}).get("steal", {}).get("total_ns"
 oc = r.get("host", {}).get("off_cpu") or {}
 off = "/".join(f"{oc[p]['total_ms']:.1f}" if p in oc else "-"
                for p in ("plant-emulator", "controller-bank", "supervisor"))
+q = r.get("host", {}).get("cpu_latency") or {}
+# Entries into the idle states that halt (all but POLL), all CPUs: near 0 while the request holds.
+halts = sum(st["entered"] for c in q.get("idle", []) for st in c["states"] if st["name"] != "POLL")
 offmax = "/".join(f"{oc[p]['max_us']:.0f}" if p in oc else "-"
                   for p in ("plant-emulator", "controller-bank", "supervisor"))
 print(f"{load:5} {rate:>5} Hz {r['sched']}/{r['wait']}: {v['ticks']} ticks, late {l['total']} "
@@ -54,7 +57,8 @@ print(f"{load:5} {rate:>5} Hz {r['sched']}/{r['wait']}: {v['ticks']} ticks, late
       f"(before first late: {sh.get('equivalent_before_first_late')}), "
       f"detections {s['detections']}, final {s['final_controller']}, verdict {v['verdict']}, "
       f"kernel {r.get('host', {}).get('facts', {}).get('kernel', '?')}, "
-      f"keep-awake CPUs {[k['cpu'] for k in ((r.get('host', {}).get('keep_awake') or {}).get('spinners') or [])]}")
+      f"keep-awake CPUs {[k['cpu'] for k in ((r.get('host', {}).get('keep_awake') or {}).get('spinners') or [])]}, "
+      f"CPU latency request {'held' if q.get('held') else 'none'} (halts {halts})")
 PY
   done
 done

@@ -408,6 +408,9 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
     if let Some(w) = polling.warning() {
         eprintln!("bench loop: warning: {w}");
     }
+    if let Some(n) = polling.note() {
+        eprintln!("bench loop: note: {n}");
+    }
     std::fs::create_dir_all(&spec.out).map_err(|e| format!("{}: {e}", spec.out.display()))?;
     let scratch = spec.out.join("scratch");
     std::fs::create_dir_all(&scratch).map_err(|e| e.to_string())?;

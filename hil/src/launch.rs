@@ -280,6 +280,9 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
     if let Some(w) = polling.warning() {
         eprintln!("hil run: warning: {w}");
     }
+    if let Some(n) = polling.note() {
+        eprintln!("hil run: note: {n}");
+    }
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();
     let ds = &sc.runtime.drive;

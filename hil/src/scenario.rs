@@ -221,13 +221,34 @@ fn named_file(src: &Source, key: &str, value: &str) -> Result<PathBuf, ConfigErr
 /// A file the scenario names at `key` that cannot be opened: the error is the scenario's, at
 /// that key's line (the path is resolved against the scenario's directory).
 fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
-    // Opening a directory succeeds (`plant = "."`): refuse it here, not in the loader.
-    let file = std::fs::File::open(path).and_then(|f| match f.metadata()?.is_dir() {
-        true => Err(std::io::Error::new(
-            std::io::ErrorKind::IsADirectory,
-            "a directory, not a file",
-        )),
-        false => Ok(()),
+    // Opening a directory succeeds (`plant = "."`): refuse it here, not in the loader; and a
+    // file that is no configuration text (`plant = "/bin/ls"`) too, where the key is known.
+    let invalid = |what: String| std::io::Error::new(std::io::ErrorKind::InvalidData, what);
+    let file = std::fs::File::open(path).and_then(|f| {
+        let meta = f.metadata()?;
+        if meta.is_dir() {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "a directory, not a file",
+            ));
+        }
+        if meta.len() > config::MAX_FILE_BYTES {
+            return Err(invalid(format!(
+                "{} bytes; a configuration file may have at most {}",
+                meta.len(),
+                config::MAX_FILE_BYTES
+            )));
+        }
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut std::io::BufReader::new(f), &mut text).map_err(|e| {
+            match e.kind() {
+                std::io::ErrorKind::InvalidData => {
+                    invalid("not a text file (not valid UTF-8)".into())
+                }
+                _ => e,
+            }
+        })?;
+        Ok(())
     });
     file.map_err(|e| {
         src.error(

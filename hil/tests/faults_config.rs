@@ -299,7 +299,14 @@ fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
         assert!(e.message.contains(&format!("no-{key}.toml")), "{e}");
         // A blank path, and one that names a directory (which opens, but is no file; the fuzz
         // test found it, 2026-12-25).
-        for (value, says) in [("  ", "is empty"), (".", "a directory, not a file")] {
+        // And a file that is no text (`plant = "/bin/ls"`, a new user's trial).
+        let binary = std::env::temp_dir().join(format!("hil-binary-{key}-{}", std::process::id()));
+        std::fs::write(&binary, [0xffu8, 0xfe, 0, 0x80]).unwrap();
+        for (value, says) in [
+            ("  ", "is empty"),
+            (".", "a directory, not a file"),
+            (binary.to_str().unwrap(), "not a text file"),
+        ] {
             let text = read(&shipped).replace(
                 &format!("{key} = \"../{key}.toml\""),
                 &format!("{key} = \"{value}\""),
@@ -310,6 +317,7 @@ fn a_plant_or_bank_path_that_names_no_file_is_the_scenarios_error() {
             assert_eq!((e.line, e.key.as_deref()), (Some(line), Some(key)), "{e}");
             assert!(e.message.contains(says), "{e}");
         }
+        std::fs::remove_file(&binary).unwrap();
     }
 }
 

@@ -222,16 +222,20 @@ impl PollingIdle {
         }
     }
 
-    /// One line for a run that asked for the request and did not get it, or got it where it
-    /// changes nothing (no cpuidle driver).
+    /// One line for a run that asked for the request and did not get it.
     pub fn warning(&self) -> Option<String> {
-        if let Some(e) = &self.error {
-            return Some(format!(
+        self.error.as_ref().map(|e| {
+            format!(
                 "no CPU latency request ({e}): idle CPUs halt between ticks, and a quiet \
-                 machine's round trip has a longer tail (on a VM about twice the p99); run as \
-                 root or grant the device (README, \"Keeping the loop's CPUs awake\")"
-            ));
-        }
+                 machine's round trip has a longer tail (on this project's VM about twice the \
+                 p99); run as root or grant the device (README, \"Keeping the loop's CPUs \
+                 awake\")"
+            )
+        })
+    }
+
+    /// One line for a request held where it changes nothing: no cpuidle driver.
+    pub fn note(&self) -> Option<String> {
         (self.request.is_some() && !self.cpuidle.has_driver()).then(|| {
             "the CPU latency request changes nothing here: no cpuidle driver (the idle loop is \
              a plain HLT); `--keep-awake` keeps the CPUs busy instead"

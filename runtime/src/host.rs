@@ -189,7 +189,8 @@ impl Default for HostSample {
 ///
 /// ```
 /// use runtime::host::{parse_proc_stat, CpuCounters};
-/// let text = "cpu  1 2 3 4 5 6 7 8 0 0\ncpu0 1 0 1 2 3 4 5 6 0 0\ncpu1 0 2 2 2 2 2 2 9 0 0\nintr 1\n";
+/// // The aggregate line's first field (user time) is no CPU number.
+/// let text = "cpu  2558129 2 3 4 5 6 7 8 0 0\ncpu0 1 0 1 2 3 4 5 6 0 0\ncpu1 0 2 2 2 2 2 2 9 0 0\nintr 1\n";
 /// let mut out = [CpuCounters::default(); 4];
 /// assert_eq!(parse_proc_stat(text, &mut out), 2);
 /// assert_eq!(out[0], CpuCounters { steal: 6, iowait: 3, irq: 9 });
@@ -201,7 +202,11 @@ pub fn parse_proc_stat(text: &str, out: &mut [CpuCounters]) -> usize {
         let Some(rest) = line.strip_prefix("cpu") else {
             continue;
         };
-        // The aggregate line is `cpu  ...`; per-CPU lines are `cpuN ...`.
+        // The aggregate line is `cpu  ...`; per-CPU lines are `cpuN ...`, the number right
+        // after `cpu` (the aggregate's first field, its user time, is a number too).
+        if !rest.starts_with(|c: char| c.is_ascii_digit()) {
+            continue;
+        }
         let mut fields = rest.split_ascii_whitespace();
         let Some(id) = fields.next() else { continue };
         let Ok(id) = id.parse::<usize>() else {
@@ -257,6 +262,7 @@ pub struct HostSeries {
     ns_per_tick: u64,
     interval_ns: u64,
     read_errors: u64,
+    tasks_gone: u64,
 }
 
 /// Steal time over an interval, from the samples that cover it.
@@ -330,8 +336,12 @@ pub struct SeriesSummary {
     /// Run-queue wait of every watched task, ns: from the first to the last sample its file
     /// was read in (0 when it never was; `host.csv` leaves those fields empty).
     pub runqueue_wait_ns: Vec<(String, u64)>,
-    /// Failed reads of /proc files.
+    /// Failed reads of `/proc/stat` (samples without the CPUs' counters).
     pub read_errors: u64,
+    /// Watched threads whose schedstat could no longer be read: they exited (a launcher's
+    /// sampler outlives its children). Each is counted once and read no more.
+    #[serde(default)]
+    pub tasks_gone: u64,
 }
 
 impl HostSeries {
@@ -347,6 +357,7 @@ impl HostSeries {
             ns_per_tick: 1_000_000_000 / clock_ticks_per_s(),
             interval_ns: DEFAULT_INTERVAL_NS,
             read_errors: 0,
+            tasks_gone: 0,
         }
     }
 
@@ -368,6 +379,7 @@ impl HostSeries {
             ns_per_tick,
             interval_ns: DEFAULT_INTERVAL_NS,
             read_errors: 0,
+            tasks_gone: 0,
         }
     }
 
@@ -635,6 +647,7 @@ impl HostSeries {
                 samples: n,
                 overwritten: self.overwritten,
                 read_errors: self.read_errors,
+                tasks_gone: self.tasks_gone,
                 ..Default::default()
             };
         }
@@ -668,6 +681,7 @@ impl HostSeries {
                 })
                 .collect(),
             read_errors: self.read_errors,
+            tasks_gone: self.tasks_gone,
         }
     }
 }
@@ -750,6 +764,7 @@ impl HostSampler {
             ns_per_tick: 1_000_000_000 / clock_ticks_per_s(),
             interval_ns: config.phase.map_or(config.interval_ns, |q| q.interval_ns()),
             read_errors: 0,
+            tasks_gone: 0,
         };
         let mut task_files: Vec<Option<File>> = config
             .tasks
@@ -769,11 +784,15 @@ impl HostSampler {
                 }
                 Err(_) => series.read_errors += 1,
             }
-            for (i, f) in task_files.iter_mut().enumerate() {
-                if let Some(f) = f {
+            for (i, file) in task_files.iter_mut().enumerate() {
+                if let Some(f) = file {
                     match read_into(f, &mut buf) {
                         Ok(()) => s.tasks[i] = parse_schedstat(&String::from_utf8_lossy(&buf)),
-                        Err(_) => series.read_errors += 1,
+                        // A live thread's schedstat always reads: it exited (ESRCH).
+                        Err(_) => {
+                            series.tasks_gone += 1;
+                            *file = None;
+                        }
                     }
                 }
             }
@@ -1534,6 +1553,14 @@ mod tests {
         let sum = series.summary();
         assert_eq!(sum.samples, series.len());
         assert_eq!(sum.steal.per_cpu_ns.len(), series.cpus());
+        // One entry per `cpuN` line, not the aggregate's user time taken for a CPU number.
+        let per_cpu_lines = std::fs::read_to_string("/proc/stat")
+            .unwrap()
+            .lines()
+            .filter(|l| l.len() > 3 && l.starts_with("cpu") && l.as_bytes()[3].is_ascii_digit())
+            .count();
+        assert_eq!(series.cpus(), per_cpu_lines.min(MAX_CPUS));
+        assert_eq!((sum.read_errors, sum.tasks_gone), (0, 0), "{sum:?}");
         assert!(series
             .runqueue_wait_between(0, t0, monotonic_ns())
             .is_some());
@@ -1545,6 +1572,42 @@ mod tests {
             ..Default::default()
         })
         .is_err());
+    }
+
+    /// A watched thread that exits is counted once as gone and read no more; /proc/stat's
+    /// reads are not failures because of it.
+    #[test]
+    fn a_watched_thread_that_exits_is_counted_gone_once() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
+        let worker = std::thread::spawn(move || {
+            tx.send(TaskId::current("worker")).unwrap();
+            let _ = stop_rx.recv();
+        });
+        let task = rx.recv().unwrap();
+        let sampler = HostSampler::start(SamplerConfig {
+            interval_ns: 1_000_000,
+            capacity: 1000,
+            tasks: vec![task],
+            cpus: None,
+            phase: None,
+        })
+        .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        stop_tx.send(()).unwrap();
+        worker.join().unwrap();
+        // The kernel lists an exited thread a little longer: wait until it no longer does.
+        let gone = |s: &HostSeries| s.summary().tasks_gone == 1;
+        let t0 = monotonic_ns();
+        while !gone(&sampler.snapshot()) && monotonic_ns() < t0 + 60_000_000_000 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        let series = sampler.stop();
+        let sum = series.summary();
+        assert_eq!((sum.tasks_gone, sum.read_errors), (1, 0), "{sum:?}");
+        assert!(series.get(0).unwrap().tasks[0].valid);
+        assert!(!series.get(series.len() - 1).unwrap().tasks[0].valid);
     }
 
     /// With a phase the samples fall at it (a sleep never returns early; the margin before the
