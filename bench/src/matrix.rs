@@ -351,6 +351,7 @@ fn run_hil_cli(
     cores: [usize; 3],
     v: &Variant,
     dir: &Path,
+    pm_qos: bool,
 ) -> Result<PathBuf, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let hil = exe.parent().ok_or("no binary directory")?.join("hil");
@@ -371,7 +372,7 @@ fn run_hil_cli(
     if spec.keep_awake {
         c.arg("--keep-awake");
     }
-    if !spec.pm_qos {
+    if !pm_qos {
         c.arg("--no-pm-qos");
     }
     if v.fifo {
@@ -406,11 +407,14 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
     // cells' launcher holds for them.
     let polling = runtime::awake::PollingIdle::start(spec.pm_qos);
     if let Some(w) = polling.warning() {
-        eprintln!("bench loop: warning: {w}");
+        eprintln!("bench loop: warning: {w}; the cells run without one");
     }
     if let Some(n) = polling.note() {
         eprintln!("bench loop: note: {n}");
     }
+    // The real cells' launchers hold theirs too (a second request, harmless), unless the
+    // bench's was refused: then they are told not to ask, rather than warn once a cell.
+    let cell_pm_qos = spec.pm_qos && polling.held();
     std::fs::create_dir_all(&spec.out).map_err(|e| format!("{}: {e}", spec.out.display()))?;
     let scratch = spec.out.join("scratch");
     std::fs::create_dir_all(&scratch).map_err(|e| e.to_string())?;
@@ -484,7 +488,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                                 .push(format!("{label}: `hil run` does not accept --sched yet"));
                             continue;
                         }
-                        run_hil_cli(spec, rate, cores, &v, &dir)?
+                        run_hil_cli(spec, rate, cores, &v, &dir, cell_pm_qos)?
                     } else {
                         let req = RunRequest {
                             scenario: spec.scenario.clone(),
@@ -495,7 +499,7 @@ pub fn run(spec: &Spec, mut progress: impl FnMut(usize, usize, &str)) -> Result<
                             duration: Some(spec.duration_s),
                             cores: Some(cores),
                             keep_awake: Some(spec.keep_awake),
-                            pm_qos: Some(spec.pm_qos),
+                            pm_qos: Some(cell_pm_qos),
                             ..Default::default()
                         };
                         let t0 = Instant::now();

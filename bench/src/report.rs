@@ -142,8 +142,7 @@ pub fn markdown(r: &Report, command: &str) -> String {
     let mut s = String::new();
     let m = &r.machine;
     let _ = writeln!(s, "# Closed-loop latency on this machine\n");
-    let _ =
-        writeln!(
+    let _ = writeln!(
         s,
         "Machine: {}, {} logical CPUs, Linux {}. SCHED_FIFO permitted: {} (each cell runs at the \
          scheduling it names, SCHED_OTHER unless `fifo`; timer slack 1 ns). Scenario `{}`, {} s \
@@ -161,13 +160,16 @@ pub fn markdown(r: &Report, command: &str) -> String {
             (true, false) =>
                 "asked for, but some spinners did not run (see report.json, kept_awake)",
         },
-        match (&r.cpu_latency.requested, &r.cpu_latency.held, &r.cpu_latency.error) {
-            (false, ..) => "off (--no-pm-qos)".to_string(),
-            (true, true, _) => "held".to_string(),
-            (true, false, e) => format!("refused ({})", e.as_deref().unwrap_or("?")),
+        match (r.cpu_latency.requested, r.cpu_latency.held) {
+            (false, _) => "off (--no-pm-qos)".to_string(),
+            (true, true) => "held".to_string(),
+            (true, false) => format!(
+                "refused ({})",
+                r.cpu_latency.error.as_deref().unwrap_or("?")
+            ),
         },
-        r.cpu_latency.cpuidle.driver,
-        r.cpu_latency.cpuidle.governor,
+        or_none(&r.cpu_latency.cpuidle.driver),
+        or_none(&r.cpu_latency.cpuidle.governor),
     );
     let h = &r.host;
     let _ =
@@ -353,6 +355,15 @@ pub fn plots(r: &Report, dir: &Path) -> Vec<PathBuf> {
         }
     }
     files
+}
+
+/// `none` for a fact the kernel did not give.
+fn or_none(s: &str) -> &str {
+    if s.is_empty() {
+        "none"
+    } else {
+        s
+    }
 }
 
 #[cfg(test)]

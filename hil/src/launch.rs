@@ -278,10 +278,13 @@ fn run_scenario<const N: usize, M: PlantFile<N>>(
         sc.runtime.mode == Mode::Realtime && req.pm_qos.unwrap_or(sc.runtime.pm_qos),
     );
     if let Some(w) = polling.warning() {
-        eprintln!("hil run: warning: {w}");
+        eprintln!(
+            "hil run: warning: {w}; run as root or grant the device (README, \"Keeping the \
+             loop's CPUs awake\")"
+        );
     }
     if let Some(n) = polling.note() {
-        eprintln!("hil run: note: {n}");
+        eprintln!("hil run: note: {n}; `--keep-awake` keeps the CPUs busy instead");
     }
 
     let mut children: Vec<(&'static str, Child)> = Vec::new();

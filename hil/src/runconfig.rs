@@ -56,7 +56,7 @@ pub(crate) struct RawRuntime {
     #[serde(default = "d_slack")]
     pub timer_slack_ns: u64,
     /// Realtime: keep the loop's CPUs out of the idle loop for the run (`runtime::awake`: a
-    /// nice-19 spinner per loop CPU and a PM QoS request of 0 us, held by `hil run`). Off by
+    /// nice-19 spinner per loop CPU, run by `hil run`; the CPU latency request is `pm_qos`'s). Off by
     /// default: on a VM with a CPU quota it spends the quota (README, "Keeping the loop's
     /// CPUs awake").
     #[serde(default)]

@@ -240,14 +240,19 @@ fn readable(src: &Source, key: &str, path: &Path) -> Result<(), ConfigError> {
             )));
         }
         let mut text = String::new();
-        std::io::Read::read_to_string(&mut std::io::BufReader::new(f), &mut text).map_err(|e| {
-            match e.kind() {
-                std::io::ErrorKind::InvalidData => {
-                    invalid("not a text file (not valid UTF-8)".into())
-                }
-                _ => e,
-            }
+        // Bounded: a device such as /dev/zero has no length to check above.
+        let mut bounded =
+            std::io::Read::take(std::io::BufReader::new(f), config::MAX_FILE_BYTES + 1);
+        std::io::Read::read_to_string(&mut bounded, &mut text).map_err(|e| match e.kind() {
+            std::io::ErrorKind::InvalidData => invalid("not a text file (not valid UTF-8)".into()),
+            _ => e,
         })?;
+        if text.len() as u64 > config::MAX_FILE_BYTES {
+            return Err(invalid(format!(
+                "more than {} bytes; a configuration file may have at most that",
+                config::MAX_FILE_BYTES
+            )));
+        }
         Ok(())
     });
     file.map_err(|e| {

@@ -164,10 +164,14 @@ fn real_time_processes_by_hand_hold_their_own_cpu_latency_request() {
         let text = read(log);
         // A late tick fails a real-time verdict (exit 3); the run itself completed.
         assert!(code == 0 || code == 3, "{role} exited {code}:\n{text}");
-        let first = text.lines().next().unwrap_or_default();
+        // Its announcement (warnings, e.g. a refused request without root, come before it).
+        let first = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{role}: run {id} (")))
+            .unwrap_or_default();
         assert!(
             first.contains(", on CPU ") || first.contains(", unpinned on CPUs "),
-            "{role}: the first line names its CPUs:\n{text}"
+            "{role}: the announcement names its CPUs:\n{text}"
         );
         let report: serde_json::Value =
             serde_json::from_str(&read(&dir.join(format!("{role}.json")))).unwrap();

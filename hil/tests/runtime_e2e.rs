@@ -854,8 +854,12 @@ fn realtime_accounting_at_1khz() {
             .collect();
         assert_eq!(Value::from(states), names, "{q}");
     }
-    if !driver.is_empty() {
-        assert_eq!(q["idle"].as_array().unwrap().len(), runtime_cpus(), "{q}");
+    if names.as_array().is_some_and(|n| !n.is_empty()) {
+        assert_eq!(
+            q["idle"].as_array().unwrap().len(),
+            cpus_with_idle_states(),
+            "{q}"
+        );
     }
     assert_no_run_files(&id);
 }
@@ -868,10 +872,11 @@ fn may_request_cpu_latency() -> bool {
         .is_ok()
 }
 
-/// The CPUs the kernel lists in sysfs (what the idle counters are read for).
-fn runtime_cpus() -> usize {
+/// The CPUs sysfs lists with idle states (what the idle counters are read for).
+fn cpus_with_idle_states() -> usize {
     (0..)
         .take_while(|c| Path::new(&format!("/sys/devices/system/cpu/cpu{c}")).is_dir())
+        .filter(|c| Path::new(&format!("/sys/devices/system/cpu/cpu{c}/cpuidle/state0")).is_dir())
         .count()
 }
 
@@ -904,7 +909,8 @@ fn no_pm_qos_makes_no_cpu_latency_request() {
 }
 
 /// `--keep-awake`: the launcher spins on the pinned loop core for the run (nice 19, pinned),
-/// holds PM QoS where it may, records it, and the loop's accounting is as without it.
+/// records it, the run's CPU latency request stays the launcher's own (held where it may be),
+/// and the loop's accounting is as without it.
 #[test]
 fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
     let tmp = TempDir::new("rt-awake");
@@ -934,7 +940,10 @@ fn keep_awake_spins_on_the_loop_core_and_is_recorded() {
     assert_eq!(spinners[0]["pinned"], Value::Bool(true), "{k}");
     assert_eq!(spinners[0]["nice_19"], Value::Bool(true), "{k}");
     assert!(spinners[0]["cpu_time_ms"].as_f64().unwrap() >= 0.0, "{k}");
-    assert_eq!(k["pm_qos"], Value::Bool(may_request_cpu_latency()), "{k}");
+    // The request is the run's, held or not whatever the spinners do.
+    let q = &summary["runtime"]["host"]["cpu_latency"];
+    assert_eq!(q["held"], Value::Bool(may_request_cpu_latency()), "{q}");
+    assert!(k.get("pm_qos").is_none(), "{k}");
     let err = stderr(&out);
     assert!(err.contains("keeping CPUs [0] awake"), "{err}");
     assert!(!err.contains("no spinner ran"), "{err}");

@@ -19,7 +19,8 @@
 //!   haltpoll.guest_halt_poll_ns=0`: without a request the governor halts at once):
 //!   `bench loop` quiet, 3 rounds interleaved with and without, round trip p99 27.8-34.0 us
 //!   against 56.7-112.2 (README, "Keeping the loop's CPUs awake").
-//! - [`KeepAwake`], off by default: the request and one spinner thread per loop CPU, pinned,
+//! - [`KeepAwake`], off by default: one spinner thread per loop CPU (beside the request, which
+//!   [`PollingIdle`] holds or not on its own), pinned,
 //!   at SCHED_OTHER nice 19. The loop's SCHED_FIFO threads preempt it at once (it never enters
 //!   the kernel, so even `preempt=none` does not delay that), a nice-0 thread gets 98.5 % of
 //!   the CPU beside it (weights 1024 and 15), and it keeps even a CPU with no cpuidle driver
@@ -51,8 +52,6 @@ use serde::{Deserialize, Serialize};
 pub struct AwakeReport {
     /// One entry per CPU a spinner was started for.
     pub spinners: Vec<SpinnerReport>,
-    /// The PM QoS request of 0 us on `/dev/cpu_dma_latency` was held (the device is root's).
-    pub pm_qos: bool,
 }
 
 /// One spinner of a [`KeepAwake`].
@@ -89,11 +88,10 @@ impl AwakeReport {
 pub struct KeepAwake {
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<SpinnerReport>>,
-    pm_qos: Option<CpuLatency>,
 }
 
 impl KeepAwake {
-    /// Holds the PM QoS request (if permitted) and starts one spinner per CPU of `cpus`
+    /// Starts one spinner per CPU of `cpus`
     /// (deduplicated). A spinner that cannot be pinned or niced ends at once; the report
     /// says so. On a failed thread start the spinners already started are stopped and joined.
     pub fn start(cpus: &[usize]) -> std::io::Result<KeepAwake> {
@@ -103,7 +101,6 @@ impl KeepAwake {
         let mut awake = KeepAwake {
             stop: Arc::new(AtomicBool::new(false)),
             threads: Vec::with_capacity(cpus.len()),
-            pm_qos: CpuLatency::hold().ok(),
         };
         for cpu in cpus {
             let stop = awake.stop.clone();
@@ -116,7 +113,7 @@ impl KeepAwake {
         Ok(awake)
     }
 
-    /// Stops the spinners, releases the PM QoS request (closing the file does) and reports.
+    /// Stops the spinners and reports.
     /// A spinner beside a busy nice-0 thread gets 1.5 % of its CPU: it may take a few
     /// scheduler slices to see the stop.
     pub fn stop(mut self) -> AwakeReport {
@@ -131,7 +128,6 @@ impl KeepAwake {
                 .drain(..)
                 .map(|t| t.join().unwrap_or_default())
                 .collect(),
-            pm_qos: self.pm_qos.take().is_some(),
         }
     }
 }
@@ -222,14 +218,14 @@ impl PollingIdle {
         }
     }
 
-    /// One line for a run that asked for the request and did not get it.
+    /// One line for a run that asked for the request and did not get it (the caller adds how
+    /// to grant it).
     pub fn warning(&self) -> Option<String> {
         self.error.as_ref().map(|e| {
             format!(
                 "no CPU latency request ({e}): idle CPUs halt between ticks, and a quiet \
                  machine's round trip has a longer tail (on this project's VM about twice the \
-                 p99); run as root or grant the device (README, \"Keeping the loop's CPUs \
-                 awake\")"
+                 p99)"
             )
         })
     }
@@ -238,9 +234,14 @@ impl PollingIdle {
     pub fn note(&self) -> Option<String> {
         (self.request.is_some() && !self.cpuidle.has_driver()).then(|| {
             "the CPU latency request changes nothing here: no cpuidle driver (the idle loop is \
-             a plain HLT); `--keep-awake` keeps the CPUs busy instead"
+             a plain HLT)"
                 .to_string()
         })
+    }
+
+    /// The request is held.
+    pub fn held(&self) -> bool {
+        self.request.is_some()
     }
 
     /// Releases the request and reports.
@@ -265,7 +266,7 @@ pub struct CpuIdle {
     /// idles by a plain HLT, which no request changes.
     pub driver: String,
     pub governor: String,
-    /// The idle states of CPU 0, shallowest first (`POLL`, `haltpoll`, `C1`, ...).
+    /// The idle states of CPU 0, shallowest first (`POLL`, `haltpoll idle`, `C1`, ...).
     pub states: Vec<String>,
 }
 
@@ -322,8 +323,9 @@ const MAX_IDLE_CPUS: usize = 256;
 const MAX_IDLE_STATES: usize = 16;
 
 impl IdleCounters {
-    /// Reads every online CPU's counters under `root` (`/sys/devices/system/cpu`); a few
-    /// dozen small files: before or after the cyclic part, never in it.
+    /// Reads the counters of CPUs `cpu0`, `cpu1`, ... under `root` (`/sys/devices/system/cpu`)
+    /// up to the first number missing (at most 256 CPUs of 16 states, three small files a
+    /// state): before or after the cyclic part, never in it.
     pub fn read(root: &Path) -> IdleCounters {
         let cpus = (0..MAX_IDLE_CPUS)
             .map(|c| root.join(format!("cpu{c}")))
@@ -489,7 +491,7 @@ mod tests {
             put(s.join("state0/name"), "POLL\n");
             put(s.join("state0/usage"), &format!("{polled}\n"));
             put(s.join("state0/time"), &format!("{}\n", polled * 1000));
-            put(s.join("state1/name"), "haltpoll\n");
+            put(s.join("state1/name"), "haltpoll idle\n");
             put(s.join("state1/usage"), "500\n");
             put(s.join("state1/time"), "9000000\n");
         }
@@ -503,7 +505,7 @@ mod tests {
         assert_eq!(idle.driver, "haltpoll");
         // No `current_governor` (a kernel that only offers the read-only one).
         assert_eq!(idle.governor, "haltpoll");
-        assert_eq!(idle.states, vec!["POLL", "haltpoll"]);
+        assert_eq!(idle.states, vec!["POLL", "haltpoll idle"]);
         assert!(idle.has_driver());
         let none = CpuIdle::read(&root.join("absent"));
         assert!(!none.has_driver(), "{none:?}");

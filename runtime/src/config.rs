@@ -11,6 +11,7 @@
 //! [`MAX_NESTING`] (a recursive parser would overflow the stack on a file nested 20 000 deep).
 
 use std::fmt;
+use std::io::Read;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -76,12 +77,26 @@ pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, Source), ConfigError
             });
         }
     }
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        file: path.to_path_buf(),
-        line: None,
-        key: None,
-        message: format!("cannot read the file: {e}"),
-    })?;
+    // Bounded: a device (`/dev/zero`) reports no length for the check above.
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_FILE_BYTES + 1).read_to_string(&mut text))
+        .map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!("cannot read the file: {e}"),
+        })?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(ConfigError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!(
+                "more than {MAX_FILE_BYTES} bytes; a configuration file may have at most that"
+            ),
+        });
+    }
     parse(path, &text)
 }
 
@@ -535,6 +550,13 @@ bb = 3.0
         let (doc, src): (Doc, _) = parse(p(), GOOD).unwrap();
         assert_eq!(doc.modes.len(), 2);
         assert_eq!(src.path, p());
+    }
+
+    #[test]
+    fn a_device_without_a_length_is_read_bounded() {
+        let err = load::<Doc>(Path::new("/dev/zero")).unwrap_err();
+        assert_eq!(err.file, Path::new("/dev/zero"));
+        assert!(err.message.starts_with("more than"), "{err}");
     }
 
     #[test]

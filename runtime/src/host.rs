@@ -336,7 +336,8 @@ pub struct SeriesSummary {
     /// Run-queue wait of every watched task, ns: from the first to the last sample its file
     /// was read in (0 when it never was; `host.csv` leaves those fields empty).
     pub runqueue_wait_ns: Vec<(String, u64)>,
-    /// Failed reads of `/proc/stat` (samples without the CPUs' counters).
+    /// Failed reads of `/proc/stat` (samples without the CPUs' counters), and of a watched
+    /// thread's schedstat for any reason but its exit.
     pub read_errors: u64,
     /// Watched threads whose schedstat could no longer be read: they exited (a launcher's
     /// sampler outlives its children). Each is counted once and read no more.
@@ -788,11 +789,12 @@ impl HostSampler {
                 if let Some(f) = file {
                     match read_into(f, &mut buf) {
                         Ok(()) => s.tasks[i] = parse_schedstat(&String::from_utf8_lossy(&buf)),
-                        // A live thread's schedstat always reads: it exited (ESRCH).
-                        Err(_) => {
+                        // An exited thread's file reads ESRCH from then on.
+                        Err(e) if e.raw_os_error() == Some(libc::ESRCH) => {
                             series.tasks_gone += 1;
                             *file = None;
                         }
+                        Err(_) => series.read_errors += 1,
                     }
                 }
             }

@@ -54,7 +54,7 @@ pub struct Args {
     #[arg(long)]
     no_stall_probe: bool,
     /// Keep the loop's CPUs out of the idle loop for the run: one busy nice-19 thread per
-    /// loop CPU (every CPU unless --cores pins the roles) and, as root, a PM QoS request.
+    /// loop CPU (every CPU unless --cores pins the roles), even without a cpuidle driver.
     /// Overrides `[runtime] keep_awake`; README, "Keeping the loop's CPUs awake".
     #[arg(long, conflicts_with = "no_keep_awake")]
     keep_awake: bool,
