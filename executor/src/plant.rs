@@ -587,7 +587,11 @@ impl PlantTick {
             if k > 0 {
                 tick.round_trip_ns = t_arrived.saturating_sub(t_pub);
                 tick.state_to_command_ns = t.t_cmd_pub_ns.saturating_sub(t.t_state_ns);
-                tick.bank_compute_ns = t.t_pub_ns.saturating_sub(t.t_cmd_recv_ns);
+                // A stale command's tick has none (its stamps are 0): not measured, rather
+                // than the time since boot.
+                if t.t_cmd_recv_ns != 0 {
+                    tick.bank_compute_ns = t.t_pub_ns.saturating_sub(t.t_cmd_recv_ns);
+                }
                 tick.torque_hop_ns = t_arrived.saturating_sub(t.t_pub_ns);
             }
         }

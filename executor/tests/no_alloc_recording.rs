@@ -79,6 +79,25 @@ fn offering_ticks_to_the_recording_does_not_allocate() {
     assert_eq!(first[1].bank_compute_ns, 10);
     assert_eq!(first[1].torque_hop_ns, 10);
     assert_eq!(rows_rx.try_iter().count(), 64);
+    // A stale command's tick: the bank served it without a command (stamps 0). Its
+    // command-side figures are not measured (0, recorded as null), not the time since boot.
+    let stale = TorqueSample {
+        t_cmd_pub_ns: 0,
+        t_cmd_recv_ns: 0,
+        t_pub_ns: 1_000_000_170,
+        ..torque
+    };
+    let t = PlantTick::new(
+        4,
+        &[0.1, 0.2, 0.3, 0.4],
+        0.5,
+        0,
+        Some(&stale),
+        1_000_000_000,
+        1_000_000_180,
+    );
+    assert_eq!((t.state_to_command_ns, t.bank_compute_ns), (0, 0));
+    assert_eq!((t.round_trip_ns, t.torque_hop_ns), (180, 10));
 }
 
 /// The loops' off-CPU meter and its log, and the late-wake log (one each per role,
