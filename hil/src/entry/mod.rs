@@ -157,7 +157,7 @@ pub struct Setup<const N: usize = 4, M: PlantFile<N> = plant_emulator::PlantConf
     pub rt_warnings: Vec<String>,
     /// This process's own CPU latency request, held until it exits (a real-time process
     /// started by hand; under `hil run` the launcher holds the run's).
-    pub cpu_latency: Option<runtime::awake::CpuLatency>,
+    pub cpu_latency: runtime::awake::PollingIdle,
     /// The CPUs the cyclic thread may run on after the real-time settings (its pin, or all).
     pub cpus: Vec<usize>,
     pub start_ns: u64,
@@ -242,20 +242,14 @@ pub fn setup<const N: usize, M: PlantFile<N>>(
     rt.loop_cores.extend(args.loop_cores.iter().flatten());
     let warnings = runtime::rt::apply(&rt).map_err(|e| e.to_string())?;
     let mut rt_warnings: Vec<String> = warnings.iter().map(|w| w.to_string()).collect();
-    let polling =
-        scenario.runtime.mode == Mode::Realtime && scenario.runtime.pm_qos && !args.no_pm_qos;
-    let cpu_latency = match polling.then(runtime::awake::CpuLatency::hold) {
-        Some(Ok(held)) => Some(held),
-        Some(Err(e)) => {
-            rt_warnings.push(format!(
-                "no CPU latency request ({}: {e}): idle CPUs halt between ticks (README, \
-                 \"Keeping the loop's CPUs awake\")",
-                runtime::awake::CpuLatency::DEVICE
-            ));
-            None
-        }
-        None => None,
-    };
+    let cpu_latency = runtime::awake::PollingIdle::start(
+        scenario.runtime.mode == Mode::Realtime && scenario.runtime.pm_qos && !args.no_pm_qos,
+    );
+    if let Some(w) = cpu_latency.warning() {
+        rt_warnings.push(format!(
+            "{w}; run as root or grant the device (README, \"Keeping the loop's CPUs awake\")"
+        ));
+    }
     for w in &rt_warnings {
         eprintln!("{}: warning: {w}", role.binary());
     }
@@ -430,7 +424,7 @@ pub fn finish_with<R: Serialize, const S: usize, const N: usize, M: PlantFile<N>
         counters,
         latency,
         rt_warnings: setup.rt_warnings.clone(),
-        cpu_latency_held: setup.cpu_latency.is_some(),
+        cpu_latency_held: setup.cpu_latency.held(),
         cpus: setup.cpus.clone(),
     };
     write_json(
