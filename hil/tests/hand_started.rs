@@ -90,8 +90,8 @@ fn wait(child: &mut Child, role: &str, log: &Path) -> i32 {
     }
 }
 
-/// The three roles started in `tmp` and waited for: each role with its log, and the exit
-/// codes. The last one out cleans the run's shared memory (nothing else does here).
+/// The three roles started in `tmp`, waited for, and the run's shared memory cleaned: each
+/// role with its log, and the exit codes.
 fn run_three(
     tmp: &TempDir,
     id: &RunId,
@@ -105,6 +105,7 @@ fn run_three(
         })
         .collect();
     let codes = procs.iter_mut().map(|(r, c, l)| wait(c, r, l)).collect();
+    let _ = Ports::cleanup_run(id);
     (procs, codes)
 }
 
@@ -203,6 +204,8 @@ fn mismatched_run_ids_are_named_and_leave_no_run_directory() {
         wait(&mut bank, "controller-bank", &bank_log),
         wait(&mut sup, "supervisor", &sup_log),
     ];
+    let _ = Ports::cleanup_run(&a);
+    let _ = Ports::cleanup_run(&b);
     let logs = [read(&plant_log), read(&bank_log), read(&sup_log)];
     for (code, log) in codes.iter().zip(&logs) {
         assert_eq!(*code, 1, "{log}");

@@ -128,10 +128,6 @@ fn main_with<const N: usize, M: PlantFile<N>>(
         Role::Bank => bank::run(&setup),
         Role::Supervisor => supervisor::run(&setup),
     };
-    // The last process of the run out removes what iceoryx2 left in /dev/shm (its
-    // `global_mgmt` file): refused, removing nothing, while any node of the run is alive, so
-    // only the last one does it. Three processes started by hand have no launcher to do it.
-    let _ = Ports::cleanup_run(&setup.run);
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
